@@ -1,0 +1,183 @@
+"""Flexible-joint (and rigid) feedforward: motor angles q_a and torques tau, eqs. (24)-(25).
+
+Given jets of C, the inverse kinematics gives the jets of q_d, the point-mass model the link
+torque W = W_b* + J^T W_p (dynamics), and then
+  flexible:  q_a = -(n/k) W - n q_d                         (24a)
+             tau = I_a qdd_a - W / n                         (25)
+  rigid:     q_a = -n q_d,  tau = -n I_a qdd_d - W / n       (k -> inf)
+All time derivatives are exact (truncated Taylor arithmetic, module jet). With position jets
+of order K, q_d has K derivatives, q_a K - 2 (flexible) and tau K - 4 (flexible) or K - 2.
+
+Crossing a type 2 singularity. W contains nu = N / (R x S) where R x S has a simple zero at
+t_s. Where the crossing condition holds, N vanishes there too and nu is analytic. Within the
+window |kappa_2| < kappa_window around such a crossing nu is not formed by division at t:
+its Taylor series is computed once at t_s, to order SERIES_ORDER, as the limit of the
+removable 0/0 (shifted series division of the exact jets at t_s), and re-expanded at each t
+of the window (h = t - t_s). Outside the window plain division loses at most about
+eps / kappa_window^3 relative in the second derivative. Where the condition does not hold the
+values grow without bound as they must: nothing is clamped; those instants are flagged
+`unbounded`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import jet as J
+from .dynamics import bar_ratios, bar_ratios_limit, link_torque, wrench_jets
+from .kinematics import leg_jets
+from .params import RobotParams
+
+KAPPA_WINDOW = 0.02
+SERIES_ORDER = 24
+
+
+@dataclass
+class Feedforward:
+    """Per instant (last axis): derivatives are stacked on the first axis.
+
+    q: (K+1, 2, N) link angles q_d and derivatives; qa: motor angles and derivatives;
+    tau: motor torques (N m) and derivatives; W: link torque W_b* + J^T W_p (N m);
+    kappa2: type 2 measure; unbounded: near a crossing whose condition does not hold.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qa: np.ndarray
+    tau: np.ndarray
+    W: np.ndarray
+    kappa2: np.ndarray
+    unbounded: np.ndarray
+    rigid: bool
+
+
+def _stack(jets):
+    """Pair of jets -> array (orders, 2, N) of derivatives."""
+    d0, d1 = J.to_derivatives(jets[0]), J.to_derivatives(jets[1])
+    return np.array([np.broadcast_arrays(a, b) for a, b in zip(d0, d1)], dtype=float)
+
+
+class CrossingSeries:
+    """Taylor series of nu = N / (R x S) at a crossing instant where the condition holds."""
+
+    def __init__(self, p: RobotParams, traj, t_s: float, order: int = SERIES_ORDER):
+        c = traj.c_jet(float(t_s), order + 3)
+        w = wrench_jets(p, leg_jets(p, c))
+        self.t_s = float(t_s)
+        self.kappa2 = w.Dn[0] / (p.L2 * p.L3)
+        self.nu = bar_ratios_limit(w)
+
+    def at(self, h, order):
+        return tuple(J.shift(nu, h)[: order + 1] for nu in self.nu)
+
+
+def torques_from_link(p: RobotParams, q, W, rigid: bool):
+    """q_a and tau jets from the q_d jets and the link torque jets W (pairs of jets)."""
+    if rigid:
+        qa = (J.scale(q[0], -p.n), J.scale(q[1], -p.n))
+        qdd = J.vderiv(J.vderiv(q))
+        tau = tuple(J.add(J.scale(qdd[i], -p.n * p.I_a), J.scale(W[i], -1.0 / p.n)) for i in range(2))
+    else:
+        qa = tuple(J.sub(J.scale(W[i], -p.n / p.k), J.scale(q[i], p.n)) for i in range(2))
+        qadd = J.vderiv(J.vderiv(qa))
+        tau = tuple(J.sub(J.scale(qadd[i], p.I_a), J.scale(W[i], 1.0 / p.n)) for i in range(2))
+    return qa, tau
+
+
+def feedforward_jets(p: RobotParams, c, rigid: bool | None = None, nu_fn=None):
+    """Core for one jet of C (floats or arrays): (q, qa, tau, W, kappa2, wrench jets) as jets.
+
+    nu_fn(w) may supply the bar ratios (the crossing limit); by default plain division.
+    """
+    rigid = p.rigid if rigid is None else rigid
+    lj = leg_jets(p, c)
+    w = wrench_jets(p, lj)
+    nu = nu_fn(w) if nu_fn is not None else None
+    if nu is None:
+        if isinstance(w.Dn[0], np.ndarray):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                nu = bar_ratios(w)
+        else:
+            nu = bar_ratios(w)
+    W = link_torque(w, nu)
+    q = (lj.q1, lj.q2)
+    qa, tau = torques_from_link(p, q, W, rigid)
+    return q, qa, tau, W, w.Dn[0] / (p.L2 * p.L3), w
+
+
+def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = None,
+                kappa_window: float = KAPPA_WINDOW, _series_cache: dict | None = None) -> Feedforward:
+    """Feedforward along a trajectory (anything with c_jet(t, order) and crossings) at times t.
+
+    rigid defaults to the trajectory's model when it has one, else to k = inf in p.
+    """
+    if rigid is None:
+        rigid = getattr(traj, "rigid", p.rigid)
+    if not rigid and p.rigid:
+        raise ValueError("a flexible feedforward needs a finite joint stiffness k")
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    c = traj.c_jet(t, order)
+    lj = leg_jets(p, c)
+    w = wrench_jets(p, lj)
+    kappa2 = w.Dn[0] / (p.L2 * p.L3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nu = [list(v) for v in bar_ratios(w)]
+    unbounded = np.zeros(t.shape, dtype=bool)
+    cache = {} if _series_cache is None else _series_cache
+    for cr in getattr(traj, "crossings", ()):
+        near = (np.abs(kappa2) < kappa_window) & (np.abs(t - cr.t_s) < 0.25 * traj.T)
+        if not np.any(near):
+            continue
+        if not cr.condition_met:
+            unbounded |= near
+            continue
+        key = (id(traj), cr.t_s)
+        if key not in cache:
+            cache[key] = CrossingSeries(p, traj, cr.t_s)
+        series = cache[key].at(t[near] - cr.t_s, len(nu[0]) - 1)
+        for i in range(2):
+            for j in range(len(nu[i])):
+                nu[i][j] = np.where(near, 0.0, nu[i][j])
+                nu[i][j][near] = series[i][j]
+    W = link_torque(w, (nu[0], nu[1]))
+    q = (lj.q1, lj.q2)
+    qa, tau = torques_from_link(p, q, W, rigid)
+    return Feedforward(t=t, q=_stack(q), qa=_stack(qa), tau=_stack(tau), W=_stack(W),
+                       kappa2=kappa2, unbounded=unbounded, rigid=rigid)
+
+
+class FeedforwardEvaluator:
+    """Single-instant feedforward along one trajectory, with the crossing series cached.
+
+    __call__(t) -> (q_a (2,), qdot_a (2,), tau (2,)) as tuples of floats.
+    """
+
+    def __init__(self, p: RobotParams, traj, rigid: bool | None = None,
+                 kappa_window: float = KAPPA_WINDOW):
+        self.p = p
+        self.traj = traj
+        self.rigid = getattr(traj, "rigid", p.rigid) if rigid is None else rigid
+        self.kappa_window = kappa_window
+        self.series = [CrossingSeries(p, traj, cr.t_s) for cr in getattr(traj, "crossings", ())
+                       if cr.condition_met]
+        self.order = 4 if not self.rigid else 2
+
+    def jets(self, t: float):
+        t = float(t)
+        c = self.traj.c_jet(t, self.order)
+        dn_max = self.kappa_window * self.p.L2 * self.p.L3
+        quarter = 0.25 * self.traj.T
+
+        def nu_fn(w):
+            if abs(w.Dn[0]) < dn_max:
+                for s in self.series:
+                    if abs(t - s.t_s) < quarter:
+                        return s.at(t - s.t_s, self.order - 2)
+            return None
+
+        return feedforward_jets(self.p, c, self.rigid, nu_fn)
+
+    def __call__(self, t: float):
+        q, qa, tau, W, kappa2, _ = self.jets(t)
+        return ((qa[0][0], qa[1][0]), (qa[0][1], qa[1][1]), (tau[0][0], tau[1][0]))

@@ -1,0 +1,308 @@
+"""Straight-line plans C0 -> Cf with polynomial laws, through type 2 singularities.
+
+Path: C(s) = C0 + s (Cf - C0), s in [0, 1]. Before planning the whole segment is checked:
+reachable in the working mode and free of type 1 singularities. Every type 2 crossing
+(root of kappa_2(s), see fivebar_dynamics.kinematics) is found to 1e-12 in s. At a crossing
+where the condition is imposed the law gets s(t_s) = s*, s'(t_s) = the chosen speed and the
+s''(t_s) that makes t_s . W_p = 0 (eq. 7), computed from the point-mass model for any
+geometry, point and speed (W_p is affine in s'' at fixed s*, s').
+
+Models: 'rigid' ends rest-to-rest to acceleration (degree 5, +3 per crossing);
+'flexible' also zero jerk and snap at the ends (degree 9, +3 per crossing).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+from fivebar_dynamics.dynamics import crossing_residual, wrench_jets
+from fivebar_dynamics.kinematics import KinematicsError, leg_jets, type1_measures, type2_measure
+from fivebar_dynamics.params import RobotParams
+
+from .polylaw import PolyLaw
+
+MODELS = ("rigid", "flexible")
+TYPE1_MIN = 1e-3
+SAMPLES = 4001
+
+
+class PlanError(ValueError):
+    """The requested plan cannot be built; the message says which input and why."""
+
+
+@dataclass(frozen=True)
+class PlanSpec:
+    """What to plan. crossing_times / crossing_speeds: one per type 2 crossing, or None for the
+    defaults t_s = s* T and s'(t_s) = 2 / T (the paper's 1 s and 1 for T = 2 s)."""
+
+    start: tuple = (0.1, 0.345)
+    goal: tuple = (-0.1, 0.145)
+    duration: float = 2.0
+    model: str = "flexible"
+    impose_crossings: bool = True
+    crossing_times: tuple | None = None
+    crossing_speeds: tuple | None = None
+    case: str = "custom"
+
+
+@dataclass
+class Crossing:
+    """A type 2 crossing of the path: where (s*, point), when (t_s) and the law there."""
+
+    s_star: float
+    point: tuple
+    t_s: float
+    imposed: bool
+    speed: float
+    sddot: float | None
+    residual: float = math.nan
+    residual_rel: float = math.nan
+    t_s_vector: tuple = (math.nan, math.nan)
+
+    @property
+    def condition_met(self) -> bool:
+        return self.imposed and abs(self.residual_rel) < 1e-9
+
+
+@dataclass
+class Plan:
+    spec: PlanSpec
+    params: RobotParams
+    law: PolyLaw
+    crossings: list = field(default_factory=list)
+
+    @property
+    def T(self) -> float:
+        return self.law.T
+
+    @property
+    def rigid(self) -> bool:
+        return self.spec.model == "rigid"
+
+    def c_jet(self, t, order: int):
+        """Jet of C at t (float or array): ([x, x', x''/2, ...], [y, ...])."""
+        s = self.law.taylor(t, order)
+        (x0, y0), (xf, yf) = self.spec.start, self.spec.goal
+        dx, dy = xf - x0, yf - y0
+        return ([x0 + s[0] * dx] + [c * dx for c in s[1:]],
+                [y0 + s[0] * dy] + [c * dy for c in s[1:]])
+
+    def point(self, s):
+        (x0, y0), (xf, yf) = self.spec.start, self.spec.goal
+        return x0 + s * (xf - x0), y0 + s * (yf - y0)
+
+    def summary(self) -> dict:
+        return {
+            "case": self.spec.case, "model": self.spec.model, "duration": self.T,
+            "start": list(self.spec.start), "goal": list(self.spec.goal),
+            "degree": self.law.degree,
+            "coefficients": self.law.monomial_seconds().tolist(),
+            "conditions": [[c.t, c.order, c.value] for c in self.law.conditions],
+            "residuals": self.law.residuals.tolist(),
+            "max_residual": float(np.max(np.abs(self.law.residuals))),
+            "condition_number": self.law.condition_number,
+            "crossings": [{
+                "t_s": c.t_s, "s_star": c.s_star, "point": list(c.point), "imposed": c.imposed,
+                "speed": c.speed, "sddot": c.sddot, "residual_N": c.residual,
+                "residual_rel": c.residual_rel, "condition_met": c.condition_met,
+                "t_s_vector": list(c.t_s_vector)} for c in self.crossings],
+        }
+
+
+def _check_point(name, v):
+    if (not isinstance(v, (tuple, list)) or len(v) != 2
+            or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in v)):
+        raise PlanError(f"{name} = {v!r} is invalid: must be two finite numbers (x, y) in m")
+    return (float(v[0]), float(v[1]))
+
+
+def check_segment(p: RobotParams, start, goal, samples: int = SAMPLES):
+    """Sampled kappa_2(s) along the segment; raises PlanError at the first bad point."""
+    s = np.linspace(0.0, 1.0, samples)
+    x = start[0] + s * (goal[0] - start[0])
+    y = start[1] + s * (goal[1] - start[1])
+    try:
+        k11, k12 = type1_measures(p, x, y)
+    except KinematicsError as e:
+        raise PlanError(f"the segment {start} -> {goal} leaves the workspace: {e}") from None
+    for leg, k1 in ((1, k11), (2, k12)):
+        bad = (np.abs(k1) < TYPE1_MIN) | (np.sign(k1) != np.sign(k1[0]))
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise PlanError(f"the segment {start} -> {goal} meets a type 1 singularity of leg {leg} "
+                            f"near s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
+                            f"(kappa_1 = {k1[i]:.3g}, limit {TYPE1_MIN})")
+    return s, type2_measure(p, x, y)
+
+
+def find_crossings(p: RobotParams, start, goal):
+    """s* of every sign change of kappa_2 along the segment, each to 1e-12 or better."""
+    s, k2 = check_segment(p, start, goal)
+
+    def f(si):
+        return type2_measure(p, start[0] + si * (goal[0] - start[0]), start[1] + si * (goal[1] - start[1]))
+
+    roots = []
+    for i in np.flatnonzero(np.sign(k2[:-1]) * np.sign(k2[1:]) <= 0):
+        if k2[i] == 0.0 and i > 0 and roots and abs(roots[-1] - s[i]) < 1e-15:
+            continue
+        if k2[i] == 0.0:
+            roots.append(float(s[i]))
+        elif k2[i + 1] != 0.0:
+            roots.append(float(brentq(f, s[i], s[i + 1], xtol=1e-15, rtol=1e-15, maxiter=200)))
+    return roots
+
+
+def _crossing_jet(p, start, goal, s_star, sdot, sddot):
+    """Jet of C in time at a crossing for given s', s'' (order 2)."""
+    dx, dy = goal[0] - start[0], goal[1] - start[1]
+    x, y = start[0] + s_star * dx, start[1] + s_star * dy
+    return ([x, sdot * dx, 0.5 * sddot * dx], [y, sdot * dy, 0.5 * sddot * dy])
+
+
+def crossing_sddot(p: RobotParams, start, goal, s_star, sdot):
+    """s''(t_s) with t_s . W_p = 0 at the crossing: W_p is affine in s'' at fixed s*, s'."""
+    r = []
+    for sdd in (0.0, 1.0):
+        w = wrench_jets(p, leg_jets(p, _crossing_jet(p, start, goal, s_star, sdot, sdd)))
+        r.append(w.N2[0])
+    slope = r[1] - r[0]
+    if slope == 0.0:
+        raise PlanError(f"at the crossing s* = {s_star:.12g} the wrench t_s . W_p does not depend on "
+                        "s'': the condition cannot be met by the law")
+    return -r[0] / slope
+
+
+def _evaluate_residual(p, start, goal, s_star, sdot, sddot):
+    lj = leg_jets(p, _crossing_jet(p, start, goal, s_star, sdot, sddot))
+    w = wrench_jets(p, lj)
+    ts = (-lj.R[1][0] / p.L2, lj.R[0][0] / p.L2)
+    res, rel = crossing_residual(p, w)
+    return float(res), float(rel), ts
+
+
+def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
+    """Solve the law of a PlanSpec, with the crossing conditions where imposed."""
+    p = p or RobotParams()
+    start = _check_point("start", spec.start)
+    goal = _check_point("goal", spec.goal)
+    if start == goal:
+        raise PlanError("start and goal are the same point: nothing to plan")
+    T = spec.duration
+    if not (isinstance(T, (int, float)) and math.isfinite(T) and T > 0):
+        raise PlanError(f"duration = {T!r} is invalid: must be a finite number > 0 (s)")
+    if spec.model not in MODELS:
+        raise PlanError(f"model = {spec.model!r} is invalid: must be one of {MODELS}")
+    roots = find_crossings(p, start, goal)
+    end_order = 2 if spec.model == "rigid" else 4
+    conds = []
+    for k in range(end_order + 1):
+        conds.append((0.0, k, 0.0))
+        conds.append((float(T), k, 1.0 if k == 0 else 0.0))
+    times = _per_crossing("crossing_times", spec.crossing_times, roots, [r * T for r in roots])
+    speeds = _per_crossing("crossing_speeds", spec.crossing_speeds, roots, [2.0 / T] * len(roots))
+    crossings = []
+    if spec.impose_crossings:
+        for i, (r, ts, sd) in enumerate(zip(roots, times, speeds)):
+            if not (0.0 < ts < T) or not math.isfinite(sd) or sd <= 0:
+                raise PlanError(f"crossing {i + 1} (s* = {r:.6g}): need 0 < t_s = {ts} < {T} s and a "
+                                f"finite speed s'(t_s) = {sd} > 0")
+            sdd = crossing_sddot(p, start, goal, r, sd)
+            conds += [(ts, 0, r), (ts, 1, sd), (ts, 2, sdd)]
+            crossings.append(Crossing(s_star=r, point=_pt(start, goal, r), t_s=ts, imposed=True,
+                                      speed=sd, sddot=sdd))
+        if len(set(times)) != len(times):
+            raise PlanError(f"crossing_times {times} must be distinct")
+    law = PolyLaw(T, conds)
+    plan = Plan(spec=spec, params=p, law=law, crossings=crossings)
+    if not spec.impose_crossings:
+        for r in roots:
+            ts = _first_time(law, r)
+            plan.crossings.append(Crossing(s_star=r, point=_pt(start, goal, r), t_s=ts, imposed=False,
+                                           speed=float(law.derivative(ts, 1)),
+                                           sddot=None))
+    _check_law(plan, roots)
+    for c in plan.crossings:
+        sdd = float(law.derivative(c.t_s, 2))
+        c.residual, c.residual_rel, c.t_s_vector = _evaluate_residual(
+            p, start, goal, float(law(c.t_s)), float(law.derivative(c.t_s, 1)), sdd)
+    return plan
+
+
+def _pt(start, goal, s):
+    return (start[0] + s * (goal[0] - start[0]), start[1] + s * (goal[1] - start[1]))
+
+
+def _per_crossing(name, given, roots, default):
+    if given is None:
+        return default
+    given = [float(v) for v in given]
+    if len(given) != len(roots):
+        raise PlanError(f"{name} has {len(given)} value(s) but the path has {len(roots)} type 2 "
+                        f"crossing(s) at s* = {[round(r, 9) for r in roots]}")
+    return given
+
+
+def _first_time(law: PolyLaw, s_star):
+    t = np.linspace(0.0, law.T, SAMPLES)
+    v = law(t) - s_star
+    i = int(np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) <= 0)[0])
+    return float(brentq(lambda tt: law(tt) - s_star, t[i], t[i + 1], xtol=1e-15, rtol=1e-15))
+
+
+def _check_law(plan: Plan, roots):
+    """Where the law overshoots the segment, the extension is checked as the segment was; each
+    s* is met only at its crossing instant when the condition is imposed there."""
+    law = plan.law
+    t = np.linspace(0.0, law.T, SAMPLES)
+    s = law(t)
+    lo, hi = min(float(s.min()), 0.0), max(float(s.max()), 1.0)
+    if lo < 0.0 or hi > 1.0:
+        try:
+            ext = find_crossings(plan.params, plan.point(lo), plan.point(hi))
+        except PlanError as e:
+            raise PlanError(f"the law overshoots the segment to s in [{lo:.6g}, {hi:.6g}]: {e}") from None
+        if len(ext) != len(roots):
+            raise PlanError(f"the law overshoots the segment to s in [{lo:.6g}, {hi:.6g}] and meets "
+                            "another type 2 singularity there")
+    for c, r in zip(plan.crossings, roots):
+        v = s - r
+        idx = np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) <= 0)
+        times = t[idx]
+        others = times[np.abs(times - c.t_s) > 2 * law.T / SAMPLES]
+        if c.imposed and len(others):
+            raise PlanError(f"the law passes the singularity s* = {r:.9g} again at t = {others[0]:.6g} s "
+                            f"where the crossing condition is not imposed")
+
+
+CASES = {
+    "A1": dict(goal=(-0.1, 0.345), model="rigid", impose_crossings=False),
+    "A2": dict(model="rigid", impose_crossings=False),
+    "B": dict(model="rigid", impose_crossings=True),
+    "C": dict(model="flexible", impose_crossings=False),
+    "D": dict(model="flexible", impose_crossings=True),
+}
+
+PAPER_COEFFICIENTS = {
+    "A1": [0, 0, 0, 1.25, -0.9375, 0.1875],
+    "A2": [0, 0, 0, 1.25, -0.9375, 0.1875],
+    "B": [0, 0, 0, -0.25851, 3.84228, -5.72792, 3.58909, -1.07101, 0.12606],
+    "C": [0, 0, 0, 0, 0, 3.94, -6.56, 4.22, -1.23, 0.14],
+    "D": [0, 0, 0, 0, 0, 7.28, -14.22, 6.80, 6.41, -9.77, 5.15, -1.28, 0.13],
+}
+
+
+def case_spec(name: str, **overrides) -> PlanSpec:
+    """The paper's case as a PlanSpec (C0 = (0.1, 0.345), T = 2 s, t_s = 1 s, s'(t_s) = 1)."""
+    key = name.upper()
+    if key not in CASES:
+        raise PlanError(f"case {name!r} is unknown: valid cases {', '.join(CASES)}")
+    kw = dict(start=(0.1, 0.345), goal=(-0.1, 0.145), duration=2.0, case=key)
+    kw.update(CASES[key])
+    if kw["impose_crossings"]:
+        kw.update(crossing_times=(1.0,), crossing_speeds=(1.0,))
+    kw.update(overrides)
+    return PlanSpec(**kw)

@@ -1,0 +1,110 @@
+"""Polynomial motion laws s(t) solved from boundary conditions.
+
+A condition is (instant t_i in s, derivative order k_i, value v_i): s^(k_i)(t_i) = v_i. With m
+conditions the law has the minimum degree m - 1. It is solved in the Chebyshev basis of the
+scaled time u = 2 t / T - 1 on [0, T] (each row scaled to d^k/du^k), which keeps the system
+well conditioned up to high degree; the residual of every condition is reported in the
+condition's own units (s^-k).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.polynomial import chebyshev as cheb
+from numpy.polynomial import polynomial as poly
+
+
+class LawError(ValueError):
+    """The boundary conditions do not define a unique polynomial."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    t: float
+    order: int
+    value: float
+
+
+class PolyLaw:
+    """s(t) on [0, T] of minimum degree through a set of conditions."""
+
+    def __init__(self, T: float, conditions):
+        if not (isinstance(T, (int, float)) and math.isfinite(T) and T > 0):
+            raise LawError(f"duration T = {T!r} is invalid: must be a finite number > 0 (s)")
+        conds = [c if isinstance(c, Condition) else Condition(*c) for c in conditions]
+        if not conds:
+            raise LawError("at least one boundary condition is needed")
+        for c in conds:
+            if not (0.0 <= c.t <= T) or not math.isfinite(c.value) or c.order < 0:
+                raise LawError(f"condition {c} is invalid: need 0 <= t <= T = {T} s, order >= 0, "
+                               "finite value")
+        self.T = float(T)
+        self.conditions = tuple(conds)
+        self.degree = len(conds) - 1
+        n = self.degree + 1
+        M = np.zeros((n, n))
+        rhs = np.zeros(n)
+        for i, c in enumerate(conds):
+            u = 2.0 * c.t / self.T - 1.0
+            for j in range(n):
+                e = np.zeros(j + 1)
+                e[j] = 1.0
+                M[i, j] = cheb.chebval(u, cheb.chebder(e, c.order)) if c.order <= j else 0.0
+            rhs[i] = c.value * (self.T / 2.0) ** c.order
+        rs = np.max(np.abs(M), axis=1)
+        rs[rs == 0] = 1.0
+        M = M / rs[:, None]
+        rhs = rhs / rs
+        self.condition_number = float(np.linalg.cond(M))
+        if not np.isfinite(self.condition_number) or self.condition_number > 1e13:
+            raise LawError(f"the {n} conditions do not define a unique law of degree {self.degree} "
+                           f"(condition number {self.condition_number:.3g}): check for repeated or "
+                           "conflicting conditions")
+        coef = np.linalg.solve(M, rhs)
+        coef = coef + np.linalg.solve(M, rhs - M @ coef)
+        self.cheb = coef
+        self._u_mono = cheb.cheb2poly(coef)
+        self._dcheb = [coef]
+        for _ in range(self.degree):
+            self._dcheb.append(cheb.chebder(self._dcheb[-1]))
+        self._dcheb = [[float(v) for v in c] for c in self._dcheb]
+        self.residuals = np.array([self.derivative(c.t, c.order) - c.value for c in conds])
+
+    def taylor(self, t, order: int):
+        """Normalised Taylor coefficients [s, s', s''/2, ...] at t (float or array) to `order`.
+
+        Each derivative is its own Chebyshev series, evaluated by Clenshaw's recurrence.
+        """
+        u = 2.0 * np.asarray(t, dtype=float) / self.T - 1.0 if isinstance(t, np.ndarray) else 2.0 * t / self.T - 1.0
+        g = 2.0 / self.T
+        out = []
+        for k in range(order + 1):
+            if k > self.degree:
+                out.append(0.0 * u)
+                continue
+            c = self._dcheb[k]
+            b1 = 0.0 * u
+            b2 = 0.0 * u
+            u2 = 2.0 * u
+            for j in range(len(c) - 1, 0, -1):
+                b1, b2 = c[j] + u2 * b1 - b2, b1
+            out.append((c[0] + u * b1 - b2) * (g ** k / math.factorial(k)))
+        return out
+
+    def derivative(self, t, k: int = 0):
+        """s^(k)(t)."""
+        return self.taylor(t, k)[k] * math.factorial(k)
+
+    def __call__(self, t):
+        return self.taylor(t, 0)[0]
+
+    def monomial_seconds(self) -> np.ndarray:
+        """Coefficients c_j of s(t) = sum c_j t^j with t in seconds (for display)."""
+        g = 2.0 / self.T
+        # u = g t - 1: compose the u-power series with the affine map.
+        out = np.zeros(1)
+        for j, aj in enumerate(self._u_mono):
+            out = poly.polyadd(out, aj * poly.polypow([-1.0, g], j))
+        return np.pad(out, (0, self.degree + 1 - len(out)))[: self.degree + 1]

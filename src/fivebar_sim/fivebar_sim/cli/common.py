@@ -1,0 +1,110 @@
+"""Arguments shared by the subcommands: robot parameters and the plan (case or custom)."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import yaml
+
+from fivebar_dynamics.config import load_robot
+from fivebar_dynamics.params import ParameterError
+from fivebar_planner.plan import PlanSpec, build_plan, case_spec
+
+
+class UsageError(ValueError):
+    """Bad command-line input: printed without a traceback, exit status 2."""
+
+
+PLAN_KEYS = ("start", "goal", "duration", "model", "impose_crossings", "crossing_times",
+             "crossing_speeds")
+
+
+def add_robot_args(ap):
+    ap.add_argument("--robot", metavar="YAML", help="ROS 2 parameter file with robot.* "
+                    "(default: the paper's values, as in config/fivebar.yaml)")
+
+
+def add_plan_args(ap, default_case="D"):
+    g = ap.add_argument_group("plan", "a paper case, or a custom plan by options or --plan-file")
+    g.add_argument("--case", default=None, help=f"A1, A2, B, C or D (default {default_case})")
+    g.add_argument("--plan-file", metavar="YAML",
+                   help=f"custom plan: a mapping with any of {', '.join(PLAN_KEYS)}")
+    g.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"), help="C0 in m")
+    g.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="Cf in m")
+    g.add_argument("--duration", type=float, help="T in s")
+    g.add_argument("--model", choices=("rigid", "flexible"))
+    g.add_argument("--no-crossing-condition", action="store_true",
+                   help="do not impose t_s . W_p = 0 at the type 2 crossings")
+    g.add_argument("--crossing-times", nargs="+", type=float, metavar="T_S")
+    g.add_argument("--crossing-speeds", nargs="+", type=float, metavar="SDOT")
+    ap.set_defaults(_default_case=default_case)
+
+
+def robot_from_args(args):
+    return load_robot(getattr(args, "robot", None))
+
+
+def spec_from_args(args) -> PlanSpec:
+    custom = {}
+    if args.plan_file:
+        try:
+            with open(args.plan_file) as f:
+                doc = yaml.safe_load(f) or {}
+        except OSError as e:
+            raise UsageError(f"cannot read --plan-file {args.plan_file}: {e.strerror}") from None
+        except yaml.YAMLError as e:
+            raise UsageError(f"--plan-file {args.plan_file} is not valid YAML: {e}") from None
+        if not isinstance(doc, dict):
+            raise UsageError(f"--plan-file {args.plan_file} must hold a mapping")
+        for k in doc:
+            if k not in PLAN_KEYS + ("case",):
+                raise UsageError(f"--plan-file: unknown key {k!r}; valid keys: {', '.join(PLAN_KEYS)}")
+        custom.update(doc)
+    for name in ("start", "goal", "duration", "model", "crossing_times", "crossing_speeds"):
+        v = getattr(args, name, None)
+        if v is not None:
+            custom[name] = v
+    if args.no_crossing_condition:
+        custom["impose_crossings"] = False
+    for k in ("start", "goal", "crossing_times", "crossing_speeds"):
+        if k in custom and custom[k] is not None:
+            custom[k] = tuple(custom[k])
+    case = args.case or custom.pop("case", None)
+    if case is None and not custom:
+        case = args._default_case
+    if case is not None:
+        return case_spec(case, **custom)
+    base = dict(case="custom")
+    base.update(custom)
+    return PlanSpec(**base)
+
+
+def plan_from_args(args):
+    p = robot_from_args(args)
+    return p, build_plan(spec_from_args(args), p)
+
+
+def to_jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else str(v)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def dump_json(obj):
+    print(json.dumps(to_jsonable(obj), indent=1))
+
+
+__all__ = ["UsageError", "ParameterError", "add_plan_args", "add_robot_args", "plan_from_args",
+           "robot_from_args", "spec_from_args", "dump_json", "to_jsonable"]
