@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import csv
 import sys
+import time
 
 import numpy as np
 
 from fivebar_dynamics.feedforward import feedforward
 from fivebar_planner.plan import PAPER_COEFFICIENTS
 
+from ..plots import plot_feedforward
 from .common import UsageError, add_plan_args, add_robot_args, dump_json, plan_from_args
 
 
@@ -28,6 +30,26 @@ def register(sub):
     ap.add_argument("--plot", metavar="PNG", help="plot torques, spring deflection, kappa_2")
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_feedforward)
+
+    ap = sub.add_parser("simulate", help="run a plan's feedforward open loop through the plant")
+    add_plan_args(ap)
+    add_robot_args(ap)
+    ap.add_argument("--control", choices=("feedforward", "none"), default="feedforward")
+    ap.add_argument("--hold", choices=("zoh", "foh"), default="zoh",
+                    help="zoh: the period's mean torque held; foh: ramp to the period-end torque")
+    ap.add_argument("--exact", action="store_true",
+                    help="evaluate the torque at every integrator stage instead of holding it")
+    ap.add_argument("--period", type=float, default=1e-3, help="control period in s (default 1 ms)")
+    ap.add_argument("--substeps", type=int, default=10, help="RK4 substeps per period (default 10)")
+    ap.add_argument("--torque-limit", type=float, help="saturation per motor, N m")
+    ap.add_argument("--c-motor", type=float, default=0.0, help="motor viscous friction, N m s/rad")
+    ap.add_argument("--c-link", type=float, default=0.0, help="link viscous friction, N m s/rad")
+    ap.add_argument("--sim-time", dest="sim_duration", type=float, help="simulated time, s (default: the plan duration T)")
+    ap.add_argument("--torque-csv", metavar="FILE", help="drive with this history (t, tau1, tau2)")
+    ap.add_argument("--csv", metavar="FILE", help="write the simulated state per period")
+    ap.add_argument("--plot", metavar="PNG")
+    ap.add_argument("--json", action="store_true")
+    ap.set_defaults(func=cmd_simulate)
 
 
 def plan_report(plan) -> dict:
@@ -121,34 +143,67 @@ def cmd_feedforward(args):
     return 0
 
 
-def plot_feedforward(plan, ff, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def cmd_simulate(args):
+    from ..plant import PlantError
+    from ..plots import plot_simulation
+    from ..simulate import SimConfig, csv_torque, simulate
 
-    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    tau = np.where(ff.unbounded, np.nan, ff.tau[0])
-    p = plan.params
-    for i in range(2):
-        ax[0].plot(ff.t, tau[i], label=f"actuator {i + 1}")
-        if not ff.rigid:
-            ax[1].plot(ff.t, -(ff.qa[0, i] / p.n + ff.q[0, i]), label=f"joint {i + 1}")
-    ax[0].set_ylabel("motor torque tau [N m]")
-    ax[1].set_ylabel("spring deflection\n-(q_d + q_a/n) [rad]")
-    ax[2].plot(ff.t, ff.kappa2, color="k")
-    ax[2].axhline(0, color="grey", lw=0.5)
-    ax[2].set_ylabel("type 2 measure kappa_2")
-    ax[2].set_xlabel("t [s]")
-    for c in plan.crossings:
-        for a in ax:
-            a.axvline(c.t_s, color="r", ls=":", lw=1)
-    for a in ax[:2]:
-        a.legend(loc="best")
-        a.grid(alpha=0.3)
-    title = f"case {plan.spec.case}: {plan.spec.model} model, degree {plan.law.degree}"
-    if ff.unbounded.any():
-        title += " (torques unbounded at the crossing: not drawn there)"
-    ax[0].set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    p, plan = plan_from_args(args)
+    cfg = SimConfig(period=args.period, substeps=args.substeps, hold=args.hold,
+                    torque_limit=args.torque_limit, c_motor=args.c_motor, c_link=args.c_link,
+                    control=args.control, exact=args.exact, duration=args.sim_duration)
+    torque = None
+    if args.torque_csv:
+        try:
+            torque, t_end = csv_torque(args.torque_csv)
+        except (OSError, ValueError) as e:
+            raise UsageError(str(e)) from None
+        if cfg.duration is None:
+            cfg.duration = t_end
+
+    started = time.monotonic()
+    shown = [started]
+
+    def progress(k, n):
+        now = time.monotonic()
+        if now - shown[0] >= 2.0 or (k == n and now - started >= 2.0):
+            shown[0] = now
+            print(f"simulate: {k}/{n} periods ({100 * k // n}%), {now - started:.1f} s",
+                  file=sys.stderr, flush=True)
+
+    try:
+        res = simulate(p, plan, cfg, torque, progress if not args.json else None)
+    except (ValueError, PlantError) as e:
+        raise UsageError(str(e)) from None
+    s = res.summary
+    if args.csv:
+        from ..plant import OUT_NAMES
+        head = ["t", "x", "y", "xd", "yd", "qa1", "qa2", "qda1", "qda2", "work", "dissipated",
+                *OUT_NAMES, "tau1", "tau2"]
+        tau = np.vstack([res.tau, res.tau[-1:]])
+        np.savetxt(args.csv, np.column_stack([res.t, res.y, res.out, tau]), delimiter=",",
+                   header=",".join(head), comments="", fmt="%.12g")
+    if args.plot:
+        plot_simulation(p, plan, res, args.plot)
+    if args.json:
+        dump_json({"case": plan.spec.case, **s})
+        return 0
+    print(f"case {plan.spec.case}: {s['periods']} periods of {s['period'] * 1e3:g} ms, "
+          f"{s['substeps']} RK4 substeps, torque {'at every stage' if s['exact'] else s['hold']}")
+    if "ee_error_max" in s:
+        cr = (f", at the crossing (t = {s['crossing_time']:.6g} s) {s['ee_error_crossing']:.3e} m"
+              if "ee_error_crossing" in s else "")
+        print(f"  end-effector error: max {s['ee_error_max']:.3e} m{cr}, at the end {s['ee_error_end']:.3e} m")
+        print(f"  link angle error max {s['link_error_max']:.3e} rad, motor angle error max "
+              f"{s['motor_error_max']:.3e} rad")
+        print(f"  final C = ({s['final_C'][0]:.6f}, {s['final_C'][1]:.6f}) m, goal "
+              f"{'reached' if s['reached_goal'] else 'NOT reached'} (distance {s['goal_distance']:.3e} m)")
+    print(f"  assembly mode {s['assembly_before']} -> {s['assembly_after']} "
+          f"({s['type2_crossings']} type 2 crossing(s))")
+    print(f"  peak applied |tau| = {s['peak_tau'][0]:.6g}, {s['peak_tau'][1]:.6g} N m")
+    if s["torque_limit"]:
+        print(f"  torque limit {s['torque_limit']:g} N m: saturated in {s['saturated_periods']} "
+              f"period(s), max demand {s['max_torque_demand']:.4g} N m")
+    print(f"  energy balance |E - E0 - (W_tau - D_friction)| / scale = {s['energy_balance_rel']:.2e} "
+          f"(work of the torques {s['work_J']:.6g} J)")
+    return 0

@@ -1,0 +1,393 @@
+"""The harmonic-drive plant: forward dynamics of the flexible-joint 5R through type 2 singularities.
+
+Coordinates. The link side is integrated in the task coordinates x = (x_C, y_C) and their rates,
+with the link angles from inverse kinematics in the working mode. The closed chain then holds
+exactly (it is built from x), and the equations stay regular at a type 2 singularity:
+  M_x(x) xdd + b(x, xd) = K^T Q,   K = dq_d/dx = B^-1 A (rows R/(P x R), S/(Q x S)),
+where M_x = G_B^T m_B1 G_B + m_C1 (G_B + G_B^T) + m_C2 I + m_C3 (G_D + G_D^T) + G_D^T m_D2 G_D is
+the link kinetic-energy metric (G_B = dB/dx = perp(P) R^T / (P x R), likewise G_D), positive
+definite wherever the legs are not stretched or folded, type 2 singularities included. There K
+loses rank: no spring torque can push C along t_s, which is what lets the machine cross, or
+throws it back, according to its momentum. The limit of the formulation is the type 1
+singularity (P x R or Q x S -> 0): the integration stops there with an error (|kappa_1| below
+TYPE1_STOP), and when C leaves the reach of a leg.
+
+Generalised forces Q on q_d: springs -k (q_d + q_a/n) and link friction -c_link qd_d.
+Motors: I_a qdd_a = tau - (k/n)(q_d + q_a/n) - c_motor qd_a (eq. 12b). Rigid joints (k = inf):
+q_a = -n q_d, the motor inertia n^2 I_a reflected on q_d, Q = -n tau - (n^2 c_motor + c_link) qd_d.
+
+State y = [x, y, xd, yd, q_a1, q_a2, qd_a1, qd_a2, work, dissipated]: the last two integrate the
+power of the motor torques and of friction, for the energy balance. In rigid mode the motor
+entries are derived from the links after each step.
+
+Integration: classical RK4 with fixed substeps inside each control period; the torque at the
+stage instants (every half substep) comes from the hold (zero- or first-order) or from a
+function of time. The kernels are plain Python compiled by numba when it is installed.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is in requirements; this keeps the core usable
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+from fivebar_dynamics.kinematics import ik, type2_measure
+from fivebar_dynamics.params import RobotParams
+
+TYPE1_STOP = 1e-3
+N_STATE = 10
+STATUS = {0: "ok", 1: "leg 1 is at a type 1 singularity (stretched or folded)",
+          2: "leg 2 is at a type 1 singularity (stretched or folded)",
+          3: "C left the reach of leg 1", 4: "C left the reach of leg 2",
+          5: "the state became non-finite"}
+
+
+def pack(p: RobotParams, c_motor: float = 0.0, c_link: float = 0.0) -> np.ndarray:
+    """Parameters as the flat array the kernels take."""
+    m = p.masses
+    s1, s2 = p.sigma
+    rigid = 1.0 if p.rigid else 0.0
+    k = 0.0 if p.rigid else p.k
+    return np.array([p.L1, p.L2, p.L3, p.L4, p.a, m.m_B1, m.m_C1, m.m_C2, m.m_C3, m.m_D2,
+                     p.I_a, k, p.n, s1, s2, c_motor, c_link, rigid, TYPE1_STOP], dtype=float)
+
+
+@njit(cache=True)
+def _elbow(ox, Lp, Ld, sg, x, y):
+    dx = x - ox
+    dy = y
+    d2 = dx * dx + dy * dy
+    d = math.sqrt(d2)
+    if not (d < Lp + Ld and d > abs(Lp - Ld)):
+        return 0.0, 0.0, False
+    l = (Lp * Lp - Ld * Ld + d2) / (2.0 * d)
+    h2 = Lp * Lp - l * l
+    h = math.sqrt(h2) if h2 > 0.0 else 0.0
+    ux = dx / d
+    uy = dy / d
+    return ox + l * ux - sg * h * uy, l * uy + sg * h * ux, True
+
+
+@njit(cache=True)
+def _leg_terms(px, py, rx, ry, vx, vy):
+    """Link rate, elbow velocity, elbow acceleration at xdd = 0, and G = perp(P) R^T / (P x R)."""
+    c = px * ry - py * rx
+    w = (rx * vx + ry * vy) / c
+    vbx = -py * w
+    vby = px * w
+    r1x = vx - vbx
+    r1y = vy - vby
+    b1 = -0.5 * (vbx * vbx + vby * vby)
+    b2 = 0.5 * (r1x * r1x + r1y * r1y)
+    gx = 2.0 * (ry * b1 - py * b2) / c
+    gy = 2.0 * (px * b2 - rx * b1) / c
+    g11 = -py * rx / c
+    g12 = -py * ry / c
+    g21 = px * rx / c
+    g22 = px * ry / c
+    return c, w, vbx, vby, gx, gy, g11, g12, g21, g22
+
+
+@njit(cache=True)
+def rhs(prm, y, tau1, tau2, dy):
+    """dy/dt into dy; returns a status code (0 = ok, see STATUS)."""
+    L1, L2, L3, L4, a = prm[0], prm[1], prm[2], prm[3], prm[4]
+    mB1, mC1, mC2, mC3, mD2 = prm[5], prm[6], prm[7], prm[8], prm[9]
+    Ia, k, n, s1, s2, cm, cl, rigid, t1stop = (prm[10], prm[11], prm[12], prm[13], prm[14],
+                                               prm[15], prm[16], prm[17], prm[18])
+    x, yy, vx, vy = y[0], y[1], y[2], y[3]
+    if not (math.isfinite(x) and math.isfinite(yy) and math.isfinite(vx) and math.isfinite(vy)):
+        return 5
+    bx, by, ok = _elbow(-a, L1, L2, s1, x, yy)
+    if not ok:
+        return 3
+    ex, ey, ok = _elbow(a, L4, L3, s2, x, yy)
+    if not ok:
+        return 4
+    px, py, rx, ry = bx + a, by, x - bx, yy - by
+    qx, qy, sx, sy = ex - a, ey, x - ex, yy - ey
+    cb, w1, vbx, vby, gbx, gby, b11, b12, b21, b22 = _leg_terms(px, py, rx, ry, vx, vy)
+    cd, w2, vdx, vdy, gdx, gdy, d11, d12, d21, d22 = _leg_terms(qx, qy, sx, sy, vx, vy)
+    if abs(cb) < t1stop * L1 * L2:
+        return 1
+    if abs(cd) < t1stop * L4 * L3:
+        return 2
+    # mass matrix and velocity terms
+    m11 = (mB1 * (b11 * b11 + b21 * b21) + 2.0 * mC1 * b11 + mC2 + 2.0 * mC3 * d11
+           + mD2 * (d11 * d11 + d21 * d21))
+    m12 = (mB1 * (b11 * b12 + b21 * b22) + mC1 * (b12 + b21) + mC3 * (d12 + d21)
+           + mD2 * (d11 * d12 + d21 * d22))
+    m22 = (mB1 * (b12 * b12 + b22 * b22) + 2.0 * mC1 * b22 + mC2 + 2.0 * mC3 * d22
+           + mD2 * (d12 * d12 + d22 * d22))
+    h1 = mB1 * (b11 * gbx + b21 * gby) + mC1 * gbx + mD2 * (d11 * gdx + d21 * gdy) + mC3 * gdx
+    h2 = mB1 * (b12 * gbx + b22 * gby) + mC1 * gby + mD2 * (d12 * gdx + d22 * gdy) + mC3 * gdy
+    k11, k12 = rx / cb, ry / cb
+    k21, k22 = sx / cd, sy / cd
+    if rigid > 0.5:
+        J = n * n * Ia
+        m11 += J * (k11 * k11 + k21 * k21)
+        m12 += J * (k11 * k12 + k21 * k22)
+        m22 += J * (k12 * k12 + k22 * k22)
+        qdd1 = (px * gby - py * gbx) / (L1 * L1)
+        qdd2 = (qx * gdy - qy * gdx) / (L4 * L4)
+        h1 += J * (k11 * qdd1 + k21 * qdd2)
+        h2 += J * (k12 * qdd1 + k22 * qdd2)
+        f1 = -n * tau1 - (n * n * cm + cl) * w1
+        f2 = -n * tau2 - (n * n * cm + cl) * w2
+        wa1 = -n * w1
+        wa2 = -n * w2
+        dy[4] = wa1
+        dy[5] = wa2
+        dy[6] = 0.0
+        dy[7] = 0.0
+    else:
+        q1 = math.atan2(py, px)
+        q2 = math.atan2(qy, qx)
+        e1 = q1 + y[4] / n
+        e2 = q2 + y[5] / n
+        f1 = -k * e1 - cl * w1
+        f2 = -k * e2 - cl * w2
+        wa1 = y[6]
+        wa2 = y[7]
+        dy[4] = wa1
+        dy[5] = wa2
+        dy[6] = (tau1 - k / n * e1 - cm * wa1) / Ia
+        dy[7] = (tau2 - k / n * e2 - cm * wa2) / Ia
+    g1 = k11 * f1 + k21 * f2 - h1
+    g2 = k12 * f1 + k22 * f2 - h2
+    det = m11 * m22 - m12 * m12
+    dy[0] = vx
+    dy[1] = vy
+    dy[2] = (m22 * g1 - m12 * g2) / det
+    dy[3] = (m11 * g2 - m12 * g1) / det
+    dy[8] = tau1 * wa1 + tau2 * wa2
+    dy[9] = cm * (wa1 * wa1 + wa2 * wa2) + cl * (w1 * w1 + w2 * w2)
+    return 0
+
+
+@njit(cache=True)
+def integrate(prm, y, h, nsub, taus):
+    """RK4 over nsub substeps of length h; taus[j] = torque at t0 + j h/2 (2 nsub + 1 rows).
+
+    Returns (status, substep index): on a non-zero status y holds the last good state.
+    """
+    k1 = np.empty(N_STATE)
+    k2 = np.empty(N_STATE)
+    k3 = np.empty(N_STATE)
+    k4 = np.empty(N_STATE)
+    tmp = np.empty(N_STATE)
+    for i in range(nsub):
+        j = 2 * i
+        st = rhs(prm, y, taus[j, 0], taus[j, 1], k1)
+        if st != 0:
+            return st, i
+        for m in range(N_STATE):
+            tmp[m] = y[m] + 0.5 * h * k1[m]
+        st = rhs(prm, tmp, taus[j + 1, 0], taus[j + 1, 1], k2)
+        if st != 0:
+            return st, i
+        for m in range(N_STATE):
+            tmp[m] = y[m] + 0.5 * h * k2[m]
+        st = rhs(prm, tmp, taus[j + 1, 0], taus[j + 1, 1], k3)
+        if st != 0:
+            return st, i
+        for m in range(N_STATE):
+            tmp[m] = y[m] + h * k3[m]
+        st = rhs(prm, tmp, taus[j + 2, 0], taus[j + 2, 1], k4)
+        if st != 0:
+            return st, i
+        for m in range(N_STATE):
+            y[m] += h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
+    return 0, nsub
+
+
+@njit(cache=True)
+def outputs(prm, y, out):
+    """Joint quantities of a state into out: q1, q2, psi1, psi2, qd1, qd2, psid1, psid2,
+    kappa2, kappa11, kappa12, T_links, spring energy, motor energy; returns a status."""
+    L1, L2, L3, L4, a = prm[0], prm[1], prm[2], prm[3], prm[4]
+    mB1, mC1, mC2, mC3, mD2 = prm[5], prm[6], prm[7], prm[8], prm[9]
+    Ia, k, n, s1, s2, rigid = prm[10], prm[11], prm[12], prm[13], prm[14], prm[17]
+    x, yy, vx, vy = y[0], y[1], y[2], y[3]
+    bx, by, ok = _elbow(-a, L1, L2, s1, x, yy)
+    if not ok:
+        return 3
+    ex, ey, ok = _elbow(a, L4, L3, s2, x, yy)
+    if not ok:
+        return 4
+    px, py, rx, ry = bx + a, by, x - bx, yy - by
+    qx, qy, sx, sy = ex - a, ey, x - ex, yy - ey
+    cb, w1, vbx, vby, _, _, _, _, _, _ = _leg_terms(px, py, rx, ry, vx, vy)
+    cd, w2, vdx, vdy, _, _, _, _, _, _ = _leg_terms(qx, qy, sx, sy, vx, vy)
+    out[0] = math.atan2(py, px)
+    out[1] = math.atan2(qy, qx)
+    out[2] = math.atan2(ry, rx)
+    out[3] = math.atan2(sy, sx)
+    out[4] = w1
+    out[5] = w2
+    out[6] = (rx * (vy - vby) - ry * (vx - vbx)) / (L2 * L2)
+    out[7] = (sx * (vy - vdy) - sy * (vx - vdx)) / (L3 * L3)
+    out[8] = (rx * sy - ry * sx) / (L2 * L3)
+    out[9] = cb / (L1 * L2)
+    out[10] = cd / (L4 * L3)
+    out[11] = (0.5 * mB1 * (vbx * vbx + vby * vby) + mC1 * (vbx * vx + vby * vy)
+               + 0.5 * mC2 * (vx * vx + vy * vy) + mC3 * (vdx * vx + vdy * vy)
+               + 0.5 * mD2 * (vdx * vdx + vdy * vdy))
+    if rigid > 0.5:
+        out[12] = 0.0
+        out[13] = 0.5 * Ia * n * n * (w1 * w1 + w2 * w2)
+    else:
+        e1 = out[0] + y[4] / n
+        e2 = out[1] + y[5] / n
+        out[12] = 0.5 * k * (e1 * e1 + e2 * e2)
+        out[13] = 0.5 * Ia * (y[6] * y[6] + y[7] * y[7])
+    return 0
+
+
+OUT_NAMES = ("q1", "q2", "psi1", "psi2", "qd1", "qd2", "psid1", "psid2", "kappa2", "kappa11",
+             "kappa12", "T_links", "V_springs", "T_motors")
+
+
+class PlantError(RuntimeError):
+    """The integration cannot go on (type 1 singularity, out of reach): time and state given."""
+
+
+HOLDS = ("zoh", "foh")
+
+
+def _check_positive(name, v, unit):
+    if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} = {v!r} is invalid: must be a finite number > 0 ({unit})")
+
+
+class Plant:
+    """The simulated machine: state, one control period at a time, torque hold and limits.
+
+    Hold: 'zoh' applies each command over its whole period; 'foh' ramps linearly from the
+    previous command to the new one over the period (the command is the torque at the period's
+    end). torque_limit (N m, per motor) saturates what is applied; saturation is counted.
+    """
+
+    def __init__(self, p: RobotParams, period: float = 1e-3, substeps: int = 10,
+                 hold: str = "zoh", torque_limit: float | None = None, c_motor: float = 0.0,
+                 c_link: float = 0.0):
+        _check_positive("period", period, "s")
+        if not isinstance(substeps, (int, np.integer)) or substeps < 1:
+            raise ValueError(f"substeps = {substeps!r} is invalid: must be an integer >= 1")
+        if hold not in HOLDS:
+            raise ValueError(f"hold = {hold!r} is invalid: must be one of {HOLDS}")
+        if torque_limit is not None and not (torque_limit > 0):
+            raise ValueError(f"torque_limit = {torque_limit!r} is invalid: must be > 0 N m or None")
+        for name, v in (("c_motor", c_motor), ("c_link", c_link)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} = {v!r} is invalid: must be a finite number >= 0 (N m s/rad)")
+        self.p = p
+        self.prm = pack(p, c_motor, c_link)
+        self.period = float(period)
+        self.substeps = int(substeps)
+        self.h = self.period / self.substeps
+        self.hold = hold
+        self.torque_limit = torque_limit
+        self.y = np.zeros(N_STATE)
+        self.t = 0.0
+        self.last_tau = np.zeros(2)
+        self.saturated_periods = 0
+        self.max_demand = 0.0
+        self._out = np.empty(len(OUT_NAMES))
+
+    def reset_at_rest(self, x: float, y: float, t: float = 0.0):
+        """C at (x, y) in the working mode (its assembly mode follows from C), at rest, springs
+        unloaded: q_a = -n q_d."""
+        q1, q2 = ik(self.p, x, y)
+        self.set_state([x, y, 0.0, 0.0, -self.p.n * q1, -self.p.n * q2, 0.0, 0.0], t)
+
+    def set_state(self, state, t: float = 0.0):
+        """Full state [x, y, xd, yd, q_a1, q_a2, qd_a1, qd_a2] (m, m/s, rad, rad/s)."""
+        s = np.asarray(state, dtype=float)
+        if s.shape != (8,) or not np.isfinite(s).all():
+            raise ValueError(f"state {state!r} is invalid: need 8 finite numbers "
+                             "[x, y, xd, yd, q_a1, q_a2, qd_a1, qd_a2]")
+        ik(self.p, s[0], s[1])
+        y = np.zeros(N_STATE)
+        y[:8] = s
+        self.y = y
+        self._sync_rigid()
+        self.t = float(t)
+        self.last_tau = np.zeros(2)
+
+    def _sync_rigid(self):
+        if self.p.rigid:
+            o = self.joint_outputs()
+            self.y[4:8] = [-self.p.n * o["q1"], -self.p.n * o["q2"], -self.p.n * o["qd1"], -self.p.n * o["qd2"]]
+
+    def joint_outputs(self, y=None) -> dict:
+        st = outputs(self.prm, self.y if y is None else y, self._out)
+        if st != 0:
+            raise PlantError(f"t = {self.t:.6f} s: {STATUS[st]}; state {self.y[:8].tolist()}")
+        return dict(zip(OUT_NAMES, self._out.tolist()))
+
+    def energy(self) -> float:
+        o = self.joint_outputs()
+        return o["T_links"] + o["V_springs"] + o["T_motors"]
+
+    def _limit(self, taus):
+        if self.torque_limit is None:
+            return taus
+        demand = float(np.max(np.abs(taus)))
+        self.max_demand = max(self.max_demand, demand)
+        if demand > self.torque_limit:
+            self.saturated_periods += 1
+            return np.clip(taus, -self.torque_limit, self.torque_limit)
+        return taus
+
+    @staticmethod
+    def _check_tau(tau, what="torque"):
+        a = np.asarray(tau, dtype=float)
+        if not np.isfinite(a).all():
+            raise ValueError(f"{what} {np.asarray(tau).tolist()} rejected: torques must be finite (N m)")
+        return a
+
+    def step(self, command):
+        """Advance one control period with a command (tau_1, tau_2) in N m, held per self.hold."""
+        cmd = self._check_tau(command, "command")
+        if cmd.shape != (2,):
+            raise ValueError(f"command {command!r} rejected: need two torques (motor_1, motor_2)")
+        frac = np.arange(2 * self.substeps + 1) / (2.0 * self.substeps)
+        if self.hold == "zoh":
+            taus = np.tile(cmd, (len(frac), 1))
+        else:
+            taus = self.last_tau[None, :] + frac[:, None] * (cmd - self.last_tau)[None, :]
+        self._advance(taus)
+        self.last_tau = cmd
+
+    def step_function(self, torque_of_t):
+        """Advance one period with the torque evaluated at every RK4 stage instant:
+        torque_of_t(t_array) -> array (len(t), 2)."""
+        ts = self.t + np.arange(2 * self.substeps + 1) * (self.h / 2.0)
+        taus = self._check_tau(torque_of_t(ts))
+        self._advance(taus.reshape(len(ts), 2))
+        self.last_tau = taus.reshape(len(ts), 2)[-1].copy()
+
+    def _advance(self, taus):
+        taus = np.ascontiguousarray(self._limit(taus), dtype=float)
+        y = self.y.copy()
+        st, i = integrate(self.prm, y, self.h, self.substeps, taus)
+        if st != 0:
+            bad_t = self.t + i * self.h
+            self.y = y
+            raise PlantError(f"simulation stopped at t = {bad_t:.6f} s: {STATUS[st]}; state "
+                             f"[x, y, xd, yd, q_a1, q_a2, qd_a1, qd_a2] = "
+                             f"{[round(v, 9) for v in y[:8].tolist()]}")
+        self.y = y
+        self._sync_rigid()
+        self.t += self.period
+
+    def assembly_mode(self) -> str:
+        return "left" if type2_measure(self.p, self.y[0], self.y[1]) > 0 else "right"

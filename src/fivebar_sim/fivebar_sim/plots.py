@@ -1,0 +1,126 @@
+"""PNG figures shared by the command-line tools (matplotlib, Agg backend)."""
+from __future__ import annotations
+
+import numpy as np
+
+from fivebar_dynamics.kinematics import KinematicsError, joint_positions, type1_measures, type2_measure
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def singular_loci(ax, p, xlim, ylim, n=300):
+    """Draw the type 2 (red) and type 1 (grey) loci of the working mode over a box."""
+    xs = np.linspace(*xlim, n)
+    ys = np.linspace(*ylim, n)
+    X, Y = np.meshgrid(xs, ys)
+    k2 = np.full(X.shape, np.nan)
+    k1 = np.full(X.shape, np.nan)
+    for i in range(n):
+        try:
+            k2[i] = type2_measure(p, X[i], Y[i])
+            a, b = type1_measures(p, X[i], Y[i])
+            k1[i] = np.minimum(np.abs(a), np.abs(b))
+        except KinematicsError:
+            for j in range(n):
+                try:
+                    k2[i, j] = type2_measure(p, X[i, j], Y[i, j])
+                    a, b = type1_measures(p, X[i, j], Y[i, j])
+                    k1[i, j] = min(abs(a), abs(b))
+                except KinematicsError:
+                    pass
+    ax.contour(X, Y, k2, levels=[0.0], colors="r", linewidths=1.2)
+    ax.contour(X, Y, k1, levels=[0.02], colors="grey", linewidths=0.8, linestyles="--")
+    ax.plot([], [], "r-", label="type 2 singularity")
+    ax.plot([], [], "--", color="grey", label="near type 1 (|kappa_1| = 0.02)")
+
+
+def draw_linkage(ax, p, x, y, **kw):
+    A, B, C, D, E = joint_positions(p, x, y)
+    xs = [A[0], B[0], C[0], D[0], E[0]]
+    ys = [A[1], B[1], C[1], D[1], E[1]]
+    ax.plot(xs, ys, "-o", ms=4, **kw)
+
+
+def plot_feedforward(plan, ff, path):
+    plt = _plt()
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    tau = np.where(ff.unbounded, np.nan, ff.tau[0])
+    p = plan.params
+    for i in range(2):
+        ax[0].plot(ff.t, tau[i], label=f"actuator {i + 1}")
+        if not ff.rigid:
+            ax[1].plot(ff.t, -(ff.qa[0, i] / p.n + ff.q[0, i]), label=f"joint {i + 1}")
+    ax[0].set_ylabel("motor torque tau [N m]")
+    ax[1].set_ylabel("spring deflection\n-(q_d + q_a/n) [rad]")
+    ax[2].plot(ff.t, ff.kappa2, color="k")
+    ax[2].axhline(0, color="grey", lw=0.5)
+    ax[2].set_ylabel("type 2 measure kappa_2")
+    ax[2].set_xlabel("t [s]")
+    for c in plan.crossings:
+        for a in ax:
+            a.axvline(c.t_s, color="r", ls=":", lw=1)
+    for a in ax[:2]:
+        a.legend(loc="best")
+        a.grid(alpha=0.3)
+    title = f"case {plan.spec.case}: {plan.spec.model} model, degree {plan.law.degree}"
+    if ff.unbounded.any():
+        title += " (torques unbounded at the crossing: not drawn there)"
+    ax[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_simulation(p, plan, res, path):
+    plt = _plt()
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    t = res.t
+    a = ax[0, 0]
+    tt = t[:-1] + res.config.period / 2
+    for i in range(2):
+        a.plot(tt, res.tau[:, i], label=f"actuator {i + 1}")
+    if res.config.torque_limit:
+        for sgn in (1, -1):
+            a.axhline(sgn * res.config.torque_limit, color="k", ls="--", lw=0.8)
+        a.set_ylim(-1.5 * res.config.torque_limit, 1.5 * res.config.torque_limit)
+    a.set_ylabel("commanded torque [N m]")
+    a.set_xlabel("t [s]")
+    a.legend()
+    a.grid(alpha=0.3)
+    a = ax[0, 1]
+    if res.C_plan is not None:
+        e = np.hypot(res.y[:, 0] - res.C_plan[:, 0], res.y[:, 1] - res.C_plan[:, 1])
+        a.semilogy(t, np.maximum(e, 1e-16))
+    a.set_ylabel("end-effector error |C - C_plan| [m]")
+    a.set_xlabel("t [s]")
+    a.grid(alpha=0.3, which="both")
+    a = ax[1, 0]
+    xs = np.concatenate([res.y[:, 0], [plan.spec.goal[0]]])
+    ys = np.concatenate([res.y[:, 1], [plan.spec.goal[1]]])
+    pad = 0.06
+    singular_loci(a, p, (xs.min() - pad, xs.max() + pad), (ys.min() - pad, ys.max() + pad))
+    if res.C_plan is not None:
+        a.plot(res.C_plan[:, 0], res.C_plan[:, 1], "k-", lw=3, alpha=0.3, label="planned")
+    a.plot(res.y[:, 0], res.y[:, 1], "b-", lw=1, label="simulated")
+    a.set_aspect("equal")
+    a.set_xlabel("x [m]")
+    a.set_ylabel("y [m]")
+    a.legend(fontsize=8, loc="best")
+    a = ax[1, 1]
+    a.plot(t, res.column("kappa2"), "k")
+    a.axhline(0, color="r", lw=0.8)
+    a.set_ylabel("type 2 measure kappa_2 (sign = assembly mode)")
+    a.set_xlabel("t [s]")
+    a.grid(alpha=0.3)
+    s = res.summary
+    fig.suptitle(f"case {plan.spec.case}: {res.config.hold}, period {res.config.period * 1e3:g} ms, "
+                 f"assembly {s['assembly_before']} -> {s['assembly_after']}, max error "
+                 f"{s.get('ee_error_max', float('nan')):.3g} m")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
