@@ -171,3 +171,15 @@ def test_integrate_reports_status_and_keeps_last_good_state(paper):
     y[:2] = (0.0, 0.6)                 # out of reach
     st, i = integrate(prm, y, 1e-4, 3, np.zeros((7, 2)))
     assert st == 3 and i == 0 and y[1] == 0.6
+
+
+def test_initial_state_from_joints_in_an_assembly_mode(paper):
+    from fivebar_dynamics.kinematics import ik
+    q1, q2 = ik(paper, 0.05, 0.3)
+    for mode in ("left", "right"):
+        pl = Plant(paper)
+        pl.reset_from_joints(q1, q2, mode)
+        o = pl.joint_outputs()
+        assert pl.assembly_mode() == mode
+        assert (o["q1"], o["q2"]) == pytest.approx((q1, q2), abs=1e-12)
+        assert pl.y[4:6] == pytest.approx((-paper.n * q1, -paper.n * q2), rel=1e-14)

@@ -38,7 +38,7 @@ except ImportError:  # pragma: no cover - numba is in requirements; this keeps t
             return args[0]
         return lambda f: f
 
-from fivebar_dynamics.kinematics import ik, type2_measure
+from fivebar_dynamics.kinematics import dk, ik, type2_measure
 from fivebar_dynamics.params import RobotParams
 
 TYPE1_STOP = 1e-3
@@ -307,6 +307,11 @@ class Plant:
         unloaded: q_a = -n q_d."""
         q1, q2 = ik(self.p, x, y)
         self.set_state([x, y, 0.0, 0.0, -self.p.n * q1, -self.p.n * q2, 0.0, 0.0], t)
+
+    def reset_from_joints(self, q1: float, q2: float, assembly: str, t: float = 0.0):
+        """Link angles (q_1, q_2) in an assembly mode ('left'/'right'), at rest, springs unloaded."""
+        x, y = dk(self.p, q1, q2, assembly)
+        self.reset_at_rest(x, y, t)
 
     def set_state(self, state, t: float = 0.0):
         """Full state [x, y, xd, yd, q_a1, q_a2, qd_a1, qd_a2] (m, m/s, rad, rad/s)."""

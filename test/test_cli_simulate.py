@@ -1,0 +1,51 @@
+"""`fivebar simulate` as a user runs it."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+
+def fivebar(*args):
+    exe = os.path.join(os.path.dirname(sys.executable), "fivebar")
+    return subprocess.run([exe, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_simulate_case_D_json_and_files(tmp_path):
+    png, csv = tmp_path / "sim.png", tmp_path / "sim.csv"
+    r = fivebar("simulate", "--case", "D", "--hold", "foh", "--json", "--plot", str(png), "--csv", str(csv))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["ee_error_max"] < 1e-6 and s["assembly_before"] == "left" and s["assembly_after"] == "right"
+    assert s["energy_balance_rel"] < 1e-8 and png.stat().st_size > 20_000
+    data = np.genfromtxt(csv, delimiter=",", names=True)
+    assert len(data) == 2001 and abs(data["x"][-1] + 0.1) < 1e-6
+
+
+def test_simulate_torque_csv_drives_the_plant(tmp_path):
+    """The feedforward written by `fivebar feedforward` drives the plant like --control feedforward."""
+    ff = tmp_path / "ff.csv"
+    assert fivebar("feedforward", "--case", "D", "--rate", "4000", "--csv", str(ff)).returncode == 0
+    r = fivebar("simulate", "--case", "D", "--torque-csv", str(ff), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["duration"] == 2.0 and s["ee_error_max"] < 1e-5 and s["assembly_after"] == "right"
+    r = fivebar("simulate", "--case", "D", "--control", "none", "--json")
+    s = json.loads(r.stdout)
+    assert s["ee_error_max"] > 0.1 and s["final_C"] == [0.1, 0.345]
+
+
+def test_simulate_case_C_limited_text_report():
+    r = fivebar("simulate", "--case", "C", "--torque-limit", "50")
+    assert r.returncode == 0, r.stderr
+    assert "goal NOT reached" in r.stdout and "saturated in" in r.stdout
+
+
+def test_simulate_bad_input(tmp_path):
+    r = fivebar("simulate", "--case", "D", "--substeps", "0")
+    assert r.returncode == 2 and "substeps" in r.stderr and "Traceback" not in r.stderr
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,tau1\n0,1\n1,2\n")
+    r = fivebar("simulate", "--torque-csv", str(bad))
+    assert r.returncode == 2 and "columns t, tau1, tau2" in r.stderr
