@@ -13,7 +13,7 @@ Models: 'rigid' ends rest-to-rest to acceleration (degree 5, +3 per crossing);
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
@@ -21,6 +21,7 @@ from scipy.optimize import brentq
 from fivebar_dynamics.dynamics import crossing_residual, wrench_jets
 from fivebar_dynamics.kinematics import KinematicsError, leg_jets, type1_measures, type2_measure
 from fivebar_dynamics.params import RobotParams
+from fivebar_dynamics.trajectory import CONDITION_TOL, LineTrajectory
 
 from .polylaw import PolyLaw
 
@@ -64,35 +65,16 @@ class Crossing:
 
     @property
     def condition_met(self) -> bool:
-        return self.imposed and abs(self.residual_rel) < 1e-9
+        return self.imposed and abs(self.residual_rel) < CONDITION_TOL
 
 
-@dataclass
-class Plan:
-    spec: PlanSpec
-    params: RobotParams
-    law: PolyLaw
-    crossings: list = field(default_factory=list)
+class Plan(LineTrajectory):
+    """A solved plan: the spec, the robot, the law and its crossings."""
 
-    @property
-    def T(self) -> float:
-        return self.law.T
-
-    @property
-    def rigid(self) -> bool:
-        return self.spec.model == "rigid"
-
-    def c_jet(self, t, order: int):
-        """Jet of C at t (float or array): ([x, x', x''/2, ...], [y, ...])."""
-        s = self.law.taylor(t, order)
-        (x0, y0), (xf, yf) = self.spec.start, self.spec.goal
-        dx, dy = xf - x0, yf - y0
-        return ([x0 + s[0] * dx] + [c * dx for c in s[1:]],
-                [y0 + s[0] * dy] + [c * dy for c in s[1:]])
-
-    def point(self, s):
-        (x0, y0), (xf, yf) = self.spec.start, self.spec.goal
-        return x0 + s * (xf - x0), y0 + s * (yf - y0)
+    def __init__(self, spec: PlanSpec, params: RobotParams, law: PolyLaw, crossings=()):
+        super().__init__(spec.start, spec.goal, law, spec.model == "rigid", crossings)
+        self.spec = spec
+        self.params = params
 
     def summary(self) -> dict:
         return {

@@ -15,6 +15,8 @@ import numpy as np
 from numpy.polynomial import chebyshev as cheb
 from numpy.polynomial import polynomial as poly
 
+from fivebar_dynamics.trajectory import ChebLaw
+
 
 class LawError(ValueError):
     """The boundary conditions do not define a unique polynomial."""
@@ -27,7 +29,7 @@ class Condition:
     value: float
 
 
-class PolyLaw:
+class PolyLaw(ChebLaw):
     """s(t) on [0, T] of minimum degree through a set of conditions."""
 
     def __init__(self, T: float, conditions):
@@ -40,65 +42,32 @@ class PolyLaw:
             if not (0.0 <= c.t <= T) or not math.isfinite(c.value) or c.order < 0:
                 raise LawError(f"condition {c} is invalid: need 0 <= t <= T = {T} s, order >= 0, "
                                "finite value")
-        self.T = float(T)
+        T = float(T)
         self.conditions = tuple(conds)
-        self.degree = len(conds) - 1
-        n = self.degree + 1
+        n = len(conds)
         M = np.zeros((n, n))
         rhs = np.zeros(n)
         for i, c in enumerate(conds):
-            u = 2.0 * c.t / self.T - 1.0
+            u = 2.0 * c.t / T - 1.0
             for j in range(n):
                 e = np.zeros(j + 1)
                 e[j] = 1.0
                 M[i, j] = cheb.chebval(u, cheb.chebder(e, c.order)) if c.order <= j else 0.0
-            rhs[i] = c.value * (self.T / 2.0) ** c.order
+            rhs[i] = c.value * (T / 2.0) ** c.order
         rs = np.max(np.abs(M), axis=1)
         rs[rs == 0] = 1.0
         M = M / rs[:, None]
         rhs = rhs / rs
         self.condition_number = float(np.linalg.cond(M))
         if not np.isfinite(self.condition_number) or self.condition_number > 1e13:
-            raise LawError(f"the {n} conditions do not define a unique law of degree {self.degree} "
+            raise LawError(f"the {n} conditions do not define a unique law of degree {n - 1} "
                            f"(condition number {self.condition_number:.3g}): check for repeated or "
                            "conflicting conditions")
         coef = np.linalg.solve(M, rhs)
         coef = coef + np.linalg.solve(M, rhs - M @ coef)
-        self.cheb = coef
+        super().__init__(T, coef)
         self._u_mono = cheb.cheb2poly(coef)
-        self._dcheb = [coef]
-        for _ in range(self.degree):
-            self._dcheb.append(cheb.chebder(self._dcheb[-1]))
-        self._dcheb = [[float(v) for v in c] for c in self._dcheb]
         self.residuals = np.array([self.derivative(c.t, c.order) - c.value for c in conds])
-
-    def taylor(self, t, order: int):
-        """Normalised Taylor coefficients [s, s', s''/2, ...] at t (float or array) to `order`.
-
-        Each derivative is its own Chebyshev series, evaluated by Clenshaw's recurrence.
-        """
-        u = 2.0 * np.asarray(t, dtype=float) / self.T - 1.0 if isinstance(t, np.ndarray) else 2.0 * t / self.T - 1.0
-        g = 2.0 / self.T
-        out = []
-        for k in range(order + 1):
-            if k > self.degree:
-                out.append(0.0 * u)
-                continue
-            c = self._dcheb[k]
-            b1 = 0.0 * u
-            b2 = 0.0 * u
-            u2 = 2.0 * u
-            for j in range(len(c) - 1, 0, -1):
-                b1, b2 = c[j] + u2 * b1 - b2, b1
-            out.append((c[0] + u * b1 - b2) * (g ** k / math.factorial(k)))
-        return out
-
-    def derivative(self, t, k: int = 0):
-        """s^(k)(t)."""
-        return self.taylor(t, k)[k] * math.factorial(k)
-
-    def __call__(self, t):
-        return self.taylor(t, 0)[0]
 
     def monomial_seconds(self) -> np.ndarray:
         """Coefficients c_j of s(t) = sum c_j t^j with t in seconds (for display)."""

@@ -301,6 +301,8 @@ class Plant:
         self.saturated_periods = 0
         self.max_demand = 0.0
         self._out = np.empty(len(OUT_NAMES))
+        self._frac = (np.arange(2 * self.substeps + 1) / (2.0 * self.substeps))[:, None]
+        self._taus = np.empty((2 * self.substeps + 1, 2))
 
     def reset_at_rest(self, x: float, y: float, t: float = 0.0):
         """C at (x, y) in the working mode (its assembly mode follows from C), at rest, springs
@@ -364,11 +366,12 @@ class Plant:
         cmd = self._check_tau(command, "command")
         if cmd.shape != (2,):
             raise ValueError(f"command {command!r} rejected: need two torques (motor_1, motor_2)")
-        frac = np.arange(2 * self.substeps + 1) / (2.0 * self.substeps)
+        taus = self._taus
         if self.hold == "zoh":
-            taus = np.tile(cmd, (len(frac), 1))
+            taus[:] = cmd
         else:
-            taus = self.last_tau[None, :] + frac[:, None] * (cmd - self.last_tau)[None, :]
+            np.multiply(self._frac, (cmd - self.last_tau)[None, :], out=taus)
+            taus += self.last_tau
         self._advance(taus)
         self.last_tau = cmd
 
@@ -376,12 +379,12 @@ class Plant:
         """Advance one period with the torque evaluated at every RK4 stage instant:
         torque_of_t(t_array) -> array (len(t), 2)."""
         ts = self.t + np.arange(2 * self.substeps + 1) * (self.h / 2.0)
-        taus = self._check_tau(torque_of_t(ts))
-        self._advance(taus.reshape(len(ts), 2))
+        taus = np.ascontiguousarray(self._check_tau(torque_of_t(ts)).reshape(len(ts), 2))
+        self._advance(taus)
         self.last_tau = taus.reshape(len(ts), 2)[-1].copy()
 
     def _advance(self, taus):
-        taus = np.ascontiguousarray(self._limit(taus), dtype=float)
+        taus = self._limit(taus)
         y = self.y.copy()
         st, i = integrate(self.prm, y, self.h, self.substeps, taus)
         if st != 0:

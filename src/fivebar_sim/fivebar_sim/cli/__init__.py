@@ -9,7 +9,7 @@ from fivebar_dynamics.params import ParameterError
 from fivebar_planner.plan import PlanError
 from fivebar_planner.polylaw import LawError
 
-from . import offline
+from . import offline, ros
 from .common import UsageError
 
 EXPECTED = (UsageError, ParameterError, PlanError, LawError, KinematicsError)
@@ -21,6 +21,7 @@ def build_parser():
                                  "singularities.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     offline.register(sub)
+    ros.register(sub)
     return ap
 
 

@@ -1,0 +1,260 @@
+"""`fivebar run` (the node suite, one command) and `fivebar topic` (inspection without ros2cli)."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from .common import UsageError, dump_json
+
+NODES = (("fivebar_sim", "joint_sim_node", "fivebar_sim.joint_sim_node"),
+         ("fivebar_dynamics", "dynamics_node", "fivebar_dynamics.dynamics_node"),
+         ("fivebar_planner", "planner_node", "fivebar_planner.planner_node"))
+
+
+def config_dir():
+    """The installed config/ (share/fivebar_sim/config), else the source tree's."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        d = os.path.join(get_package_share_directory("fivebar_sim"), "config")
+        if os.path.isfile(os.path.join(d, "suite.yaml")):
+            return d
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the checkout
+        pass
+    here = os.path.dirname(os.path.abspath(__file__))
+    return os.path.normpath(os.path.join(here, "..", "..", "..", "..", "config"))
+
+
+def ros_env(domain_id):
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    prefix = sys.prefix
+    paths = env.get("AMENT_PREFIX_PATH", "")
+    if prefix not in paths.split(os.pathsep):
+        env["AMENT_PREFIX_PATH"] = prefix + (os.pathsep + paths if paths else "")
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    # publish in the caller's thread: lower and steadier loop latency than the asynchronous default
+    env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
+    return env
+
+
+def default_domain():
+    return 100 + os.getpid() % 100
+
+
+def register(sub):
+    ap = sub.add_parser("run", help="run the node suite on a case, stop when the plan is done")
+    ap.add_argument("--case", default="D", help="A1, A2, B, C or D (default D)")
+    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--composed", action="store_true", help="the three nodes in one process")
+    ap.add_argument("--record", metavar="FILE.mcap", help="record every topic to this file")
+    ap.add_argument("--hold", choices=("zoh", "foh"), default="zoh")
+    ap.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz")
+    ap.add_argument("--torque-limit", type=float, default=0.0, help="N m per motor, 0 = none")
+    ap.add_argument("--kp", nargs=2, type=float, metavar=("KP1", "KP2"))
+    ap.add_argument("--kd", nargs=2, type=float, metavar=("KD1", "KD2"))
+    ap.add_argument("--params-file", action="append", default=[], metavar="YAML",
+                    help="more ROS parameter files (after config/fivebar.yaml and config/suite.yaml)")
+    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: one of its own, 100-199)")
+    ap.add_argument("--namespace", default="", help="run the machine under /NAMESPACE")
+    ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
+    ap.add_argument("--json", action="store_true")
+    ap.set_defaults(func=cmd_run)
+
+    ap = sub.add_parser("topic", help="list, echo, hz: like `ros2 topic`, through rclpy")
+    tsub = ap.add_subparsers(dest="topic_cmd", required=True, metavar="VERB")
+    a = tsub.add_parser("list")
+    a.add_argument("-t", "--show-types", action="store_true")
+    a = tsub.add_parser("echo")
+    a.add_argument("topic")
+    a.add_argument("--once", action="store_true")
+    a = tsub.add_parser("hz")
+    a.add_argument("topic")
+    a.add_argument("--window", type=int, default=1000)
+    for a in tsub.choices.values():
+        a.add_argument("--wait", type=float, default=2.0, help="discovery wait, s")
+        a.add_argument("--count", type=int, help="stop after this many messages (echo) or reports (hz)")
+    ap.set_defaults(func=cmd_topic)
+
+
+def _node_args(args, cfg):
+    ros = ["--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
+           "--params-file", os.path.join(cfg, "suite.yaml")]
+    for f in args.params_file:
+        if not os.path.isfile(f):
+            raise UsageError(f"--params-file {f}: no such file")
+        ros += ["--params-file", f]
+    # node-specific overrides: they take precedence over the node sections of the files
+    sets = [("planner_node", "case", args.case), ("planner_node", "rate", args.rate),
+            ("dynamics_node", "rate", args.rate), ("dynamics_node", "hold", args.hold),
+            ("joint_sim_node", "rate", args.rate), ("joint_sim_node", "hold", args.hold),
+            ("joint_sim_node", "mode", args.mode), ("joint_sim_node", "torque_limit", args.torque_limit)]
+    if args.kp:
+        sets.append(("dynamics_node", "kp", f"[{args.kp[0]},{args.kp[1]}]"))
+    if args.kd:
+        sets.append(("dynamics_node", "kd", f"[{args.kd[0]},{args.kd[1]}]"))
+    x0, y0 = _start_position(args)
+    sets.append(("joint_sim_node", "initial_position", f"[{x0},{y0}]"))
+    observers = 1 + (1 if args.record else 0) + (1 if (args.kp or args.kd) else 0)
+    sets.append(("joint_sim_node", "wait_for_subscribers", observers))
+    for node, name, value in sets:
+        ros += ["-p", f"{node}:{name}:={value}"]
+    return ros
+
+
+def _start_position(args):
+    from fivebar_planner.plan import case_spec
+    return case_spec(args.case).start
+
+
+def cmd_run(args):
+    import rclpy
+
+    from fivebar_planner.plan import PlanError, case_spec
+    try:
+        case_spec(args.case)
+    except PlanError as e:
+        raise UsageError(str(e)) from None
+    domain = args.domain_id if args.domain_id is not None else default_domain()
+    if not 0 <= domain <= 232:
+        raise UsageError(f"--domain-id {domain} is invalid: must be 0..232")
+    env = ros_env(domain)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH",
+                                           "RMW_FASTRTPS_PUBLICATION_MODE")})
+    cfg = config_dir()
+    ros = _node_args(args, cfg)
+    ns = args.namespace.strip("/")
+    if ns:
+        ros += ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
+    cmds = []
+    if args.composed:
+        cmds.append(("composed", [sys.executable, "-m", "fivebar_sim.composed", *ros]))
+    else:
+        for _, name, mod in NODES:
+            cmds.append((name, [sys.executable, "-m", mod, *ros]))
+    if args.record:
+        rec = [sys.executable, "-m", "fivebar_sim.recorder", "--output", args.record, "--ros-args",
+               "-p", "use_sim_time:=true"]
+        if ns:
+            rec += ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
+        cmds.insert(0, ("recorder", rec))
+    log = sys.stderr
+    print(f"fivebar run: case {args.case}, {args.mode}, {'composed' if args.composed else 'three processes'}, "
+          f"ROS_DOMAIN_ID={domain}" + (f", namespace /{ns}" if ns else ""), file=log, flush=True)
+    procs = []
+    rclpy.init(args=["fivebar_run"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
+    from .. import monitor as mon_mod
+    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "")
+    interrupted = [False]
+
+    def on_signal(signum, frame):
+        interrupted[0] = True
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    from rclpy.experimental import EventsExecutor
+    ex = EventsExecutor()
+    ex.add_node(mon)
+    t0 = time.monotonic()
+    code = 0
+    try:
+        for name, cmd in cmds:
+            procs.append((name, subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
+                                                 start_new_session=True)))
+            if name == "recorder":
+                time.sleep(0.5)
+        started = None
+        while True:
+            ex.spin_once(timeout_sec=0.05)
+            if interrupted[0]:
+                print("fivebar run: interrupted, stopping the nodes", file=log)
+                code = 130
+                break
+            dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]
+            if dead:
+                print(f"fivebar run: {dead[0][0]} exited with status {dead[0][1]}", file=log)
+                code = 1
+                break
+            if started is None and mon.started():
+                started = time.monotonic()
+            if mon.finished():
+                break
+            if time.monotonic() - t0 > args.timeout:
+                print(f"fivebar run: no end of plan after {args.timeout:g} s", file=log)
+                code = 1
+                break
+        wall = time.monotonic() - (started or t0)
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        stop_all(procs)
+        for s, h in old.items():
+            signal.signal(s, h)
+    summary = mon_mod.summarize_run(mon)
+    summary["wall_time"] = wall
+    summary["sim_time"] = summary.get("t_last", 0.0)
+    rtf = summary.get("sim", {}).get("real_time_factor")
+    summary["real_time_factor"] = float(rtf) if rtf not in (None, "nan") else None
+    summary["mode"] = args.mode
+    summary["composed"] = args.composed
+    summary["domain_id"] = domain
+    summary["exit_codes"] = {n: p.returncode for n, p in procs}
+    if args.record:
+        summary["record"] = args.record
+    ex.remove_node(mon)
+    mon.destroy_node()
+    rclpy.try_shutdown()
+    if args.json:
+        dump_json(summary)
+    else:
+        print_run(summary)
+    if code == 0 and any(rc not in (0, -signal.SIGINT) for rc in summary["exit_codes"].values()):
+        code = 1
+    return code
+
+
+def stop_all(procs, timeout=10.0):
+    """SIGINT every child (a clean rclpy shutdown), then SIGTERM, then SIGKILL if they hang."""
+    for _, p in procs[::-1]:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for _, p in procs:
+            try:
+                p.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.send_signal(sig)
+        deadline = time.monotonic() + 3.0
+    for _, p in procs:
+        p.wait()
+
+
+def print_run(s):
+    if "error" in s:
+        print(f"run: {s['error']}")
+        return
+    print(f"case {s['case']} (plan {s['plan_id']}, degree {s['degree']}): {s['samples']} end-effector samples, "
+          f"t = {s['t_first']:.3f} .. {s['t_last']:.3f} s")
+    cr = f", at the crossing {s['ee_error_crossing']:.3e} m" if "ee_error_crossing" in s else ""
+    print(f"  end-effector error: max {s['ee_error_max']:.3e} m, rms {s['ee_error_rms']:.3e} m{cr}, "
+          f"final {s['ee_error_end']:.3e} m")
+    print(f"  final C = ({s['final_C'][0]:.6f}, {s['final_C'][1]:.6f}) m, goal "
+          f"{'reached' if s['reached_goal'] else 'NOT reached'}; assembly {s['assembly_before']} -> "
+          f"{s['assembly_after']} ({s['type2_crossings']} type 2 crossing(s))")
+    if "peak_command" in s:
+        print(f"  peak command |tau| = {s['peak_command'][0]:.5g}, {s['peak_command'][1]:.5g} N m "
+              f"({s['commands']} commands)")
+    sim = s.get("sim", {})
+    lat = (f"; clock -> command latency median {float(sim['latency_median_us']):.0f} us, p99 "
+           f"{float(sim['latency_p99_us']):.0f} us" if "latency_median_us" in sim else "")
+    rtf = f"{s['real_time_factor']:.2f}x" if s.get("real_time_factor") else "?"
+    print(f"  {s['sim_time']:.3f} s of sim time, {rtf} real time while stepping{lat}")
+
+
+def cmd_topic(args):
+    from .. import topic_tools
+    return topic_tools.run(args)

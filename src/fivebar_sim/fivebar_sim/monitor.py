@@ -1,0 +1,124 @@
+"""In-run observer used by `fivebar run`: collects the suite's topics and summarises a run."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from fivebar_dynamics.kinematics import type2_measure
+from fivebar_dynamics.params import RobotParams
+from fivebar_dynamics.ros_interface import stamp_to_ns, trajectory_from_document
+from fivebar_dynamics.ros_node import QOS_LATCHED, QOS_STREAM
+
+
+class Monitor(Node):
+    """Per-tick topics are taken raw (serialized) during the run and decoded afterwards, so that
+    observing costs the loop as little as possible."""
+
+    def __init__(self, namespace=""):
+        super().__init__("fivebar_run_monitor", namespace=namespace)
+        self.plan_doc = None
+        self.status = None
+        self._raw = {"ee": [], "cmd": []}
+        self._ee_max = -1
+        self.sim_diag = {}
+        self.dyn_diag = {}
+        self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED)
+        self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED)
+        self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_STREAM,
+                                 raw=True)
+        self.create_subscription(JointState, "fivebar/joint_command", self._raw["cmd"].append, QOS_STREAM,
+                                 raw=True)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
+
+    def decode(self):
+        """Decode what arrived raw: ee {stamp_ns: (x, y)}, cmd {stamp_ns: effort}."""
+        from rclpy.serialization import deserialize_message
+        self.ee = {}
+        for b in self._raw["ee"]:
+            m = deserialize_message(b, PointStamped)
+            self.ee[stamp_to_ns(m.header.stamp)] = (m.point.x, m.point.y)
+        self.cmd = {}
+        for b in self._raw["cmd"]:
+            m = deserialize_message(b, JointState)
+            self.cmd.setdefault(stamp_to_ns(m.header.stamp), tuple(m.effort))
+
+    def _plan(self, m):
+        self.plan_doc = json.loads(m.data)
+
+    def _status(self, m):
+        self.status = json.loads(m.data)
+
+    def _diag(self, m):
+        for st in m.status:
+            vals = {kv.key: kv.value for kv in st.values}
+            if "harmonic drives" in st.name:
+                self.sim_diag = dict(vals, message=st.message, level=int.from_bytes(st.level, "little")
+                                     if isinstance(st.level, bytes) else int(st.level))
+            elif "feedforward" in st.name:
+                self.dyn_diag = vals
+
+    def t_end_ns(self):
+        if self.status is None:
+            return None
+        return int(round(self.status["t_end"] * 1e9))
+
+    def sim_time(self):
+        """Sim time of the latest sim diagnostics (a cheap progress signal during the run)."""
+        v = self.sim_diag.get("sim_time")
+        return float(v) if v is not None else None
+
+    def started(self):
+        return bool(self._raw["ee"])
+
+    def finished(self):
+        end = self.t_end_ns()
+        t = self.sim_time()
+        return end is not None and t is not None and t * 1e9 >= end
+
+
+def summarize_run(mon: Monitor) -> dict:
+    """Tracking error, torques, crossing and assembly modes of what the monitor saw."""
+    out = {"plan_id": None}
+    mon.decode()
+    if mon.plan_doc is None or not mon.ee:
+        out["error"] = "no plan or no end-effector messages were received"
+        return out
+    doc = mon.plan_doc
+    robot = {k: (float("inf") if v == "inf" else v) for k, v in doc["robot"].items()}
+    p = RobotParams(**robot)
+    traj, t_start, rate, plan_id = trajectory_from_document(doc, p)
+    t = np.array(sorted(mon.ee)) * 1e-9
+    C = np.array([mon.ee[k] for k in sorted(mon.ee)])
+    tau_plan = np.clip(t - t_start, 0.0, traj.T)
+    c = traj.c_jet(tau_plan, 0)
+    Cp = np.column_stack([c[0][0], c[1][0]])
+    e = np.hypot(*(C - Cp).T)
+    k2 = type2_measure(p, C[:, 0], C[:, 1])
+    out.update(plan_id=plan_id, case=doc["spec"]["case"], degree=doc["degree"], samples=len(t),
+               t_first=float(t[0]), t_last=float(t[-1]), ee_error_max=float(e.max()),
+               ee_error_rms=float(np.sqrt(np.mean(e ** 2))), ee_error_end=float(e[-1]),
+               final_C=C[-1].tolist(), goal=doc["spec"]["goal"],
+               goal_distance=float(np.hypot(*(C[-1] - np.array(doc["spec"]["goal"])))),
+               assembly_before="left" if k2[0] > 0 else "right",
+               assembly_after="left" if k2[-1] > 0 else "right",
+               type2_crossings=int(np.sum(np.sign(k2[1:]) != np.sign(k2[:-1]))))
+    if traj.crossings:
+        ts = traj.crossings[0].t_s + t_start
+        i = int(np.argmin(np.abs(t - ts)))
+        out["crossing_time"] = ts
+        out["ee_error_crossing"] = float(e[i])
+        out["crossing_condition_met"] = traj.crossings[0].condition_met
+    out["reached_goal"] = out["goal_distance"] < 1e-3
+    if mon.cmd:
+        tau = np.array([mon.cmd[k] for k in sorted(mon.cmd)])
+        out["commands"] = len(tau)
+        out["peak_command"] = np.max(np.abs(tau), axis=0).tolist()
+    out["sim"] = mon.sim_diag
+    out["dynamics"] = mon.dyn_diag
+    return out
