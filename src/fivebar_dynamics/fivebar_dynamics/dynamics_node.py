@@ -62,6 +62,8 @@ class DynamicsNode(Node):
         self.evaluator = None
         self.last_ns = None
         self.last_cmd = None
+        self.last_finite = [0.0, 0.0]
+        self.nonfinite = 0
         self.pending = None
         self.states = {}
         self.served = {"plan": 0, "jet": 0}
@@ -203,9 +205,12 @@ class DynamicsNode(Node):
             qm, vm = self.states.pop(t_ns)
             tau = [tau[i] + self.kp[i] * (ff_qa[i] - qm[i]) + self.kd[i] * (ff_qad[i] - vm[i]) for i in range(2)]
         if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
-            self.rejects("non-finite torque", f"feedforward at {t_ns * 1e-9:.6f} s is not finite "
-                         "(a type 2 crossing whose condition is not met); command not sent")
-            return
+            self.nonfinite += 1
+            self.get_logger().error(f"feedforward at {t_ns * 1e-9:.6f} s is not finite (a type 2 crossing "
+                                    "whose condition is not met): the last finite command is repeated "
+                                    f"[{self.nonfinite} so far]", throttle_duration_sec=1.0)
+            tau = list(self.last_finite)
+        self.last_finite = list(tau)
         cmd = fill_command(self._cmd, t_ns, tau)
         self.pub_cmd.publish(cmd)
         self.last_ns, self.last_cmd = t_ns, cmd
@@ -236,7 +241,7 @@ class DynamicsNode(Node):
         st.message = "following the plan" if self.table is not None else "no plan: from setpoint jets"
         vals = {"kappa2": f"{self.kappa2:.6g}", "near_type2": str(near),
                 "served_from_plan": str(self.served["plan"]), "served_from_jet": str(self.served["jet"]),
-                "rejected": str(self.rejects.total)}
+                "rejected": str(self.rejects.total), "non_finite_feedforward": str(self.nonfinite)}
         if self.traj is not None:
             for i, cr in enumerate(self.traj.crossings, 1):
                 vals[f"crossing_{i}_t_s"] = f"{cr.t_s:.9g}"
@@ -244,6 +249,9 @@ class DynamicsNode(Node):
                 if not cr.condition_met:
                     st.level = DiagnosticStatus.WARN
                     st.message = "a crossing of the plan does not meet t_s . W_p = 0: torques unbounded there"
+        if self.nonfinite:
+            st.level = DiagnosticStatus.ERROR
+            st.message = f"{self.nonfinite} non-finite feedforward torque(s): last finite command repeated"
         if near and self.table is None:
             st.level = DiagnosticStatus.WARN
             st.message = "near a type 2 singularity without a plan: plain division, accuracy degraded"

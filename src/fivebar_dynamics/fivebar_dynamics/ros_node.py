@@ -14,7 +14,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .params import ParameterError, RobotParams
 
-QOS_STREAM = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+QOS_STREAM = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 QOS_LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -104,10 +104,14 @@ def guarded(node, rejects, fn):
 
 
 _STOP = []
+_WAKE = []
 
 
 def _on_signal(signum, frame):
     _STOP.append(signum)
+    for f in _WAKE:
+        if not f.done():
+            f.set_result(signum)
 
 
 def spin(nodes, should_stop=None):
@@ -122,13 +126,15 @@ def spin(nodes, should_stop=None):
     ex = EventsExecutor()
     for n in nodes:
         ex.add_node(n)
-    never = Future()
+    stop = Future()
+    _WAKE.append(stop)
     try:
         while rclpy.ok() and not _STOP and not (should_stop and should_stop()):
-            ex.spin_until_future_complete(never, timeout_sec=0.1)
+            ex.spin_until_future_complete(stop, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        _WAKE.remove(stop)
         for n in nodes:
             ex.remove_node(n)
 

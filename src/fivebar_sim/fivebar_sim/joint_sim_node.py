@@ -266,6 +266,7 @@ class JointSimNode(Node):
         if not self.ready():
             return
         if self.t_pub is None or time.perf_counter() - self.t_pub > 0.8 * self.retry_s:
+            self.next_diag = self.t_ns       # a stalled tick also refreshes the diagnostics
             self.publish_tick()
 
     def on_wall_tick(self):

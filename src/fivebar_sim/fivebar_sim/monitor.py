@@ -1,6 +1,7 @@
 """In-run observer used by `fivebar run`: collects the suite's topics and summarises a run."""
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -24,17 +25,27 @@ class Monitor(Node):
         super().__init__("fivebar_run_monitor", namespace=namespace)
         self.plan_doc = None
         self.status = None
-        self._raw = {"ee": [], "cmd": []}
+        self._raw = {"ee": [], "cmd": [], "js": []}
         self._ee_max = -1
         self.sim_diag = {}
         self.dyn_diag = {}
         self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED)
         self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED)
-        self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_STREAM,
-                                 raw=True)
-        self.create_subscription(JointState, "fivebar/joint_command", self._raw["cmd"].append, QOS_STREAM,
-                                 raw=True)
+        self._subs = [
+            self.create_subscription(JointState, "fivebar/joint_command", self._raw["cmd"].append,
+                                     QOS_STREAM, raw=True),
+            self.create_subscription(JointState, "joint_states", self._raw["js"].append, QOS_STREAM, raw=True)]
+        self.armed = False
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
+
+    def arm(self):
+        """Subscribe to fivebar/end_effector, which the sim waits for, once the other streams are
+        matched: then nothing of the run is missed."""
+        if not self.armed and self.plan_doc is not None and all(s.get_publisher_count() > 0 for s in self._subs):
+            self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_STREAM,
+                                     raw=True)
+            self.armed = True
+        return self.armed
 
     def decode(self):
         """Decode what arrived raw: ee {stamp_ns: (x, y)}, cmd {stamp_ns: effort}."""
@@ -43,6 +54,10 @@ class Monitor(Node):
         for b in self._raw["ee"]:
             m = deserialize_message(b, PointStamped)
             self.ee[stamp_to_ns(m.header.stamp)] = (m.point.x, m.point.y)
+        self.js_raw = {}
+        for b in self._raw["js"]:
+            m = deserialize_message(b, JointState)
+            self.js_raw[stamp_to_ns(m.header.stamp)] = bytes(b)
         self.cmd = {}
         for b in self._raw["cmd"]:
             m = deserialize_message(b, JointState)
@@ -115,6 +130,13 @@ def summarize_run(mon: Monitor) -> dict:
         out["ee_error_crossing"] = float(e[i])
         out["crossing_condition_met"] = traj.crossings[0].condition_met
     out["reached_goal"] = out["goal_distance"] < 1e-3
+    end = mon.t_end_ns()
+    keys = [k for k in sorted(mon.js_raw) if end is None or k <= end]
+    h = hashlib.sha256()
+    for k in keys:
+        h.update(mon.js_raw[k])
+    out["joint_states_digest"] = h.hexdigest()
+    out["joint_states_count"] = len(keys)
     if mon.cmd:
         tau = np.array([mon.cmd[k] for k in sorted(mon.cmd)])
         out["commands"] = len(tau)

@@ -168,6 +168,7 @@ def cmd_run(args):
         started = None
         while True:
             ex.spin_once(timeout_sec=0.05)
+            mon.arm()
             if interrupted[0]:
                 print("fivebar run: interrupted, stopping the nodes", file=log)
                 code = 130

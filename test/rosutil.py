@@ -1,0 +1,65 @@
+"""Helpers for tests that run real nodes on real DDS in a domain of their own."""
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+_counter = itertools.count()
+BIN = os.path.dirname(sys.executable)
+
+
+def domain_id():
+    """A ROS_DOMAIN_ID for one test: away from 0 and from `fivebar run`'s default range."""
+    return 200 + (os.getpid() * 7 + next(_counter)) % 30
+
+
+def env(domain):
+    e = dict(os.environ)
+    e.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+             RMW_FASTRTPS_PUBLICATION_MODE="SYNCHRONOUS", RCUTILS_COLORIZED_OUTPUT="0")
+    e["AMENT_PREFIX_PATH"] = sys.prefix
+    return e
+
+
+def fivebar(*args, domain=None, timeout=300):
+    d = domain if domain is not None else domain_id()
+    extra = ["--domain-id", str(d)] if args[0] == "run" else []
+    return subprocess.run([os.path.join(BIN, "fivebar"), *args, *extra],
+                          capture_output=True, text=True, timeout=timeout, env=env(d))
+
+
+class Proc:
+    """A node process started by the test and ended by it (SIGINT, then SIGKILL)."""
+
+    def __init__(self, args, domain):
+        self.p = subprocess.Popen(args, env=env(domain), stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+    def stop(self, timeout=10):
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+            try:
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait()
+        return self.p.stdout.read()
+
+
+def node(executable, *ros_args, domain):
+    cfg = os.path.join(os.path.dirname(__file__), "..", "config")
+    return Proc([os.path.join(BIN, executable), "--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
+                 "--params-file", os.path.join(cfg, "suite.yaml"), *ros_args], domain)
+
+
+def wait_for(pred, timeout=20.0, step=0.05, spin=None):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if spin is not None:
+            spin()
+        if pred():
+            return True
+        time.sleep(0 if spin else step)
+    return False

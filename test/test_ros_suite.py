@@ -1,0 +1,168 @@
+"""The node suite on real DDS in an isolated domain: case D end to end, composed, determinism,
+limits, bad parameters, garbage commands, graph introspection and topic tools."""
+import json
+import math
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+from rosutil import BIN, env, domain_id, fivebar, node, wait_for
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def _run(*args):
+    r = fivebar("run", *args, "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {"three": _run("--case", "D"), "three_again": _run("--case", "D"),
+            "composed": _run("--case", "D", "--composed")}
+
+
+def test_case_D_three_processes_follows_the_plan(runs):
+    s = runs["three"]
+    assert s["ee_error_max"] <= 10e-6 and s["ee_error_crossing"] <= 10e-6
+    assert s["assembly_before"] == "left" and s["assembly_after"] == "right" and s["reached_goal"]
+    assert s["crossing_condition_met"] and s["type2_crossings"] == 1
+    assert s["commands"] >= 2000 and max(s["peak_command"]) == pytest.approx(7.4451, abs=1e-3)
+    assert all(rc in (0, -2) for rc in s["exit_codes"].values())
+
+
+def test_composed_gives_the_same_result(runs):
+    a, b = runs["three"], runs["composed"]
+    assert b["ee_error_max"] <= 10e-6 and b["assembly_after"] == "right"
+    assert b["joint_states_digest"] == a["joint_states_digest"]
+
+
+def test_lockstep_is_deterministic(runs):
+    a, b = runs["three"], runs["three_again"]
+    assert a["joint_states_count"] == b["joint_states_count"] == 2001
+    assert a["joint_states_digest"] == b["joint_states_digest"]
+
+
+def test_case_C_with_torque_limits_misses_the_goal():
+    s = _run("--case", "C", "--torque-limit", "50")
+    assert not s["reached_goal"] and s["goal_distance"] > 0.01
+    assert int(s["sim"]["saturated_periods"]) > 0
+
+
+@pytest.mark.parametrize("exe,arg,needle", [
+    ("planner_node", "planner_node:case:=E", "case"),
+    ("joint_sim_node", "joint_sim_node:rate:=-5.0", "rate"),
+    ("joint_sim_node", "joint_sim_node:initial_position:=[0.4,0.45]", "initial_position"),
+    ("dynamics_node", "dynamics_node:hold:=cubic", "hold"),
+    ("dynamics_node", "robot.k:=-1.0", "robot.k"),
+])
+def test_bad_parameter_exits_nonzero_with_its_message(exe, arg, needle):
+    d = domain_id()
+    cfg = os.path.join(os.path.dirname(__file__), "..", "config")
+    r = subprocess.run([os.path.join(BIN, exe), "--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
+                        "--params-file", os.path.join(cfg, "suite.yaml"), "-p", arg],
+                       capture_output=True, text=True, timeout=60, env=env(d))
+    out = r.stdout + r.stderr
+    assert r.returncode == 2 and f"parameter '{needle}" in out and "Traceback" not in out
+
+
+def test_garbage_commands_do_not_disturb_the_sim():
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import JointState
+
+    from fivebar_dynamics.params import RobotParams
+    from fivebar_dynamics.ros_interface import set_stamp_ns, stamp_to_ns
+    from fivebar_dynamics.ros_node import QOS_STREAM
+    from fivebar_sim.plant import Plant
+
+    d = domain_id()
+    sim = node("joint_sim_node", "-p", "joint_sim_node:diagnostics_period:=0.001", domain=d)
+    os.environ.update(env(d))
+    rclpy.init()
+    try:
+        n = rclpy.create_node("garbage_test")
+        pub = n.create_publisher(JointState, "fivebar/joint_command", QOS_STREAM)
+        got = {}
+        diag = {}
+        n.create_subscription(PointStamped, "fivebar/end_effector",
+                              lambda m: got.__setitem__(stamp_to_ns(m.header.stamp), (m.point.x, m.point.y)),
+                              QOS_STREAM)
+        n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
+            {kv.key: kv.value for st in m.status for kv in st.values}), QOS_STREAM)
+
+        def spin():
+            rclpy.spin_once(n, timeout_sec=0.02)
+
+        assert wait_for(lambda: pub.get_subscription_count() > 0 and 0 in got, spin=spin)
+
+        def cmd(stamp_ns, names, effort):
+            m = JointState()
+            set_stamp_ns(m.header.stamp, stamp_ns)
+            m.name, m.effort = names, effort
+            pub.publish(m)
+
+        garbage = [(0, ["motor_1", "motor_2"], [math.nan, 1.0]),
+                   (0, ["motor_1", "motor_2"], [1.0]),
+                   (0, ["motor_1", "elbow"], [1.0, 2.0]),
+                   (0, ["motor_1", "motor_2"], [math.inf, 0.0]),
+                   (5_000_000, ["motor_1", "motor_2"], [1.0, 2.0])]
+        for g in garbage:
+            cmd(*g)
+        for _ in range(20):
+            spin()
+        assert 1_000_000 not in got                       # nothing advanced the sim
+        cmd(0, ["motor_2", "motor_1"], [-2.0, 3.0])       # a valid command (names in any order)
+        assert wait_for(lambda: 1_000_000 in got, spin=spin)
+        cmd(1_000_000, ["motor_1", "motor_2"], [0.0, 0.0])
+        assert wait_for(lambda: 2_000_000 in got, spin=spin)
+        cmd(0, ["motor_1", "motor_2"], [1.0, 2.0])        # stale now
+        assert wait_for(lambda: int(diag.get("rejected", 0)) >= 6, spin=spin)
+        ref = Plant(RobotParams())
+        ref.reset_at_rest(0.1, 0.345)
+        ref.step((3.0, -2.0))
+        assert got[1_000_000] == pytest.approx(tuple(ref.y[:2]), abs=1e-15)
+        assert sim.p.poll() is None                       # still running
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        out = sim.stop()
+    assert "rejected a message" in out
+
+
+def test_graph_introspection_and_topic_tools():
+    d = domain_id()
+    procs = [node(exe, "-p", "joint_sim_node:max_time:=30.0", domain=d)
+             for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
+    try:
+        want = {"/clock": "[rosgraph_msgs/msg/Clock]", "/joint_states": "[sensor_msgs/msg/JointState]",
+                "/fivebar/joint_command": "[sensor_msgs/msg/JointState]",
+                "/fivebar/end_effector": "[geometry_msgs/msg/PointStamped]",
+                "/fivebar/setpoint": "[sensor_msgs/msg/JointState]", "/fivebar/plan": "[std_msgs/msg/String]",
+                "/fivebar/markers": "[visualization_msgs/msg/MarkerArray]",
+                "/fivebar/feedforward": "[sensor_msgs/msg/JointState]",
+                "/fivebar/planner_status": "[std_msgs/msg/String]",
+                "/diagnostics": "[diagnostic_msgs/msg/DiagnosticArray]"}
+        found = {}
+
+        def listed():
+            r = fivebar("topic", "list", "-t", domain=d, timeout=60)
+            found.update(dict(line.split(" ", 1) for line in r.stdout.splitlines()))
+            return all(k in found for k in want)
+        wait_for(listed, timeout=30)
+        for k, v in want.items():
+            assert found.get(k) == v, (k, found)
+        r = fivebar("topic", "echo", "fivebar/plan", "--once", domain=d, timeout=60)
+        assert r.returncode == 0 and "fivebar.plan/1" in r.stdout and r.stdout.rstrip().endswith("---")
+        r = fivebar("topic", "echo", "/joint_states", "--once", domain=d, timeout=60)
+        assert "name:\n- motor_1\n- motor_2\n- joint_a" in r.stdout
+        r = fivebar("topic", "hz", "/clock", "--count", "2", domain=d, timeout=60)
+        rates = [float(l.split(":")[1]) for l in r.stdout.splitlines() if l.startswith("average rate")]
+        assert rates and min(rates) > 100
+    finally:
+        for p in procs:
+            p.stop()
