@@ -27,6 +27,8 @@ setup(
         "console_scripts": [
             "fivebar = fivebar_sim.cli:main",
             "joint_sim_node = fivebar_sim.joint_sim_node:main",
+            "recorder = fivebar_sim.recorder:main",
+            "composed = fivebar_sim.composed:main",
         ],
     },
 )

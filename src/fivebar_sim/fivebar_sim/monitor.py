@@ -4,16 +4,13 @@ from __future__ import annotations
 import hashlib
 import json
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from fivebar_dynamics.kinematics import type2_measure
-from fivebar_dynamics.params import RobotParams
-from fivebar_dynamics.ros_interface import stamp_to_ns, trajectory_from_document
+from fivebar_dynamics.ros_interface import stamp_to_ns
 from fivebar_dynamics.ros_node import QOS_LATCHED, QOS_STREAM
 
 
@@ -99,37 +96,15 @@ class Monitor(Node):
 
 def summarize_run(mon: Monitor) -> dict:
     """Tracking error, torques, crossing and assembly modes of what the monitor saw."""
-    out = {"plan_id": None}
+    from .analysis import AnalysisError, analyze_data
+
     mon.decode()
-    if mon.plan_doc is None or not mon.ee:
-        out["error"] = "no plan or no end-effector messages were received"
-        return out
-    doc = mon.plan_doc
-    robot = {k: (float("inf") if v == "inf" else v) for k, v in doc["robot"].items()}
-    p = RobotParams(**robot)
-    traj, t_start, rate, plan_id = trajectory_from_document(doc, p)
-    t = np.array(sorted(mon.ee)) * 1e-9
-    C = np.array([mon.ee[k] for k in sorted(mon.ee)])
-    tau_plan = np.clip(t - t_start, 0.0, traj.T)
-    c = traj.c_jet(tau_plan, 0)
-    Cp = np.column_stack([c[0][0], c[1][0]])
-    e = np.hypot(*(C - Cp).T)
-    k2 = type2_measure(p, C[:, 0], C[:, 1])
-    out.update(plan_id=plan_id, case=doc["spec"]["case"], degree=doc["degree"], samples=len(t),
-               t_first=float(t[0]), t_last=float(t[-1]), ee_error_max=float(e.max()),
-               ee_error_rms=float(np.sqrt(np.mean(e ** 2))), ee_error_end=float(e[-1]),
-               final_C=C[-1].tolist(), goal=doc["spec"]["goal"],
-               goal_distance=float(np.hypot(*(C[-1] - np.array(doc["spec"]["goal"])))),
-               assembly_before="left" if k2[0] > 0 else "right",
-               assembly_after="left" if k2[-1] > 0 else "right",
-               type2_crossings=int(np.sum(np.sign(k2[1:]) != np.sign(k2[:-1]))))
-    if traj.crossings:
-        ts = traj.crossings[0].t_s + t_start
-        i = int(np.argmin(np.abs(t - ts)))
-        out["crossing_time"] = ts
-        out["ee_error_crossing"] = float(e[i])
-        out["crossing_condition_met"] = traj.crossings[0].condition_met
-    out["reached_goal"] = out["goal_distance"] < 1e-3
+    try:
+        out = analyze_data(mon.plan_doc, mon.ee, mon.cmd, diag=mon.sim_diag)
+    except AnalysisError as e:
+        return {"plan_id": None, "error": str(e), "sim": mon.sim_diag}
+    out.pop("series", None)
+    out["dynamics"] = mon.dyn_diag
     end = mon.t_end_ns()
     keys = [k for k in sorted(mon.js_raw) if end is None or k <= end]
     h = hashlib.sha256()
@@ -137,10 +112,4 @@ def summarize_run(mon: Monitor) -> dict:
         h.update(mon.js_raw[k])
     out["joint_states_digest"] = h.hexdigest()
     out["joint_states_count"] = len(keys)
-    if mon.cmd:
-        tau = np.array([mon.cmd[k] for k in sorted(mon.cmd)])
-        out["commands"] = len(tau)
-        out["peak_command"] = np.max(np.abs(tau), axis=0).tolist()
-    out["sim"] = mon.sim_diag
-    out["dynamics"] = mon.dyn_diag
     return out

@@ -124,3 +124,104 @@ def plot_simulation(p, plan, res, path):
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_analysis(p, res, out_dir, title=""):
+    """The analysis figures of a recorded run; returns the files written."""
+    import os
+
+    plt = _plt()
+    os.makedirs(out_dir, exist_ok=True)
+    s = res["series"]
+    files = []
+    cr = [c["t_s"] for c in res.get("crossings", [])]
+
+    def save(fig, name):
+        path = os.path.join(out_dir, name)
+        fig.tight_layout()
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        files.append(path)
+
+    if "tau" in s:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for i in range(2):
+            ax.plot(s["t_cmd"], s["tau"][:, i], label=f"actuator {i + 1}")
+        for t in cr:
+            ax.axvline(t, color="r", ls=":", lw=1)
+        big = np.max(np.abs(s["tau"]))
+        if big > 100:
+            ax.set_yscale("symlog", linthresh=10)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("commanded motor torque [N m]")
+        ax.set_title(f"{title} motor torques")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        save(fig, "torques.png")
+    fig, ax = plt.subplots(figsize=(7, 6))
+    C, Cp = s["C"], s["C_plan"]
+    pad = 0.07
+    xs = np.concatenate([C[:, 0], Cp[:, 0]])
+    ys = np.concatenate([C[:, 1], Cp[:, 1]])
+    singular_loci(ax, p, (xs.min() - pad, xs.max() + pad), (ys.min() - pad, ys.max() + pad), n=200)
+    ax.plot(Cp[:, 0], Cp[:, 1], "k-", lw=4, alpha=0.25, label="planned")
+    ax.plot(C[:, 0], C[:, 1], "b-", lw=1, label="measured")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{title} end-effector path")
+    ax.legend(fontsize=8)
+    save(fig, "path.png")
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.semilogy(s["t"], np.maximum(s["error"], 1e-16))
+    for t in cr:
+        ax.axvline(t, color="r", ls=":", lw=1)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|C - C_plan| [m]")
+    ax.set_title(f"{title} tracking error")
+    ax.grid(alpha=0.3, which="both")
+    save(fig, "error.png")
+    fig, ax = plt.subplots(figsize=(7, 6))
+    t = s["t"]
+    picks = [("start", 0), ("end", len(t) - 1)]
+    if cr:
+        picks.insert(1, ("crossing", int(np.argmin(np.abs(t - cr[0])))))
+    colors = {"start": "tab:blue", "crossing": "tab:red", "end": "tab:green"}
+    for name, i in picks:
+        try:
+            draw_linkage(ax, p, float(C[i, 0]), float(C[i, 1]), color=colors[name],
+                         label=f"{name} (t = {t[i]:.3f} s)")
+        except KinematicsError:
+            pass
+    ax.plot(Cp[:, 0], Cp[:, 1], "k--", lw=1, alpha=0.5, label="planned path")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=8)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{title} initial, singular and final positions")
+    save(fig, "linkage.png")
+    return files
+
+
+def plot_table1(rows, path):
+    """Table 1 of the paper: a row per case, a column per actuator, torque over time."""
+    plt = _plt()
+    fig, ax = plt.subplots(len(rows), 2, figsize=(10, 2.2 * len(rows)), sharex=True, squeeze=False)
+    for r, (case, t, tau, crossing, finite) in enumerate(rows):
+        for i in range(2):
+            a = ax[r, i]
+            a.plot(t, tau[:, i], lw=1)
+            if crossing is not None:
+                a.axvline(crossing, color="r", ls=":", lw=1)
+            if not finite:
+                a.set_yscale("symlog", linthresh=10)
+            a.grid(alpha=0.3)
+            if r == 0:
+                a.set_title(f"Actuator {i + 1}")
+            if i == 0:
+                a.set_ylabel(f"Case ({case})\ntau [N m]")
+    for i in range(2):
+        ax[-1, i].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

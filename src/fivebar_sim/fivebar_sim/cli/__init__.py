@@ -9,7 +9,7 @@ from fivebar_dynamics.params import ParameterError
 from fivebar_planner.plan import PlanError
 from fivebar_planner.polylaw import LawError
 
-from . import offline, ros
+from . import offline, records, ros
 from .common import UsageError
 
 EXPECTED = (UsageError, ParameterError, PlanError, LawError, KinematicsError)
@@ -22,6 +22,7 @@ def build_parser():
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     offline.register(sub)
     ros.register(sub)
+    records.register(sub)
     return ap
 
 

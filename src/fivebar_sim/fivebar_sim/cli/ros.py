@@ -136,7 +136,10 @@ def cmd_run(args):
         for _, name, mod in NODES:
             cmds.append((name, [sys.executable, "-m", mod, *ros]))
     if args.record:
-        rec = [sys.executable, "-m", "fivebar_sim.recorder", "--output", args.record, "--ros-args",
+        rec = [sys.executable, "-m", "fivebar_sim.recorder", "--output", args.record,
+               "--last", "fivebar/end_effector", "--first", "clock", "joint_states", "fivebar/joint_command",
+               "fivebar/setpoint", "fivebar/plan", "fivebar/feedforward", "fivebar/markers", "/diagnostics",
+               "fivebar/planner_status", "--ros-args",
                "-p", "use_sim_time:=true"]
         if ns:
             rec += ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
@@ -181,6 +184,9 @@ def cmd_run(args):
             if started is None and mon.started():
                 started = time.monotonic()
             if mon.finished():
+                break
+            if mon.sim_diag.get("level") == 2:
+                print(f"fivebar run: the plant stopped: {mon.sim_diag.get('message')}", file=log)
                 break
             if time.monotonic() - t0 > args.timeout:
                 print(f"fivebar run: no end of plan after {args.timeout:g} s", file=log)

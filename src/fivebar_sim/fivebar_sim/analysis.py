@@ -1,0 +1,221 @@
+"""Offline analysis of a recorded run (any rosbag2 MCAP holding the suite's topics)."""
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+
+import numpy as np
+
+from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
+from fivebar_dynamics.params import RobotParams
+from fivebar_dynamics.ros_interface import stamp_to_ns, trajectory_from_document
+
+SUITE = ("fivebar/end_effector", "joint_states", "fivebar/joint_command", "fivebar/plan")
+
+
+class AnalysisError(ValueError):
+    pass
+
+
+def _suffix(topics, name):
+    """The recorded topic that is `name` in some namespace (/name or /ns/name)."""
+    cands = [t for t in topics if t == "/" + name or t.endswith("/" + name)]
+    return sorted(cands, key=len)[0] if cands else None
+
+
+def load(path, progress=None):
+    """Decode the suite's topics of an MCAP file into arrays; stats for every topic."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    try:
+        f = open(path, "rb")
+    except OSError as e:
+        raise AnalysisError(f"cannot read {path}: {e.strerror}") from None
+    with f:
+        try:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+        except Exception as e:  # noqa: BLE001 - any reader failure is a bad file for the user
+            raise AnalysisError(f"{path} is not a readable MCAP file ({e}); for a killed recording try "
+                                "`fivebar mcap recover`") from None
+        topics = {c.topic: c for c in summary.channels.values()} if summary else {}
+        names = {n: _suffix(topics, n) for n in SUITE + ("fivebar/feedforward", "diagnostics", "clock")}
+        if names["fivebar/end_effector"] is None and names["joint_states"] is None:
+            raise AnalysisError(f"{path} holds none of the suite's topics ({', '.join(SUITE)}); it has: "
+                                f"{', '.join(sorted(topics)) or 'no topics'}")
+        stats = defaultdict(list)
+        data = defaultdict(list)
+        want = {v: k for k, v in names.items() if v}
+        factory = DecoderFactory()
+        decoders = {}
+        n = 0
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            stats[channel.topic].append(message.log_time)
+            key = want.get(channel.topic)
+            if key is not None:
+                dec = decoders.get(channel.id)
+                if dec is None:
+                    dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                data[key].append(dec(message.data))
+            n += 1
+            if progress and n % 200_000 == 0:
+                progress(n)
+        counts = summary.statistics.channel_message_counts if summary and summary.statistics else {}
+        all_counts = {c.topic: counts.get(cid, 0) for cid, c in summary.channels.items()} if summary else {}
+    return names, data, stats, all_counts
+
+
+def topic_table(stats, all_counts):
+    rows = []
+    for topic in sorted(all_counts):
+        t = np.array(stats.get(topic, []), dtype=np.int64)
+        row = {"topic": topic, "count": all_counts[topic]}
+        if len(t) > 1:
+            d = np.diff(t) * 1e-9
+            span = (t[-1] - t[0]) * 1e-9
+            row.update(rate_hz=(len(t) - 1) / span if span > 0 else None, max_gap_s=float(d.max()))
+        rows.append(row)
+    return rows
+
+
+def analyze_data(plan_doc, ee, cmd, js=None, ff=None, diag=None):
+    """The run summary from decoded streams: ee/cmd {stamp_ns: (..)}; js {stamp_ns: (pos, vel, eff)}."""
+    out = {}
+    if plan_doc is None:
+        raise AnalysisError("the recording holds no fivebar/plan: nothing to compare with")
+    robot = {k: (math.inf if v == "inf" else v) for k, v in plan_doc["robot"].items()}
+    p = RobotParams(**robot)
+    traj, t_start, rate, plan_id = trajectory_from_document(plan_doc, p)
+    out.update(plan_id=plan_id, case=plan_doc["spec"]["case"], model=plan_doc["spec"]["model"],
+               degree=plan_doc["degree"], t_start=t_start, duration=traj.T,
+               crossings=[{"t_s": c.t_s + t_start, "condition_met": c.condition_met} for c in traj.crossings])
+    if not ee:
+        raise AnalysisError("the recording holds no fivebar/end_effector messages")
+    keys = sorted(ee)
+    t = np.array(keys) * 1e-9
+    C = np.array([ee[k] for k in keys])
+    tau_plan = np.clip(t - t_start, 0.0, traj.T)
+    c = traj.c_jet(tau_plan, 0)
+    Cp = np.column_stack([c[0][0], c[1][0]])
+    e = np.hypot(*(C - Cp).T)
+    k2 = type2_measure(p, C[:, 0], C[:, 1])
+    try:
+        k11, k12 = type1_measures(p, C[:, 0], C[:, 1])
+        k1 = np.minimum(np.abs(k11), np.abs(k12))
+    except KinematicsError:
+        k1 = np.full(len(t), np.nan)
+    dt = np.diff(t, append=t[-1])
+    end_idx = int(np.searchsorted(t, t_start + traj.T))
+    end_idx = min(end_idx, len(t) - 1)
+    out.update(samples=len(t), t_first=float(t[0]), t_last=float(t[-1]),
+               ee_error_max=float(e.max()), ee_error_rms=float(np.sqrt(np.mean(e ** 2))),
+               ee_error_end=float(e[end_idx]), final_C=C[-1].tolist(), goal=plan_doc["spec"]["goal"],
+               goal_distance=float(np.hypot(*(C[-1] - np.array(plan_doc["spec"]["goal"])))),
+               assembly_before="left" if k2[0] > 0 else "right",
+               assembly_after="left" if k2[-1] > 0 else "right",
+               type2_crossings=int(np.sum(np.sign(k2[1:]) != np.sign(k2[:-1]))),
+               time_near_type2_s=float(np.sum(dt[np.abs(k2) < 0.05])),
+               time_near_type1_s=float(np.sum(dt[k1 < 0.05])))
+    out["reached_goal"] = out["goal_distance"] < 1e-3
+    if traj.crossings:
+        ts = traj.crossings[0].t_s + t_start
+        i = int(np.argmin(np.abs(t - ts)))
+        out["crossing_time"] = ts
+        out["ee_error_crossing"] = float(e[i])
+        out["crossing_condition_met"] = traj.crossings[0].condition_met
+    out["series"] = {"t": t, "C": C, "C_plan": Cp, "error": e, "kappa2": k2}
+    if cmd:
+        ck = sorted(cmd)
+        tau = np.array([cmd[k][:2] for k in ck], dtype=float)
+        tc = np.array(ck) * 1e-9
+        peak_i = np.argmax(np.abs(tau), axis=0)
+        out["commands"] = len(tau)
+        out["peak_command"] = np.max(np.abs(tau), axis=0).tolist()
+        out["peak_command_time"] = [float(tc[j]) for j in peak_i]
+        out["series"].update(t_cmd=tc, tau=tau)
+        if traj.crossings:
+            ts = traj.crossings[0].t_s + t_start
+            near = np.abs(tc - ts) < 0.05
+            far = ~near & (tc >= t_start) & (tc <= t_start + traj.T)
+            if near.any() and far.any():
+                out["torque_ratio_near_crossing"] = float(np.max(np.abs(tau[near])) / max(np.max(np.abs(tau[far])), 1e-12))
+    if js:
+        jk = sorted(js)
+        pos = np.array([js[k][0] for k in jk], dtype=float)
+        vel = np.array([js[k][1] for k in jk], dtype=float)
+        eff = np.array([js[k][2] for k in jk], dtype=float)
+        tj = np.array(jk) * 1e-9
+        out["peak_applied"] = np.max(np.abs(eff[:, :2]), axis=0).tolist()
+        if cmd:
+            demand = np.array([cmd.get(k, (np.nan, np.nan))[:2] for k in jk[:-1]], dtype=float)
+            applied = eff[1:, :2]
+            sat = np.abs(demand - applied) > 1e-9 * np.maximum(1.0, np.abs(demand))
+            out["saturated_periods"] = int(np.sum(np.any(sat & np.isfinite(demand), axis=1)))
+        try:
+            from fivebar_dynamics.feedforward import feedforward
+            ffp = feedforward(p, traj, np.clip(tj - t_start, 0.0, traj.T))
+            out["link_error_max"] = float(np.max(np.abs(pos[:, 2:4] - ffp.q[0].T)))
+            fin = np.isfinite(ffp.qa[0]).all(axis=0)
+            if fin.any():
+                out["motor_error_max"] = float(np.max(np.abs(pos[fin, 0:2] - ffp.qa[0].T[fin])))
+        except (KinematicsError, ValueError):
+            pass
+        if not p.rigid and len(tj) > 2:
+            # energy balance: links + motors + springs against the work of the applied torques
+            from fivebar_dynamics.dynamics import link_kinetic_energy
+            from fivebar_dynamics.kinematics import leg_jets
+            eq = {k: i for i, k in enumerate(keys)}
+            idx = [eq.get(k) for k in jk]
+            if all(i is not None for i in idx) and len(idx) > 3:
+                Cj = C[idx]
+                tt = tj
+                vC = np.gradient(Cj, tt, axis=0)
+                lj = leg_jets(p, ([Cj[:, 0], vC[:, 0]], [Cj[:, 1], vC[:, 1]]))
+                T = link_kinetic_energy(p, (lj.P[0][1], lj.P[1][1]), (vC[:, 0], vC[:, 1]), (lj.Q[0][1], lj.Q[1][1]))
+                Tm = 0.5 * p.I_a * (vel[:, 0] ** 2 + vel[:, 1] ** 2)
+                Vs = 0.5 * p.k * ((pos[:, 2] + pos[:, 0] / p.n) ** 2 + (pos[:, 3] + pos[:, 1] / p.n) ** 2)
+                E = T + Tm + Vs
+                power = eff[1:, 0] * 0.5 * (vel[1:, 0] + vel[:-1, 0]) + eff[1:, 1] * 0.5 * (vel[1:, 1] + vel[:-1, 1])
+                W = np.concatenate([[0.0], np.cumsum(power * np.diff(tt))])
+                scale = max(np.max(np.abs(W)), np.max(np.abs(E - E[0])), 1e-12)
+                out["energy_balance_rel"] = float(np.max(np.abs(E - E[0] - W)) / scale)
+                out["energy_note"] = ("from sampled states: link velocity by finite differences, work by "
+                                      "the trapezoid rule (discretisation error of order the period squared)")
+    if diag:
+        out["sim"] = diag
+    return out
+
+
+def analyze(path, progress=None) -> dict:
+    names, data, stats, all_counts = load(path, progress)
+    plan_doc = None
+    for m in data.get("fivebar/plan", []):
+        plan_doc = json.loads(m.data)
+    ee = {stamp_to_ns(m.header.stamp): (m.point.x, m.point.y) for m in data.get("fivebar/end_effector", [])}
+    cmd = {}
+    for m in data.get("fivebar/joint_command", []):
+        d = dict(zip(m.name, m.effort))
+        cmd.setdefault(stamp_to_ns(m.header.stamp), (d.get("motor_1", np.nan), d.get("motor_2", np.nan)))
+    js = {}
+    for m in data.get("joint_states", []):
+        order = {n: i for i, n in enumerate(m.name)}
+        try:
+            ix = [order[n] for n in ("motor_1", "motor_2", "joint_a", "joint_e")]
+        except KeyError:
+            continue
+        js[stamp_to_ns(m.header.stamp)] = ([m.position[i] for i in ix], [m.velocity[i] for i in ix],
+                                           [m.effort[i] for i in ix])
+    diag = {}
+    for m in data.get("diagnostics", []):
+        for st in m.status:
+            if "harmonic drives" in st.name:
+                diag = {kv.key: kv.value for kv in st.values}
+    t_all = [t for v in stats.values() for t in v]
+    out = analyze_data(plan_doc, ee, cmd, js, None, diag)
+    out["file"] = str(path)
+    out["topics"] = topic_table(stats, all_counts)
+    out["messages"] = int(sum(all_counts.values()))
+    out["recording_duration_s"] = (max(t_all) - min(t_all)) * 1e-9 if t_all else 0.0
+    return out

@@ -1,0 +1,205 @@
+"""`fivebar analyze`, `play`, `mcap recover`, `record` and `reproduce`: working with recordings."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from .common import UsageError, dump_json
+
+
+def register(sub):
+    ap = sub.add_parser("analyze", help="summarise a recorded run (and plot it)")
+    ap.add_argument("file")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--plot", metavar="DIR", help="write torques.png, path.png, error.png, linkage.png")
+    ap.set_defaults(func=cmd_analyze)
+
+    ap = sub.add_parser("play", help="republish a recording with its timing, like `ros2 bag play`")
+    ap.add_argument("file")
+    ap.add_argument("--rate", type=float, default=1.0)
+    ap.add_argument("--topics", nargs="+")
+    ap.add_argument("--loop", action="store_true")
+    ap.add_argument("--clock", action="store_true", help="publish /clock from the recording's time")
+    ap.add_argument("--clock-rate", type=float, default=100.0, help="Hz of recording time (default 100)")
+    ap.add_argument("--wait", type=float, default=3.0, help="s to wait for subscribers (default 3)")
+    ap.set_defaults(func=cmd_play)
+
+    ap = sub.add_parser("mcap", help="MCAP file tools")
+    msub = ap.add_subparsers(dest="mcap_cmd", required=True, metavar="VERB")
+    a = msub.add_parser("recover", help="rebuild a valid, indexed file from a truncated one")
+    a.add_argument("file")
+    a.add_argument("-o", "--output", help="default: FILE with .recovered.mcap")
+    a.set_defaults(func=cmd_recover)
+
+    ap = sub.add_parser("record", help="record the suite's topics (the recorder node, alone)")
+    ap.add_argument("args", nargs="*", help="recorder options, e.g. --output run.mcap (see --help)")
+    ap.set_defaults(func=cmd_record)
+
+    ap = sub.add_parser("reproduce", help="the paper's Table 1 through the node suite, recorded")
+    ap.add_argument("--out", default="out/reproduce")
+    ap.add_argument("--torque-limit", type=float, default=50.0,
+                    help="plant saturation, N m (default 50: the unbounded cases stay simulable)")
+    ap.add_argument("--cases", nargs="+", default=["A1", "A2", "B", "C", "D"])
+    ap.set_defaults(func=cmd_reproduce)
+
+
+def _analysis(path):
+    from ..analysis import AnalysisError, analyze
+    started = time.monotonic()
+
+    def progress(n):
+        print(f"analyze: {n} messages read, {time.monotonic() - started:.1f} s", file=sys.stderr, flush=True)
+
+    try:
+        return analyze(path, progress)
+    except AnalysisError as e:
+        raise UsageError(str(e)) from None
+
+
+def cmd_analyze(args):
+    res = _analysis(args.file)
+    files = []
+    if args.plot:
+        from fivebar_dynamics.params import RobotParams
+
+        from ..plots import plot_analysis
+        p = RobotParams()
+        files = plot_analysis(p, res, args.plot, f"case {res['case']}:")
+    res.pop("series")
+    if args.json:
+        dump_json(dict(res, plots=files))
+        return 0
+    print(f"{res['file']}: {res['messages']} messages over {res['recording_duration_s']:.3f} s")
+    print(f"  {'topic':34s} {'count':>8s} {'rate [Hz]':>10s} {'max gap [s]':>12s}")
+    for r in res["topics"]:
+        rate = f"{r['rate_hz']:.1f}" if r.get("rate_hz") else "-"
+        gap = f"{r['max_gap_s']:.4f}" if "max_gap_s" in r else "-"
+        print(f"  {r['topic']:34s} {r['count']:8d} {rate:>10s} {gap:>12s}")
+    cr = ", ".join(f"t_s = {c['t_s']:.6g} s ({'met' if c['condition_met'] else 'NOT met'})" for c in res["crossings"])
+    print(f"plan {res['plan_id']}: case {res['case']}, {res['model']}, degree {res['degree']}, "
+          f"{cr or 'no crossing'}")
+    if "peak_command" in res:
+        print(f"  peak |tau|: actuator 1 {res['peak_command'][0]:.5g} N m at t = {res['peak_command_time'][0]:.4f} s, "
+              f"actuator 2 {res['peak_command'][1]:.5g} N m at t = {res['peak_command_time'][1]:.4f} s")
+    crs = f", at the crossing {res['ee_error_crossing']:.3e}" if "ee_error_crossing" in res else ""
+    print(f"  end-effector error: max {res['ee_error_max']:.3e} m, rms {res['ee_error_rms']:.3e} m{crs}, "
+          f"final {res['ee_error_end']:.3e} m")
+    if "link_error_max" in res:
+        print(f"  link angle error max {res['link_error_max']:.3e} rad"
+              + (f", motor angle error max {res['motor_error_max']:.3e} rad" if "motor_error_max" in res else ""))
+    print(f"  assembly {res['assembly_before']} -> {res['assembly_after']} ({res['type2_crossings']} type 2 "
+          f"crossing(s)); goal {'reached' if res['reached_goal'] else 'NOT reached'} "
+          f"(distance {res['goal_distance']:.3e} m)")
+    print(f"  time near type 2 (|kappa_2| < 0.05): {res['time_near_type2_s']:.3f} s, near type 1: "
+          f"{res['time_near_type1_s']:.3f} s")
+    if "saturated_periods" in res:
+        print(f"  torque saturation in {res['saturated_periods']} period(s)")
+    if "energy_balance_rel" in res:
+        print(f"  energy balance (sampled): {res['energy_balance_rel']:.2e} of the work")
+    for f in files:
+        print(f"  plot: {f}")
+    return 0
+
+
+def cmd_play(args):
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from ..player import Player
+    if not os.path.isfile(args.file):
+        raise UsageError(f"{args.file}: no such file")
+    if not (args.rate > 0 and math.isfinite(args.rate)):
+        raise UsageError(f"--rate {args.rate} is invalid: must be > 0")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=["fivebar_play"], signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    import signal
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *a: stop.append(1))
+    try:
+        try:
+            player = Player(args.file, args.rate, args.topics, args.clock, args.clock_rate, args.loop)
+        except (ValueError, OSError) as e:
+            raise UsageError(str(e)) from None
+        ex = rclpy.executors.SingleThreadedExecutor()
+        ex.add_node(player)
+        player.wait_for_subscribers(args.wait, spin=lambda t: ex.spin_once(timeout_sec=t))
+        t0 = time.monotonic()
+        n = player.play(lambda: bool(stop), spin=lambda t: ex.spin_once(timeout_sec=t))
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        print(f"play: {n} messages in {time.monotonic() - t0:.3f} s", file=sys.stderr)
+        player.close()
+        player.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+def cmd_recover(args):
+    from ..mcap_io import recover
+    out = args.output or (os.path.splitext(args.file)[0] + ".recovered.mcap")
+    try:
+        counts, torn = recover(args.file, out)
+    except (OSError, ValueError) as e:
+        raise UsageError(str(e)) from None
+    total = sum(counts.values())
+    print(f"recovered {total} messages on {len(counts)} topics into {out}"
+          + (f" ({torn} damaged chunk(s) dropped)" if torn else ""))
+    return 0
+
+
+def cmd_record(args):
+    return subprocess.call([sys.executable, "-m", "fivebar_sim.recorder", *args.args])
+
+
+def cmd_reproduce(args):
+    from ..plots import plot_table1
+    os.makedirs(args.out, exist_ok=True)
+    exe = os.path.join(os.path.dirname(sys.executable), "fivebar")
+    rows = []
+    table = []
+    for i, case in enumerate(args.cases):
+        rec = os.path.join(args.out, f"case_{case}.mcap")
+        print(f"reproduce: case {case} through the node suite, recorded to {rec}", file=sys.stderr, flush=True)
+        r = subprocess.run([exe, "run", "--case", case, "--record", rec, "--torque-limit", str(args.torque_limit),
+                            "--json"], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise UsageError(f"case {case}: fivebar run failed:\n{r.stderr[-2000:]}")
+        res = _analysis(rec)
+        s = res["series"]
+        in_plan = (s["t_cmd"] >= res["t_start"]) & (s["t_cmd"] <= res["t_start"] + res["duration"])
+        t, tau = s["t_cmd"][in_plan], s["tau"][in_plan]
+        ratio = res.get("torque_ratio_near_crossing")
+        crossing = res["crossings"][0]["t_s"] if res["crossings"] else None
+        bounded = crossing is None or (res["crossings"][0]["condition_met"] and (ratio is None or ratio < 3))
+        rows.append((case, t, tau, crossing, bounded))
+        peak = np.max(np.abs(tau), axis=0)
+        table.append(dict(case=case, model=res["model"], degree=res["degree"], peak1=float(peak[0]),
+                          peak2=float(peak[1]), ratio=ratio, bounded=bounded, reached=res["reached_goal"],
+                          error=res["ee_error_max"]))
+    fig = os.path.join(args.out, "table1.png")
+    plot_table1(rows, fig)
+    md = ["| case | model | degree | peak tau_1 [N m] | peak tau_2 [N m] | near the crossing | goal reached | max error [m] |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in table:
+        near = "no crossing" if r["ratio"] is None and r["bounded"] else (
+            f"finite ({r['ratio']:.2f}x the rest)" if r["bounded"] else
+            f"grows without bound ({r['ratio']:.3g}x the rest)" if r["ratio"] else "grows without bound")
+        md.append(f"| {r['case']} | {r['model']} | {r['degree']} | {r['peak1']:.4g} | {r['peak2']:.4g} | {near} | "
+                  f"{'yes' if r['reached'] else 'no'} | {r['error']:.3g} |")
+    text = "\n".join(md) + "\n"
+    with open(os.path.join(args.out, "table1.md"), "w") as f:
+        f.write(text)
+    with open(os.path.join(args.out, "table1.json"), "w") as f:
+        json.dump(table, f, indent=1)
+    print(text)
+    print(f"reproduce: {fig}, {os.path.join(args.out, 'table1.md')}")
+    return 0

@@ -1,0 +1,234 @@
+"""MCAP files as rosbag2 (Jazzy) writes them, without rosbag2: schemas, channels, metadata.
+
+Schemas: encoding 'ros2msg', data = the root .msg text followed, for every dependency (depth
+first, dependencies of a definition in sorted order, each once), by a line of 80 '=', a line
+'MSG: pkg/Type' and that definition's .msg text: the .msg files installed under
+share/<pkg>/msg/. Channels: message encoding 'cdr', metadata offered_qos_profiles (YAML).
+A metadata record 'rosbag2' holds the bag metadata (YAML) as rosbag2's MCAP storage does.
+"""
+from __future__ import annotations
+
+import os
+import re
+import struct
+import sys
+
+import yaml
+
+PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+              "int32", "uint32", "int64", "uint64", "string", "wstring"}
+FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
+SEPARATOR = "=" * 80
+
+
+def share_dir(package: str) -> str:
+    from ament_index_python.packages import get_package_share_directory
+    if sys.prefix not in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(
+            [p for p in (sys.prefix, os.environ.get("AMENT_PREFIX_PATH")) if p])
+    return get_package_share_directory(package)
+
+
+def _split(type_name: str):
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        return parts[0], "msg", parts[1]
+    if len(parts) == 3:
+        return parts
+    raise ValueError(f"type name {type_name!r} is not pkg/Type or pkg/msg/Type")
+
+
+def msg_text(type_name: str) -> str:
+    pkg, ns, name = _split(type_name)
+    with open(os.path.join(share_dir(pkg), ns, name + ".msg")) as f:
+        return f.read()
+
+
+def dependencies(text: str, package: str):
+    deps = set()
+    for m in FIELD_TYPE.finditer(text):
+        t = m.group(1)
+        if t in PRIMITIVES:
+            continue
+        deps.add(t if "/" in t else f"{package}/{t}")
+    return sorted(deps)
+
+
+def message_definition(type_name: str) -> str:
+    """The complete ros2msg definition of a type, in rosbag2's layout."""
+    seen = set()
+
+    def build(name, depth=50):
+        if depth == 0:
+            raise ValueError(f"definition of {type_name} nests too deep")
+        text = msg_text(name)
+        out = text
+        for dep in dependencies(text, _split(name)[0]):
+            if dep not in seen:
+                seen.add(dep)
+                out += f"\n{SEPARATOR}\nMSG: {dep}\n" + build(dep, depth - 1)
+        return out
+
+    return build(type_name)
+
+
+def qos_yaml(profiles) -> str:
+    """offered_qos_profiles as rosbag2 stores them (a YAML list, numeric policies)."""
+    out = []
+    for q in profiles:
+        def dur(d):
+            ns = d.nanoseconds if hasattr(d, "nanoseconds") else 0
+            if ns <= 0 or ns >= 2 ** 63 - 1:
+                return {"sec": 2147483647, "nsec": 4294967295}
+            return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+        out.append({"history": int(q.history), "depth": int(q.depth), "reliability": int(q.reliability),
+                    "durability": int(q.durability), "deadline": dur(q.deadline), "lifespan": dur(q.lifespan),
+                    "liveliness": int(q.liveliness), "liveliness_lease_duration": dur(q.liveliness_lease_duration),
+                    "avoid_ros_namespace_conventions": False})
+    return yaml.safe_dump(out, sort_keys=False)
+
+
+def bag_metadata(relative_path, start_ns, end_ns, topics, counts, compression=""):
+    """rosbag2 BagMetadata (version 9) as a dict: topics = {name: (type, qos_yaml)}."""
+    dur = max(0, end_ns - start_ns)
+    total = sum(counts.values())
+    return {"rosbag2_bagfile_information": {
+        "version": 9, "storage_identifier": "mcap",
+        "duration": {"nanoseconds": dur}, "starting_time": {"nanoseconds_since_epoch": start_ns},
+        "message_count": total,
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": n, "type": t, "serialization_format": "cdr",
+                                "offered_qos_profiles": q, "type_description_hash": ""},
+             "message_count": counts.get(n, 0)} for n, (t, q) in topics.items()],
+        "compression_format": "", "compression_mode": "",
+        "relative_file_paths": [relative_path],
+        "files": [{"path": relative_path, "starting_time": {"nanoseconds_since_epoch": start_ns},
+                   "duration": {"nanoseconds": dur}, "message_count": total}],
+        "custom_data": {"recorder": "fivebar", "compression": compression},
+        "ros_distro": "jazzy"}}
+
+
+# Recovery of truncated files: walk the records, keep what is whole.
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_METADATA = 0x0C
+
+
+def _records(buf: bytes, pos: int):
+    """(opcode, body) of each whole record from pos; stops at the first torn one."""
+    n = len(buf)
+    while pos + 9 <= n:
+        op = buf[pos]
+        (length,) = struct.unpack_from("<Q", buf, pos + 1)
+        end = pos + 9 + length
+        if end > n:
+            return
+        yield op, buf[pos + 9:end]
+        pos = end
+        if op == OP_FOOTER:
+            return
+
+
+def _str(b, o):
+    (ln,) = struct.unpack_from("<I", b, o)
+    return b[o + 4:o + 4 + ln].decode(), o + 4 + ln
+
+
+def _bytes(b, o, wide=False):
+    if wide:
+        (ln,) = struct.unpack_from("<Q", b, o)
+        return b[o + 8:o + 8 + ln], o + 8 + ln
+    (ln,) = struct.unpack_from("<I", b, o)
+    return b[o + 4:o + 4 + ln], o + 4 + ln
+
+
+def _map(b, o):
+    (ln,) = struct.unpack_from("<I", b, o)
+    end = o + 4 + ln
+    o += 4
+    out = {}
+    while o < end:
+        k, o = _str(b, o)
+        v, o = _str(b, o)
+        out[k] = v
+    return out, end
+
+
+def _chunk_records(body: bytes):
+    o = 8 + 8 + 8 + 4
+    compression, o = _str(body, o)
+    data, o = _bytes(body, o, wide=True)
+    if compression == "zstd":
+        import zstandard
+        data = zstandard.ZstdDecompressor().decompress(data, max_output_size=struct.unpack_from("<Q", body, 16)[0])
+    elif compression == "lz4":
+        import lz4.frame
+        data = lz4.frame.decompress(data)
+    elif compression:
+        raise ValueError(f"unknown chunk compression {compression!r}")
+    return list(_records(data, 0))
+
+
+def recover(src: str, dst: str, compression: str = "zstd"):
+    """Rebuild a valid, indexed MCAP from a (possibly truncated) one; returns message counts."""
+    from mcap.writer import CompressionType, Writer
+
+    with open(src, "rb") as f:
+        buf = f.read()
+    if not buf.startswith(MAGIC):
+        raise ValueError(f"{src} is not an MCAP file (no magic)")
+    schemas, channels, messages, metadata = {}, {}, [], []
+    profile = "ros2"
+    torn_chunks = 0
+
+    def take(op, body):
+        nonlocal profile
+        if op == OP_HEADER:
+            profile, _ = _str(body, 0)
+        elif op == OP_SCHEMA:
+            (sid,) = struct.unpack_from("<H", body, 0)
+            name, o = _str(body, 2)
+            enc, o = _str(body, o)
+            data, o = _bytes(body, o)
+            schemas[sid] = (name, enc, bytes(data))
+        elif op == OP_CHANNEL:
+            cid, sid = struct.unpack_from("<HH", body, 0)
+            topic, o = _str(body, 4)
+            enc, o = _str(body, o)
+            meta, o = _map(body, o)
+            channels[cid] = (sid, topic, enc, meta)
+        elif op == OP_MESSAGE:
+            cid, seq, log_t, pub_t = struct.unpack_from("<HIQQ", body, 0)
+            messages.append((cid, seq, log_t, pub_t, bytes(body[22:])))
+        elif op == OP_METADATA:
+            name, o = _str(body, 0)
+            meta, o = _map(body, o)
+            metadata.append((name, meta))
+
+    for op, body in _records(buf, len(MAGIC)):
+        if op == OP_CHUNK:
+            try:
+                for op2, body2 in _chunk_records(body):
+                    take(op2, body2)
+            except Exception:  # noqa: BLE001 - a damaged chunk is dropped, the rest is kept
+                torn_chunks += 1
+        else:
+            take(op, body)
+    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+    with open(dst, "wb") as f:
+        w = Writer(f, compression=comp)
+        w.start(profile=profile, library="fivebar mcap recover")
+        sid_map = {sid: w.register_schema(n, e, d) for sid, (n, e, d) in schemas.items()}
+        cid_map = {}
+        for cid, (sid, topic, enc, meta) in channels.items():
+            cid_map[cid] = w.register_channel(topic, enc, sid_map.get(sid, 0), meta)
+        counts = {}
+        for cid, seq, log_t, pub_t, data in sorted(messages, key=lambda m: m[2]):
+            if cid in cid_map:
+                w.add_message(cid_map[cid], log_t, data, pub_t, seq)
+                counts[channels[cid][1]] = counts.get(channels[cid][1], 0) + 1
+        for name, meta in metadata:
+            w.add_metadata(name, meta)
+        w.finish()
+    return counts, torn_chunks

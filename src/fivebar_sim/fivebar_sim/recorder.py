@@ -1,0 +1,209 @@
+"""fivebar recorder: the suite's topics to MCAP, as rosbag2 (Jazzy) writes them.
+
+    python -m fivebar_sim.recorder --output run.mcap [--topics T ...] [--regex R] [--bag-dir DIR]
+        [--compression zstd|lz4|none] [--flush-interval 0.5] [--ros-args ...]
+
+Topics are discovered as they appear (every 0.25 s) and taken raw (the CDR as published); log
+time is the recorder's clock (sim time under use_sim_time). The open chunk is written out every
+flush interval, so a killed recorder loses at most that much (`fivebar mcap recover` rebuilds the
+index of such a file). SIGINT or SIGTERM finish the file cleanly. A write error (disk full, bad
+path) ends the recorder with a message and exit status 1, never a truncated "success".
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+
+import yaml
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from fivebar_dynamics.ros_node import default_sim_time, main_for
+
+from . import mcap_io
+from .topic_tools import message_class
+
+
+class RecorderError(RuntimeError):
+    pass
+
+
+def parse_args(argv):
+    ap = argparse.ArgumentParser(prog="fivebar recorder", description=__doc__.split("\n")[0])
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--output", help="a bare .mcap file")
+    g.add_argument("--bag-dir", help="a rosbag2 directory: DIR/DIR_0.mcap and DIR/metadata.yaml")
+    ap.add_argument("--topics", nargs="+", help="record only these topics")
+    ap.add_argument("--regex", help="record only topics matching this regular expression")
+    ap.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    ap.add_argument("--flush-interval", type=float, default=0.5, help="s of wall time (default 0.5)")
+    ap.add_argument("--chunk-size", type=int, default=1 << 20, help="bytes (default 1 MiB)")
+    ap.add_argument("--last", metavar="TOPIC", help="subscribe to this topic only once every topic of "
+                    "--first is recorded (a lockstep sim waiting for its subscribers then misses nothing)")
+    ap.add_argument("--first", nargs="+", default=[], metavar="TOPIC")
+    return ap.parse_args(argv)
+
+
+class Recorder(Node):
+    def __init__(self, opts, **kw):
+        super().__init__("fivebar_recorder", **kw)
+        default_sim_time(self)
+        from mcap.writer import CompressionType, Writer
+
+        self.opts = opts
+        if opts.bag_dir:
+            os.makedirs(opts.bag_dir, exist_ok=True)
+            base = os.path.basename(os.path.normpath(opts.bag_dir))
+            self.rel = f"{base}_0.mcap"
+            self.path = os.path.join(opts.bag_dir, self.rel)
+        else:
+            self.path = opts.output
+            self.rel = os.path.basename(self.path)
+        try:
+            self.f = open(self.path, "wb")
+        except OSError as e:
+            raise RecorderError(f"cannot open {self.path} for writing: {e.strerror}") from None
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+        self.w = Writer(self.f, chunk_size=opts.chunk_size, compression=comp[opts.compression])
+        self.regex = re.compile(opts.regex) if opts.regex else None
+        self.wanted = set(self.resolve_topic_name(t) for t in opts.topics) if opts.topics else None
+        self.channels = {}
+        self.schemas = {}
+        self.counts = {}
+        self.subs = []
+        self.first_ns = None
+        self.last_ns = 0
+        self.failed = None
+        self._guard(lambda: self.w.start(profile="ros2", library="fivebar recorder"))
+        wall = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.25, self.discover, clock=wall)
+        self.create_timer(opts.flush_interval, self.flush, clock=wall)
+        self.discover()
+        self.get_logger().info(f"recording to {self.path} ({opts.compression}, flush every "
+                               f"{opts.flush_interval:g} s)")
+
+    def _guard(self, fn):
+        if self.failed:
+            return
+        try:
+            fn()
+        except OSError as e:
+            self.failed = f"writing {self.path} failed: {e.strerror or e}"
+            self.get_logger().error(self.failed)
+            raise SystemExit(1)
+
+    def selected(self, topic):
+        if self.wanted is not None and topic not in self.wanted:
+            return False
+        if self.regex is not None and not self.regex.search(topic):
+            return False
+        return topic not in ("/parameter_events", "/rosout") or self.wanted is not None
+
+    def discover(self):
+        last = self.opts.last and self.resolve_topic_name(self.opts.last)
+        first = {self.resolve_topic_name(t) for t in self.opts.first}
+        for topic, types in sorted(self.get_topic_names_and_types(), key=lambda tt: tt[0] == last):
+            if topic in self.channels or not self.selected(topic) or not types:
+                continue
+            if topic == last and not first <= set(self.channels):
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            tname = types[0]
+            try:
+                cls = message_class(tname)
+                if tname not in self.schemas:
+                    definition = mcap_io.message_definition(tname)
+                    self.schemas[tname] = self.w.register_schema(tname, "ros2msg", definition.encode())
+            except (ImportError, AttributeError, OSError, ValueError) as e:
+                self.get_logger().warning(f"not recording {topic} [{tname}]: {e}", once=True)
+                continue
+            qos_text = mcap_io.qos_yaml([i.qos_profile for i in infos])
+            cid = self.w.register_channel(topic, "cdr", self.schemas[tname], {"offered_qos_profiles": qos_text})
+            self.channels[topic] = (cid, tname, qos_text)
+            durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+            qos = QoSProfile(depth=1000,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+            self.subs.append(self.create_subscription(cls, topic, self._writer_for(topic, cid), qos, raw=True))
+
+    def _writer_for(self, topic, cid):
+        clock = self.get_clock()
+        counts = self.counts
+        counts[topic] = 0
+        add = self.w.add_message
+
+        def cb(data):
+            if self.failed:
+                return
+            t = clock.now().nanoseconds
+            if self.first_ns is None:
+                self.first_ns = t
+            self.last_ns = t
+            counts[topic] += 1
+            self._guard(lambda: add(cid, t, data, t, counts[topic]))
+        return cb
+
+    def flush(self):
+        self._guard(self.w.flush)
+
+    def close(self):
+        if self.failed:
+            self.f.close()
+            return
+        start = self.first_ns or 0
+        topics = {t: (tn, q) for t, (_, tn, q) in self.channels.items()}
+        meta = mcap_io.bag_metadata(self.rel, start, self.last_ns, topics, self.counts, self.opts.compression)
+        text = yaml.safe_dump(meta, sort_keys=False)
+        try:
+            self.w.add_metadata("rosbag2", {"serialized_metadata": text, "ROS_DISTRO": "jazzy"})
+            self.w.finish()
+            self.f.close()
+            if self.opts.bag_dir:
+                with open(os.path.join(self.opts.bag_dir, "metadata.yaml"), "w") as f:
+                    f.write(text)
+        except OSError as e:
+            self.failed = f"writing {self.path} failed: {e.strerror or e}"
+            self.get_logger().error(self.failed)
+            return
+        total = sum(self.counts.values())
+        self.get_logger().info(f"wrote {total} messages on {len(self.channels)} topics to {self.path}")
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        ours, ros = argv[:i], argv[i:]
+    else:
+        ours, ros = argv, []
+    opts = parse_args(ours)
+    holder = []
+
+    def make():
+        try:
+            r = Recorder(opts)
+        except RecorderError as e:
+            print(f"fivebar recorder: error: {e}", file=sys.stderr)
+            raise SystemExit(1)
+        holder.append(r)
+        return r
+
+    try:
+        code = main_for([make], ["fivebar_recorder", *ros])
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else 1
+    if holder and holder[0].failed:
+        print(f"fivebar recorder: error: {holder[0].failed}", file=sys.stderr)
+        code = 1
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()
