@@ -167,10 +167,11 @@ def analyze_data(plan_doc, ee, cmd, js=None, ff=None, diag=None):
             from fivebar_dynamics.dynamics import link_kinetic_energy
             from fivebar_dynamics.kinematics import leg_jets
             eq = {k: i for i, k in enumerate(keys)}
-            idx = [eq.get(k) for k in jk]
-            if all(i is not None for i in idx) and len(idx) > 3:
-                Cj = C[idx]
-                tt = tj
+            both = [j for j, k in enumerate(jk) if k in eq]
+            if len(both) > 3:
+                Cj = C[[eq[jk[j]] for j in both]]
+                tt = tj[both]
+                pos, vel, eff = pos[both], vel[both], eff[both]
                 vC = np.gradient(Cj, tt, axis=0)
                 lj = leg_jets(p, ([Cj[:, 0], vC[:, 0]], [Cj[:, 1], vC[:, 1]]))
                 T = link_kinetic_energy(p, (lj.P[0][1], lj.P[1][1]), (vC[:, 0], vC[:, 1]), (lj.Q[0][1], lj.Q[1][1]))

@@ -112,4 +112,6 @@ def summarize_run(mon: Monitor) -> dict:
         h.update(mon.js_raw[k])
     out["joint_states_digest"] = h.hexdigest()
     out["joint_states_count"] = len(keys)
+    out["received"] = {"fivebar/end_effector": len(mon._raw["ee"]), "fivebar/joint_command": len(mon._raw["cmd"]),
+                       "joint_states": len(mon._raw["js"])}
     return out

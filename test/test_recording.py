@@ -1,0 +1,213 @@
+"""Recordings: rosbag2-compatible MCAP read by two independent readers, kill -9 and recover,
+playback into a live subscriber, analysis against the offline simulation, bad files."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rosutil import BIN, Proc, domain_id, env, fivebar, wait_for
+
+pytestmark = pytest.mark.timeout(300)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rec")
+    f = d / "case_D.mcap"
+    r = fivebar("run", "--case", "D", "--record", str(f), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    return f, json.loads(r.stdout)
+
+
+def _share(pkg):
+    from fivebar_sim.mcap_io import share_dir
+    return share_dir(pkg)
+
+
+def test_two_independent_readers_decode_everything(recording):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    f, run = recording
+    with open(f, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert reader.get_header().profile == "ros2"
+        n_mcap = {}
+        for schema, channel, message, ros in reader.iter_decoded_messages():
+            n_mcap[channel.topic] = n_mcap.get(channel.topic, 0) + 1
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert "rosbag2" in meta and "rosbag2_bagfile_information" in meta["rosbag2"]["serialized_metadata"]
+    for ch in summary.channels.values():
+        assert ch.message_encoding == "cdr" and "offered_qos_profiles" in ch.metadata
+        assert summary.schemas[ch.schema_id].encoding == "ros2msg"
+    with AnyReader([Path(f)]) as r:                      # types from the embedded schemas only
+        n_rb = {}
+        for conn, t, raw in r.messages():
+            r.deserialize(raw, conn.msgtype)
+            n_rb[conn.topic] = n_rb.get(conn.topic, 0) + 1
+    assert n_rb == n_mcap
+    # what the suite published over the plan: one state per tick 0..T, one command per period
+    with open(f, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        stamps = {}
+        for schema, channel, message, ros in reader.iter_decoded_messages(
+                topics=["/joint_states", "/fivebar/end_effector", "/fivebar/joint_command"]):
+            st = ros.header.stamp.sec * 10 ** 9 + ros.header.stamp.nanosec
+            stamps.setdefault(channel.topic, set()).add(st)
+    end = 2 * 10 ** 9
+    assert len([s for s in stamps["/joint_states"] if s <= end]) == run["joint_states_count"] == 2001
+    assert len([s for s in stamps["/fivebar/end_effector"] if s <= end]) == 2001
+    assert len([s for s in stamps["/fivebar/joint_command"] if s < end]) == 2000
+    assert n_mcap["/fivebar/plan"] == 1
+
+
+def test_schemas_are_in_rosbag2_format(recording):
+    from mcap.reader import make_reader
+    f, _ = recording
+    with open(f, "rb") as fh:
+        s = make_reader(fh).get_summary()
+    by_name = {sc.name: sc.data.decode() for sc in s.schemas.values()}
+
+    def msg(pkg, name):
+        return open(os.path.join(_share(pkg), "msg", name + ".msg")).read()
+
+    sep = "\n" + "=" * 80 + "\n"
+    want = (msg("sensor_msgs", "JointState") + sep + "MSG: std_msgs/Header\n" + msg("std_msgs", "Header")
+            + sep + "MSG: builtin_interfaces/Time\n" + msg("builtin_interfaces", "Time"))
+    assert by_name["sensor_msgs/msg/JointState"] == want
+    assert by_name["rosgraph_msgs/msg/Clock"] == (msg("rosgraph_msgs", "Clock") + sep + "MSG: builtin_interfaces/Time\n"
+                                                  + msg("builtin_interfaces", "Time"))
+    pt = by_name["geometry_msgs/msg/PointStamped"]
+    assert pt.startswith(msg("geometry_msgs", "PointStamped"))
+    for dep in ("geometry_msgs/Point", "std_msgs/Header", "builtin_interfaces/Time"):
+        assert pt.count(f"MSG: {dep}\n") == 1
+    mk = by_name["visualization_msgs/msg/MarkerArray"]
+    assert mk.count("MSG: visualization_msgs/Marker\n") == 1 and mk.count("MSG: builtin_interfaces/Time\n") == 1
+
+
+def test_analyze_agrees_with_the_offline_simulation(recording, paper, plans):
+    from fivebar_sim.analysis import analyze
+    from fivebar_sim.simulate import SimConfig, simulate
+    f, _ = recording
+    a = analyze(f)
+    s = simulate(paper, plans["D"], SimConfig()).summary
+    assert a["ee_error_max"] == pytest.approx(s["ee_error_max"], rel=1e-6)
+    assert a["ee_error_crossing"] == pytest.approx(s["ee_error_crossing"], rel=1e-6)
+    assert a["peak_command"] == pytest.approx(s["peak_tau"], rel=1e-9)
+    assert a["link_error_max"] == pytest.approx(s["link_error_max"], rel=1e-3)
+    assert (a["assembly_before"], a["assembly_after"]) == (s["assembly_before"], s["assembly_after"])
+    assert a["energy_balance_rel"] < 1e-4
+
+
+def test_analyze_cli_json_and_plots(recording, tmp_path):
+    f, _ = recording
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(f), "--json", "--plot", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["case"] == "D" and out["reached_goal"]
+    for name in ("torques.png", "path.png", "error.png", "linkage.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+
+
+def test_playback_reproduces_messages_and_timing(recording):
+    import rclpy
+    from geometry_msgs.msg import PointStamped
+    from mcap.reader import make_reader
+
+    from fivebar_dynamics.ros_node import QOS_STREAM
+    f, _ = recording
+    with open(f, "rb") as fh:
+        rec = [(m.log_time, bytes(m.data)) for s, c, m in make_reader(fh).iter_messages(topics=["/fivebar/end_effector"])]
+    d = domain_id()
+    os.environ.update(env(d))
+    rclpy.init()
+    try:
+        n = rclpy.create_node("play_test")
+        got = []
+        n.create_subscription(PointStamped, "fivebar/end_effector", lambda b: got.append((time.monotonic(), bytes(b))),
+                              QOS_STREAM, raw=True)
+        play = Proc([os.path.join(BIN, "fivebar"), "play", str(f), "--topics", "/fivebar/end_effector",
+                     "--rate", "2.0"], d)
+        assert wait_for(lambda: len(got) >= len(rec) or play.p.poll() is not None,
+                        timeout=60, spin=lambda: rclpy.spin_once(n, timeout_sec=0.01))
+        wait_for(lambda: len(got) >= len(rec), timeout=2, spin=lambda: rclpy.spin_once(n, timeout_sec=0.01))
+        play.stop()
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    assert [b for _, b in got] == [b for _, b in rec]          # content and order
+    span_rec = (rec[-1][0] - rec[0][0]) * 1e-9 / 2.0
+    span_got = got[-1][0] - got[0][0]
+    assert span_got == pytest.approx(span_rec, rel=0.15)
+
+
+def test_kill_9_then_recover_keeps_all_but_the_last_flush(tmp_path):
+    import rclpy
+    from std_msgs.msg import String
+
+    from fivebar_dynamics.ros_node import QOS_STREAM
+    d = domain_id()
+    f = tmp_path / "killed.mcap"
+    flush = 0.2
+    rec = Proc([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(f), "--flush-interval", str(flush),
+                "--topics", "/probe", "--ros-args", "-p", "use_sim_time:=false"], d)
+    os.environ.update(env(d))
+    rclpy.init()
+    sent = []
+    try:
+        n = rclpy.create_node("kill_test")
+        pub = n.create_publisher(String, "probe", QOS_STREAM)
+        assert wait_for(lambda: pub.get_subscription_count() > 0, timeout=30,
+                        spin=lambda: rclpy.spin_once(n, timeout_sec=0.02))
+        t0 = time.monotonic()
+        i = 0
+        while time.monotonic() - t0 < 2.0:
+            pub.publish(String(data=f"m{i}"))
+            sent.append(time.monotonic())
+            i += 1
+            time.sleep(0.002)
+        t_kill = time.monotonic()
+        os.kill(rec.p.pid, signal.SIGKILL)
+        rec.p.wait()
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(f), "-o", str(tmp_path / "ok.mcap")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(tmp_path / "ok.mcap", "rb") as fh:
+        msgs = [ros.data for s, c, m, ros in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    assert msgs == [f"m{k}" for k in range(len(msgs))]       # a prefix, nothing torn or reordered
+    before_last_flush = sum(1 for t in sent if t < t_kill - 2.5 * flush)
+    assert len(msgs) >= before_last_flush > 100
+
+
+def test_bad_files_and_paths(tmp_path):
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(tmp_path / "none.mcap")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "cannot read" in r.stderr
+    from mcap.writer import Writer
+    empty = tmp_path / "other.mcap"
+    with open(empty, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2")
+        w.finish()
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(empty)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "none of the suite's topics" in r.stderr
+    d = domain_id()
+    for out, needle in ((tmp_path / "no" / "dir" / "x.mcap", "cannot open"), ("/dev/full", "No space left")):
+        p = subprocess.run([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(out), "--flush-interval",
+                            "0.1", "--ros-args", "-p", "use_sim_time:=false"], capture_output=True, text=True,
+                           timeout=30, env=env(d))
+        assert p.returncode == 1 and needle in p.stderr, (out, p.stderr[-1000:])
