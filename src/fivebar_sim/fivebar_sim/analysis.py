@@ -111,10 +111,11 @@ def analyze_data(plan_doc, ee, cmd, js=None, ff=None, diag=None):
     end_idx = min(end_idx, len(t) - 1)
     out.update(samples=len(t), t_first=float(t[0]), t_last=float(t[-1]),
                ee_error_max=float(e.max()), ee_error_rms=float(np.sqrt(np.mean(e ** 2))),
-               ee_error_end=float(e[end_idx]), final_C=C[-1].tolist(), goal=plan_doc["spec"]["goal"],
-               goal_distance=float(np.hypot(*(C[-1] - np.array(plan_doc["spec"]["goal"])))),
+               ee_error_end=float(e[end_idx]), final_C=C[end_idx].tolist(), t_final=float(t[end_idx]),
+               goal=plan_doc["spec"]["goal"],
+               goal_distance=float(np.hypot(*(C[end_idx] - np.array(plan_doc["spec"]["goal"])))),
                assembly_before="left" if k2[0] > 0 else "right",
-               assembly_after="left" if k2[-1] > 0 else "right",
+               assembly_after="left" if k2[end_idx] > 0 else "right",
                type2_crossings=int(np.sum(np.sign(k2[1:]) != np.sign(k2[:-1]))),
                time_near_type2_s=float(np.sum(dt[np.abs(k2) < 0.05])),
                time_near_type1_s=float(np.sum(dt[k1 < 0.05])))

@@ -213,7 +213,7 @@ def plot_table1(rows, path):
             a.plot(t, tau[:, i], lw=1)
             if crossing is not None:
                 a.axvline(crossing, color="r", ls=":", lw=1)
-            if not finite:
+            if np.max(np.abs(tau[:, i])) > 100:
                 a.set_yscale("symlog", linthresh=10)
             a.grid(alpha=0.3)
             if r == 0:

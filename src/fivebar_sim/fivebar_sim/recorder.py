@@ -15,6 +15,7 @@ import argparse
 import os
 import re
 import sys
+import time
 
 import yaml
 from rclpy.clock import Clock as RosClock
@@ -78,6 +79,8 @@ class Recorder(Node):
         self.first_ns = None
         self.last_ns = 0
         self.failed = None
+        self.wall0 = time.monotonic()
+        self.cpu0 = time.process_time()
         self._guard(lambda: self.w.start(profile="ros2", library="fivebar recorder"))
         wall = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.25, self.discover, clock=wall)
@@ -173,7 +176,10 @@ class Recorder(Node):
             self.get_logger().error(self.failed)
             return
         total = sum(self.counts.values())
-        self.get_logger().info(f"wrote {total} messages on {len(self.channels)} topics to {self.path}")
+        wall = time.monotonic() - self.wall0
+        cpu = time.process_time() - self.cpu0
+        self.get_logger().info(f"wrote {total} messages on {len(self.channels)} topics to {self.path}; "
+                               f"recorder CPU {cpu:.3f} s over {wall:.3f} s ({100 * cpu / wall:.1f}% of one core)")
 
 
 def main(argv=None):

@@ -160,6 +160,23 @@ def cmd_record(args):
     return subprocess.call([sys.executable, "-m", "fivebar_sim.recorder", *args.args])
 
 
+def max_abs(a):
+    return float(np.max(np.abs(a))) if np.size(a) else 0.0
+
+
+def _model_torque_near_crossing(case):
+    """max |tau| of the exact feedforward 1 us either side of the case's crossing (nan: none)."""
+    from fivebar_dynamics.feedforward import feedforward
+    from fivebar_dynamics.params import RobotParams
+    from fivebar_planner.plan import build_plan, case_spec
+    p = RobotParams()
+    plan = build_plan(case_spec(case), p)
+    if not plan.crossings:
+        return math.nan
+    ts = plan.crossings[0].t_s
+    return max_abs(feedforward(p, plan, [ts - 1e-6, ts + 1e-6]).tau[0])
+
+
 def cmd_reproduce(args):
     from ..plots import plot_table1
     os.makedirs(args.out, exist_ok=True)
@@ -179,22 +196,23 @@ def cmd_reproduce(args):
         t, tau = s["t_cmd"][in_plan], s["tau"][in_plan]
         ratio = res.get("torque_ratio_near_crossing")
         crossing = res["crossings"][0]["t_s"] if res["crossings"] else None
-        bounded = crossing is None or (res["crossings"][0]["condition_met"] and (ratio is None or ratio < 3))
+        near_us = _model_torque_near_crossing(case)
+        bounded = crossing is None or (res["crossings"][0]["condition_met"] and near_us < 10 * max_abs(tau))
         rows.append((case, t, tau, crossing, bounded))
         peak = np.max(np.abs(tau), axis=0)
         table.append(dict(case=case, model=res["model"], degree=res["degree"], peak1=float(peak[0]),
-                          peak2=float(peak[1]), ratio=ratio, bounded=bounded, reached=res["reached_goal"],
-                          error=res["ee_error_max"]))
+                          peak2=float(peak[1]), ratio=ratio, near_us=near_us, bounded=bounded,
+                          reached=res["reached_goal"], error=res["ee_error_max"]))
     fig = os.path.join(args.out, "table1.png")
     plot_table1(rows, fig)
-    md = ["| case | model | degree | peak tau_1 [N m] | peak tau_2 [N m] | near the crossing | goal reached | max error [m] |",
-          "|---|---|---|---|---|---|---|---|"]
+    md = ["| case | model | degree | recorded peak tau_1 [N m] | recorded peak tau_2 [N m] | "
+          "max abs(tau) at t_s +- 1 us (model) [N m] | near the crossing | goal reached | max error abs(C - C_plan) [m] |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for r in table:
-        near = "no crossing" if r["ratio"] is None and r["bounded"] else (
-            f"finite ({r['ratio']:.2f}x the rest)" if r["bounded"] else
-            f"grows without bound ({r['ratio']:.3g}x the rest)" if r["ratio"] else "grows without bound")
-        md.append(f"| {r['case']} | {r['model']} | {r['degree']} | {r['peak1']:.4g} | {r['peak2']:.4g} | {near} | "
-                  f"{'yes' if r['reached'] else 'no'} | {r['error']:.3g} |")
+        near = "no crossing" if math.isnan(r["near_us"]) else ("finite" if r["bounded"] else "grows without bound")
+        nus = "-" if math.isnan(r["near_us"]) else f"{r['near_us']:.4g}"
+        md.append(f"| {r['case']} | {r['model']} | {r['degree']} | {r['peak1']:.4g} | {r['peak2']:.4g} | {nus} | "
+                  f"{near} | {'yes' if r['reached'] else 'no'} | {r['error']:.3g} |")
     text = "\n".join(md) + "\n"
     with open(os.path.join(args.out, "table1.md"), "w") as f:
         f.write(text)
