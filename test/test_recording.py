@@ -20,7 +20,7 @@ pytestmark = pytest.mark.timeout(300)
 def recording(tmp_path_factory):
     d = tmp_path_factory.mktemp("rec")
     f = d / "case_D.mcap"
-    r = fivebar("run", "--case", "D", "--record", str(f), "--json")
+    r = fivebar("run", "--case", "D", "--record", str(f), "--json", "--digest")
     assert r.returncode == 0, r.stderr[-3000:]
     return f, json.loads(r.stdout)
 

@@ -21,8 +21,8 @@ def _run(*args):
 
 @pytest.fixture(scope="module")
 def runs():
-    return {"three": _run("--case", "D"), "three_again": _run("--case", "D"),
-            "composed": _run("--case", "D", "--composed")}
+    return {"three": _run("--case", "D", "--digest"), "three_again": _run("--case", "D", "--digest"),
+            "composed": _run("--case", "D", "--composed", "--digest")}
 
 
 def test_case_D_three_processes_follows_the_plan(runs):

@@ -88,12 +88,8 @@ class PlannerNode(Node):
         self._sp = JointState()
         # every /clock message is a tick, repeated ones too (lockstep re-publishes a stalled tick);
         # the same subscription feeds the node's sim-time clock, so /clock is read once here
-        self._feed_clock = None
-        ts = getattr(self, "_time_source", None)
-        if ts is not None and getattr(ts, "_clock_sub", None) is not None:
-            self.destroy_subscription(ts._clock_sub)
-            ts._clock_sub = None
-            self._feed_clock = ts.clock_callback
+        self.clock_feeds = []
+        self.share_clock_of(self)
         self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock), QOS_CLOCK)
         self.status = None
         self._set_status("waiting")
@@ -124,9 +120,19 @@ class PlannerNode(Node):
             if status == "finished":
                 self.get_logger().info(f"plan {self.plan_id} finished at t = {self.t_start + self.plan.T:g} s")
 
+    def share_clock_of(self, node):
+        """Feed node's sim-time clock from this node's /clock subscription instead of its own
+        (in one process, /clock is then read once; in the planner's own process it is never
+        read twice)."""
+        ts = getattr(node, "_time_source", None)
+        if ts is not None and getattr(ts, "_clock_sub", None) is not None:
+            node.destroy_subscription(ts._clock_sub)
+            ts._clock_sub = None
+            self.clock_feeds.append(ts.clock_callback)
+
     def on_clock(self, msg):
-        if self._feed_clock is not None:
-            self._feed_clock(msg)
+        for feed in self.clock_feeds:
+            feed(msg)
         self.tick(stamp_to_ns(msg.clock))
 
     def tick(self, t_ns):

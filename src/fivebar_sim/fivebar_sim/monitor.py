@@ -18,7 +18,7 @@ class Monitor(Node):
     """Per-tick topics are taken raw (serialized) during the run and decoded afterwards, so that
     observing costs the loop as little as possible."""
 
-    def __init__(self, namespace=""):
+    def __init__(self, namespace="", digest=False):
         super().__init__("fivebar_run_monitor", namespace=namespace)
         self.plan_doc = None
         self.status = None
@@ -28,10 +28,11 @@ class Monitor(Node):
         self.dyn_diag = {}
         self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED)
         self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED)
-        self._subs = [
-            self.create_subscription(JointState, "fivebar/joint_command", self._raw["cmd"].append,
-                                     QOS_STREAM, raw=True),
-            self.create_subscription(JointState, "joint_states", self._raw["js"].append, QOS_STREAM, raw=True)]
+        self._subs = [self.create_subscription(JointState, "fivebar/joint_command", self._raw["cmd"].append,
+                                               QOS_STREAM, raw=True)]
+        if digest:
+            self._subs.append(self.create_subscription(JointState, "joint_states", self._raw["js"].append,
+                                                       QOS_STREAM, raw=True))
         self.armed = False
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
 
@@ -110,8 +111,9 @@ def summarize_run(mon: Monitor) -> dict:
     h = hashlib.sha256()
     for k in keys:
         h.update(mon.js_raw[k])
-    out["joint_states_digest"] = h.hexdigest()
-    out["joint_states_count"] = len(keys)
+    if mon._raw["js"]:
+        out["joint_states_digest"] = h.hexdigest()
+        out["joint_states_count"] = len(keys)
     out["received"] = {"fivebar/end_effector": len(mon._raw["ee"]), "fivebar/joint_command": len(mon._raw["cmd"]),
                        "joint_states": len(mon._raw["js"])}
     return out

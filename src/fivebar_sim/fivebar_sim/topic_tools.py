@@ -76,9 +76,14 @@ def _types(node):
     return dict(node.get_topic_names_and_types())
 
 
-def _resolve(node, topic):
+def _resolve(node, ex, topic, wait):
+    """The topic's full name and type, waiting up to `wait` more seconds for it to be discovered."""
     name = topic if topic.startswith("/") else "/" + topic
+    end = time.monotonic() + wait
     types = _types(node)
+    while name not in types and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+        types = _types(node)
     if name not in types:
         raise SystemExit(f"fivebar topic: topic {name} is not published (known: {', '.join(sorted(types)) or 'none'})")
     return name, types[name][0]
@@ -101,7 +106,7 @@ def run(args) -> int:
             for name, types in sorted(_types(node).items()):
                 print(f"{name} [{', '.join(types)}]" if args.show_types else name)
             return 0
-        name, tname = _resolve(node, args.topic)
+        name, tname = _resolve(node, ex, args.topic, max(5.0, 2 * args.wait))
         cls = message_class(tname)
         state = {"n": 0, "times": [], "reports": 0, "last_report": time.monotonic()}
         if args.topic_cmd == "echo":

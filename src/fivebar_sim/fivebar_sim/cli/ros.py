@@ -61,6 +61,8 @@ def register(sub):
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: one of its own, 100-199)")
     ap.add_argument("--namespace", default="", help="run the machine under /NAMESPACE")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
+    ap.add_argument("--digest", action="store_true",
+                    help="also take every joint state and report a SHA-256 of them (lockstep determinism)")
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_run)
 
@@ -150,7 +152,7 @@ def cmd_run(args):
     procs = []
     rclpy.init(args=["fivebar_run"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
     from .. import monitor as mon_mod
-    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "")
+    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest)
     interrupted = [False]
 
     def on_signal(signum, frame):
