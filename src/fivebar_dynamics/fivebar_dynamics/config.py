@@ -20,17 +20,23 @@ def _flatten(d, prefix=""):
     return out
 
 
-def load_ros_params(path, node: str = "") -> dict:
-    """Flat {dotted.name: value} of every section of a ROS 2 parameter file matching `node`."""
+def read_yaml_mapping(path, what: str, error=ParameterError) -> dict:
+    """A YAML file that must hold a mapping; `error` (naming `what`) if unreadable or not one."""
     try:
         with open(path) as f:
             doc = yaml.safe_load(f) or {}
     except OSError as e:
-        raise ParameterError(f"cannot read parameter file {path}: {e.strerror}") from None
+        raise error(f"cannot read {what} {path}: {e.strerror}") from None
     except yaml.YAMLError as e:
-        raise ParameterError(f"parameter file {path} is not valid YAML: {e}") from None
+        raise error(f"{what} {path} is not valid YAML: {e}") from None
     if not isinstance(doc, dict):
-        raise ParameterError(f"parameter file {path} must map node names to ros__parameters")
+        raise error(f"{what} {path} must hold a mapping")
+    return doc
+
+
+def load_ros_params(path, node: str = "") -> dict:
+    """Flat {dotted.name: value} of every section of a ROS 2 parameter file matching `node`."""
+    doc = read_yaml_mapping(path, "parameter file")
     out = {}
     for pattern, body in doc.items():
         name = str(pattern)

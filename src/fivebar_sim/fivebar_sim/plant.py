@@ -76,6 +76,20 @@ def _elbow(ox, Lp, Ld, sg, x, y):
 
 
 @njit(cache=True)
+def _links(prm, x, yy):
+    """(status, P, R, Q, S as 8 floats) for C = (x, yy) in the working mode; status 3/4: out of
+    reach of leg 1/2."""
+    a = prm[4]
+    bx, by, ok = _elbow(-a, prm[0], prm[1], prm[13], x, yy)
+    if not ok:
+        return 3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    ex, ey, ok = _elbow(a, prm[3], prm[2], prm[14], x, yy)
+    if not ok:
+        return 4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    return 0, bx + a, by, x - bx, yy - by, ex - a, ey, x - ex, yy - ey
+
+
+@njit(cache=True)
 def _leg_terms(px, py, rx, ry, vx, vy):
     """Link rate, elbow velocity, elbow acceleration at xdd = 0, and G = perp(P) R^T / (P x R)."""
     c = px * ry - py * rx
@@ -100,19 +114,13 @@ def rhs(prm, y, tau1, tau2, dy):
     """dy/dt into dy; returns a status code (0 = ok, see STATUS)."""
     L1, L2, L3, L4, a = prm[0], prm[1], prm[2], prm[3], prm[4]
     mB1, mC1, mC2, mC3, mD2 = prm[5], prm[6], prm[7], prm[8], prm[9]
-    Ia, k, n, s1, s2, cm, cl, rigid, t1stop = (prm[10], prm[11], prm[12], prm[13], prm[14],
-                                               prm[15], prm[16], prm[17], prm[18])
+    Ia, k, n, cm, cl, rigid, t1stop = prm[10], prm[11], prm[12], prm[15], prm[16], prm[17], prm[18]
     x, yy, vx, vy = y[0], y[1], y[2], y[3]
     if not (math.isfinite(x) and math.isfinite(yy) and math.isfinite(vx) and math.isfinite(vy)):
         return 5
-    bx, by, ok = _elbow(-a, L1, L2, s1, x, yy)
-    if not ok:
-        return 3
-    ex, ey, ok = _elbow(a, L4, L3, s2, x, yy)
-    if not ok:
-        return 4
-    px, py, rx, ry = bx + a, by, x - bx, yy - by
-    qx, qy, sx, sy = ex - a, ey, x - ex, yy - ey
+    st, px, py, rx, ry, qx, qy, sx, sy = _links(prm, x, yy)
+    if st != 0:
+        return st
     cb, w1, vbx, vby, gbx, gby, b11, b12, b21, b22 = _leg_terms(px, py, rx, ry, vx, vy)
     cd, w2, vdx, vdy, gdx, gdy, d11, d12, d21, d22 = _leg_terms(qx, qy, sx, sy, vx, vy)
     if abs(cb) < t1stop * L1 * L2:
@@ -214,16 +222,11 @@ def outputs(prm, y, out):
     kappa2, kappa11, kappa12, T_links, spring energy, motor energy; returns a status."""
     L1, L2, L3, L4, a = prm[0], prm[1], prm[2], prm[3], prm[4]
     mB1, mC1, mC2, mC3, mD2 = prm[5], prm[6], prm[7], prm[8], prm[9]
-    Ia, k, n, s1, s2, rigid = prm[10], prm[11], prm[12], prm[13], prm[14], prm[17]
+    Ia, k, n, rigid = prm[10], prm[11], prm[12], prm[17]
     x, yy, vx, vy = y[0], y[1], y[2], y[3]
-    bx, by, ok = _elbow(-a, L1, L2, s1, x, yy)
-    if not ok:
-        return 3
-    ex, ey, ok = _elbow(a, L4, L3, s2, x, yy)
-    if not ok:
-        return 4
-    px, py, rx, ry = bx + a, by, x - bx, yy - by
-    qx, qy, sx, sy = ex - a, ey, x - ex, yy - ey
+    st, px, py, rx, ry, qx, qy, sx, sy = _links(prm, x, yy)
+    if st != 0:
+        return st
     cb, w1, vbx, vby, _, _, _, _, _, _ = _leg_terms(px, py, rx, ry, vx, vy)
     cd, w2, vdx, vdy, _, _, _, _, _, _ = _leg_terms(qx, qy, sx, sy, vx, vy)
     out[0] = math.atan2(py, px)

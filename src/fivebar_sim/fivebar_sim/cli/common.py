@@ -5,9 +5,8 @@ import json
 import math
 
 import numpy as np
-import yaml
 
-from fivebar_dynamics.config import load_robot
+from fivebar_dynamics.config import load_robot, read_yaml_mapping
 from fivebar_dynamics.params import ParameterError
 from fivebar_planner.plan import PlanSpec, build_plan, case_spec
 
@@ -48,15 +47,7 @@ def robot_from_args(args):
 def spec_from_args(args) -> PlanSpec:
     custom = {}
     if args.plan_file:
-        try:
-            with open(args.plan_file) as f:
-                doc = yaml.safe_load(f) or {}
-        except OSError as e:
-            raise UsageError(f"cannot read --plan-file {args.plan_file}: {e.strerror}") from None
-        except yaml.YAMLError as e:
-            raise UsageError(f"--plan-file {args.plan_file} is not valid YAML: {e}") from None
-        if not isinstance(doc, dict):
-            raise UsageError(f"--plan-file {args.plan_file} must hold a mapping")
+        doc = read_yaml_mapping(args.plan_file, "--plan-file", UsageError)
         for k in doc:
             if k not in PLAN_KEYS + ("case",):
                 raise UsageError(f"--plan-file: unknown key {k!r}; valid keys: {', '.join(PLAN_KEYS)}")
