@@ -211,3 +211,38 @@ def test_bad_files_and_paths(tmp_path):
                             "0.1", "--ros-args", "-p", "use_sim_time:=false"], capture_output=True, text=True,
                            timeout=30, env=env(d))
         assert p.returncode == 1 and needle in p.stderr, (out, p.stderr[-1000:])
+
+
+def test_bag_directory_with_metadata_yaml(tmp_path):
+    """--bag-dir writes DIR/DIR_0.mcap and a metadata.yaml that rosbag2 readers take."""
+    import rclpy
+    import yaml
+    from rosbags.rosbag2 import Reader
+    from std_msgs.msg import String
+
+    from fivebar_dynamics.ros_node import QOS_STREAM
+    d = domain_id()
+    bag = tmp_path / "bag"
+    rec = Proc([sys.executable, "-m", "fivebar_sim.recorder", "--bag-dir", str(bag), "--compression", "lz4",
+                "--topics", "/probe", "--ros-args", "-p", "use_sim_time:=false"], d)
+    os.environ.update(env(d))
+    rclpy.init()
+    try:
+        n = rclpy.create_node("bag_test")
+        pub = n.create_publisher(String, "probe", QOS_STREAM)
+        assert wait_for(lambda: pub.get_subscription_count() > 0, timeout=30,
+                        spin=lambda: rclpy.spin_once(n, timeout_sec=0.02))
+        for i in range(50):
+            pub.publish(String(data=str(i)))
+            rclpy.spin_once(n, timeout_sec=0.002)
+        time.sleep(0.5)
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    rec.stop()
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["storage_identifier"] == "mcap" and meta["message_count"] == 50
+    assert meta["relative_file_paths"] == ["bag_0.mcap"]
+    with Reader(bag) as r:
+        assert r.message_count == 50
+        assert [c.topic for c in r.connections] == ["/probe"]
