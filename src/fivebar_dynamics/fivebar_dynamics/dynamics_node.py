@@ -1,5 +1,8 @@
 """dynamics_node: turns each setpoint into the motor torque command of its control period.
 
+Its sim-time clock follows the stamps of the setpoints it serves (they are ticks of /clock), so
+the node does not read /clock itself.
+
 With the plan known (fivebar/plan, latched) the command of each period comes from the exact
 feedforward along the plan: zero-order hold -> the mean torque over [t_k, t_k + 1/rate]
 (3-point Gauss-Legendre), first-order hold -> the torque at the period's end; the whole plan is
@@ -30,7 +33,7 @@ from .feedforward import KAPPA_WINDOW, FeedforwardEvaluator, feedforward, feedfo
 from .ros_interface import (MOTORS, MessageError, fill_command, read_setpoint, sec_to_ns,
                             set_stamp_ns, stamp_to_ns, trajectory_from_document)
 from .ros_node import (QOS_LATCHED, QOS_STREAM, Rejects, choice, declare, declare_robot,
-                       default_sim_time, guarded, main_for, number, pair)
+                       default_sim_time, guarded, main_for, number, own_clock_feed, pair)
 
 GL3 = ((0.5 - 15 ** 0.5 / 10, 5 / 18), (0.5, 8 / 18), (0.5 + 15 ** 0.5 / 10, 5 / 18))
 MATCH_TOL = 1e-9
@@ -63,6 +66,8 @@ class DynamicsNode(Node):
         self.last_ns = None
         self.last_cmd = None
         self.last_finite = [0.0, 0.0]
+        self.peak = [0.0, 0.0]
+        self.commands = 0
         self.nonfinite = 0
         self.pending = None
         self.states = {}
@@ -82,6 +87,7 @@ class DynamicsNode(Node):
         self.create_subscription(String, "fivebar/plan", guarded(self, self.rejects, self.on_plan), QOS_LATCHED)
         self.create_subscription(JointState, "fivebar/setpoint",
                                  guarded(self, self.rejects, self.on_setpoint), QOS_STREAM)
+        self.feed_clock = own_clock_feed(self)
         self.use_pd = bool(np.any(self.kp) or np.any(self.kd))
         if self.use_pd:
             self.create_subscription(JointState, "joint_states",
@@ -155,6 +161,8 @@ class DynamicsNode(Node):
         except MessageError as e:
             self.rejects("setpoint", str(e))
             return
+        if self.feed_clock is not None and (self.last_ns is None or t_ns > self.last_ns):
+            self.feed_clock(msg.header.stamp)
         if self.require_plan and self.table is None:
             self.get_logger().info("setpoints arrive before the plan: waiting for fivebar/plan "
                                    "(require_plan)", once=True)
@@ -211,6 +219,8 @@ class DynamicsNode(Node):
                                     f"[{self.nonfinite} so far]", throttle_duration_sec=1.0)
             tau = list(self.last_finite)
         self.last_finite = list(tau)
+        self.peak = [max(self.peak[0], abs(tau[0])), max(self.peak[1], abs(tau[1]))]
+        self.commands += 1
         cmd = fill_command(self._cmd, t_ns, tau)
         self.pub_cmd.publish(cmd)
         self.last_ns, self.last_cmd = t_ns, cmd
@@ -241,7 +251,9 @@ class DynamicsNode(Node):
         st.message = "following the plan" if self.table is not None else "no plan: from setpoint jets"
         vals = {"kappa2": f"{self.kappa2:.6g}", "near_type2": str(near),
                 "served_from_plan": str(self.served["plan"]), "served_from_jet": str(self.served["jet"]),
-                "rejected": str(self.rejects.total), "non_finite_feedforward": str(self.nonfinite)}
+                "rejected": str(self.rejects.total), "non_finite_feedforward": str(self.nonfinite),
+                "commands": str(self.commands), "peak_command_1": f"{self.peak[0]:.9g}",
+                "peak_command_2": f"{self.peak[1]:.9g}"}
         if self.traj is not None:
             for i, cr in enumerate(self.traj.crossings, 1):
                 vals[f"crossing_{i}_t_s"] = f"{cr.t_s:.9g}"

@@ -30,6 +30,24 @@ def default_sim_time(node):
         node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
 
 
+def own_clock_feed(node):
+    """Take the node's sim-time clock off /clock: returns feed(stamp) that sets it, or None when the
+    node does not use sim time. For nodes whose clock the messages driving them already carry
+    (the sim knows its time, the dynamics gets it with each setpoint): one fewer /clock reader."""
+    ts = getattr(node, "_time_source", None)
+    if ts is None or getattr(ts, "_clock_sub", None) is None:
+        return None
+    node.destroy_subscription(ts._clock_sub)
+    ts._clock_sub = None
+    from rosgraph_msgs.msg import Clock
+    msg = Clock()
+
+    def feed(stamp):
+        msg.clock = stamp
+        ts.clock_callback(msg)
+    return feed
+
+
 def declare(node, name, default):
     return node.declare_parameter(name, default, ANY).value
 

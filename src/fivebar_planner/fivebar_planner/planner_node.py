@@ -23,7 +23,8 @@ from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.ros_interface import (SETPOINT_ORDER, fill_setpoint, plan_document, sec_to_ns,
                                             stamp_to_ns)
 from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Rejects, choice, declare,
-                                       declare_robot, default_sim_time, guarded, main_for, number, pair)
+                                       declare_robot, default_sim_time, guarded, main_for, number,
+                                       own_clock_feed, pair)
 
 from .plan import CASES, PlanError, PlanSpec, build_plan, case_spec
 
@@ -122,17 +123,14 @@ class PlannerNode(Node):
 
     def share_clock_of(self, node):
         """Feed node's sim-time clock from this node's /clock subscription instead of its own
-        (in one process, /clock is then read once; in the planner's own process it is never
-        read twice)."""
-        ts = getattr(node, "_time_source", None)
-        if ts is not None and getattr(ts, "_clock_sub", None) is not None:
-            node.destroy_subscription(ts._clock_sub)
-            ts._clock_sub = None
-            self.clock_feeds.append(ts.clock_callback)
+        (the planner's process then reads /clock once)."""
+        feed = own_clock_feed(node)
+        if feed is not None:
+            self.clock_feeds.append(feed)
 
     def on_clock(self, msg):
         for feed in self.clock_feeds:
-            feed(msg)
+            feed(msg.clock)
         self.tick(stamp_to_ns(msg.clock))
 
     def tick(self, t_ns):

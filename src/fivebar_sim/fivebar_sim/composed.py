@@ -2,8 +2,8 @@
 
     python -m fivebar_sim.composed --ros-args --params-file ... [-p name:=value ...]
 
-In one process /clock is read once: the planner's subscription also feeds the sim-time clocks of
-the two other nodes (each still runs with use_sim_time).
+Each node keeps use_sim_time; as in separate processes the sim feeds its own clock, the dynamics
+node follows its setpoints' stamps, and only the planner reads /clock.
 """
 import sys
 
@@ -15,19 +15,7 @@ from .joint_sim_node import JointSimNode
 
 
 def main(args=None):
-    built = []
-
-    def make(cls):
-        def build():
-            node = cls()
-            built.append(node)
-            if isinstance(node, PlannerNode):
-                for other in built[:-1]:
-                    node.share_clock_of(other)
-            return node
-        return build
-
-    sys.exit(main_for([make(JointSimNode), make(DynamicsNode), make(PlannerNode)], args))
+    sys.exit(main_for([JointSimNode, DynamicsNode, PlannerNode], args))
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ from fivebar_dynamics.kinematics import KinematicsError, joint_positions
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.ros_interface import FRAME, JOINTS, MessageError, read_command, sec_to_ns, set_stamp_ns
 from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STREAM, Rejects, choice, declare, declare_robot,
-                                       default_sim_time, guarded, main_for, number, pair)
+                                       default_sim_time, guarded, main_for, number, own_clock_feed, pair)
 
 from .plant import Plant, PlantError
 
@@ -87,6 +87,7 @@ class JointSimNode(Node):
         self.next_diag = 0
         self.wall_first = None
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
+        self.feed_clock = own_clock_feed(self)
         self.pub_js = self.create_publisher(JointState, "joint_states", QOS_STREAM)
         self.pub_ee = self.create_publisher(PointStamped, "fivebar/end_effector", QOS_STREAM)
         self.pub_mk = self.create_publisher(MarkerArray, "fivebar/markers", QOS_STREAM)
@@ -132,8 +133,7 @@ class JointSimNode(Node):
         set_stamp_ns(ee.header.stamp, t_ns)
         ee.point.x, ee.point.y, ee.point.z = float(y[0]), float(y[1]), 0.0
         if not self._announced:
-            self.t_pub = time.perf_counter()
-            self.pub_clock.publish(self._clock)
+            self._publish_clock()
         self._announced = False
         self.pub_js.publish(js)
         self.pub_ee.publish(ee)
@@ -143,6 +143,12 @@ class JointSimNode(Node):
         if t_ns >= self.next_diag:
             self.next_diag = t_ns + self.diag_period_ns
             self.diagnostics(t_ns, o)
+
+    def _publish_clock(self):
+        self.t_pub = time.perf_counter()
+        self.pub_clock.publish(self._clock)
+        if self.feed_clock is not None:
+            self.feed_clock(self._clock.clock)
 
     def markers(self, t_ns, o):
         A, B, C, D, E = joint_positions(self.p, float(self.plant.y[0]), float(self.plant.y[1]))
@@ -236,8 +242,7 @@ class JointSimNode(Node):
             # the next tick is announced before this period is integrated: the planner and the
             # dynamics work on it meanwhile (the command cannot depend on a state not yet published)
             set_stamp_ns(self._clock.clock, self.t_ns + self.period_ns)
-            self.t_pub = time.perf_counter()
-            self.pub_clock.publish(self._clock)
+            self._publish_clock()
             self._announced = True
         try:
             self.plant.step(tau)
@@ -246,6 +251,7 @@ class JointSimNode(Node):
             self.get_logger().error(f"plant stopped: {e}")
             self.diagnostics(self.t_ns, self.plant.joint_outputs())
             return
+        self.wall_last = time.monotonic()
         self.applied = tau if self.plant.torque_limit is None else np.clip(tau, -self.plant.torque_limit,
                                                                              self.plant.torque_limit)
         self.k += 1
@@ -279,9 +285,11 @@ class JointSimNode(Node):
     def close(self):
         lat = self.latency_stats()
         if lat:
+            wall = self.wall_last - self.wall_first
             self.get_logger().info(
                 f"{lat['periods']} lockstep periods, clock -> command latency median {lat['median_us']:.0f} us, "
-                f"p99 {lat['p99_us']:.0f} us")
+                f"p99 {lat['p99_us']:.0f} us; {self.k} periods stepped in {wall:.3f} s of wall time "
+                f"({self.k / self.rate / wall:.2f}x real time)")
 
 
 def main(args=None):

@@ -18,7 +18,7 @@ class Monitor(Node):
     """Per-tick topics are taken raw (serialized) during the run and decoded afterwards, so that
     observing costs the loop as little as possible."""
 
-    def __init__(self, namespace="", digest=False):
+    def __init__(self, namespace="", digest=False, commands=False):
         super().__init__("fivebar_run_monitor", namespace=namespace)
         self.plan_doc = None
         self.status = None
@@ -28,8 +28,10 @@ class Monitor(Node):
         self.dyn_diag = {}
         self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED)
         self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED)
-        self._subs = [self.create_subscription(JointState, "fivebar/joint_command", self._raw["cmd"].append,
-                                               QOS_STREAM, raw=True)]
+        self._subs = []
+        if commands:
+            self._subs.append(self.create_subscription(JointState, "fivebar/joint_command", self._raw["cmd"].append,
+                                                       QOS_STREAM, raw=True))
         if digest:
             self._subs.append(self.create_subscription(JointState, "joint_states", self._raw["js"].append,
                                                        QOS_STREAM, raw=True))
@@ -106,6 +108,9 @@ def summarize_run(mon: Monitor) -> dict:
         return {"plan_id": None, "error": str(e), "sim": mon.sim_diag}
     out.pop("series", None)
     out["dynamics"] = mon.dyn_diag
+    if "peak_command" not in out and "peak_command_1" in mon.dyn_diag:
+        out["peak_command"] = [float(mon.dyn_diag["peak_command_1"]), float(mon.dyn_diag["peak_command_2"])]
+        out["commands"] = int(mon.dyn_diag["commands"])
     end = mon.t_end_ns()
     keys = [k for k in sorted(mon.js_raw) if end is None or k <= end]
     h = hashlib.sha256()

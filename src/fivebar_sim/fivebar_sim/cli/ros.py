@@ -152,7 +152,7 @@ def cmd_run(args):
     procs = []
     rclpy.init(args=["fivebar_run"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
     from .. import monitor as mon_mod
-    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest)
+    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest, commands=args.digest)
     interrupted = [False]
 
     def on_signal(signum, frame):
@@ -195,7 +195,7 @@ def cmd_run(args):
                 code = 1
                 break
         wall = time.monotonic() - (started or t0)
-        end = time.monotonic() + 0.3
+        end = time.monotonic() + 0.5
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
     finally:
