@@ -224,7 +224,7 @@ class DynamicsNode(Node):
         cmd = fill_command(self._cmd, t_ns, tau)
         self.pub_cmd.publish(cmd)
         self.last_ns, self.last_cmd = t_ns, cmd
-        if self.publish_ff:
+        if self.publish_ff and self.pub_ff.get_subscription_count():
             ff = self._ff
             set_stamp_ns(ff.header.stamp, t_ns)
             ff.position = [float(ff_qa[0]), float(ff_qa[1]), float(q[0]), float(q[1])]

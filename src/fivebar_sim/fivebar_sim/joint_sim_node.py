@@ -135,7 +135,8 @@ class JointSimNode(Node):
         if not self._announced:
             self._publish_clock()
         self._announced = False
-        self.pub_js.publish(js)
+        if self.pub_js.get_subscription_count():     # nobody listening: skip the serialisation
+            self.pub_js.publish(js)
         self.pub_ee.publish(ee)
         if t_ns >= self.next_markers:
             self.next_markers = t_ns + self.markers_period_ns
