@@ -166,3 +166,13 @@ def test_graph_introspection_and_topic_tools():
     finally:
         for p in procs:
             p.stop()
+
+
+def test_feedback_and_realtime_modes():
+    """PD on the motor angles (joint_states matched by stamp) still follows the plan; realtime
+    steps on the wall clock holding the last command, counting late ones."""
+    s = _run("--case", "D", "--kp", "5", "5", "--kd", "0.5", "0.5")
+    assert s["ee_error_max"] <= 10e-6 and s["assembly_after"] == "right"
+    r = _run("--case", "D", "--mode", "realtime")
+    assert r["assembly_after"] == "right" and r["goal_distance"] < 1e-3
+    assert int(r["sim"]["late_commands"]) >= 0 and float(r["sim"]["sim_time"]) >= 2.0

@@ -100,7 +100,7 @@ def _node_args(args, cfg):
         sets.append(("dynamics_node", "kd", f"[{args.kd[0]},{args.kd[1]}]"))
     x0, y0 = _start_position(args)
     sets.append(("joint_sim_node", "initial_position", f"[{x0},{y0}]"))
-    observers = 1 + (1 if args.record else 0) + (1 if (args.kp or args.kd) else 0)
+    observers = 1 + (1 if args.record else 0)
     sets.append(("joint_sim_node", "wait_for_subscribers", observers))
     for node, name, value in sets:
         ros += ["-p", f"{node}:{name}:={value}"]
