@@ -211,6 +211,9 @@ def test_bad_files_and_paths(tmp_path):
                             "0.1", "--ros-args", "-p", "use_sim_time:=false"], capture_output=True, text=True,
                            timeout=30, env=env(d))
         assert p.returncode == 1 and needle in p.stderr, (out, p.stderr[-1000:])
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "record", "--output", str(tmp_path / "no" / "x.mcap")],
+                       capture_output=True, text=True, timeout=30, env=env(d))
+    assert r.returncode == 1 and "cannot open" in r.stderr
 
 
 def test_bag_directory_with_metadata_yaml(tmp_path):

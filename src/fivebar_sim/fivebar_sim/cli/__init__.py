@@ -27,6 +27,9 @@ def build_parser():
 
 
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["record"]:          # every option belongs to the recorder node
+        return records.record(argv[1:])
     ap = build_parser()
     args = ap.parse_args(argv)
     try:

@@ -1,6 +1,7 @@
 """`fivebar analyze`, `play`, `mcap recover`, `record` and `reproduce`: working with recordings."""
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
@@ -37,8 +38,8 @@ def register(sub):
     a.add_argument("-o", "--output", help="default: FILE with .recovered.mcap")
     a.set_defaults(func=cmd_recover)
 
-    ap = sub.add_parser("record", help="record the suite's topics (the recorder node, alone)")
-    ap.add_argument("args", nargs="*", help="recorder options, e.g. --output run.mcap (see --help)")
+    ap = sub.add_parser("record", help="record the suite's topics (the recorder node, alone)", add_help=False)
+    ap.add_argument("args", nargs=argparse.REMAINDER, help="recorder options, e.g. --output run.mcap")
     ap.set_defaults(func=cmd_record)
 
     ap = sub.add_parser("reproduce", help="the paper's Table 1 through the node suite, recorded")
@@ -156,8 +157,18 @@ def cmd_recover(args):
     return 0
 
 
+def record(argv):
+    """`fivebar record ...`: the recorder node in this process, with its own options."""
+    from ..recorder import main as recorder_main
+    try:
+        recorder_main(argv)
+    except SystemExit as e:
+        return e.code if isinstance(e.code, int) else 1
+    return 0
+
+
 def cmd_record(args):
-    return subprocess.call([sys.executable, "-m", "fivebar_sim.recorder", *args.args])
+    return record(args.args)
 
 
 def max_abs(a):
