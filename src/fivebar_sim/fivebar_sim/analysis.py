@@ -80,7 +80,7 @@ def topic_table(stats, all_counts):
     return rows
 
 
-def analyze_data(plan_doc, ee, cmd, js=None, ff=None, diag=None):
+def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     """The run summary from decoded streams: ee/cmd {stamp_ns: (..)}; js {stamp_ns: (pos, vel, eff)}."""
     out = {}
     if plan_doc is None:
@@ -215,7 +215,7 @@ def analyze(path, progress=None) -> dict:
             if "harmonic drives" in st.name:
                 diag = {kv.key: kv.value for kv in st.values}
     t_all = [t for v in stats.values() for t in v]
-    out = analyze_data(plan_doc, ee, cmd, js, None, diag)
+    out = analyze_data(plan_doc, ee, cmd, js, diag)
     out["file"] = str(path)
     out["topics"] = topic_table(stats, all_counts)
     out["messages"] = int(sum(all_counts.values()))

@@ -112,7 +112,7 @@ def _leg_terms(px, py, rx, ry, vx, vy):
 @njit(cache=True)
 def rhs(prm, y, tau1, tau2, dy):
     """dy/dt into dy; returns a status code (0 = ok, see STATUS)."""
-    L1, L2, L3, L4, a = prm[0], prm[1], prm[2], prm[3], prm[4]
+    L1, L2, L3, L4 = prm[0], prm[1], prm[2], prm[3]
     mB1, mC1, mC2, mC3, mD2 = prm[5], prm[6], prm[7], prm[8], prm[9]
     Ia, k, n, cm, cl, rigid, t1stop = prm[10], prm[11], prm[12], prm[15], prm[16], prm[17], prm[18]
     x, yy, vx, vy = y[0], y[1], y[2], y[3]
@@ -220,7 +220,7 @@ def integrate(prm, y, h, nsub, taus):
 def outputs(prm, y, out):
     """Joint quantities of a state into out: q1, q2, psi1, psi2, qd1, qd2, psid1, psid2,
     kappa2, kappa11, kappa12, T_links, spring energy, motor energy; returns a status."""
-    L1, L2, L3, L4, a = prm[0], prm[1], prm[2], prm[3], prm[4]
+    L1, L2, L3, L4 = prm[0], prm[1], prm[2], prm[3]
     mB1, mC1, mC2, mC3, mD2 = prm[5], prm[6], prm[7], prm[8], prm[9]
     Ia, k, n, rigid = prm[10], prm[11], prm[12], prm[17]
     x, yy, vx, vy = y[0], y[1], y[2], y[3]
