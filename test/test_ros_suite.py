@@ -136,7 +136,7 @@ def test_garbage_commands_do_not_disturb_the_sim():
 
 def test_graph_introspection_and_topic_tools():
     d = domain_id()
-    procs = [node(exe, "-p", "joint_sim_node:max_time:=30.0", domain=d)
+    procs = [node(exe, "-p", "joint_sim_node:max_time:=30.0", "-p", "joint_sim_node:mode:=realtime", domain=d)
              for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
     try:
         want = {"/clock": "[rosgraph_msgs/msg/Clock]", "/joint_states": "[sensor_msgs/msg/JointState]",
@@ -156,7 +156,7 @@ def test_graph_introspection_and_topic_tools():
         wait_for(listed, timeout=30)
         for k, v in want.items():
             assert found.get(k) == v, (k, found)
-        r = fivebar("topic", "echo", "fivebar/plan", "--once", domain=d, timeout=60)
+        r = fivebar("topic", "echo", "fivebar/plan", "--once", domain=d, timeout=60)   # latched: a late joiner gets it
         assert r.returncode == 0 and "fivebar.plan/1" in r.stdout and r.stdout.rstrip().endswith("---")
         r = fivebar("topic", "echo", "/joint_states", "--once", domain=d, timeout=60)
         assert "name:\n- motor_1\n- motor_2\n- joint_a" in r.stdout

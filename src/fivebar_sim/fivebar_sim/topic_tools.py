@@ -89,9 +89,15 @@ def _resolve(node, ex, topic, wait):
     return name, types[name][0]
 
 
-def _qos_for(node, name):
-    """Match the publishers: transient local if they all offer it (latched topics)."""
+def _qos_for(node, ex, name, wait=3.0):
+    """Match the publishers: transient local if they all offer it (latched topics). Waits until
+    the publishers' endpoints (and their QoS) are discovered."""
+    end = time.monotonic() + wait
+    known = (DurabilityPolicy.TRANSIENT_LOCAL, DurabilityPolicy.VOLATILE)
     infos = node.get_publishers_info_by_topic(name)
+    while (not infos or any(i.qos_profile.durability not in known for i in infos)) and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+        infos = node.get_publishers_info_by_topic(name)
     durable = infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
     reliable = infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
     return QoSProfile(depth=100,
@@ -120,7 +126,7 @@ def run(args) -> int:
                 state["times"].append(time.monotonic())
                 del state["times"][:-args.window]
             limit = None
-        node.create_subscription(cls, name, cb, _qos_for(node, name))
+        node.create_subscription(cls, name, cb, _qos_for(node, ex, name))
         while rclpy.ok():
             ex.spin_once(timeout_sec=0.05)
             if limit is not None and state["n"] >= limit:
