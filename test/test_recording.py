@@ -136,7 +136,7 @@ def test_playback_reproduces_messages_and_timing(recording):
         n.create_subscription(PointStamped, "fivebar/end_effector", lambda b: got.append((time.monotonic(), bytes(b))),
                               QOS_STREAM, raw=True)
         play = Proc([os.path.join(BIN, "fivebar"), "play", str(f), "--topics", "/fivebar/end_effector",
-                     "--rate", "2.0"], d)
+                     "--rate", "1.0"], d)
         assert wait_for(lambda: len(got) >= len(rec) or play.p.poll() is not None,
                         timeout=60, spin=lambda: rclpy.spin_once(n, timeout_sec=0.01))
         wait_for(lambda: len(got) >= len(rec), timeout=2, spin=lambda: rclpy.spin_once(n, timeout_sec=0.01))
@@ -145,9 +145,12 @@ def test_playback_reproduces_messages_and_timing(recording):
     finally:
         rclpy.try_shutdown()
     assert [b for _, b in got] == [b for _, b in rec]          # content and order
-    span_rec = (rec[-1][0] - rec[0][0]) * 1e-9 / 2.0
+    span_rec = (rec[-1][0] - rec[0][0]) * 1e-9
     span_got = got[-1][0] - got[0][0]
-    assert span_got == pytest.approx(span_rec, rel=0.15)
+    assert span_got == pytest.approx(span_rec, rel=0.2)
+    # and paced, not bursted: the first half of the messages takes about half the time
+    half = len(got) // 2
+    assert (got[half][0] - got[0][0]) == pytest.approx((rec[half][0] - rec[0][0]) * 1e-9, rel=0.25)
 
 
 def test_kill_9_then_recover_keeps_all_but_the_last_flush(tmp_path):

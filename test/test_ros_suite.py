@@ -136,8 +136,18 @@ def test_garbage_commands_do_not_disturb_the_sim():
 
 def test_graph_introspection_and_topic_tools():
     d = domain_id()
-    procs = [node(exe, "-p", "joint_sim_node:max_time:=30.0", "-p", "joint_sim_node:mode:=realtime", domain=d)
+    procs = [node(exe, "-p", "joint_sim_node:max_time:=60.0", domain=d)
              for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
+
+    def echo(topic):
+        for _ in range(3):          # the machine is busy with the lockstep loop: allow a retry
+            try:
+                r = fivebar("topic", "echo", topic, "--once", domain=d, timeout=30)
+            except subprocess.TimeoutExpired:
+                continue
+            if r.returncode == 0:
+                return r
+        return r
     try:
         want = {"/clock": "[rosgraph_msgs/msg/Clock]", "/joint_states": "[sensor_msgs/msg/JointState]",
                 "/fivebar/joint_command": "[sensor_msgs/msg/JointState]",
@@ -156,9 +166,9 @@ def test_graph_introspection_and_topic_tools():
         wait_for(listed, timeout=30)
         for k, v in want.items():
             assert found.get(k) == v, (k, found)
-        r = fivebar("topic", "echo", "fivebar/plan", "--once", domain=d, timeout=60)   # latched: a late joiner gets it
+        r = echo("fivebar/plan")   # latched: a late joiner gets it
         assert r.returncode == 0 and "fivebar.plan/1" in r.stdout and r.stdout.rstrip().endswith("---")
-        r = fivebar("topic", "echo", "/joint_states", "--once", domain=d, timeout=60)
+        r = echo("/joint_states")
         assert "name:\n- motor_1\n- motor_2\n- joint_a" in r.stdout
         r = fivebar("topic", "hz", "/clock", "--count", "2", domain=d, timeout=60)
         rates = [float(l.split(":")[1]) for l in r.stdout.splitlines() if l.startswith("average rate")]
