@@ -252,3 +252,5 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
     with Reader(bag) as r:
         assert r.message_count == 50
         assert [c.topic for c in r.connections] == ["/probe"]
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(bag)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "none of the suite's topics" in r.stderr and "/probe" in r.stderr

@@ -29,6 +29,8 @@ def load(path, progress=None):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
+    from .mcap_io import resolve_mcap
+    path = resolve_mcap(path)
     try:
         f = open(path, "rb")
     except OSError as e:

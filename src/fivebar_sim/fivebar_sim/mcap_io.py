@@ -108,6 +108,22 @@ def bag_metadata(relative_path, start_ns, end_ns, topics, counts, compression=""
         "ros_distro": "jazzy"}}
 
 
+def resolve_mcap(path) -> str:
+    """A bare .mcap file as given, or the (first) .mcap file of a rosbag2 bag directory."""
+    if os.path.isdir(path):
+        meta = os.path.join(path, "metadata.yaml")
+        if os.path.isfile(meta):
+            with open(meta) as f:
+                info = (yaml.safe_load(f) or {}).get("rosbag2_bagfile_information", {})
+            files = info.get("relative_file_paths") or []
+            if files:
+                return os.path.join(path, files[0])
+        found = sorted(n for n in os.listdir(path) if n.endswith(".mcap"))
+        if found:
+            return os.path.join(path, found[0])
+    return str(path)
+
+
 # Recovery of truncated files: walk the records, keep what is whole.
 
 MAGIC = b"\x89MCAP0\r\n"

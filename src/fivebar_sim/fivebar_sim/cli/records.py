@@ -16,13 +16,13 @@ from .common import UsageError, dump_json
 
 def register(sub):
     ap = sub.add_parser("analyze", help="summarise a recorded run (and plot it)")
-    ap.add_argument("file")
+    ap.add_argument("file", help="an .mcap file or a rosbag2 bag directory")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--plot", metavar="DIR", help="write torques.png, path.png, error.png, linkage.png")
     ap.set_defaults(func=cmd_analyze)
 
     ap = sub.add_parser("play", help="republish a recording with its timing, like `ros2 bag play`")
-    ap.add_argument("file")
+    ap.add_argument("file", help="an .mcap file or a rosbag2 bag directory")
     ap.add_argument("--rate", type=float, default=1.0)
     ap.add_argument("--topics", nargs="+")
     ap.add_argument("--loop", action="store_true")
@@ -112,7 +112,9 @@ def cmd_play(args):
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    from ..mcap_io import resolve_mcap
     from ..player import Player
+    args.file = resolve_mcap(args.file)
     if not os.path.isfile(args.file):
         raise UsageError(f"{args.file}: no such file")
     if not (args.rate > 0 and math.isfinite(args.rate)):
