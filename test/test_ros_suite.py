@@ -189,3 +189,26 @@ def test_feedback_and_realtime_modes():
     r = _run("--case", "D", "--mode", "realtime")
     assert float(r["sim"]["sim_time"]) >= 2.0 and r["commands"] >= 1000
     assert int(r["sim"]["late_commands"]) >= 0 and int(r["sim"]["rejected"]) >= 0
+
+
+def test_nodes_do_not_outlive_a_killed_run():
+    import signal
+    import time
+    d = domain_id()
+    p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--domain-id", str(d)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env(d))
+
+    def children():
+        out = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split()
+        return [int(x) for x in out]
+
+    assert wait_for(lambda: len(children()) == 3, timeout=30)
+    kids = children()
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+
+    def gone():
+        return all(not os.path.exists(f"/proc/{k}") or open(f"/proc/{k}/stat").read().split()[2] == "Z"
+                   for k in kids)
+    assert wait_for(gone, timeout=20)
+    time.sleep(0.2)

@@ -41,6 +41,16 @@ def ros_env(domain_id):
     return env
 
 
+def _die_with_parent():
+    """In a child: get SIGTERM when `fivebar run` dies, even by SIGKILL (Linux), so no node is
+    left running on its own."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def default_domain():
     return 100 + os.getpid() % 100
 
@@ -167,7 +177,7 @@ def cmd_run(args):
     try:
         for name, cmd in cmds:
             procs.append((name, subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
-                                                 start_new_session=True)))
+                                                 start_new_session=True, preexec_fn=_die_with_parent)))
             if name == "recorder":
                 time.sleep(0.5)
         started = None
