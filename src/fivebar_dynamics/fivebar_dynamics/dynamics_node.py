@@ -29,13 +29,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from .params import ParameterError
-from .feedforward import KAPPA_WINDOW, FeedforwardEvaluator, feedforward, feedforward_jets
+from .feedforward import (KAPPA_WINDOW, FeedforwardEvaluator, feedforward, feedforward_jets,
+                          period_commands, torque_along)
 from .ros_interface import (MOTORS, MessageError, fill_command, read_setpoint, sec_to_ns,
                             set_stamp_ns, stamp_to_ns, trajectory_from_document)
 from .ros_node import (QOS_LATCHED, QOS_STREAM, Rejects, choice, declare, declare_robot,
                        default_sim_time, guarded, main_for, number, own_clock_feed, pair)
 
-GL3 = ((0.5 - 15 ** 0.5 / 10, 5 / 18), (0.5, 8 / 18), (0.5 + 15 ** 0.5 / 10, 5 / 18))
 MATCH_TOL = 1e-9
 
 
@@ -113,7 +113,7 @@ class DynamicsNode(Node):
         rigid = self._rigid(traj)
         n = int(round(traj.T * self.rate))
         tk = np.arange(n + 1) * self.period
-        cmd = self._commands(traj, tk, rigid)
+        cmd = period_commands(lambda t: torque_along(self.p, traj, t, rigid), tk, self.period, self.hold)
         ff = feedforward(self.p, traj, np.minimum(tk, traj.T), rigid=rigid)
         c = traj.c_jet(np.minimum(tk, traj.T), 0)
         self.traj = traj
@@ -127,16 +127,6 @@ class DynamicsNode(Node):
         finite = cmd[np.isfinite(cmd).all(axis=1)]
         self.get_logger().info(f"following plan {plan_id}: {n} periods, peak |tau| "
                                f"{np.max(np.abs(finite), initial=0.0):.4g} N m{flags}")
-
-    def _commands(self, traj, tk, rigid):
-        T = traj.T
-
-        def tau_at(t):
-            return feedforward(self.p, traj, np.clip(t, 0.0, T), rigid=rigid).tau[0].T
-
-        if self.hold == "foh":
-            return tau_at(tk + self.period)
-        return sum(w * tau_at(tk + x * self.period) for x, w in GL3)
 
     def on_joint_states(self, msg):
         t = stamp_to_ns(msg.header.stamp)

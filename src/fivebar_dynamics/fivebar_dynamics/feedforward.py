@@ -147,6 +147,30 @@ def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = No
                        kappa2=kappa2, unbounded=unbounded, rigid=rigid)
 
 
+GL3 = ((0.5 - 15 ** 0.5 / 10, 5 / 18), (0.5, 8 / 18), (0.5 + 15 ** 0.5 / 10, 5 / 18))
+
+
+def torque_along(p: RobotParams, traj, t, rigid: bool | None = None):
+    """Feedforward torques (N, 2) at times t, held at rest outside the trajectory's [0, T]."""
+    tt = np.clip(np.asarray(t, dtype=float), 0.0, traj.T)
+    return feedforward(p, traj, tt, rigid=rigid).tau[0].T
+
+
+def period_commands(torque_of_t, t_k, period: float, hold: str):
+    """The torque a drive should apply over each control period [t_k, t_k + period].
+
+    zoh: the period's mean torque (3-point Gauss-Legendre), so holding it adds no delay;
+    foh: the torque at the period's end (the drive ramps to it from the previous command).
+    """
+    t_k = np.asarray(t_k, dtype=float)
+    if hold == "foh":
+        return torque_of_t(t_k + period)
+    acc = 0.0
+    for node, w in GL3:
+        acc = acc + w * torque_of_t(t_k + node * period)
+    return acc
+
+
 class FeedforwardEvaluator:
     """Single-instant feedforward along one trajectory, with the crossing series cached.
 

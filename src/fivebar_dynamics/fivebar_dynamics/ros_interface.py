@@ -169,7 +169,7 @@ def trajectory_from_document(doc: dict, p):
         law = ChebLaw(float(sp["duration"]), doc["chebyshev"])
         traj = LineTrajectory(sp["start"], sp["goal"], law, sp["model"] == "rigid")
         for c in doc.get("crossings", []):
-            _, rel = condition_residual(p, traj, c["t_s"])
+            _, rel, _ = condition_residual(p, traj, c["t_s"])
             traj.crossings.append(CrossingInfo(float(c["t_s"]), bool(c["imposed"]) and abs(rel) < CONDITION_TOL))
         return traj, float(doc["t_start"]), float(doc["rate"]), str(doc["plan_id"])
     except (KeyError, TypeError, ValueError) as e:

@@ -89,7 +89,7 @@ class LineTrajectory:
 
 
 def condition_residual(p, traj, t_s: float):
-    """t_s . W_p (N) and its value relative to |W_p| at instant t_s of a trajectory."""
-    w = wrench_jets(p, leg_jets(p, traj.c_jet(float(t_s), 2)))
-    res, rel = crossing_residual(p, w)
-    return float(res), float(rel)
+    """t_s . W_p (N), the same relative to |W_p|, and the twist t_s, at instant t_s of a trajectory."""
+    lj = leg_jets(p, traj.c_jet(float(t_s), 2))
+    res, rel = crossing_residual(p, wrench_jets(p, lj))
+    return float(res), float(rel), (-lj.R[1][0] / p.L2, lj.R[0][0] / p.L2)

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from fivebar_dynamics.dynamics import crossing_residual, wrench_jets
+from fivebar_dynamics.dynamics import wrench_jets
 from fivebar_dynamics.kinematics import KinematicsError, leg_jets, type1_measures, type2_measure
 from fivebar_dynamics.params import RobotParams
-from fivebar_dynamics.trajectory import CONDITION_TOL, LineTrajectory
+from fivebar_dynamics.trajectory import CONDITION_TOL, LineTrajectory, condition_residual
 
 from .polylaw import PolyLaw
 
@@ -158,14 +158,6 @@ def crossing_sddot(p: RobotParams, start, goal, s_star, sdot):
     return -r[0] / slope
 
 
-def _evaluate_residual(p, start, goal, s_star, sdot, sddot):
-    lj = leg_jets(p, _crossing_jet(p, start, goal, s_star, sdot, sddot))
-    w = wrench_jets(p, lj)
-    ts = (-lj.R[1][0] / p.L2, lj.R[0][0] / p.L2)
-    res, rel = crossing_residual(p, w)
-    return float(res), float(rel), ts
-
-
 def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
     """Solve the law of a PlanSpec, with the crossing conditions where imposed."""
     p = p or RobotParams()
@@ -208,9 +200,7 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
                                            sddot=None))
     _check_law(plan, roots)
     for c in plan.crossings:
-        sdd = float(law.derivative(c.t_s, 2))
-        c.residual, c.residual_rel, c.t_s_vector = _evaluate_residual(
-            p, start, goal, float(law(c.t_s)), float(law.derivative(c.t_s, 1)), sdd)
+        c.residual, c.residual_rel, c.t_s_vector = condition_residual(p, plan, c.t_s)
     return plan
 
 

@@ -1,9 +1,8 @@
 """Offline runs of the plant: a plan's feedforward (or any torque history) open loop.
 
-Commands per control period [t_k, t_k + period]: with a zero-order hold the drive applies the
-mean feedforward torque over the period (3-point Gauss-Legendre), so the hold adds no delay;
-with a first-order hold the command is the torque at the period's end and the drive ramps to
-it from the previous command. `exact` evaluates the feedforward at every integrator stage.
+Commands per control period: fivebar_dynamics.feedforward.period_commands (zero-order hold: the
+period's mean torque; first-order hold: the torque at the period's end), as the dynamics node
+sends them. `exact` evaluates the feedforward at every integrator stage instead.
 """
 from __future__ import annotations
 
@@ -12,13 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fivebar_dynamics.feedforward import feedforward
+from fivebar_dynamics.feedforward import feedforward, period_commands, torque_along
 from fivebar_dynamics.params import RobotParams
 
 from .plant import OUT_NAMES, Plant
 
-GL3_NODES = (0.5 - math.sqrt(15) / 10, 0.5, 0.5 + math.sqrt(15) / 10)
-GL3_WEIGHTS = (5 / 18, 8 / 18, 5 / 18)
 CONTROLS = ("feedforward", "none")
 
 
@@ -36,20 +33,8 @@ class SimConfig:
 
 
 def plan_torque(p, plan, t):
-    """Feedforward torques (N, 2) at times t, held at rest outside [0, T]."""
-    tt = np.clip(np.asarray(t, dtype=float), 0.0, plan.T)
-    return feedforward(p, plan, tt).tau[0].T
-
-
-def period_commands(torque_of_t, t_k, period, hold):
-    """Command of each period starting at t_k (see the module docstring)."""
-    t_k = np.asarray(t_k, dtype=float)
-    if hold == "foh":
-        return torque_of_t(t_k + period)
-    acc = 0.0
-    for node, w in zip(GL3_NODES, GL3_WEIGHTS):
-        acc = acc + w * torque_of_t(t_k + node * period)
-    return acc
+    """Feedforward torques (N, 2) at times t along a plan, held at rest outside [0, T]."""
+    return torque_along(p, plan, t)
 
 
 def csv_torque(path):
