@@ -93,7 +93,8 @@ def test_rhs_inverts_the_core_inverse_dynamics(paper, plans):
         ff = feedforward(paper, plan, [t])
         c = plan.c_jet(t, 2)
         y = np.array([c[0][0], c[1][0], c[0][1], c[1][1], *ff.qa[0, :, 0], *ff.qa[1, :, 0], 0, 0])
-        assert rhs(prm, y, ff.tau[0, 0, 0], ff.tau[0, 1, 0], dy) == 0
+        u = np.array([ff.tau[0, 0, 0], ff.tau[0, 1, 0], 0, 0, 0, 0])
+        assert rhs(prm, y, u, dy, np.empty(3)) == 0
         assert dy[2:4] == pytest.approx([2 * c[0][2], 2 * c[1][2]], rel=1e-9, abs=1e-9)
         assert dy[6:8] == pytest.approx(ff.qa[2, :, 0], rel=1e-9, abs=1e-9)
 
@@ -125,7 +126,8 @@ def test_rigid_plant_against_the_rigid_model(paper, plans):
         ff = feedforward(rigid, plan, [t])
         c = plan.c_jet(t, 2)
         y = np.array([c[0][0], c[1][0], c[0][1], c[1][1], 0, 0, 0, 0, 0, 0])
-        assert rhs(prm, y, ff.tau[0, 0, 0], ff.tau[0, 1, 0], dy) == 0
+        u = np.array([ff.tau[0, 0, 0], ff.tau[0, 1, 0], 0, 0, 0, 0])
+        assert rhs(prm, y, u, dy, np.empty(3)) == 0
         assert dy[2:4] == pytest.approx([2 * c[0][2], 2 * c[1][2]], rel=1e-9, abs=1e-9)
 
 
@@ -169,7 +171,7 @@ def test_integrate_reports_status_and_keeps_last_good_state(paper):
     prm = pack(paper)
     y = np.zeros(10)
     y[:2] = (0.0, 0.6)                 # out of reach
-    st, i = integrate(prm, y, 1e-4, 3, np.zeros((7, 2)))
+    st, i = integrate(prm, y, 1e-4, 3, np.zeros((7, 6)), np.empty(4))
     assert st == 3 and i == 0 and y[1] == 0.6
 
 

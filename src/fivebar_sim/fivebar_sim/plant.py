@@ -43,20 +43,31 @@ from fivebar_dynamics.params import RobotParams
 
 TYPE1_STOP = 1e-3
 N_STATE = 10
+N_INPUT = 6
 STATUS = {0: "ok", 1: "leg 1 is at a type 1 singularity (stretched or folded)",
           2: "leg 2 is at a type 1 singularity (stretched or folded)",
           3: "C left the reach of leg 1", 4: "C left the reach of leg 2",
           5: "the state became non-finite"}
 
+# offsets in the flat parameter array of the kernels (see pack)
+L1_, L2_, L3_, L4_, A_ = 0, 1, 2, 3, 4
+MB1_, MC1_, MC2_, MC3_, MD2_ = 5, 6, 7, 8, 9
+IA_, K_, N_, SIG1_, SIG2_ = 10, 11, 12, 13, 14
+CM_, CL_, RIGID_, T1STOP_ = 15, 16, 17, 18
+KP1_, KP2_, KD1_, KD2_, TLIM_, BRAKE_ = 19, 20, 21, 22, 23, 24
+N_PRM = 25
 
-def pack(p: RobotParams, c_motor: float = 0.0, c_link: float = 0.0) -> np.ndarray:
-    """Parameters as the flat array the kernels take."""
+
+def pack(p: RobotParams, c_motor: float = 0.0, c_link: float = 0.0, kp=(0.0, 0.0), kd=(0.0, 0.0),
+         torque_limit: float | None = None) -> np.ndarray:
+    """Parameters as the flat array the kernels take (offsets: the *_ constants above)."""
     m = p.masses
     s1, s2 = p.sigma
     rigid = 1.0 if p.rigid else 0.0
     k = 0.0 if p.rigid else p.k
     return np.array([p.L1, p.L2, p.L3, p.L4, p.a, m.m_B1, m.m_C1, m.m_C2, m.m_C3, m.m_D2,
-                     p.I_a, k, p.n, s1, s2, c_motor, c_link, rigid, TYPE1_STOP], dtype=float)
+                     p.I_a, k, p.n, s1, s2, c_motor, c_link, rigid, TYPE1_STOP,
+                     kp[0], kp[1], kd[0], kd[1], torque_limit or 0.0, 0.0], dtype=float)
 
 
 @njit(cache=True)
@@ -79,11 +90,11 @@ def _elbow(ox, Lp, Ld, sg, x, y):
 def _links(prm, x, yy):
     """(status, P, R, Q, S as 8 floats) for C = (x, yy) in the working mode; status 3/4: out of
     reach of leg 1/2."""
-    a = prm[4]
-    bx, by, ok = _elbow(-a, prm[0], prm[1], prm[13], x, yy)
+    a = prm[A_]
+    bx, by, ok = _elbow(-a, prm[L1_], prm[L2_], prm[SIG1_], x, yy)
     if not ok:
         return 3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    ex, ey, ok = _elbow(a, prm[3], prm[2], prm[14], x, yy)
+    ex, ey, ok = _elbow(a, prm[L4_], prm[L3_], prm[SIG2_], x, yy)
     if not ok:
         return 4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     return 0, bx + a, by, x - bx, yy - by, ex - a, ey, x - ex, yy - ey
@@ -110,11 +121,39 @@ def _leg_terms(px, py, rx, ry, vx, vy):
 
 
 @njit(cache=True)
-def rhs(prm, y, tau1, tau2, dy):
-    """dy/dt into dy; returns a status code (0 = ok, see STATUS)."""
-    L1, L2, L3, L4 = prm[0], prm[1], prm[2], prm[3]
-    mB1, mC1, mC2, mC3, mD2 = prm[5], prm[6], prm[7], prm[8], prm[9]
-    Ia, k, n, cm, cl, rigid, t1stop = prm[10], prm[11], prm[12], prm[15], prm[16], prm[17], prm[18]
+def _servo(prm, u, i, qa, wa):
+    """Torque demand of drive i: feedforward plus PD on the motor angle (before the limit)."""
+    kp = prm[KP1_ + i]
+    kd = prm[KD1_ + i]
+    tau = u[i]
+    if kp != 0.0 or kd != 0.0:
+        tau += kp * (u[2 + i] - qa) + kd * (u[4 + i] - wa)
+    return tau
+
+
+@njit(cache=True)
+def _saturate(lim, tau):
+    if lim > 0.0:
+        if tau > lim:
+            return lim
+        if tau < -lim:
+            return -lim
+    return tau
+
+
+@njit(cache=True)
+def rhs(prm, y, u, dy, tau):
+    """dy/dt into dy; tau gets the applied motor torques and, in tau[2], the largest demand
+    before the limit. Returns a status code (see STATUS).
+
+    u = [tau_ff1, tau_ff2, q_ref1, q_ref2, qd_ref1, qd_ref2]: feedforward torque and motor
+    reference of the drive servo at this instant (gains and limit in prm). With the brake on the
+    motor shafts are locked (no motion, no torque).
+    """
+    L1, L2, L3, L4 = prm[L1_], prm[L2_], prm[L3_], prm[L4_]
+    mB1, mC1, mC2, mC3, mD2 = prm[MB1_], prm[MC1_], prm[MC2_], prm[MC3_], prm[MD2_]
+    Ia, k, n, cm, cl = prm[IA_], prm[K_], prm[N_], prm[CM_], prm[CL_]
+    rigid, t1stop, brake = prm[RIGID_], prm[T1STOP_], prm[BRAKE_] > 0.5
     x, yy, vx, vy = y[0], y[1], y[2], y[3]
     if not (math.isfinite(x) and math.isfinite(yy) and math.isfinite(vx) and math.isfinite(vy)):
         return 5
@@ -127,6 +166,28 @@ def rhs(prm, y, tau1, tau2, dy):
         return 1
     if abs(cd) < t1stop * L4 * L3:
         return 2
+    q1 = math.atan2(py, px)
+    q2 = math.atan2(qy, qx)
+    if brake:
+        tau1 = 0.0
+        tau2 = 0.0
+    elif rigid > 0.5:
+        tau1 = _servo(prm, u, 0, -n * q1, -n * w1)
+        tau2 = _servo(prm, u, 1, -n * q2, -n * w2)
+    else:
+        tau1 = _servo(prm, u, 0, y[4], y[6])
+        tau2 = _servo(prm, u, 1, y[5], y[7])
+    tau[2] = max(abs(tau1), abs(tau2))
+    tau1 = _saturate(prm[TLIM_], tau1)
+    tau2 = _saturate(prm[TLIM_], tau2)
+    tau[0] = tau1
+    tau[1] = tau2
+    if rigid > 0.5 and brake:
+        for m in range(8):
+            dy[m] = 0.0
+        dy[8] = 0.0
+        dy[9] = 0.0
+        return 0
     # mass matrix and velocity terms
     m11 = (mB1 * (b11 * b11 + b21 * b21) + 2.0 * mC1 * b11 + mC2 + 2.0 * mC3 * d11
            + mD2 * (d11 * d11 + d21 * d21))
@@ -156,18 +217,22 @@ def rhs(prm, y, tau1, tau2, dy):
         dy[6] = 0.0
         dy[7] = 0.0
     else:
-        q1 = math.atan2(py, px)
-        q2 = math.atan2(qy, qx)
         e1 = q1 + y[4] / n
         e2 = q2 + y[5] / n
         f1 = -k * e1 - cl * w1
         f2 = -k * e2 - cl * w2
-        wa1 = y[6]
-        wa2 = y[7]
+        if brake:
+            wa1 = 0.0
+            wa2 = 0.0
+            dy[6] = 0.0
+            dy[7] = 0.0
+        else:
+            wa1 = y[6]
+            wa2 = y[7]
+            dy[6] = (tau1 - k / n * e1 - cm * wa1) / Ia
+            dy[7] = (tau2 - k / n * e2 - cm * wa2) / Ia
         dy[4] = wa1
         dy[5] = wa2
-        dy[6] = (tau1 - k / n * e1 - cm * wa1) / Ia
-        dy[7] = (tau2 - k / n * e2 - cm * wa2) / Ia
     g1 = k11 * f1 + k21 * f2 - h1
     g2 = k12 * f1 + k22 * f2 - h2
     det = m11 * m22 - m12 * m12
@@ -181,8 +246,10 @@ def rhs(prm, y, tau1, tau2, dy):
 
 
 @njit(cache=True)
-def integrate(prm, y, h, nsub, taus):
-    """RK4 over nsub substeps of length h; taus[j] = torque at t0 + j h/2 (2 nsub + 1 rows).
+def integrate(prm, y, h, nsub, U, acc):
+    """RK4 over nsub substeps of length h; U[j] = drive input (see rhs) at t0 + j h/2 (2 nsub + 1
+    rows). acc gets the period mean of the applied torques (RK4 weights), in acc[2] 1.0 if the
+    limit saturated any stage, in acc[3] the largest demand before the limit.
 
     Returns (status, substep index): on a non-zero status y holds the last good state.
     """
@@ -191,28 +258,42 @@ def integrate(prm, y, h, nsub, taus):
     k3 = np.empty(N_STATE)
     k4 = np.empty(N_STATE)
     tmp = np.empty(N_STATE)
+    t1 = np.empty(3)
+    t2 = np.empty(3)
+    t3 = np.empty(3)
+    t4 = np.empty(3)
+    lim = prm[TLIM_]
+    acc[0] = 0.0
+    acc[1] = 0.0
+    acc[2] = 0.0
+    acc[3] = 0.0
     for i in range(nsub):
         j = 2 * i
-        st = rhs(prm, y, taus[j, 0], taus[j, 1], k1)
+        st = rhs(prm, y, U[j], k1, t1)
         if st != 0:
             return st, i
         for m in range(N_STATE):
             tmp[m] = y[m] + 0.5 * h * k1[m]
-        st = rhs(prm, tmp, taus[j + 1, 0], taus[j + 1, 1], k2)
+        st = rhs(prm, tmp, U[j + 1], k2, t2)
         if st != 0:
             return st, i
         for m in range(N_STATE):
             tmp[m] = y[m] + 0.5 * h * k2[m]
-        st = rhs(prm, tmp, taus[j + 1, 0], taus[j + 1, 1], k3)
+        st = rhs(prm, tmp, U[j + 1], k3, t3)
         if st != 0:
             return st, i
         for m in range(N_STATE):
             tmp[m] = y[m] + h * k3[m]
-        st = rhs(prm, tmp, taus[j + 2, 0], taus[j + 2, 1], k4)
+        st = rhs(prm, tmp, U[j + 2], k4, t4)
         if st != 0:
             return st, i
         for m in range(N_STATE):
             y[m] += h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
+        for m in range(2):
+            acc[m] += (t1[m] + 2.0 * t2[m] + 2.0 * t3[m] + t4[m]) / (6.0 * nsub)
+        acc[3] = max(acc[3], t1[2], t2[2], t3[2], t4[2])
+    if lim > 0.0 and acc[3] > lim:
+        acc[2] = 1.0
     return 0, nsub
 
 
@@ -220,9 +301,9 @@ def integrate(prm, y, h, nsub, taus):
 def outputs(prm, y, out):
     """Joint quantities of a state into out: q1, q2, psi1, psi2, qd1, qd2, psid1, psid2,
     kappa2, kappa11, kappa12, T_links, spring energy, motor energy; returns a status."""
-    L1, L2, L3, L4 = prm[0], prm[1], prm[2], prm[3]
-    mB1, mC1, mC2, mC3, mD2 = prm[5], prm[6], prm[7], prm[8], prm[9]
-    Ia, k, n, rigid = prm[10], prm[11], prm[12], prm[17]
+    L1, L2, L3, L4 = prm[L1_], prm[L2_], prm[L3_], prm[L4_]
+    mB1, mC1, mC2, mC3, mD2 = prm[MB1_], prm[MC1_], prm[MC2_], prm[MC3_], prm[MD2_]
+    Ia, k, n, rigid = prm[IA_], prm[K_], prm[N_], prm[RIGID_]
     x, yy, vx, vy = y[0], y[1], y[2], y[3]
     st, px, py, rx, ry, qx, qy, sx, sy = _links(prm, x, yy)
     if st != 0:
@@ -263,6 +344,7 @@ class PlantError(RuntimeError):
 
 
 HOLDS = ("zoh", "foh")
+SERVO_UPDATES = ("stage", "period")
 
 
 def _check_positive(name, v, unit):
@@ -270,42 +352,110 @@ def _check_positive(name, v, unit):
         raise ValueError(f"{name} = {v!r} is invalid: must be a finite number > 0 ({unit})")
 
 
-class Plant:
-    """The simulated machine: state, one control period at a time, torque hold and limits.
+def _check_gains(name, v, unit):
+    a = np.asarray(v, dtype=float) if isinstance(v, (list, tuple, np.ndarray)) else None
+    if a is None or a.shape != (2,) or not np.isfinite(a).all() or (a < 0).any():
+        raise ValueError(f"{name} = {v!r} is invalid: must be two finite numbers >= 0 ({unit})")
+    return (float(a[0]), float(a[1]))
 
-    Hold: 'zoh' applies each command over its whole period; 'foh' ramps linearly from the
-    previous command to the new one over the period (the command is the torque at the period's
-    end). torque_limit (N m, per motor) saturates what is applied; saturation is counted.
+
+def hermite(q0, v0, q1, v1, h, s):
+    """Cubic Hermite interpolation on [0, h] at fractions s (column): value and rate."""
+    s2, s3 = s * s, s * s * s
+    q = ((2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * q1
+         + (s3 - s2) * h * v1)
+    v = ((6 * s2 - 6 * s) * q0 / h + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * q1 / h
+         + (3 * s2 - 2 * s) * v1)
+    return q, v
+
+
+class Plant:
+    """The simulated machine with its drives: state, one control period at a time.
+
+    Each drive applies tau = tau_ff + kp (q_ref - q_a) + kd (qd_ref - qd_a), saturated at
+    torque_limit (N m, per motor; saturated periods are counted). tau_ff per period: 'zoh' holds
+    the command over its period, 'foh' ramps from the previous command to this one (the command is
+    the torque at the period's end). The motor reference inside a period is the cubic Hermite
+    curve between the references at its start and end (linear extrapolation when the end one is
+    not known). servo_update 'stage': the PD acts at every integrator stage (a servo much faster
+    than the command period); 'period': it is computed from the state at the period's start and
+    held (a digital servo at the command rate). Gains 0: pure feedforward, the paper's case.
+    The brake locks the motor shafts (see brake()).
     """
 
     def __init__(self, p: RobotParams, period: float = 1e-3, substeps: int = 10,
                  hold: str = "zoh", torque_limit: float | None = None, c_motor: float = 0.0,
-                 c_link: float = 0.0):
+                 c_link: float = 0.0, kp=(0.0, 0.0), kd=(0.0, 0.0), servo_update: str = "stage"):
         _check_positive("period", period, "s")
         if not isinstance(substeps, (int, np.integer)) or substeps < 1:
             raise ValueError(f"substeps = {substeps!r} is invalid: must be an integer >= 1")
         if hold not in HOLDS:
             raise ValueError(f"hold = {hold!r} is invalid: must be one of {HOLDS}")
+        if servo_update not in SERVO_UPDATES:
+            raise ValueError(f"servo_update = {servo_update!r} is invalid: must be one of {SERVO_UPDATES}")
         if torque_limit is not None and not (torque_limit > 0):
             raise ValueError(f"torque_limit = {torque_limit!r} is invalid: must be > 0 N m or None")
         for name, v in (("c_motor", c_motor), ("c_link", c_link)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r} is invalid: must be a finite number >= 0 (N m s/rad)")
         self.p = p
-        self.prm = pack(p, c_motor, c_link)
+        self.c_motor, self.c_link = float(c_motor), float(c_link)
+        self.torque_limit = torque_limit
+        self.prm = pack(p, c_motor, c_link, torque_limit=torque_limit)
+        self.servo_update = servo_update
+        self.set_gains(kp, kd)
         self.period = float(period)
         self.substeps = int(substeps)
         self.h = self.period / self.substeps
         self.hold = hold
-        self.torque_limit = torque_limit
         self.y = np.zeros(N_STATE)
         self.t = 0.0
         self.last_tau = np.zeros(2)
+        self.applied = np.zeros(2)
         self.saturated_periods = 0
         self.max_demand = 0.0
         self._out = np.empty(len(OUT_NAMES))
+        self._acc = np.empty(4)
         self._frac = (np.arange(2 * self.substeps + 1) / (2.0 * self.substeps))[:, None]
-        self._taus = np.empty((2 * self.substeps + 1, 2))
+        self._U = np.zeros((2 * self.substeps + 1, N_INPUT))
+
+    def set_gains(self, kp, kd):
+        """Drive PD gains per motor (N m/rad, N m s/rad); may change between periods."""
+        self.kp = np.array(_check_gains("kp", kp, "N m/rad"))
+        self.kd = np.array(_check_gains("kd", kd, "N m s/rad"))
+        stage = self.servo_update == "stage"
+        self.prm[KP1_:KP2_ + 1] = self.kp if stage else 0.0
+        self.prm[KD1_:KD2_ + 1] = self.kd if stage else 0.0
+
+    def set_torque_limit(self, torque_limit: float | None):
+        if torque_limit is not None and not (torque_limit > 0 and math.isfinite(torque_limit)):
+            raise ValueError(f"torque_limit = {torque_limit!r} is invalid: must be > 0 N m or None")
+        self.torque_limit = torque_limit
+        self.prm[TLIM_] = torque_limit or 0.0
+
+    @property
+    def braked(self) -> bool:
+        return self.prm[BRAKE_] > 0.5
+
+    def brake(self):
+        """Engage the motor brakes: the motor shafts stop at once and stay locked, the drive
+        torque is off. Flexible joints: the links swing on the springs about the locked motors;
+        rigid joints: the links stop too. The kinetic energy that stops is counted as dissipated
+        (y[9]), so the energy balance keeps holding."""
+        if self.braked:
+            return
+        o = self.joint_outputs()
+        if self.p.rigid:
+            self.y[9] += o["T_links"] + o["T_motors"]
+            self.y[2:4] = 0.0
+        else:
+            self.y[9] += o["T_motors"]
+        self.y[6:8] = 0.0
+        self.prm[BRAKE_] = 1.0
+        self.last_tau = np.zeros(2)
+
+    def release_brake(self):
+        self.prm[BRAKE_] = 0.0
 
     def reset_at_rest(self, x: float, y: float, t: float = 0.0):
         """C at (x, y) in the working mode (its assembly mode follows from C), at rest, springs
@@ -347,16 +497,6 @@ class Plant:
         o = self.joint_outputs()
         return o["T_links"] + o["V_springs"] + o["T_motors"]
 
-    def _limit(self, taus):
-        if self.torque_limit is None:
-            return taus
-        demand = float(np.max(np.abs(taus)))
-        self.max_demand = max(self.max_demand, demand)
-        if demand > self.torque_limit:
-            self.saturated_periods += 1
-            return np.clip(taus, -self.torque_limit, self.torque_limit)
-        return taus
-
     @staticmethod
     def _check_tau(tau, what="torque"):
         a = np.asarray(tau, dtype=float)
@@ -364,32 +504,75 @@ class Plant:
             raise ValueError(f"{what} {np.asarray(tau).tolist()} rejected: torques must be finite (N m)")
         return a
 
-    def step(self, command):
-        """Advance one control period with a command (tau_1, tau_2) in N m, held per self.hold."""
+    def _reference(self, ref, ref_next):
+        """Motor reference at the stage instants into U[:, 2:6]."""
+        U = self._U
+        if ref is None:
+            U[:, 2:6] = 0.0
+            return None
+        r = self._check_tau(ref, "reference")
+        if r.shape != (4,):
+            raise ValueError(f"reference {ref!r} rejected: need [q_ref1, q_ref2, qd_ref1, qd_ref2]")
+        if ref_next is None:
+            U[:, 2:4] = r[:2] + r[2:] * (self._frac * self.period)
+            U[:, 4:6] = r[2:]
+        else:
+            rn = self._check_tau(ref_next, "reference")
+            q, v = hermite(r[:2], r[2:], rn[:2], rn[2:], self.period, self._frac)
+            U[:, 2:4] = q
+            U[:, 4:6] = v
+        return r
+
+    def step(self, command, ref=None, ref_next=None):
+        """Advance one control period: feedforward command (tau_1, tau_2) in N m held per
+        self.hold; ref = [q_ref1, q_ref2, qd_ref1, qd_ref2] at the period's start (rad, rad/s)
+        for the servo, ref_next the same at its end (None: extrapolated)."""
         cmd = self._check_tau(command, "command")
         if cmd.shape != (2,):
             raise ValueError(f"command {command!r} rejected: need two torques (motor_1, motor_2)")
-        taus = self._taus
+        U = self._U
+        r = self._reference(ref, ref_next)
         if self.hold == "zoh":
-            taus[:] = cmd
+            U[:, 0:2] = cmd
         else:
-            np.multiply(self._frac, (cmd - self.last_tau)[None, :], out=taus)
-            taus += self.last_tau
-        self._advance(taus)
+            np.multiply(self._frac, (cmd - self.last_tau)[None, :], out=U[:, 0:2])
+            U[:, 0:2] += self.last_tau
+        if self.servo_update == "period" and r is not None and not self.braked:
+            qa, wa = self._motor_state()
+            U[:, 0:2] += self.kp * (r[:2] - qa) + self.kd * (r[2:] - wa)
+        self._advance(U, r is not None)
         self.last_tau = cmd
+
+    def _motor_state(self):
+        if self.p.rigid:
+            o = self.joint_outputs()
+            return (-self.p.n * np.array([o["q1"], o["q2"]]), -self.p.n * np.array([o["qd1"], o["qd2"]]))
+        return self.y[4:6].copy(), self.y[6:8].copy()
 
     def step_function(self, torque_of_t):
         """Advance one period with the torque evaluated at every RK4 stage instant:
-        torque_of_t(t_array) -> array (len(t), 2)."""
+        torque_of_t(t_array) -> array (len(t), 2); no servo reference."""
         ts = self.t + np.arange(2 * self.substeps + 1) * (self.h / 2.0)
-        taus = np.ascontiguousarray(self._check_tau(torque_of_t(ts)).reshape(len(ts), 2))
-        self._advance(taus)
-        self.last_tau = taus.reshape(len(ts), 2)[-1].copy()
+        taus = self._check_tau(torque_of_t(ts)).reshape(len(ts), 2)
+        U = self._U
+        U[:, 0:2] = taus
+        U[:, 2:6] = 0.0
+        self._advance(U, False)
+        self.last_tau = taus[-1].copy()
 
-    def _advance(self, taus):
-        taus = self._limit(taus)
+    def _advance(self, U, servo):
         y = self.y.copy()
-        st, i = integrate(self.prm, y, self.h, self.substeps, taus)
+        acc = self._acc
+        prm = self.prm
+        saved = None
+        if not servo and prm[KP1_:KD2_ + 1].any():     # no reference: no servo term this period
+            saved = prm[KP1_:KD2_ + 1].copy()
+            prm[KP1_:KD2_ + 1] = 0.0
+        try:
+            st, i = integrate(prm, y, self.h, self.substeps, U, acc)
+        finally:
+            if saved is not None:
+                prm[KP1_:KD2_ + 1] = saved
         if st != 0:
             bad_t = self.t + i * self.h
             self.y = y
@@ -398,6 +581,9 @@ class Plant:
                              f"{[round(v, 9) for v in y[:8].tolist()]}")
         self.y = y
         self._sync_rigid()
+        self.applied = acc[:2].copy()
+        self.max_demand = max(self.max_demand, float(acc[3]))
+        self.saturated_periods += int(acc[2])
         self.t += self.period
 
     def assembly_mode(self) -> str:
