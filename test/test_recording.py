@@ -54,12 +54,17 @@ def test_two_independent_readers_decode_everything(recording):
             r.deserialize(raw, conn.msgtype)
             n_rb[conn.topic] = n_rb.get(conn.topic, 0) + 1
     assert n_rb == n_mcap
-    # what the suite published over the plan: one state per tick 0..T, one command per period
+    # what the suite published over the plan: one state per tick 0..T, a command for every period
+    # (in windows: trajectory points at header.stamp + time_from_start)
+    from fivebar_dynamics.ros_interface import window_stamps
     with open(f, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         stamps = {}
         for schema, channel, message, ros in reader.iter_decoded_messages(
                 topics=["/joint_states", "/fivebar/end_effector", "/fivebar/joint_command"]):
+            if channel.topic == "/fivebar/joint_command":
+                stamps.setdefault(channel.topic, set()).update(window_stamps(ros))
+                continue
             st = ros.header.stamp.sec * 10 ** 9 + ros.header.stamp.nanosec
             stamps.setdefault(channel.topic, set()).add(st)
     end = 2 * 10 ** 9

@@ -69,14 +69,31 @@ def test_bad_parameter_exits_nonzero_with_its_message(exe, arg, needle):
     assert r.returncode == 2 and f"parameter '{needle}" in out and "Traceback" not in out
 
 
-def test_garbage_commands_do_not_disturb_the_sim():
+def _window(stamp_ns, names, rows, period_ns=1_000_000, fields=("positions", "velocities", "effort")):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from fivebar_dynamics.ros_interface import set_stamp_ns
+    m = JointTrajectory()
+    set_stamp_ns(m.header.stamp, stamp_ns)
+    m.joint_names = list(names)
+    for i, row in enumerate(rows):
+        pt = JointTrajectoryPoint()
+        for f, v in zip(fields, row):
+            setattr(pt, f, [float(x) for x in v])
+        set_stamp_ns(pt.time_from_start, i * period_ns)
+        m.points.append(pt)
+    return m
+
+
+def test_garbage_commands_do_not_disturb_the_sim(paper):
+    """Malformed, off-grid, far-future and stale command windows are rejected and counted; valid
+    ones (names in any order) are applied by stamp, exactly as the offline plant does."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
-    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
 
-    from fivebar_dynamics.params import RobotParams
-    from fivebar_dynamics.ros_interface import set_stamp_ns, stamp_to_ns
+    from fivebar_dynamics.ros_interface import stamp_to_ns
     from fivebar_dynamics.ros_node import QOS_STREAM
     from fivebar_sim.plant import Plant
 
@@ -86,7 +103,7 @@ def test_garbage_commands_do_not_disturb_the_sim():
     rclpy.init()
     try:
         n = rclpy.create_node("garbage_test")
-        pub = n.create_publisher(JointState, "fivebar/joint_command", QOS_STREAM)
+        pub = n.create_publisher(JointTrajectory, "fivebar/joint_command", QOS_STREAM)
         got = {}
         diag = {}
         n.create_subscription(PointStamped, "fivebar/end_effector",
@@ -99,33 +116,34 @@ def test_garbage_commands_do_not_disturb_the_sim():
             rclpy.spin_once(n, timeout_sec=0.02)
 
         assert wait_for(lambda: pub.get_subscription_count() > 0 and 0 in got, spin=spin)
-
-        def cmd(stamp_ns, names, effort):
-            m = JointState()
-            set_stamp_ns(m.header.stamp, stamp_ns)
-            m.name, m.effort = names, effort
-            pub.publish(m)
-
-        garbage = [(0, ["motor_1", "motor_2"], [math.nan, 1.0]),
-                   (0, ["motor_1", "motor_2"], [1.0]),
-                   (0, ["motor_1", "elbow"], [1.0, 2.0]),
-                   (0, ["motor_1", "motor_2"], [math.inf, 0.0]),
-                   (5_000_000, ["motor_1", "motor_2"], [1.0, 2.0])]
+        M = ["motor_1", "motor_2"]
+        ok = ([0.0, 0.0], [0.0, 0.0], [1.0, 2.0])
+        garbage = [_window(0, M, [([0.0, 0.0], [0.0, 0.0], [math.nan, 1.0])]),
+                   _window(0, M, [([0.0, 0.0], [0.0, 0.0], [1.0])]),
+                   _window(0, ["motor_1", "elbow"], [ok]),
+                   _window(0, M, [([0.0, 0.0], [0.0, 0.0], [math.inf, 0.0])]),
+                   _window(0, M, []),
+                   _window(500, M, [ok]),                          # off the period grid
+                   _window(5_000_000_000, M, [ok])]                # beyond command_horizon_max
         for g in garbage:
-            cmd(*g)
-        for _ in range(20):
+            pub.publish(g)
+        for _ in range(40):
             spin()
         assert 1_000_000 not in got                       # nothing advanced the sim
-        cmd(0, ["motor_2", "motor_1"], [-2.0, 3.0])       # a valid command (names in any order)
-        assert wait_for(lambda: 1_000_000 in got, spin=spin)
-        cmd(1_000_000, ["motor_1", "motor_2"], [0.0, 0.0])
-        assert wait_for(lambda: 2_000_000 in got, spin=spin)
-        cmd(0, ["motor_1", "motor_2"], [1.0, 2.0])        # stale now
-        assert wait_for(lambda: int(diag.get("rejected", 0)) >= 6, spin=spin)
-        ref = Plant(RobotParams())
+        cmds = [(3.0, -2.0), (0.5, 0.25), (-1.0, 1.5)]
+        # a valid window, names in the other order, sent as two windows out of order
+        w = [([0.0, 0.0], [0.0, 0.0], [tb, ta]) for ta, tb in cmds]
+        pub.publish(_window(2_000_000, ["motor_2", "motor_1"], w[2:]))
+        pub.publish(_window(0, ["motor_2", "motor_1"], w[:2]))
+        assert wait_for(lambda: 3_000_000 in got, spin=spin)
+        pub.publish(_window(0, M, [ok]))                  # late now: another command for period 0
+        assert wait_for(lambda: int(diag.get("rejected", 0)) >= 8, spin=spin)
+        ref = Plant(paper)
         ref.reset_at_rest(0.1, 0.345)
-        ref.step((3.0, -2.0))
-        assert got[1_000_000] == pytest.approx(tuple(ref.y[:2]), abs=1e-15)
+        for c in cmds:
+            ref.step(c)
+        assert got[3_000_000] == pytest.approx(tuple(ref.y[:2]), abs=1e-15)
+        assert int(diag["late_commands"]) == 1
         assert sim.p.poll() is None                       # still running
         n.destroy_node()
     finally:
@@ -136,7 +154,7 @@ def test_garbage_commands_do_not_disturb_the_sim():
 
 def test_graph_introspection_and_topic_tools():
     d = domain_id()
-    procs = [node(exe, "-p", "joint_sim_node:max_time:=60.0", domain=d)
+    procs = [node(exe, "-p", "joint_sim_node:max_time:=60.0", "-p", "joint_sim_node:mode:=realtime", domain=d)
              for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
 
     def echo(topic):
@@ -150,11 +168,11 @@ def test_graph_introspection_and_topic_tools():
         return r
     try:
         want = {"/clock": "[rosgraph_msgs/msg/Clock]", "/joint_states": "[sensor_msgs/msg/JointState]",
-                "/fivebar/joint_command": "[sensor_msgs/msg/JointState]",
+                "/fivebar/joint_command": "[trajectory_msgs/msg/JointTrajectory]",
                 "/fivebar/end_effector": "[geometry_msgs/msg/PointStamped]",
-                "/fivebar/setpoint": "[sensor_msgs/msg/JointState]", "/fivebar/plan": "[std_msgs/msg/String]",
+                "/fivebar/setpoint": "[trajectory_msgs/msg/JointTrajectory]", "/fivebar/plan": "[std_msgs/msg/String]",
                 "/fivebar/markers": "[visualization_msgs/msg/MarkerArray]",
-                "/fivebar/feedforward": "[sensor_msgs/msg/JointState]",
+                "/fivebar/feedforward": "[trajectory_msgs/msg/JointTrajectory]",
                 "/fivebar/planner_status": "[std_msgs/msg/String]",
                 "/diagnostics": "[diagnostic_msgs/msg/DiagnosticArray]"}
         found = {}
@@ -170,9 +188,12 @@ def test_graph_introspection_and_topic_tools():
         assert r.returncode == 0 and "fivebar.plan/1" in r.stdout and r.stdout.rstrip().endswith("---")
         r = echo("/joint_states")
         assert "name:\n- motor_1\n- motor_2\n- joint_a" in r.stdout
+        r = fivebar("topic", "hz", "/joint_states", "--count", "2", domain=d, timeout=60)
+        rates = [float(l.split(":")[1]) for l in r.stdout.splitlines() if l.startswith("average rate")]
+        assert rates and min(rates) > 500          # realtime at 1 kHz
         r = fivebar("topic", "hz", "/clock", "--count", "2", domain=d, timeout=60)
         rates = [float(l.split(":")[1]) for l in r.stdout.splitlines() if l.startswith("average rate")]
-        assert rates and min(rates) > 100
+        assert rates and 50 < min(rates) < 150     # clock_rate 100 Hz of sim time
     finally:
         for p in procs:
             p.stop()

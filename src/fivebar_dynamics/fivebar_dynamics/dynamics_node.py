@@ -1,20 +1,14 @@
-"""dynamics_node: turns each setpoint into the motor torque command of its control period.
+"""dynamics_node: turns each setpoint window into the command window of the same periods.
 
-Its sim-time clock follows the stamps of the setpoints it serves (they are ticks of /clock), so
-the node does not read /clock itself.
-
-With the plan known (fivebar/plan, latched) the command of each period comes from the exact
-feedforward along the plan: zero-order hold -> the mean torque over [t_k, t_k + 1/rate]
-(3-point Gauss-Legendre), first-order hold -> the torque at the period's end; the whole plan is
-evaluated in one batch when the plan arrives and each setpoint is checked against it. Without
-a plan (or off its grid) the torque at the setpoint's instant is computed from the setpoint's
-own jet of C. An optional PD term on the motor angles against q_a of eq. (24a) uses
-joint_states of the same stamp (gains kp, kd default 0: pure feedforward).
-
-Parameters: rate (Hz), hold (zoh|foh), model (plan|flexible|rigid), kp, kd (2 values each,
-N m/rad and N m s/rad), require_plan (serve setpoints only once a plan has arrived; false
-to drive the node with setpoints of another source), diagnostics_period (s of sim time),
-publish_feedforward (fivebar/feedforward every tick), robot.*.
+A pure transform: every fivebar/setpoint window (trajectory_msgs/JointTrajectory, one point per
+control period, streamed ahead by the planner) gives one fivebar/joint_command window with the
+same stamps: per motor the reference q_a, its rate (eq. 24a) and the feedforward torque of the
+period. With the plan known (fivebar/plan, latched) the commands come from the exact feedforward
+along the plan, evaluated in one batch when the plan arrives: zero-order hold -> the mean torque
+over [t_k, t_k + 1/rate] (3-point Gauss-Legendre), first-order hold -> the torque at the
+period's end; each setpoint is checked against the plan. Without a plan (require_plan false)
+the torque at each setpoint's instant comes from the setpoint's own jet of C. Feedback is the
+drive's (joint_sim_node kp, kd), not this node's: it acts without transport latency.
 """
 from __future__ import annotations
 
@@ -25,18 +19,20 @@ import sys
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 
+from .feedforward import KAPPA_WINDOW, feedforward, feedforward_jets, period_commands, torque_along
 from .params import ParameterError
-from .feedforward import (KAPPA_WINDOW, FeedforwardEvaluator, feedforward, feedforward_jets,
-                          period_commands, torque_along)
-from .ros_interface import (MOTORS, MessageError, fill_command, read_setpoint, sec_to_ns,
-                            set_stamp_ns, stamp_to_ns, trajectory_from_document)
-from .ros_node import (QOS_LATCHED, QOS_STREAM, Rejects, choice, declare, declare_robot,
-                       default_sim_time, guarded, main_for, number, own_clock_feed, pair)
+from .cdr import encode_window
+from .ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError, sec_to_ns, set_stamp_ns, setpoint_jet,
+                            trajectory_from_document, window_points)
+from .ros_node import (QOS_LATCHED, QOS_STREAM, Params, Rejects, declare_robot, default_sim_time, guarded,
+                       main_for, own_clock_feed)
 
 MATCH_TOL = 1e-9
+FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
+MAX_WINDOW = 100_000
 
 
 class DynamicsNode(Node):
@@ -44,56 +40,52 @@ class DynamicsNode(Node):
         super().__init__("dynamics_node", **kw)
         default_sim_time(self)
         self.rejects = Rejects(self)
-        self.p = declare_robot(self)
-        self.rate = number("rate", declare(self, "rate", 1000.0), lo=0.0, allow_zero=False)
-        self.hold = choice("hold", declare(self, "hold", "zoh"), ("zoh", "foh"))
-        self.model = choice("model", declare(self, "model", "plan"), ("plan", "flexible", "rigid"))
+        pr = self.params = Params(self, self._apply)
+        self.p = declare_robot(pr)
+        self.rate = pr.declare("rate", 1000.0, "float", "control rate, Hz (the setpoints' grid)", lo=0.0,
+                               lo_open=True, hi=20000.0)
+        self.hold = pr.declare("hold", "zoh", "str", "zoh: period-mean torque; foh: torque at the period end",
+                               choices=("zoh", "foh"))
+        self.model = pr.declare("model", "plan", "str", "feedforward model: the plan's, flexible or rigid",
+                                choices=("plan", "flexible", "rigid"))
         if self.model == "flexible" and self.p.rigid:
             raise ParameterError("parameter 'model' = 'flexible' needs a finite robot.k")
-        self.require_plan = declare(self, "require_plan", True)
-        if not isinstance(self.require_plan, bool):
-            raise ParameterError(f"parameter 'require_plan' = {self.require_plan!r} is invalid: must be true or false")
-        self.kp = np.array(pair("kp", declare(self, "kp", [0.0, 0.0])))
-        self.kd = np.array(pair("kd", declare(self, "kd", [0.0, 0.0])))
-        self.diag_period_ns = sec_to_ns(number("diagnostics_period",
-                                               declare(self, "diagnostics_period", 1.0), lo=0.0,
-                                               allow_zero=False))
+        self.require_plan = pr.declare("require_plan", True, "bool", "serve setpoints only once a plan has "
+                                       "arrived (false: from the setpoints' own jets)")
+        self.diag_period_ns = sec_to_ns(pr.declare("diagnostics_period", 1.0, "float",
+                                                   "diagnostics period, s of sim time", lo=0.0, lo_open=True,
+                                                   dynamic=True))
+        self.publish_ff = pr.declare("publish_feedforward", True, "bool",
+                                     "publish fivebar/feedforward windows (when subscribed)", dynamic=True)
         self.period = 1.0 / self.rate
         self.period_ns = sec_to_ns(self.period)
         self.traj = None
         self.table = None
-        self.evaluator = None
-        self.last_ns = None
-        self.last_cmd = None
-        self.last_finite = [0.0, 0.0]
-        self.peak = [0.0, 0.0]
+        self.plan_id = None
+        self.t_start_ns = 0
+        self.last_finite = np.zeros(2)
+        self.last_ref = np.zeros(4)
+        self.peak = np.zeros(2)
         self.commands = 0
         self.nonfinite = 0
-        self.pending = None
-        self.states = {}
         self.served = {"plan": 0, "jet": 0}
         self.kappa2 = float("nan")
         self.next_diag = 0
-        self.publish_ff = declare(self, "publish_feedforward", True)
-        if not isinstance(self.publish_ff, bool):
-            raise ParameterError(f"parameter 'publish_feedforward' = {self.publish_ff!r} is invalid: "
-                                 "must be true or false")
-        self._cmd = JointState()
-        self._ff = JointState()
-        self._ff.name = ["motor_1", "motor_2", "joint_a", "joint_e"]
-        self.pub_cmd = self.create_publisher(JointState, "fivebar/joint_command", QOS_STREAM)
-        self.pub_ff = self.create_publisher(JointState, "fivebar/feedforward", QOS_STREAM)
+        self.pub_cmd = self.create_publisher(JointTrajectory, "fivebar/joint_command", QOS_STREAM)
+        self.pub_ff = self.create_publisher(JointTrajectory, "fivebar/feedforward", QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
         self.create_subscription(String, "fivebar/plan", guarded(self, self.rejects, self.on_plan), QOS_LATCHED)
-        self.create_subscription(JointState, "fivebar/setpoint",
-                                 guarded(self, self.rejects, self.on_setpoint), QOS_STREAM)
+        self.create_subscription(JointTrajectory, "fivebar/setpoint",
+                                 guarded(self, self.rejects, self.on_setpoints), QOS_STREAM, raw=True)
         self.feed_clock = own_clock_feed(self)
-        self.use_pd = bool(np.any(self.kp) or np.any(self.kd))
-        if self.use_pd:
-            self.create_subscription(JointState, "joint_states",
-                                     guarded(self, self.rejects, self.on_joint_states), QOS_STREAM)
-        self.get_logger().info(f"dynamics: {self.hold} commands at {self.rate:g} Hz, model {self.model}, "
-                               f"kp {self.kp.tolist()}, kd {self.kd.tolist()}")
+        pr.arm()
+        self.get_logger().info(f"dynamics: {self.hold} commands at {self.rate:g} Hz, model {self.model}")
+
+    def _apply(self, name, value):
+        if name == "diagnostics_period":
+            self.diag_period_ns = sec_to_ns(value)
+        elif name == "publish_feedforward":
+            self.publish_ff = value
 
     def _rigid(self, traj=None):
         if self.model == "plan":
@@ -118,117 +110,98 @@ class DynamicsNode(Node):
         c = traj.c_jet(np.minimum(tk, traj.T), 0)
         self.traj = traj
         self.t_start_ns = sec_to_ns(t_start)
-        self.table = dict(cmd=cmd.tolist(), qa=ff.qa[0].T.tolist(), qad=ff.qa[1].T.tolist(),
-                          tau=ff.tau[0].T.tolist(), q=ff.q[0].T.tolist(), W=ff.W[0].T.tolist(),
-                          kappa2=ff.kappa2.tolist(), C=np.column_stack([c[0][0], c[1][0]]).tolist(), n=n)
-        self.evaluator = FeedforwardEvaluator(self.p, traj, rigid=rigid)
+        self.table = dict(cmd=cmd, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(), tau=ff.tau[0].T.copy(),
+                          q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(), W=ff.W[0].T.copy(), kappa2=ff.kappa2,
+                          C=np.column_stack([c[0][0], c[1][0]]), n=n)
         self.plan_id = plan_id
         flags = "; torques unbounded near a crossing whose condition is not met" if ff.unbounded.any() else ""
         finite = cmd[np.isfinite(cmd).all(axis=1)]
         self.get_logger().info(f"following plan {plan_id}: {n} periods, peak |tau| "
                                f"{np.max(np.abs(finite), initial=0.0):.4g} N m{flags}")
 
-    def on_joint_states(self, msg):
-        t = stamp_to_ns(msg.header.stamp)
-        names = list(msg.name)
+    def on_setpoints(self, data):
         try:
-            i1, i2 = names.index(MOTORS[0]), names.index(MOTORS[1])
-            q = np.array([msg.position[i1], msg.position[i2]], dtype=float)
-            v = np.array([msg.velocity[i1], msg.velocity[i2]], dtype=float)
-        except (ValueError, IndexError):
-            self.rejects("joint_states", f"joint_states without {list(MOTORS)} positions and velocities")
-            return
-        self.states[t] = (q, v)
-        while len(self.states) > 64:
-            self.states.pop(next(iter(self.states)))
-        if self.pending is not None and self.pending[0] == t:
-            pend, self.pending = self.pending, None
-            self._serve(*pend)
-
-    def on_setpoint(self, msg):
-        try:
-            t_ns, c = read_setpoint(msg)
+            stamps, v = window_points(data, SETPOINT_CHANNELS, ("positions",), MAX_WINDOW)
         except MessageError as e:
             self.rejects("setpoint", str(e))
             return
-        if self.feed_clock is not None and (self.last_ns is None or t_ns > self.last_ns):
-            self.feed_clock(msg.header.stamp)
         if self.require_plan and self.table is None:
-            self.get_logger().info("setpoints arrive before the plan: waiting for fivebar/plan "
-                                   "(require_plan)", once=True)
+            self.get_logger().info("setpoints arrive before the plan: waiting for fivebar/plan (require_plan)",
+                                   once=True)
             return
-        if self.last_ns is not None and t_ns < self.last_ns:
-            self.rejects("stale setpoint", f"stamp {t_ns * 1e-9:.6f} s is older than {self.last_ns * 1e-9:.6f} s")
+        t0 = int(stamps[0])
+        if np.any(stamps - t0 != np.arange(len(stamps)) * self.period_ns):
+            self.rejects("setpoint", "window points are not one control period apart")
             return
-        if self.last_ns is not None and t_ns == self.last_ns and self.last_cmd is not None:
-            self.pub_cmd.publish(self.last_cmd)   # a repeated tick: the command may have been lost
-            return
-        if self.use_pd and t_ns not in self.states:
-            self.pending = (t_ns, c)
-            return
-        self._serve(t_ns, c)
+        if self.feed_clock is not None:
+            self.feed_clock(t0)
+        ref, tau, ff = self._serve(stamps, v["positions"])
+        self.pub_cmd.publish(encode_window(t0, FRAME, MOTORS, self.period_ns, ref[:, :2], ref[:, 2:], tau))
+        if self.publish_ff and self.pub_ff.get_subscription_count():
+            self.pub_ff.publish(encode_window(t0, FRAME, FF_JOINTS, self.period_ns, *ff))
+        t_last = int(stamps[-1])
+        if t_last >= self.next_diag:
+            self.next_diag = t_last + self.diag_period_ns
+            self._diagnostics(t_last)
 
-    def _serve(self, t_ns, c):
-        k = None
+    def _plan_rows(self, stamps, values):
+        """Plan table rows of the setpoints (-1 where a setpoint is not on the plan)."""
         tb = self.table
-        if tb is not None:
-            rel = t_ns - self.t_start_ns
-            kk = (rel + self.period_ns // 2) // self.period_ns
-            if abs(rel - kk * self.period_ns) <= 1 and kk >= 0:
-                k = min(kk, tb["n"])
-                cx, cy = tb["C"][k]
-                if math.hypot(c[0][0] - cx, c[1][0] - cy) > MATCH_TOL:
-                    self.rejects("setpoint off plan", f"setpoint at {t_ns * 1e-9:.6f} s is not on plan {self.plan_id}")
-                    k = None
-        if k is not None:
-            tau = tb["cmd"][k]
-            ff_qa, ff_qad, ff_tau, W, q = tb["qa"][k], tb["qad"][k], tb["tau"][k], tb["W"][k], tb["q"][k]
-            self.kappa2 = tb["kappa2"][k]
-            self.served["plan"] += 1
-        else:
-            if tb is not None and self._on_plan(t_ns, c):
-                tau_plan = min(max((t_ns - self.t_start_ns) * 1e-9, 0.0), self.traj.T)
-                qj, qaj, tauj, Wj, kappa2, _ = self.evaluator.jets(tau_plan)
-            else:
-                qj, qaj, tauj, Wj, kappa2, _ = feedforward_jets(self.p, c, self._rigid(None))
-            ff_qa = [qaj[0][0], qaj[1][0]]
-            ff_qad = [qaj[0][1], qaj[1][1]]
-            ff_tau = [tauj[0][0], tauj[1][0]]
-            W = [Wj[0][0], Wj[1][0]]
-            q = [qj[0][0], qj[1][0]]
-            tau = ff_tau
+        if tb is None:
+            return np.full(len(stamps), -1)
+        rel = stamps - self.t_start_ns
+        k = np.clip(rel // self.period_ns, 0, tb["n"])
+        n = len(SETPOINT_CHANNELS) // 5
+        on = (rel % self.period_ns == 0) & (np.hypot(values[:, 0] - tb["C"][k, 0],
+                                                       values[:, n] - tb["C"][k, 1]) <= MATCH_TOL)
+        if not on.all():
+            bad = int(stamps[np.argmin(on)])
+            self.rejects("setpoint off plan", f"setpoint at {bad * 1e-9:.6f} s is not on plan {self.plan_id}")
+        return np.where(on, k, -1)
+
+    def _serve(self, stamps, values):
+        """Per setpoint: motor reference [q_a1, q_a2, qd_a1, qd_a2], the period's torque command,
+        and the feedforward columns (positions, velocities, effort of FF_JOINTS)."""
+        rows = self._plan_rows(stamps, values)
+        m = len(stamps)
+        ref = np.empty((m, 4))
+        tau = np.empty((m, 2))
+        ffp, ffv, ffe = np.empty((m, 4)), np.empty((m, 4)), np.empty((m, 4))
+        tb = self.table
+        on = rows >= 0
+        if on.any():
+            k = rows[on]
+            ref[on] = np.hstack([tb["qa"][k], tb["qad"][k]])
+            tau[on] = tb["cmd"][k]
+            ffp[on] = np.hstack([tb["qa"][k], tb["q"][k]])
+            ffv[on] = np.hstack([tb["qad"][k], tb["qd"][k]])
+            ffe[on] = np.hstack([tb["tau"][k], tb["W"][k]])
+            self.kappa2 = float(tb["kappa2"][k[-1]])
+            self.served["plan"] += int(on.sum())
+        for i in np.flatnonzero(~on):
+            qj, qaj, tauj, Wj, kappa2, _ = feedforward_jets(self.p, setpoint_jet(values[i]), self._rigid(None))
+            ref[i] = (qaj[0][0], qaj[1][0], qaj[0][1], qaj[1][1])
+            tau[i] = (tauj[0][0], tauj[1][0])
+            ffp[i] = (qaj[0][0], qaj[1][0], qj[0][0], qj[1][0])
+            ffv[i] = (qaj[0][1], qaj[1][1], qj[0][1], qj[1][1])
+            ffe[i] = (tauj[0][0], tauj[1][0], Wj[0][0], Wj[1][0])
             self.kappa2 = float(kappa2)
             self.served["jet"] += 1
-        if self.use_pd and t_ns in self.states:
-            qm, vm = self.states.pop(t_ns)
-            tau = [tau[i] + self.kp[i] * (ff_qa[i] - qm[i]) + self.kd[i] * (ff_qad[i] - vm[i]) for i in range(2)]
-        if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
-            self.nonfinite += 1
-            self.get_logger().error(f"feedforward at {t_ns * 1e-9:.6f} s is not finite (a type 2 crossing "
-                                    "whose condition is not met): the last finite command is repeated "
-                                    f"[{self.nonfinite} so far]", throttle_duration_sec=1.0)
-            tau = list(self.last_finite)
-        self.last_finite = list(tau)
-        self.peak = [max(self.peak[0], abs(tau[0])), max(self.peak[1], abs(tau[1]))]
-        self.commands += 1
-        cmd = fill_command(self._cmd, t_ns, tau)
-        self.pub_cmd.publish(cmd)
-        self.last_ns, self.last_cmd = t_ns, cmd
-        if self.publish_ff and self.pub_ff.get_subscription_count():
-            ff = self._ff
-            set_stamp_ns(ff.header.stamp, t_ns)
-            ff.position = [float(ff_qa[0]), float(ff_qa[1]), float(q[0]), float(q[1])]
-            ff.velocity = [float(ff_qad[0]), float(ff_qad[1])]
-            ff.effort = [float(ff_tau[0]), float(ff_tau[1]), float(W[0]), float(W[1])]
-            self.pub_ff.publish(ff)
-        if t_ns >= self.next_diag:
-            self.next_diag = t_ns + self.diag_period_ns
-            self._diagnostics(t_ns)
-
-    def _on_plan(self, t_ns, c):
-        tau = min(max((t_ns - self.t_start_ns) * 1e-9, 0.0), self.traj.T)
-        cp = self.traj.c_jet(tau, 0)
-        return math.hypot(c[0][0] - cp[0][0], c[1][0] - cp[1][0]) <= MATCH_TOL
+        for i in range(m):          # a crossing whose condition is not met: unbounded, not finite
+            if not np.isfinite(tau[i]).all():
+                self.nonfinite += 1
+                self.get_logger().error(f"feedforward at {stamps[i] * 1e-9:.6f} s is not finite (a type 2 "
+                                        "crossing whose condition is not met): the last finite command is "
+                                        f"repeated [{self.nonfinite} so far]", throttle_duration_sec=1.0)
+                tau[i] = self.last_finite
+            if not np.isfinite(ref[i]).all():
+                ref[i] = self.last_ref
+            self.last_finite, self.last_ref = tau[i].copy(), ref[i].copy()
+        self.peak = np.maximum(self.peak, np.abs(tau).max(axis=0))
+        self.commands += m
+        for a in (ffp, ffv, ffe):
+            a[~np.isfinite(a)] = 0.0
+        return ref, tau, (ffp, ffv, ffe)
 
     def _diagnostics(self, t_ns):
         arr = DiagnosticArray()
@@ -239,7 +212,7 @@ class DynamicsNode(Node):
         near = abs(self.kappa2) < KAPPA_WINDOW
         st.level = DiagnosticStatus.OK
         st.message = "following the plan" if self.table is not None else "no plan: from setpoint jets"
-        vals = {"kappa2": f"{self.kappa2:.6g}", "near_type2": str(near),
+        vals = {"kappa2": f"{self.kappa2:.6g}", "near_type2": str(near), "plan_id": str(self.plan_id),
                 "served_from_plan": str(self.served["plan"]), "served_from_jet": str(self.served["jet"]),
                 "rejected": str(self.rejects.total), "non_finite_feedforward": str(self.nonfinite),
                 "commands": str(self.commands), "peak_command_1": f"{self.peak[0]:.9g}",

@@ -217,8 +217,13 @@ def type1_measures(p: RobotParams, x, y):
     return _cross(P, R) / (p.L1 * p.L2), _cross(Q, S) / (p.L4 * p.L3)
 
 
+def mode_of(kappa2) -> str:
+    """Assembly mode from the type 2 measure: 'left' (C left of B->D) where kappa_2 > 0."""
+    return "left" if kappa2 > 0 else "right"
+
+
 def assembly_mode(p: RobotParams, x, y) -> str:
-    return "left" if type2_measure(p, x, y) > 0 else "right"
+    return mode_of(type2_measure(p, x, y))
 
 
 def uncontrollable_twist(p: RobotParams, x, y):

@@ -2,27 +2,32 @@
 
 No rclpy here: these functions fill and read message objects, so they are testable offline.
 
-Setpoint (`fivebar/setpoint`, sensor_msgs/JointState): header.stamp = the instant (sim time),
-frame_id = 'base'; `name` lists channels and `position` holds their values (velocity and
-effort are empty): SETPOINT_CHANNELS, i.e. C and its derivatives 1..4 (m, m/s, ... m/s^4),
+Windows. Setpoints and commands are streamed ahead of time as trajectory_msgs/JointTrajectory
+windows: header.stamp = the instant (sim time) of the first point, points[i].time_from_start =
+the offset of point i from it, one point per control period; frame_id = 'base'.
+
+Setpoint window (`fivebar/setpoint`): joint_names = SETPOINT_CHANNELS and each point's
+`positions` holds their values at its instant: C and its derivatives 1..4 (m, m/s, ... m/s^4),
 the actuated link setpoints q_1, q_2 (joint_a, joint_e) with derivatives 1..4 (rad, rad/s, ...),
 and the path parameter s with derivatives 1..4.
 
-Plan (`fivebar/plan`, std_msgs/String, transient local): a JSON document, see plan_document().
+Command window (`fivebar/joint_command`): joint_names = motor_1, motor_2; for the control period
+that starts at each point's instant: positions = the motor reference q_ref (rad), velocities =
+its rate (rad/s), effort = the feedforward torque tau_ff (N m).
 
-Command (`fivebar/joint_command`, sensor_msgs/JointState): names motor_1, motor_2; effort = the
-motor torques (N m) to apply over the control period that starts at header.stamp.
+Plan (`fivebar/plan`, std_msgs/String, transient local): a JSON document, see plan_document().
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import math
+import struct
 
 import numpy as np
 
-from . import jet as J
-from .kinematics import leg_jets
+from . import cdr
+
 
 MOTORS = ("motor_1", "motor_2")
 JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e", "joint_b", "joint_d")
@@ -39,10 +44,6 @@ class MessageError(ValueError):
     """A message that does not follow the interface; the text says what is wrong."""
 
 
-def stamp_to_sec(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def stamp_to_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -55,73 +56,64 @@ def sec_to_ns(t: float) -> int:
     return int(round(t * 1e9))
 
 
-def setpoint_values(plan, p, tau):
-    """Channel values (in SETPOINT_CHANNELS order) at plan time tau, clipped to [0, T]."""
-    tau = min(max(float(tau), 0.0), plan.T)
-    s = plan.law.taylor(tau, SETPOINT_ORDER)
-    c = plan.c_jet(tau, SETPOINT_ORDER)
-    lj = leg_jets(p, c)
-    out = []
-    for j in (c[0], c[1], lj.q1, lj.q2, s):
-        out += J.to_derivatives(j)
-    return out
+def _stamp_of(pt_time, base_ns):
+    return base_ns + int(pt_time.sec) * 1_000_000_000 + int(pt_time.nanosec)
 
 
-def fill_setpoint(msg, stamp_ns: int, values):
-    """Fill a setpoint message (a message object may be reused: its names are kept)."""
-    set_stamp_ns(msg.header.stamp, stamp_ns)
-    if msg.header.frame_id != FRAME:
-        msg.header.frame_id = FRAME
-        msg.name = list(SETPOINT_CHANNELS)
-    msg.position = values
-    return msg
+def window_stamps(msg):
+    """Absolute instants (ns) of a window's points, without checks (recordings, monitors)."""
+    base = stamp_to_ns(msg.header.stamp)
+    return [_stamp_of(pt.time_from_start, base) for pt in msg.points]
 
 
-_CHANNELS = list(SETPOINT_CHANNELS)
+_FIELD = {"positions": 0, "velocities": 1, "accelerations": 2, "effort": 3}
+
+
+def window_points(data: bytes, names, fields, max_points):
+    """(stamps_ns, {field: array (points, len(names))}) of a serialized JointTrajectory window, the
+    joint values reordered to `names`; MessageError if it does not decode, the names are not
+    exactly `names` (any order), a field has the wrong length, a value is not finite, or the window
+    is empty, longer than max_points or not increasing in time."""
+    try:
+        base, _, jn, offsets, cols = cdr.decode_window(data, max_points)
+    except (cdr.CdrError, struct.error) as e:
+        raise MessageError(f"window does not decode as trajectory_msgs/JointTrajectory: {e}") from None
+    if jn == list(names):
+        order = None
+    elif sorted(jn) == sorted(names) and len(jn) == len(names):
+        order = [jn.index(n) for n in names]
+    else:
+        raise MessageError(f"window joint_names {jn[:4]}{'...' if len(jn) > 4 else ''} must be exactly "
+                           f"{list(names)[:4]}{'...' if len(names) > 4 else ''} ({len(names)} names)")
+    if not 0 < len(offsets) <= max_points:
+        raise MessageError(f"window has {len(offsets)} points, need 1..{max_points}")
+    off = np.array(offsets, dtype=np.int64)
+    if off[0] < 0 or np.any(np.diff(off) <= 0):
+        raise MessageError("window points must have time_from_start >= 0, strictly increasing")
+    m = len(names)
+    out = {}
+    for f in fields:
+        col = cols[_FIELD[f]]
+        if any(len(c) != m for c in col):
+            raise MessageError(f"window point {f} has {[len(c) for c in col if len(c) != m][0]} values, need {m}")
+        v = np.concatenate(col).reshape(len(col), m)
+        if order is not None:
+            v = v[:, order]
+        if not np.isfinite(v).all():
+            raise MessageError(f"window point {f} has values that are not finite")
+        out[f] = v
+    return base + off, out
+
+
 _INV_FACT = [1.0 / math.factorial(j) for j in range(len(DERIV_SUFFIX))]
 
 
-def read_setpoint(msg):
-    """(stamp_ns, C jet as Taylor coefficient lists) from a setpoint; MessageError if malformed."""
-    if msg.name != _CHANNELS:
-        raise MessageError(f"setpoint channels {list(msg.name)[:4]}... are not the documented "
-                           f"{len(SETPOINT_CHANNELS)} channels")
-    vals = msg.position
-    if len(vals) != len(_CHANNELS) or not all(math.isfinite(v) for v in vals):
-        raise MessageError("setpoint values must be finite, one per channel")
+def setpoint_jet(values):
+    """C jet (Taylor coefficient lists) from the channel values of one setpoint."""
     n = len(DERIV_SUFFIX)
-    cx = [vals[j] * _INV_FACT[j] for j in range(n)]
-    cy = [vals[n + j] * _INV_FACT[j] for j in range(n)]
-    return stamp_to_ns(msg.header.stamp), (cx, cy)
-
-
-def fill_command(msg, stamp_ns: int, tau):
-    set_stamp_ns(msg.header.stamp, stamp_ns)
-    msg.name = list(MOTORS)
-    msg.effort = [float(tau[0]), float(tau[1])]
-    return msg
-
-
-_MOTORS = list(MOTORS)
-
-
-def read_command(msg):
-    """(stamp_ns, (tau_1, tau_2)) from a joint command; MessageError if malformed."""
-    names = msg.name
-    if names == _MOTORS and len(msg.effort) == 2:
-        tau = (float(msg.effort[0]), float(msg.effort[1]))
-        if math.isfinite(tau[0]) and math.isfinite(tau[1]):
-            return stamp_to_ns(msg.header.stamp), tau
-    names = list(names)
-    if sorted(names) != sorted(MOTORS) or len(names) != 2:
-        raise MessageError(f"joint command names {names} must be exactly {list(MOTORS)}")
-    if len(msg.effort) != 2:
-        raise MessageError(f"joint command effort has {len(msg.effort)} values, need 2 (N m)")
-    eff = dict(zip(names, (float(v) for v in msg.effort)))
-    tau = (eff["motor_1"], eff["motor_2"])
-    if not all(math.isfinite(v) for v in tau):
-        raise MessageError(f"joint command effort {list(tau)} is not finite")
-    return stamp_to_ns(msg.header.stamp), tau
+    cx = [values[j] * _INV_FACT[j] for j in range(n)]
+    cy = [values[n + j] * _INV_FACT[j] for j in range(n)]
+    return cx, cy
 
 
 def plan_document(plan, t_start: float, rate: float) -> dict:

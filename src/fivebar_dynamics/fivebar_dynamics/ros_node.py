@@ -7,7 +7,9 @@ import signal
 import sys
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
+from dataclasses import dataclass
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -20,8 +22,6 @@ QOS_LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CLOCK = QOS_STREAM
-
-ANY = ParameterDescriptor(dynamic_typing=True)
 
 
 def default_sim_time(node):
@@ -42,55 +42,189 @@ def own_clock_feed(node):
     from rosgraph_msgs.msg import Clock
     msg = Clock()
 
-    def feed(stamp):
-        msg.clock = stamp
+    def feed(t_ns: int):
+        msg.clock.sec, msg.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
         ts.clock_callback(msg)
     return feed
 
 
-def declare(node, name, default):
-    return node.declare_parameter(name, default, ANY).value
+_TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
+          "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
+          "floats": ParameterType.PARAMETER_DOUBLE_ARRAY}
+_TYPE_NAMES = {ParameterType.PARAMETER_DOUBLE: "a double (write 1.0, not 1)",
+               ParameterType.PARAMETER_INTEGER: "an integer", ParameterType.PARAMETER_BOOL: "true or false",
+               ParameterType.PARAMETER_STRING: "a string",
+               ParameterType.PARAMETER_DOUBLE_ARRAY: "a list of doubles"}
 
 
-def declare_robot(node) -> RobotParams:
-    """robot.* parameters (defaults: the paper's values); ParameterError names a bad one."""
+@dataclass
+class Spec:
+    """One parameter: type, valid range and whether it may change at run time."""
+
+    name: str
+    kind: str                       # float | int | bool | str | floats
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False           # lo itself excluded
+    choices: tuple | None = None
+    length: int | None = None       # floats: how many
+    dynamic: bool = False
+    optional: bool = False          # may be left unset
+    allow_inf: bool = False         # float: +inf accepted (robot.k: rigid joints)
+
+    def valid_text(self) -> str:
+        if self.kind == "bool":
+            return "true or false"
+        if self.choices is not None:
+            return f"one of {list(self.choices)}"
+        what = {"float": "a finite number", "int": "an integer", "str": "a string",
+                "floats": f"{self.length or 'a list of'} finite numbers"}[self.kind]
+        if self.lo is not None:
+            what += f" {'>' if self.lo_open else '>='} {self.lo:g}"
+        if self.hi is not None:
+            what += f"{' and' if self.lo is not None else ''} <= {self.hi:g}"
+        return what
+
+    def check(self, value):
+        """The value in its Python type; ParameterError naming the parameter and the range."""
+        def bad():
+            raise ParameterError(f"parameter '{self.name}' = {value!r} is invalid: must be {self.valid_text()}")
+        if value is None:
+            if self.optional:
+                return None
+            bad()
+        if self.kind == "bool":
+            if not isinstance(value, bool):
+                bad()
+            return value
+        if self.kind == "str":
+            if not isinstance(value, str) or (self.choices is not None and value not in self.choices):
+                bad()
+            return value
+        vals = list(value) if self.kind == "floats" else [value]
+        if self.kind == "floats" and (not isinstance(value, (list, tuple)) or
+                                      (self.length is not None and len(vals) != self.length)):
+            bad()
+        for v in vals:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
+                bad()
+            if math.isinf(v) and not (self.allow_inf and v > 0):
+                bad()
+            if self.kind == "int" and not float(v).is_integer():
+                bad()
+            if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
+                bad()
+            if self.hi is not None and v > self.hi:
+                bad()
+        if self.kind == "floats":
+            return tuple(float(v) for v in vals)
+        return int(value) if self.kind == "int" else float(value)
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(name=self.name, type=_TYPES[self.kind], description=self.description,
+                                read_only=not self.dynamic)
+        extra = []
+        if self.kind in ("float", "floats") and self.lo is not None and self.hi is not None:
+            d.floating_point_range = [FloatingPointRange(from_value=float(self.lo), to_value=float(self.hi),
+                                                         step=0.0)]
+        elif self.kind == "int" and self.lo is not None and self.hi is not None:
+            d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi), step=1)]
+        if self.choices is not None or self.lo is not None or self.hi is not None:
+            extra.append(f"valid: {self.valid_text()}")
+        if self.optional:
+            extra.append("optional (unset: not used)")
+        d.additional_constraints = "; ".join(extra)
+        return d
+
+
+class Params:
+    """A node's parameters: each declared with its own descriptor (description, range,
+    read_only), validated at start-up (ParameterError) and, for the dynamic ones, at every set
+    (refused with the reason; accepted values are passed to apply(name, value))."""
+
+    def __init__(self, node, apply=None):
+        self.node = node
+        self.specs: dict[str, Spec] = {}
+        self.apply = apply
+        self.values = {}
+        self._armed = False
+
+    def declare(self, name, default, kind, description, **kw):
+        spec = Spec(name, kind, description, **kw)
+        self.specs[name] = spec
+        from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+        try:
+            init = default if default is not None else Parameter.Type.from_parameter_value(
+                [] if kind == "floats" else {"float": 0.0, "int": 0, "bool": False, "str": ""}[kind])
+            value = self.node.declare_parameter(name, init, spec.descriptor()).value
+        except InvalidParameterTypeException as e:
+            given = getattr(e, "parameter", None)
+            raise ParameterError(f"parameter '{name}' has the wrong type{_given(given)}: must be "
+                                 f"{_TYPE_NAMES[_TYPES[kind]]} ({spec.valid_text()})") from None
+        except InvalidParameterValueException:
+            raise ParameterError(f"parameter '{name}' is invalid: must be {spec.valid_text()}") from None
+        v = spec.check(value)
+        self.values[name] = v
+        return v
+
+    def arm(self):
+        """Start validating run-time sets (after every declaration)."""
+        if not self._armed:
+            self._armed = True
+            self.node.add_on_set_parameters_callback(self._on_set)
+
+    def _on_set(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+        accepted = []
+        for prm in params:
+            if prm.name == "use_sim_time":
+                if prm.value != self.node.get_parameter("use_sim_time").value:
+                    return SetParametersResult(successful=False, reason="use_sim_time cannot change at run time "
+                                               "(set it at start-up)")
+                continue
+            spec = self.specs.get(prm.name)
+            if spec is None:
+                continue
+            if not spec.dynamic:
+                return SetParametersResult(successful=False, reason=f"parameter '{prm.name}' is read-only "
+                                           "(it cannot change at run time)")
+            try:
+                accepted.append((prm.name, spec.check(prm.value)))
+            except ParameterError as e:
+                return SetParametersResult(successful=False, reason=str(e))
+        for name, v in accepted:
+            self.values[name] = v
+            if self.apply is not None:
+                self.apply(name, v)
+        return SetParametersResult(successful=True)
+
+
+def _given(p):
+    try:
+        return f" ({p.value!r})" if p is not None else ""
+    except Exception:  # noqa: BLE001 - only for the message
+        return ""
+
+
+def declare_robot(params: Params) -> RobotParams:
+    """robot.* parameters (defaults: the paper's values, read-only); ParameterError names a bad one."""
     vals = {}
+    units = {"L": "m", "a": "m", "r": "fraction of the link length", "m": "kg", "I": "kg m^2"}
     for k, v in RobotParams().to_dict().items():
-        vals[k] = declare(node, f"robot.{k}", v)
+        if k in ("mode_1", "mode_2"):
+            vals[k] = params.declare(f"robot.{k}", v, "str", f"working mode of leg {k[-1]}",
+                                     choices=("left", "right"))
+        elif k == "k":
+            vals[k] = params.declare("robot.k", float(v), "float", "joint stiffness, N m/rad (.inf: rigid joints)",
+                                     lo=0.0, lo_open=True, allow_inf=True)
+        else:
+            unit = {"I_a": "kg m^2 (motor and harmonic drive)", "n": "gear ratio"}.get(k, units.get(k[0], ""))
+            vals[k] = params.declare(f"robot.{k}", float(v), "float", f"{k}, {unit}", lo=0.0, lo_open=True)
     try:
         return RobotParams.from_dict(vals)
     except ParameterError as e:
         raise ParameterError(str(e).replace("parameter '", "parameter 'robot.", 1)) from None
-
-
-def number(name, value, lo=None, hi=None, allow_zero=True, integer=False):
-    """A numeric parameter checked against its range; ParameterError otherwise."""
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if ok and integer:
-        ok = float(value).is_integer()
-    if ok and lo is not None:
-        ok = value > lo or (allow_zero and value == lo)
-    if ok and hi is not None:
-        ok = value <= hi
-    if not ok:
-        rng = (f"{'an integer' if integer else 'a number'}"
-               + (f" {'>=' if allow_zero else '>'} {lo}" if lo is not None else "")
-               + (f" and <= {hi}" if hi is not None else ""))
-        raise ParameterError(f"parameter '{name}' = {value!r} is invalid: must be {rng}")
-    return int(value) if integer else float(value)
-
-
-def choice(name, value, options):
-    if value not in options:
-        raise ParameterError(f"parameter '{name}' = {value!r} is invalid: must be one of {options}")
-    return value
-
-
-def pair(name, value):
-    v = list(value) if isinstance(value, (list, tuple)) else None
-    if v is None or len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v):
-        raise ParameterError(f"parameter '{name}' = {value!r} is invalid: must be two finite numbers")
-    return (float(v[0]), float(v[1]))
 
 
 class Rejects:
@@ -135,8 +269,9 @@ def _on_signal(signum, frame):
 def spin(nodes, should_stop=None):
     """Spin an EventsExecutor with a finite timeout until SIGINT/SIGTERM, shutdown or should_stop().
 
-    The signals only set a flag (no exception inside a callback); the loop notices it within
-    one timeout.
+    A node with a loop of its own (run(executor, keep_going), the simulated drives) drives the
+    executor instead; keep_going() is false once a signal, a shutdown or should_stop() says so.
+    The signals only set a flag (no exception inside a callback).
     """
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
@@ -146,9 +281,16 @@ def spin(nodes, should_stop=None):
         ex.add_node(n)
     stop = Future()
     _WAKE.append(stop)
+
+    def keep_going():
+        return rclpy.ok() and not _STOP and not (should_stop and should_stop())
+    loops = [n for n in nodes if hasattr(n, "run")]
     try:
-        while rclpy.ok() and not _STOP and not (should_stop and should_stop()):
-            ex.spin_until_future_complete(stop, timeout_sec=0.1)
+        if loops:
+            loops[0].run(ex, keep_going)
+        else:
+            while keep_going():
+                ex.spin_until_future_complete(stop, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -1,10 +1,9 @@
-"""planner_node: publishes the plan (latched) and, on each tick of sim time, its setpoint.
+"""planner_node: publishes the plan (latched) and streams its setpoints ahead of sim time.
 
-Each /clock message is a tick (repeated ones too: lockstep re-publishes a stalled tick).
-
-Parameters: case (A1, A2, B, C, D or 'custom'), start, goal, duration, model, impose_crossings,
-crossing_times, crossing_speeds (custom plans; for a case they override its values when set),
-rate (Hz: the setpoint grid), t_start (sim time at which s = 0), robot.*.
+On each /clock tick t_k the node makes sure that setpoints up to t_k + horizon have been sent,
+as fivebar/setpoint windows (trajectory_msgs/JointTrajectory) of `window` periods each. A tick
+that repeats (the drives wait for commands) re-sends from t_k: lost messages cannot stall a run.
+Before t_start the setpoints hold the start, after the plan the goal.
 """
 from __future__ import annotations
 
@@ -14,46 +13,43 @@ import sys
 import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_dynamics import jet as J
 from fivebar_dynamics.kinematics import leg_jets
 from fivebar_dynamics.params import ParameterError
-from fivebar_dynamics.ros_interface import (SETPOINT_ORDER, fill_setpoint, plan_document, sec_to_ns,
-                                            stamp_to_ns)
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Rejects, choice, declare,
-                                       declare_robot, default_sim_time, guarded, main_for, number,
-                                       own_clock_feed, pair)
+from fivebar_dynamics.cdr import CdrError, decode_clock, encode_window
+from fivebar_dynamics.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, plan_document, sec_to_ns
+from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, declare_robot,
+                                       default_sim_time, guarded, main_for, own_clock_feed)
 
 from .plan import CASES, PlanError, PlanSpec, build_plan, case_spec
 
 
-def spec_from_parameters(node) -> PlanSpec:
-    case = str(declare(node, "case", "D"))
-    choice("case", case.upper() if case.lower() != "custom" else "custom", tuple(CASES) + ("custom",))
+def spec_from_parameters(pr: Params) -> PlanSpec:
+    d = pr.declare
+    case = d("case", "D", "str", "the paper's case, or custom (then start, goal, duration, model, crossing_*)",
+             choices=tuple(CASES) + ("custom",))
     over = {}
-    start = declare(node, "start", None)
-    goal = declare(node, "goal", None)
-    if start is not None:
-        over["start"] = pair("start", start)
-    if goal is not None:
-        over["goal"] = pair("goal", goal)
-    duration = declare(node, "duration", None)
-    if duration is not None:
-        over["duration"] = number("duration", duration, lo=0.0, allow_zero=False)
-    model = declare(node, "model", None)
-    if model is not None:
-        over["model"] = choice("model", model, ("rigid", "flexible"))
-    impose = declare(node, "impose_crossings", True)
-    if not isinstance(impose, bool):
-        raise ParameterError(f"parameter 'impose_crossings' = {impose!r} is invalid: must be true or false")
-    for name in ("crossing_times", "crossing_speeds"):
-        v = declare(node, name, None)
+    for name, desc in (("start", "C at the start, m"), ("goal", "C at the goal, m")):
+        v = d(name, None, "floats", desc, length=2, optional=True)
         if v is not None:
-            vals = list(v) if isinstance(v, (list, tuple)) else [v]
-            over[name] = tuple(number(name, x) for x in vals)
-    if case.lower() == "custom":
+            over[name] = v
+    v = d("duration", None, "float", "duration T of the motion, s", lo=0.0, lo_open=True, optional=True)
+    if v is not None:
+        over["duration"] = v
+    v = d("model", None, "str", "rigid or flexible joints in the law's conditions", choices=("rigid", "flexible"),
+          optional=True)
+    if v:
+        over["model"] = v
+    impose = d("impose_crossings", True, "bool", "impose t_s . W_p = 0 at each type 2 crossing")
+    for name, desc in (("crossing_times", "times of the type 2 crossings, s"),
+                       ("crossing_speeds", "s'(t_s) at each crossing, 1/s")):
+        v = d(name, None, "floats", desc, optional=True)
+        if v:
+            over[name] = v
+    if case == "custom":
         kw = dict(case="custom", impose_crossings=impose)
         kw.update(over)
         return PlanSpec(**kw)
@@ -67,41 +63,53 @@ class PlannerNode(Node):
         super().__init__("planner_node", **kw)
         default_sim_time(self)
         self.rejects = Rejects(self)
-        p = declare_robot(self)
-        spec = spec_from_parameters(self)
-        self.rate = number("rate", declare(self, "rate", 1000.0), lo=0.0, allow_zero=False)
-        self.t_start = number("t_start", declare(self, "t_start", 0.0), lo=0.0)
+        pr = self.params = Params(self)
+        p = declare_robot(pr)
+        spec = spec_from_parameters(pr)
+        self.rate = pr.declare("rate", 1000.0, "float", "setpoint grid = control rate, Hz", lo=0.0, lo_open=True,
+                               hi=20000.0)
+        self.t_start = pr.declare("t_start", 0.0, "float", "sim time at which the plan starts, s (on the grid)",
+                                  lo=0.0)
+        horizon = pr.declare("horizon", 0.2, "float", "setpoints are sent this far ahead of sim time, s",
+                             lo=0.0, lo_open=True, hi=10.0)
+        self.window = pr.declare("window", 20, "int", "control periods per setpoint message", lo=1, hi=10000)
+        if abs(self.t_start * self.rate - round(self.t_start * self.rate)) > 1e-6:
+            raise ParameterError(f"parameter 't_start' = {self.t_start!r} is invalid: must be a multiple of "
+                                 f"the period 1/rate = {1.0 / self.rate:g} s")
         try:
             self.plan = build_plan(spec, p)
         except PlanError as e:
             raise ParameterError(f"the plan parameters give no plan: {e}") from None
         self.p = p
         self.period_ns = sec_to_ns(1.0 / self.rate)
+        self.horizon = max(self.window, int(round(horizon * self.rate)))
         self.t_start_ns = sec_to_ns(self.t_start)
         self.n_ticks = int(round(self.plan.T * self.rate))
         self.table = self._setpoint_table()
         doc = plan_document(self.plan, self.t_start, self.rate)
         self.plan_id = doc["plan_id"]
+        self.sent = 0
+        self.last_tick = None
         self.pub_plan = self.create_publisher(String, "fivebar/plan", QOS_LATCHED)
         self.pub_plan.publish(String(data=json.dumps(doc)))
         self.pub_status = self.create_publisher(String, "fivebar/planner_status", QOS_LATCHED)
-        self.pub_sp = self.create_publisher(JointState, "fivebar/setpoint", QOS_STREAM)
-        self._sp = JointState()
-        # every /clock message is a tick, repeated ones too (lockstep re-publishes a stalled tick);
+        self.pub_sp = self.create_publisher(JointTrajectory, "fivebar/setpoint", QOS_STREAM)
         # the same subscription feeds the node's sim-time clock, so /clock is read once here
         self.clock_feeds = []
         self.share_clock_of(self)
-        self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock), QOS_CLOCK)
+        self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock), QOS_CLOCK, raw=True)
         self.status = None
         self._set_status("waiting")
+        pr.arm()
         cr = ", ".join(f"t_s = {c.t_s:.6g} s ({'condition met' if c.condition_met else 'condition NOT met'})"
                        for c in self.plan.crossings) or "no crossing"
         self.get_logger().info(
             f"plan {self.plan_id}: case {spec.case}, {spec.model}, degree {self.plan.law.degree}, "
-            f"T = {self.plan.T:g} s from t = {self.t_start:g} s at {self.rate:g} Hz; {cr}")
+            f"T = {self.plan.T:g} s from t = {self.t_start:g} s at {self.rate:g} Hz; {cr}; setpoints "
+            f"{self.horizon} periods ahead in windows of {self.window}")
 
     def _setpoint_table(self):
-        """Channel values at every tick of the plan (batch), then held at the goal."""
+        """Channel values at every tick of the plan (batch); rows beyond hold the goal."""
         tau = np.arange(self.n_ticks + 1) / self.rate
         tau = np.minimum(tau, self.plan.T)
         c = self.plan.c_jet(tau, SETPOINT_ORDER)
@@ -110,7 +118,7 @@ class PlannerNode(Node):
         cols = []
         for j in (c[0], c[1], lj.q1, lj.q2, s):
             cols += [np.broadcast_to(v, tau.shape) for v in J.to_derivatives(j)]
-        return np.column_stack(cols).tolist()
+        return np.column_stack(cols)
 
     def _set_status(self, status):
         if status != self.status:
@@ -128,20 +136,35 @@ class PlannerNode(Node):
         if feed is not None:
             self.clock_feeds.append(feed)
 
-    def on_clock(self, msg):
+    def on_clock(self, data):
+        try:
+            t_ns = decode_clock(data)
+        except CdrError as e:
+            self.rejects("clock", str(e))
+            return
         for feed in self.clock_feeds:
-            feed(msg.clock)
-        self.tick(stamp_to_ns(msg.clock))
+            feed(t_ns)
+        self.tick(t_ns)
 
     def tick(self, t_ns):
-        """Publish the setpoint of sim time t_ns if it lies on the plan's grid."""
+        """Send the setpoints up to t_ns + horizon that are not sent yet (from t_ns again when the
+        tick repeats: the drives wait, something may have been lost)."""
+        k_now = -(-t_ns // self.period_ns)
+        if t_ns == self.last_tick or self.sent < k_now:
+            self.sent = k_now
+        self.last_tick = t_ns
+        while self.sent < k_now + self.horizon:
+            self._send(self.sent, self.window)
+            self.sent += self.window
         rel = t_ns - self.t_start_ns
-        k = rel // self.period_ns if rel >= 0 else -1
-        if rel >= 0 and rel != k * self.period_ns:
-            return
-        idx = 0 if k < 0 else min(k, self.n_ticks)
-        self.pub_sp.publish(fill_setpoint(self._sp, t_ns, self.table[idx]))
-        self._set_status("waiting" if k < 0 else ("running" if k < self.n_ticks else "finished"))
+        self._set_status("waiting" if rel < 0 else ("running" if rel < self.n_ticks * self.period_ns
+                                                    else "finished"))
+
+    def _send(self, k0, count):
+        base = k0 - self.t_start_ns // self.period_ns
+        idx = np.clip(np.arange(base, base + count), 0, self.n_ticks)
+        self.pub_sp.publish(encode_window(k0 * self.period_ns, FRAME, SETPOINT_CHANNELS, self.period_ns,
+                                          self.table[idx]))
 
 
 def main(args=None):

@@ -9,7 +9,7 @@ import numpy as np
 
 from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
 from fivebar_dynamics.params import RobotParams
-from fivebar_dynamics.ros_interface import stamp_to_ns, trajectory_from_document
+from fivebar_dynamics.ros_interface import stamp_to_ns, trajectory_from_document, window_stamps
 
 SUITE = ("fivebar/end_effector", "joint_states", "fivebar/joint_command", "fivebar/plan")
 
@@ -192,16 +192,28 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     return out
 
 
+def commands_of(windows) -> dict:
+    """{stamp_ns: (tau_ff1, tau_ff2)} from command windows (the first one sent for each period)."""
+    cmd = {}
+    for m in windows:
+        names = list(m.joint_names)
+        try:
+            i1, i2 = names.index("motor_1"), names.index("motor_2")
+        except ValueError:
+            continue
+        for t, pt in zip(window_stamps(m), m.points):
+            if len(pt.effort) == len(names):
+                cmd.setdefault(t, (pt.effort[i1], pt.effort[i2]))
+    return cmd
+
+
 def analyze(path, progress=None) -> dict:
     names, data, stats, all_counts = load(path, progress)
     plan_doc = None
     for m in data.get("fivebar/plan", []):
         plan_doc = json.loads(m.data)
     ee = {stamp_to_ns(m.header.stamp): (m.point.x, m.point.y) for m in data.get("fivebar/end_effector", [])}
-    cmd = {}
-    for m in data.get("fivebar/joint_command", []):
-        d = dict(zip(m.name, m.effort))
-        cmd.setdefault(stamp_to_ns(m.header.stamp), (d.get("motor_1", np.nan), d.get("motor_2", np.nan)))
+    cmd = commands_of(data.get("fivebar/joint_command", []))
     js = {}
     for m in data.get("joint_states", []):
         order = {n: i for i, n in enumerate(m.name)}

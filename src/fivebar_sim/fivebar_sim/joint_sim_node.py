@@ -1,21 +1,26 @@
 """joint_sim_node: the simulated harmonic drives. Owns sim time (/clock), integrates the plant
-over each control period with the command it holds, publishes joint states, the end-effector
-position, markers of the linkage and diagnostics.
+one control period at a time with the command buffered for that period, publishes joint states,
+the end-effector position, markers of the linkage and diagnostics.
 
-Modes. lockstep: period k starts only when the command stamped t_k has arrived (the clock,
-states and markers of t_k are published first and re-published every retry_period of wall time
-until it does), so a run is deterministic and goes as fast as the pipeline allows. realtime:
-a wall-clock timer steps the plant every period holding the last valid command; commands whose
-stamp is not the period's are counted as late.
+Commands arrive ahead of time as windows (fivebar/joint_command, trajectory_msgs/JointTrajectory)
+and are buffered by stamp; each drive applies tau = tau_ff + kp (q_ref - q_a) + kd (qd_ref - qd_a)
+from its own state (fivebar_sim.plant, fivebar_sim.drive).
 
-Parameters: mode, rate (Hz), substeps, hold (zoh|foh), torque_limit (N m, 0 = none), c_motor,
-c_link (N m s/rad), initial_position ([x, y] m, at rest, springs unloaded), markers_rate (Hz of
-sim time), diagnostics_period (s of sim time), retry_period (s of wall time), max_time (s of sim
-time, 0 = no end), wait_for_subscribers (observers of fivebar/end_effector, such as a recorder, to wait for before the first period), robot.*.
+/clock is published every 1/clock_rate of sim time and whenever the drives wait for a command
+(every message carries its own stamp; clock_rate = rate gives a tick per period).
+
+Modes. lockstep: period k is integrated as soon as its command is buffered, waiting only when the
+buffer is empty (the tick is re-published every retry_period of wall time while it waits), so a
+run is deterministic and as fast as the pipeline allows. realtime: period k starts at the
+absolute deadline t0 + k / rate on the monotonic clock (no drift; after a stall the loop catches
+up and counts overruns); it starts once start_buffer periods are buffered. A period without a
+command is an underrun: the last command is held for at most underrun_hold periods, then the
+drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault).
 """
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 
@@ -23,25 +28,72 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped
-from rclpy.clock import Clock as RosClock
-from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
-from fivebar_dynamics.kinematics import KinematicsError, joint_positions
+from fivebar_dynamics import cdr
+from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
 from fivebar_dynamics.params import ParameterError
-from fivebar_dynamics.ros_interface import FRAME, JOINTS, MessageError, read_command, sec_to_ns, set_stamp_ns
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STREAM, Rejects, choice, declare, declare_robot,
-                                       default_sim_time, guarded, main_for, number, own_clock_feed, pair)
+from fivebar_dynamics.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns, set_stamp_ns,
+                                            window_points)
+from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STREAM, Params, Rejects, declare_robot, default_sim_time,
+                                       guarded, main_for, own_clock_feed)
 
-from .plant import Plant, PlantError
+from .drive import Command, Drive, LatenessStats
+from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError
+
+FIELDS = ("positions", "velocities", "effort")
 
 
 def _wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def declare_parameters(pr: Params):
+    """The drive's parameters (names, units, ranges; dynamic ones marked)."""
+    d = pr.declare
+    return dict(
+        mode=d("mode", "lockstep", "str", "lockstep: step as soon as the command is there; realtime: wall-clock "
+               "deadlines", choices=("lockstep", "realtime")),
+        rate=d("rate", 1000.0, "float", "servo and command rate, Hz", lo=0.0, lo_open=True, hi=20000.0),
+        clock_rate=d("clock_rate", 100.0, "float", "/clock rate, Hz of sim time (also published whenever the "
+                     "drives wait; at most the rate)", lo=0.0, lo_open=True),
+        substeps=d("substeps", 10, "int", "RK4 substeps per control period", lo=1, hi=1000),
+        hold=d("hold", "zoh", "str", "feedforward torque over a period: zoh held, foh ramp to it",
+               choices=HOLDS),
+        servo_update=d("servo_update", "stage", "str", "drive PD at every integrator stage or once per period",
+                       choices=SERVO_UPDATES),
+        kp=d("kp", [0.0, 0.0], "floats", "drive proportional gain per motor, N m/rad (0: feedforward only)",
+             lo=0.0, length=2, dynamic=True),
+        kd=d("kd", [0.0, 0.0], "floats", "drive derivative gain per motor, N m s/rad", lo=0.0, length=2,
+             dynamic=True),
+        torque_limit=d("torque_limit", 0.0, "float", "motor torque limit, N m (0: none)", lo=0.0, dynamic=True),
+        c_motor=d("c_motor", 0.0, "float", "motor viscous friction, N m s/rad", lo=0.0),
+        c_link=d("c_link", 0.0, "float", "link viscous friction, N m s/rad", lo=0.0),
+        initial_position=d("initial_position", [0.1, 0.345], "floats", "C at start (at rest, springs unloaded), m",
+                           length=2),
+        markers_rate=d("markers_rate", 30.0, "float", "linkage markers, Hz of sim time", lo=0.0, lo_open=True),
+        diagnostics_period=d("diagnostics_period", 1.0, "float", "diagnostics period, s of sim time", lo=0.0,
+                             lo_open=True, dynamic=True),
+        retry_period=d("retry_period", 0.05, "float", "re-publication of a waiting tick, s of wall time",
+                       lo=0.0, lo_open=True),
+        max_time=d("max_time", 0.0, "float", "stop stepping at this sim time, s (0: never)", lo=0.0),
+        wait_for_subscribers=d("wait_for_subscribers", 0, "int", "observers of fivebar/end_effector to wait for "
+                               "before the first period", lo=0, hi=100),
+        command_horizon_max=d("command_horizon_max", 2.0, "float", "commands accepted up to this far ahead, s",
+                              lo=0.0, lo_open=True, hi=60.0),
+        underrun_hold=d("underrun_hold", 10, "int", "periods the last command is held without a new one before "
+                        "the safe stop", lo=0, hi=100000, dynamic=True),
+        start_buffer=d("start_buffer", 50, "int", "realtime: buffered periods needed to start", lo=1, hi=100000),
+        stall_timeout=d("stall_timeout", 5.0, "float", "lockstep: waiting longer than this for a command is "
+                        "reported as a stall, s of wall time", lo=0.0, lo_open=True, dynamic=True),
+        realtime_priority=d("realtime_priority", 0, "int", "realtime: SCHED_FIFO priority of the servo loop "
+                            "(0: normal scheduling)", lo=0, hi=99),
+    )
 
 
 class JointSimNode(Node):
@@ -49,109 +101,239 @@ class JointSimNode(Node):
         super().__init__("joint_sim_node", **kw)
         default_sim_time(self)
         self.rejects = Rejects(self)
-        p = declare_robot(self)
-        self.mode = choice("mode", declare(self, "mode", "lockstep"), ("lockstep", "realtime"))
-        self.rate = number("rate", declare(self, "rate", 1000.0), lo=0.0, allow_zero=False)
-        substeps = number("substeps", declare(self, "substeps", 10), lo=1, integer=True)
-        hold = choice("hold", declare(self, "hold", "zoh"), ("zoh", "foh"))
-        limit = number("torque_limit", declare(self, "torque_limit", 0.0), lo=0.0)
-        c_motor = number("c_motor", declare(self, "c_motor", 0.0), lo=0.0)
-        c_link = number("c_link", declare(self, "c_link", 0.0), lo=0.0)
-        x0, y0 = pair("initial_position", declare(self, "initial_position", [0.1, 0.345]))
-        self.markers_period_ns = sec_to_ns(1.0 / number(
-            "markers_rate", declare(self, "markers_rate", 30.0), lo=0.0, allow_zero=False))
-        self.diag_period_ns = sec_to_ns(number("diagnostics_period", declare(self, "diagnostics_period", 1.0),
-                                               lo=0.0, allow_zero=False))
-        retry = number("retry_period", declare(self, "retry_period", 0.05), lo=0.0, allow_zero=False)
-        self.max_time_ns = sec_to_ns(number("max_time", declare(self, "max_time", 0.0), lo=0.0))
-        self.wait_subs = number("wait_for_subscribers", declare(self, "wait_for_subscribers", 0), lo=0,
-                                integer=True)
-        self.p = p
-        self.plant = Plant(p, 1.0 / self.rate, substeps, hold, limit if limit > 0 else None, c_motor, c_link)
+        self.params = Params(self, self._apply)
+        self.p = declare_robot(self.params)
+        c = self.cfg = declare_parameters(self.params)
+        self.mode = c["mode"]
+        self.rate = c["rate"]
+        self.period_ns = sec_to_ns(1.0 / self.rate)
+        limit = c["torque_limit"]
+        self.plant = Plant(self.p, 1.0 / self.rate, c["substeps"], c["hold"], limit if limit > 0 else None,
+                           c["c_motor"], c["c_link"], c["kp"], c["kd"], c["servo_update"])
+        x0, y0 = c["initial_position"]
         try:
             self.plant.reset_at_rest(x0, y0)
         except KinematicsError as e:
             raise ParameterError(f"parameter 'initial_position' = {[x0, y0]}: {e}") from None
-        self.period_ns = sec_to_ns(1.0 / self.rate)
-        self.retry_s = retry
-        self.held_stamp = None
-        self._announced = False
+        max_ahead = max(1, int(round(c["command_horizon_max"] * self.rate)))
+        self.drive = Drive(self.plant, max_ahead, c["underrun_hold"])
+        self.clock_every = max(1, int(round(self.rate / c["clock_rate"])))
+        self.markers_period_ns = sec_to_ns(1.0 / c["markers_rate"])
+        self.diag_period_ns = sec_to_ns(c["diagnostics_period"])
+        self.retry_s = c["retry_period"]
+        self.max_time_ns = sec_to_ns(c["max_time"])
         self.k = 0
-        self.held = np.zeros(2)
-        self.applied = np.zeros(2)
-        self.late = 0
         self.stopped = None
-        self.latencies = []
+        self.stalls = 0
+        self.late = 0
+        self.duplicates = 0
+        self.stalled = None
+        self.lateness = LatenessStats()
+        self.latency = LatenessStats()
+        self.wall_first = None
+        self.wall_last = None
         self.t_pub = None
         self.next_markers = 0
         self.next_diag = 0
-        self.wall_first = None
+        self.outputs = self.plant.joint_outputs()
+        self._ready = False
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
         self.feed_clock = own_clock_feed(self)
         self.pub_js = self.create_publisher(JointState, "joint_states", QOS_STREAM)
         self.pub_ee = self.create_publisher(PointStamped, "fivebar/end_effector", QOS_STREAM)
         self.pub_mk = self.create_publisher(MarkerArray, "fivebar/markers", QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
-        self.create_subscription(JointState, "fivebar/joint_command",
-                                 guarded(self, self.rejects, self.on_command), QOS_STREAM)
-        wall = RosClock(clock_type=ClockType.STEADY_TIME)
-        if self.mode == "lockstep":
-            self.create_timer(retry, self.on_retry, clock=wall)
-        else:
-            self.create_timer(1.0 / self.rate, self.on_wall_tick, clock=wall)
-        self._js = JointState()
-        self._js.name = list(JOINTS)
-        self._clock = Clock()
-        self._ee = PointStamped()
-        self._ee.header.frame_id = FRAME
-        self._ready = False
-        self.get_logger().info(f"harmonic drives: {self.mode} at {self.rate:g} Hz, {substeps} RK4 substeps, "
-                               f"{hold}, torque limit {limit if limit > 0 else 'none'}, C0 = ({x0}, {y0}) m")
-        if self.ready():
-            self.publish_tick()
+        self.create_subscription(JointTrajectory, "fivebar/joint_command",
+                                 guarded(self, self.rejects, self.on_command), QOS_STREAM, raw=True)
+        self.params.arm()
+        self.get_logger().info(
+            f"harmonic drives: {self.mode} at {self.rate:g} Hz, {c['substeps']} RK4 substeps, {c['hold']}, "
+            f"servo kp {list(c['kp'])} kd {list(c['kd'])} ({c['servo_update']}), torque limit "
+            f"{limit if limit > 0 else 'none'}, C0 = ({x0}, {y0}) m")
+
+    def _apply(self, name, value):
+        """A dynamic parameter set at run time takes effect from the next period."""
+        if name in ("kp", "kd"):
+            kp = value if name == "kp" else self.params.values["kp"]
+            kd = value if name == "kd" else self.params.values["kd"]
+            self.plant.set_gains(kp, kd)
+        elif name == "torque_limit":
+            self.plant.set_torque_limit(value if value > 0 else None)
+        elif name == "diagnostics_period":
+            self.diag_period_ns = sec_to_ns(value)
+            self.next_diag = min(self.next_diag, self.t_ns + self.diag_period_ns)
+        elif name == "underrun_hold":
+            self.drive.underrun_hold = value
+        self.get_logger().info(f"parameter {name} = {value} from t = {self.t_ns * 1e-9:.6f} s")
 
     @property
     def t_ns(self):
         return self.k * self.period_ns
 
+    # --- commands ---------------------------------------------------------------------------
+    def on_command(self, data):
+        try:
+            stamps, v = window_points(data, MOTORS, FIELDS, self.drive.buffer.max_ahead + 1)
+        except MessageError as e:
+            self.rejects("command", str(e))
+            return
+        q, qd, tau = v["positions"].tolist(), v["velocities"].tolist(), v["effort"].tolist()
+        for i, t in enumerate(stamps.tolist()):
+            k, off = divmod(t, self.period_ns)
+            if off:
+                self.rejects("command off the period grid", f"stamp {t * 1e-9:.9f} s")
+                continue
+            why = self.drive.buffer.insert(k, Command(tuple(q[i]), tuple(qd[i]), tuple(tau[i])), self.k)
+            if why == "duplicate":
+                self.duplicates += 1
+            elif why is not None:
+                if why == "late":
+                    self.late += 1
+                self.rejects(f"{why} command", f"stamp {t * 1e-9:.6f} s, now {self.t_ns * 1e-9:.6f} s")
+
+    # --- the loop -----------------------------------------------------------------------------
+    def done(self):
+        return self.stopped is not None or (self.max_time_ns and self.t_ns >= self.max_time_ns)
+
+    def ready(self):
+        """The first period waits for wait_for_subscribers observers of the states."""
+        if not self._ready:
+            self._ready = self.pub_ee.get_subscription_count() >= self.cfg["wait_for_subscribers"]
+            if self._ready and self.cfg["wait_for_subscribers"]:
+                self.get_logger().info(f"{self.cfg['wait_for_subscribers']} observer(s) matched")
+                self.publish_tick()             # the observers get the first state too
+        return self._ready
+
+    def run(self, ex, keep_going):
+        """The node's own loop (called by ros_node.spin): drives the executor between periods."""
+        self.publish_tick()
+        if self.mode == "realtime":
+            self._run_realtime(ex, keep_going)
+        else:
+            self._run_lockstep(ex, keep_going)
+
+    def _idle(self, ex):
+        """Stopped or at max_time: serve callbacks, refresh diagnostics on the wall clock."""
+        ex.spin_once(timeout_sec=self.retry_s)
+        if self.t_pub is None or time.monotonic() - self.t_pub > 1.0:
+            self.t_pub = time.monotonic()
+            self.diagnostics()
+
+    def _wait_tick(self, ex):
+        """Waiting for commands: serve callbacks; re-publish the tick every retry_period."""
+        ex.spin_once(timeout_sec=self.retry_s / 2)
+        if time.monotonic() - self.t_pub > self.retry_s:
+            self.next_diag = self.t_ns
+            self.publish_tick()
+
+    def _run_lockstep(self, ex, keep_going):
+        waiting_since = None
+        while keep_going():
+            if self.done():
+                self._idle(ex)
+                continue
+            if self.ready() and self.drive.buffer.peek(self.k) is not None:
+                if waiting_since is not None and self.wall_first is not None:
+                    self.latency.add(time.monotonic_ns() - waiting_since, 1 << 62)
+                waiting_since = None
+                if self.stalled:
+                    self.get_logger().info(f"lockstep resumed at t = {self.t_ns * 1e-9:.6f} s")
+                    self.stalled = None
+                self.step_period()
+                if self.k % 8 == 0 or self.drive.buffer.peek(self.k + 8) is None:
+                    ex.spin_once(timeout_sec=0.0)      # take what arrived (commands, parameters)
+                continue
+            if waiting_since is None:
+                waiting_since = time.monotonic_ns()
+            self._wait_tick(ex)
+            waited = (time.monotonic_ns() - waiting_since) * 1e-9
+            if (self.wall_first is not None and not self.stalled and waited > self.cfg["stall_timeout"]
+                    and self.drive.buffer.peek(self.k) is None):
+                self.stalls += 1
+                self.stalled = (f"lockstep stalled: no command for t = {self.t_ns * 1e-9:.6f} s for "
+                                f"{waited:.1f} s of wall time")
+                self.get_logger().error(self.stalled)
+                self.next_diag = self.t_ns
+                self.publish_tick()
+
+    def _run_realtime(self, ex, keep_going):
+        while keep_going() and not (self.ready() and self.drive.buffer.ahead(0) >= self.cfg["start_buffer"]):
+            self._wait_tick(ex)
+        self._set_priority()
+        t0 = time.monotonic_ns()
+        while keep_going():
+            if self.done():
+                self._idle(ex)
+                continue
+            deadline = t0 + self.k * self.period_ns
+            now = time.monotonic_ns()
+            if now < deadline:
+                ex.spin_once(timeout_sec=(deadline - now) * 1e-9)
+                continue
+            self.lateness.add(now - deadline, self.period_ns)
+            self.step_period()
+
+    def _set_priority(self):
+        prio = self.cfg["realtime_priority"]
+        if prio <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            self.get_logger().info(f"servo loop on SCHED_FIFO priority {prio}")
+        except (PermissionError, OSError, AttributeError) as e:
+            self.get_logger().warning(f"realtime_priority {prio} not granted ({e}): normal scheduling")
+
+    def step_period(self):
+        """Integrate period k with the drive, then publish the tick of t_(k+1)."""
+        if self.wall_first is None:
+            self.wall_first = time.monotonic()
+        before = self.drive.state
+        try:
+            self.drive.step(self.k)
+        except PlantError as e:
+            self.stopped = f"plant stopped: {e}"
+            self.get_logger().error(self.stopped)
+            self.diagnostics()
+            return
+        if self.drive.state == "fault" and before != "fault":
+            self.get_logger().error(f"{self.drive.fault}: torque off, brakes on")
+            self.next_diag = self.t_ns
+        self.wall_last = time.monotonic()
+        self.k += 1
+        self.publish_tick()
+
+    # --- outputs ------------------------------------------------------------------------------
     def publish_tick(self):
         """Clock, joint states, end effector (and markers, diagnostics when due) of t_k."""
         t_ns = self.t_ns
-        set_stamp_ns(self._clock.clock, t_ns)
-        o = self.plant.joint_outputs()
+        try:
+            o = self.outputs = self.plant.joint_outputs()
+        except PlantError as e:
+            self.stopped = f"plant stopped: {e}"
+            self.diagnostics()
+            return
         y = self.plant.y
-        js = self._js
-        set_stamp_ns(js.header.stamp, t_ns)
-        if self.p.rigid:
-            spring = (float("nan"), float("nan"))
-        else:
-            spring = (-self.p.k * (o["q1"] + y[4] / self.p.n), -self.p.k * (o["q2"] + y[5] / self.p.n))
-        js.position = [y[4], y[5], o["q1"], o["q2"], _wrap(o["psi1"] - o["q1"]), _wrap(o["psi2"] - o["q2"])]
-        js.velocity = [y[6], y[7], o["qd1"], o["qd2"], o["psid1"] - o["qd1"], o["psid2"] - o["qd2"]]
-        js.effort = [float(self.applied[0]), float(self.applied[1]), spring[0], spring[1], 0.0, 0.0]
-        ee = self._ee
-        set_stamp_ns(ee.header.stamp, t_ns)
-        ee.point.x, ee.point.y, ee.point.z = float(y[0]), float(y[1]), 0.0
-        if not self._announced:
-            self._publish_clock()
-        self._announced = False
+        self.t_pub = time.monotonic()
+        if self.k % self.clock_every == 0 or self.drive.buffer.peek(self.k) is None:
+            self.pub_clock.publish(cdr.encode_clock(t_ns))
+            if self.feed_clock is not None:
+                self.feed_clock(t_ns)
         if self.pub_js.get_subscription_count():     # nobody listening: skip the serialisation
-            self.pub_js.publish(js)
-        self.pub_ee.publish(ee)
+            spring = self.plant.spring_torques(o)
+            self.pub_js.publish(cdr.encode_joint_state(
+                t_ns, JOINTS,
+                (y[4], y[5], o["q1"], o["q2"], _wrap(o["psi1"] - o["q1"]), _wrap(o["psi2"] - o["q2"])),
+                (y[6], y[7], o["qd1"], o["qd2"], o["psid1"] - o["qd1"], o["psid2"] - o["qd2"]),
+                (self.plant.applied[0], self.plant.applied[1], spring[0], spring[1], 0.0, 0.0)))
+        self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))
         if t_ns >= self.next_markers:
             self.next_markers = t_ns + self.markers_period_ns
-            self.pub_mk.publish(self.markers(t_ns, o))
+            self.pub_mk.publish(self.markers(t_ns))
         if t_ns >= self.next_diag:
             self.next_diag = t_ns + self.diag_period_ns
-            self.diagnostics(t_ns, o)
+            self.diagnostics()
 
-    def _publish_clock(self):
-        self.t_pub = time.perf_counter()
-        self.pub_clock.publish(self._clock)
-        if self.feed_clock is not None:
-            self.feed_clock(self._clock.clock)
-
-    def markers(self, t_ns, o):
+    def markers(self, t_ns):
         A, B, C, D, E = joint_positions(self.p, float(self.plant.y[0]), float(self.plant.y[1]))
         arr = MarkerArray()
         stamp = Time()
@@ -164,7 +346,7 @@ class JointSimNode(Node):
         joints = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns="fivebar", id=1)
         joints.points = pts
         joints.scale.x = joints.scale.y = joints.scale.z = 0.025
-        near = abs(o["kappa2"]) < 0.05
+        near = abs(self.outputs["kappa2"]) < 0.05
         joints.color = ColorRGBA(r=1.0, g=0.3 if near else 0.8, b=0.1, a=1.0)
         base = Marker(type=Marker.LINE_LIST, action=Marker.ADD, ns="fivebar", id=2)
         base.points = [pts[0], pts[4]]
@@ -177,120 +359,58 @@ class JointSimNode(Node):
         arr.markers = [bars, joints, base]
         return arr
 
-    def latency_stats(self):
-        if not self.latencies:
-            return None
-        a = np.array(self.latencies) * 1e6
-        return {"periods": len(a), "median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
-                "max_us": float(a.max())}
+    def real_time_factor(self):
+        if self.wall_first is None or self.wall_last is None or self.wall_last <= self.wall_first:
+            return math.nan
+        return (self.k - 1) * self.period_ns * 1e-9 / (self.wall_last - self.wall_first)
 
-    def diagnostics(self, t_ns, o):
-        arr = DiagnosticArray()
-        set_stamp_ns(arr.header.stamp, t_ns)
-        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives", hardware_id="fivebar")
-        st.level = DiagnosticStatus.OK
-        st.message = self.stopped or f"{self.mode}, t = {t_ns * 1e-9:.3f} s"
+    def status(self):
+        """(level, message) of the drives."""
+        dr = self.drive
         if self.stopped:
-            st.level = DiagnosticStatus.ERROR
-        elif self.plant.saturated_periods:
-            st.level = DiagnosticStatus.WARN
-            st.message += f", torque saturated in {self.plant.saturated_periods} periods"
-        wall = time.monotonic() - self.wall_first if self.wall_first else 0.0
-        vals = {"sim_time": f"{t_ns * 1e-9:.6f}",
-                "real_time_factor": f"{(t_ns * 1e-9) / wall:.3f}" if wall > 0 else "nan",
-                "kappa2": f"{o['kappa2']:.6g}", "assembly_mode": "left" if o["kappa2"] > 0 else "right",
+            return DiagnosticStatus.ERROR, self.stopped
+        if dr.state == "fault":
+            return DiagnosticStatus.ERROR, f"fault: {dr.fault}; torque off, brakes on"
+        if self.stalled:
+            return DiagnosticStatus.ERROR, self.stalled
+        msg = f"{self.mode}, t = {self.t_ns * 1e-9:.3f} s"
+        if dr.underruns:
+            return DiagnosticStatus.WARN, msg + f", {dr.underruns} command underrun(s)"
+        if self.plant.saturated_periods:
+            return DiagnosticStatus.WARN, msg + f", torque saturated in {self.plant.saturated_periods} periods"
+        return DiagnosticStatus.OK, msg
+
+    def diagnostics(self):
+        o = self.outputs
+        arr = DiagnosticArray()
+        set_stamp_ns(arr.header.stamp, self.t_ns)
+        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives", hardware_id="fivebar")
+        st.level, st.message = self.status()
+        dr = self.drive
+        vals = {"sim_time": f"{self.t_ns * 1e-9:.6f}", "real_time_factor": f"{self.real_time_factor():.5f}",
+                "state": "stopped" if self.stopped else dr.state, "kappa2": f"{o['kappa2']:.6g}",
+                "assembly_mode": mode_of(o["kappa2"]),
                 "kappa1_min": f"{min(abs(o['kappa11']), abs(o['kappa12'])):.6g}",
-                "saturated_periods": str(self.plant.saturated_periods), "late_commands": str(self.late),
+                "saturated_periods": str(self.plant.saturated_periods), "underruns": str(dr.underruns),
+                "late_commands": str(self.late), "duplicate_commands": str(self.duplicates),
+                "faults": str(dr.faults), "stalls": str(self.stalls), "buffered_periods": str(dr.buffer.ahead(self.k)),
                 "rejected": str(self.rejects.total)}
-        lat = self.latency_stats()
-        if lat:
-            vals.update({f"latency_{k}": f"{v:.6g}" for k, v in lat.items()})
+        for key, stats in (("period_lateness", self.lateness), ("wait", self.latency)):
+            if stats.count:
+                vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         arr.status = [st]
         self.pub_diag.publish(arr)
 
-    def on_command(self, msg):
-        try:
-            stamp, tau = read_command(msg)
-        except MessageError as e:
-            self.rejects("command", str(e))
-            return
-        if self.mode == "realtime":
-            if stamp > self.t_ns + self.period_ns:
-                self.rejects("command from the future", f"stamp {stamp * 1e-9:.6f} s, now {self.t_ns * 1e-9:.6f} s")
-                return
-            self.held = np.array(tau)
-            self.held_stamp = stamp
-            return
-        if stamp != self.t_ns:
-            if stamp == self.t_ns - self.period_ns:
-                return          # the answer to a re-published tick that was already served
-            if stamp < self.t_ns:
-                self.rejects("stale command", f"stamp {stamp * 1e-9:.6f} s, waiting for {self.t_ns * 1e-9:.6f} s")
-            else:
-                self.rejects("command from the future", f"stamp {stamp * 1e-9:.6f} s, waiting for {self.t_ns * 1e-9:.6f} s")
-            return
-        if self.stopped or (self.max_time_ns and self.t_ns >= self.max_time_ns) or not self.ready():
-            return
-        if self.t_pub is not None:
-            self.latencies.append(time.perf_counter() - self.t_pub)
-        self.advance(np.array(tau))
-
-    def advance(self, tau):
-        if self.wall_first is None:
-            self.wall_first = time.monotonic()
-        if self.mode == "lockstep" and not (self.max_time_ns and self.t_ns + self.period_ns >= self.max_time_ns):
-            # the next tick is announced before this period is integrated: the planner and the
-            # dynamics work on it meanwhile (the command cannot depend on a state not yet published)
-            set_stamp_ns(self._clock.clock, self.t_ns + self.period_ns)
-            self._publish_clock()
-            self._announced = True
-        try:
-            self.plant.step(tau)
-        except (PlantError, ValueError) as e:
-            self.stopped = str(e)
-            self.get_logger().error(f"plant stopped: {e}")
-            self.diagnostics(self.t_ns, self.plant.joint_outputs())
-            return
-        self.wall_last = time.monotonic()
-        self.applied = tau if self.plant.torque_limit is None else np.clip(tau, -self.plant.torque_limit,
-                                                                             self.plant.torque_limit)
-        self.k += 1
-        self.publish_tick()
-
-    def ready(self):
-        """Lockstep starts once wait_for_subscribers observers follow the states."""
-        if self._ready:
-            return True
-        self._ready = self.pub_ee.get_subscription_count() >= self.wait_subs
-        if self._ready and self.wait_subs:
-            self.get_logger().info(f"{self.wait_subs} observer(s) matched: starting")
-        return self._ready
-
-    def on_retry(self):
-        if self.stopped or (self.max_time_ns and self.t_ns >= self.max_time_ns):
-            return
-        if not self.ready():
-            return
-        if self.t_pub is None or time.perf_counter() - self.t_pub > 0.8 * self.retry_s:
-            self.next_diag = self.t_ns       # a stalled tick also refreshes the diagnostics
-            self.publish_tick()
-
-    def on_wall_tick(self):
-        if self.stopped or (self.max_time_ns and self.t_ns >= self.max_time_ns) or not self.ready():
-            return
-        if self.held_stamp != self.t_ns and self.k > 0:
-            self.late += 1
-        self.advance(self.held.copy())
-
     def close(self):
-        lat = self.latency_stats()
-        if lat:
-            wall = self.wall_last - self.wall_first
-            self.get_logger().info(
-                f"{lat['periods']} lockstep periods, clock -> command latency median {lat['median_us']:.0f} us, "
-                f"p99 {lat['p99_us']:.0f} us; {self.k} periods stepped in {wall:.3f} s of wall time "
-                f"({self.k / self.rate / wall:.2f}x real time)")
+        if self.wall_first is None:
+            return
+        lat = self.lateness.summary() if self.lateness.count else None
+        extra = (f"; period lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
+                 f"{lat['max_us']:.0f} us, {lat['overruns']} overrun(s)" if lat else "")
+        self.get_logger().info(f"{self.k} periods in {self.wall_last - self.wall_first:.3f} s of wall time "
+                               f"({self.real_time_factor():.4f}x real time), {self.drive.underruns} underrun(s)"
+                               f"{extra}")
 
 
 def main(args=None):

@@ -8,9 +8,12 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 from std_msgs.msg import String
 
 from fivebar_dynamics.ros_interface import stamp_to_ns
+
+from .analysis import commands_of
 from fivebar_dynamics.ros_node import QOS_LATCHED, QOS_STREAM
 
 
@@ -18,7 +21,7 @@ class Monitor(Node):
     """Per-tick topics are taken raw (serialized) during the run and decoded afterwards, so that
     observing costs the loop as little as possible."""
 
-    def __init__(self, namespace="", digest=False, commands=False):
+    def __init__(self, namespace="", digest=False, commands=False, end_effector=True):
         super().__init__("fivebar_run_monitor", namespace=namespace)
         self.plan_doc = None
         self.status = None
@@ -30,20 +33,22 @@ class Monitor(Node):
         self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED)
         self._subs = []
         if commands:
-            self._subs.append(self.create_subscription(JointState, "fivebar/joint_command", self._raw["cmd"].append,
-                                                       QOS_STREAM, raw=True))
+            self._subs.append(self.create_subscription(JointTrajectory, "fivebar/joint_command",
+                                                       self._raw["cmd"].append, QOS_STREAM, raw=True))
         if digest:
             self._subs.append(self.create_subscription(JointState, "joint_states", self._raw["js"].append,
                                                        QOS_STREAM, raw=True))
         self.armed = False
+        self.end_effector = end_effector
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
 
     def arm(self):
         """Subscribe to fivebar/end_effector, which the sim waits for, once the other streams are
         matched: then nothing of the run is missed."""
         if not self.armed and self.plan_doc is not None and all(s.get_publisher_count() > 0 for s in self._subs):
-            self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_STREAM,
-                                     raw=True)
+            if self.end_effector:
+                self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_STREAM,
+                                         raw=True)
             self.armed = True
         return self.armed
 
@@ -58,10 +63,7 @@ class Monitor(Node):
         for b in self._raw["js"]:
             m = deserialize_message(b, JointState)
             self.js_raw[stamp_to_ns(m.header.stamp)] = bytes(b)
-        self.cmd = {}
-        for b in self._raw["cmd"]:
-            m = deserialize_message(b, JointState)
-            self.cmd.setdefault(stamp_to_ns(m.header.stamp), tuple(m.effort))
+        self.cmd = commands_of(deserialize_message(b, JointTrajectory) for b in self._raw["cmd"])
 
     def _plan(self, m):
         self.plan_doc = json.loads(m.data)
@@ -89,7 +91,7 @@ class Monitor(Node):
         return float(v) if v is not None else None
 
     def started(self):
-        return bool(self._raw["ee"])
+        return bool(self._raw["ee"]) or (self.sim_time() or 0.0) > 0.0
 
     def finished(self):
         end = self.t_end_ns()
@@ -97,13 +99,19 @@ class Monitor(Node):
         return end is not None and t is not None and t * 1e9 >= end
 
 
-def summarize_run(mon: Monitor) -> dict:
-    """Tracking error, torques, crossing and assembly modes of what the monitor saw."""
-    from .analysis import AnalysisError, analyze_data
+def summarize_run(mon: Monitor, recording=None) -> dict:
+    """Tracking error, torques, crossing and assembly modes of what the monitor saw, or of the
+    run's recording (then the monitor does not take the per-period streams itself)."""
+    from .analysis import AnalysisError, analyze, analyze_data
 
     mon.decode()
     try:
-        out = analyze_data(mon.plan_doc, mon.ee, mon.cmd, diag=mon.sim_diag)
+        if recording is not None:
+            out = analyze(recording)
+            out.pop("topics", None)
+            out["sim"] = mon.sim_diag
+        else:
+            out = analyze_data(mon.plan_doc, mon.ee, mon.cmd, diag=mon.sim_diag)
     except AnalysisError as e:
         return {"plan_id": None, "error": str(e), "sim": mon.sim_diag}
     out.pop("series", None)

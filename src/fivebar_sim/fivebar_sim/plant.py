@@ -359,14 +359,29 @@ def _check_gains(name, v, unit):
     return (float(a[0]), float(a[1]))
 
 
-def hermite(q0, v0, q1, v1, h, s):
-    """Cubic Hermite interpolation on [0, h] at fractions s (column): value and rate."""
-    s2, s3 = s * s, s * s * s
-    q = ((2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * q1
-         + (s3 - s2) * h * v1)
-    v = ((6 * s2 - 6 * s) * q0 / h + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * q1 / h
-         + (3 * s2 - 2 * s) * v1)
-    return q, v
+@njit(cache=True)
+def fill_inputs(U, tau_prev, tau, ramp, ref0, ref1, has_ref1, period):
+    """Drive inputs at the 2 nsub + 1 stage instants of a period into U (see rhs): the feedforward
+    held (ramp false) or ramped from tau_prev to tau; the motor reference on the cubic Hermite
+    curve from ref0 to ref1 (rad, rad/s), or extrapolated at its rate without ref1."""
+    m = U.shape[0] - 1
+    h = period
+    for j in range(m + 1):
+        s = j / m
+        for i in range(2):
+            U[j, i] = tau_prev[i] + s * (tau[i] - tau_prev[i]) if ramp else tau[i]
+            q0, v0 = ref0[i], ref0[2 + i]
+            if has_ref1:
+                q1, v1 = ref1[i], ref1[2 + i]
+                s2 = s * s
+                s3 = s2 * s
+                U[j, 2 + i] = ((2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * h * v0
+                               + (-2 * s3 + 3 * s2) * q1 + (s3 - s2) * h * v1)
+                U[j, 4 + i] = ((6 * s2 - 6 * s) * q0 / h + (3 * s2 - 4 * s + 1) * v0
+                               + (-6 * s2 + 6 * s) * q1 / h + (3 * s2 - 2 * s) * v1)
+            else:
+                U[j, 2 + i] = q0 + v0 * s * h
+                U[j, 4 + i] = v0
 
 
 class Plant:
@@ -416,8 +431,8 @@ class Plant:
         self.max_demand = 0.0
         self._out = np.empty(len(OUT_NAMES))
         self._acc = np.empty(4)
-        self._frac = (np.arange(2 * self.substeps + 1) / (2.0 * self.substeps))[:, None]
         self._U = np.zeros((2 * self.substeps + 1, N_INPUT))
+        self._zero4 = np.zeros(4)
 
     def set_gains(self, kp, kd):
         """Drive PD gains per motor (N m/rad, N m s/rad); may change between periods."""
@@ -493,6 +508,13 @@ class Plant:
             raise PlantError(f"t = {self.t:.6f} s: {STATUS[st]}; state {self.y[:8].tolist()}")
         return dict(zip(OUT_NAMES, self._out.tolist()))
 
+    def spring_torques(self, o=None):
+        """Spring torque on each actuated link, -k (q_d + q_a/n) (N m); NaN with rigid joints."""
+        if self.p.rigid:
+            return (math.nan, math.nan)
+        o = self.joint_outputs() if o is None else o
+        return (-self.p.k * (o["q1"] + self.y[4] / self.p.n), -self.p.k * (o["q2"] + self.y[5] / self.p.n))
+
     def energy(self) -> float:
         o = self.joint_outputs()
         return o["T_links"] + o["V_springs"] + o["T_motors"]
@@ -504,25 +526,6 @@ class Plant:
             raise ValueError(f"{what} {np.asarray(tau).tolist()} rejected: torques must be finite (N m)")
         return a
 
-    def _reference(self, ref, ref_next):
-        """Motor reference at the stage instants into U[:, 2:6]."""
-        U = self._U
-        if ref is None:
-            U[:, 2:6] = 0.0
-            return None
-        r = self._check_tau(ref, "reference")
-        if r.shape != (4,):
-            raise ValueError(f"reference {ref!r} rejected: need [q_ref1, q_ref2, qd_ref1, qd_ref2]")
-        if ref_next is None:
-            U[:, 2:4] = r[:2] + r[2:] * (self._frac * self.period)
-            U[:, 4:6] = r[2:]
-        else:
-            rn = self._check_tau(ref_next, "reference")
-            q, v = hermite(r[:2], r[2:], rn[:2], rn[2:], self.period, self._frac)
-            U[:, 2:4] = q
-            U[:, 4:6] = v
-        return r
-
     def step(self, command, ref=None, ref_next=None):
         """Advance one control period: feedforward command (tau_1, tau_2) in N m held per
         self.hold; ref = [q_ref1, q_ref2, qd_ref1, qd_ref2] at the period's start (rad, rad/s)
@@ -530,18 +533,21 @@ class Plant:
         cmd = self._check_tau(command, "command")
         if cmd.shape != (2,):
             raise ValueError(f"command {command!r} rejected: need two torques (motor_1, motor_2)")
+        r = self._zero4 if ref is None else self._check_ref(ref)
+        rn = self._zero4 if ref_next is None else self._check_ref(ref_next)
         U = self._U
-        r = self._reference(ref, ref_next)
-        if self.hold == "zoh":
-            U[:, 0:2] = cmd
-        else:
-            np.multiply(self._frac, (cmd - self.last_tau)[None, :], out=U[:, 0:2])
-            U[:, 0:2] += self.last_tau
-        if self.servo_update == "period" and r is not None and not self.braked:
+        fill_inputs(U, self.last_tau, cmd, self.hold == "foh", r, rn, ref_next is not None, self.period)
+        if self.servo_update == "period" and ref is not None and not self.braked:
             qa, wa = self._motor_state()
             U[:, 0:2] += self.kp * (r[:2] - qa) + self.kd * (r[2:] - wa)
-        self._advance(U, r is not None)
+        self._advance(U, ref is not None)
         self.last_tau = cmd
+
+    def _check_ref(self, ref):
+        r = self._check_tau(ref, "reference")
+        if r.shape != (4,):
+            raise ValueError(f"reference {ref!r} rejected: need [q_ref1, q_ref2, qd_ref1, qd_ref2]")
+        return r
 
     def _motor_state(self):
         if self.p.rigid:

@@ -105,12 +105,12 @@ def _node_args(args, cfg):
             ("joint_sim_node", "rate", args.rate), ("joint_sim_node", "hold", args.hold),
             ("joint_sim_node", "mode", args.mode), ("joint_sim_node", "torque_limit", args.torque_limit)]
     if args.kp:
-        sets.append(("dynamics_node", "kp", f"[{args.kp[0]},{args.kp[1]}]"))
+        sets.append(("joint_sim_node", "kp", f"[{args.kp[0]},{args.kp[1]}]"))
     if args.kd:
-        sets.append(("dynamics_node", "kd", f"[{args.kd[0]},{args.kd[1]}]"))
+        sets.append(("joint_sim_node", "kd", f"[{args.kd[0]},{args.kd[1]}]"))
     x0, y0 = _start_position(args)
     sets.append(("joint_sim_node", "initial_position", f"[{x0},{y0}]"))
-    observers = 1 + (1 if args.record else 0)
+    observers = 1                       # the recorder, else the run's monitor
     sets.append(("joint_sim_node", "wait_for_subscribers", observers))
     for node, name, value in sets:
         ros += ["-p", f"{node}:{name}:={value}"]
@@ -162,7 +162,8 @@ def cmd_run(args):
     procs = []
     rclpy.init(args=["fivebar_run"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
     from .. import monitor as mon_mod
-    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest, commands=args.digest)
+    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest, commands=args.digest,
+                          end_effector=not args.record)
     interrupted = [False]
 
     def on_signal(signum, frame):
@@ -212,7 +213,7 @@ def cmd_run(args):
         stop_all(procs)
         for s, h in old.items():
             signal.signal(s, h)
-    summary = mon_mod.summarize_run(mon)
+    summary = mon_mod.summarize_run(mon, args.record if args.record and os.path.exists(args.record) else None)
     summary["wall_time"] = wall
     summary["sim_time"] = summary.get("t_last", 0.0)
     rtf = summary.get("sim", {}).get("real_time_factor")

@@ -1,0 +1,193 @@
+"""CDR (XCDR1, little endian) encoding of the few standard messages on the suite's hot paths.
+
+rclpy converts every nested message field by field in Python; a command window of 200 points costs
+milliseconds that way. These encoders write the same bytes as rclpy's serialize_message (tested)
+straight from numpy arrays, for Publisher.publish(bytes) and raw subscriptions. No rclpy here.
+
+Layout rules: a 4-byte encapsulation header (00 01 00 00), then each primitive aligned to its
+size relative to the end of that header; strings are uint32 length (with the NUL) + bytes + NUL;
+sequences are a uint32 count then the elements.
+"""
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+HEADER = b"\x00\x01\x00\x00"
+
+
+class CdrError(ValueError):
+    """Bytes that are not a valid encoding of the expected type."""
+
+
+class Writer:
+    def __init__(self):
+        self.b = bytearray(HEADER)
+
+    def _align(self, n):
+        pad = (-(len(self.b) - 4)) % n
+        if pad:
+            self.b += b"\x00" * pad
+
+    def u32(self, v):
+        self._align(4)
+        self.b += struct.pack("<I", v)
+
+    def i32(self, v):
+        self._align(4)
+        self.b += struct.pack("<i", v)
+
+    def string(self, s: str):
+        data = s.encode()
+        self.u32(len(data) + 1)
+        self.b += data + b"\x00"
+
+    def strings(self, names):
+        self.u32(len(names))
+        for n in names:
+            self.string(n)
+
+    def time(self, ns: int):
+        sec, nsec = divmod(int(ns), 1_000_000_000)
+        self._align(4)
+        self.b += struct.pack("<iI", sec, nsec)
+
+    def doubles(self, a):
+        a = np.ascontiguousarray(a, dtype="<f8")
+        self.u32(a.size)
+        if a.size:
+            self._align(8)
+            self.b += a.tobytes()
+
+    def raw_doubles(self, a):
+        self._align(8)
+        self.b += np.ascontiguousarray(a, dtype="<f8").tobytes()
+
+    def header(self, stamp_ns: int, frame_id: str):
+        self.time(stamp_ns)
+        self.string(frame_id)
+
+    def bytes(self) -> bytes:
+        return bytes(self.b)
+
+
+class Reader:
+    def __init__(self, data):
+        self.m = memoryview(data)
+        if len(self.m) < 4 or bytes(self.m[:2]) != b"\x00\x01":
+            raise CdrError("not little-endian CDR")
+        self.o = 4
+
+    def _align(self, n):
+        self.o += (-(self.o - 4)) % n
+
+    def _take(self, n):
+        if self.o + n > len(self.m):
+            raise CdrError("message ends early")
+        s = self.m[self.o:self.o + n]
+        self.o += n
+        return s
+
+    def u32(self):
+        self._align(4)
+        return struct.unpack("<I", self._take(4))[0]
+
+    def time(self):
+        self._align(4)
+        sec, nsec = struct.unpack("<iI", self._take(8))
+        return sec * 1_000_000_000 + nsec
+
+    def string(self):
+        n = self.u32()
+        if n == 0:
+            return ""
+        s = bytes(self._take(n))
+        return s[:-1].decode(errors="replace")
+
+    def strings(self, limit=100_000):
+        n = self.u32()
+        if n > limit:
+            raise CdrError(f"{n} strings: too many")
+        return [self.string() for _ in range(n)]
+
+    def doubles(self, limit=10_000_000):
+        n = self.u32()
+        if n > limit:
+            raise CdrError(f"{n} doubles: too many")
+        if n == 0:
+            return np.empty(0)
+        self._align(8)
+        return np.frombuffer(self._take(8 * n), dtype="<f8")
+
+
+def encode_window(stamp_ns: int, frame_id: str, names, period_ns: int, positions, velocities=None,
+                  effort=None, accelerations=None) -> bytes:
+    """trajectory_msgs/JointTrajectory: point i at stamp + i period, one row of each array per point
+    (None: an empty field)."""
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.strings(names)
+    n = len(positions)
+    w.u32(n)
+    empty = np.empty(0)
+    for i in range(n):
+        for a in (positions, velocities, accelerations, effort):
+            w.doubles(empty if a is None else a[i])
+        w.time(i * period_ns)
+    return w.bytes()
+
+
+def decode_window(data, limit_points=1_000_000):
+    """(stamp_ns, frame_id, names, offsets_ns, [positions, velocities, accelerations, effort]) of a
+    JointTrajectory; each field a list of per-point arrays."""
+    r = Reader(data)
+    stamp = r.time()
+    frame = r.string()
+    names = r.strings()
+    n = r.u32()
+    if n > limit_points:
+        raise CdrError(f"{n} points: too many")
+    fields = [[], [], [], []]
+    offsets = []
+    for _ in range(n):
+        for f in fields:
+            f.append(r.doubles())
+        offsets.append(r.time())
+    return stamp, frame, names, offsets, fields
+
+
+def encode_joint_state(stamp_ns: int, names, position, velocity, effort) -> bytes:
+    w = Writer()
+    w.header(stamp_ns, "")
+    w.strings(names)
+    w.doubles(position)
+    w.doubles(velocity)
+    w.doubles(effort)
+    return w.bytes()
+
+
+def decode_joint_state(data):
+    """(stamp_ns, names, position, velocity, effort)."""
+    r = Reader(data)
+    stamp = r.time()
+    r.string()
+    names = r.strings()
+    return stamp, names, r.doubles(), r.doubles(), r.doubles()
+
+
+def encode_point_stamped(stamp_ns: int, frame_id: str, x: float, y: float, z: float = 0.0) -> bytes:
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.raw_doubles((x, y, z))
+    return w.bytes()
+
+
+def encode_clock(t_ns: int) -> bytes:
+    w = Writer()
+    w.time(t_ns)
+    return w.bytes()
+
+
+def decode_clock(data) -> int:
+    return Reader(data).time()

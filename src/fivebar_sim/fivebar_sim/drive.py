@@ -1,0 +1,173 @@
+"""The servo drive around the plant (no rclpy): commands buffered by stamp, one period at a time,
+underrun handling and the safe stop, and the statistics of a deadline-driven loop.
+
+A command is for one control period k (its stamp is k * period): the motor reference q_ref,
+qd_ref (rad, rad/s) at the period's start and the feedforward torque tau_ff (N m, per the plant's
+hold). The drive keeps the commands it is sent ahead of time in a buffer ordered by period and
+applies, each period, exactly the one for that period. No command for a period is an underrun:
+the drive holds the last command (its reference extrapolated at its rate) for at most
+`underrun_hold` periods, then stops safely: torque off, brakes on, a latched fault.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .plant import Plant
+
+
+@dataclass(frozen=True)
+class Command:
+    q_ref: tuple
+    qd_ref: tuple
+    tau_ff: tuple
+
+    def ref(self):
+        return np.array((self.q_ref[0], self.q_ref[1], self.qd_ref[0], self.qd_ref[1]))
+
+
+class CommandBuffer:
+    """Commands by period index. Accepts a period from `next` (the one about to be applied) up to
+    `max_ahead` periods later; a period already buffered is replaced (the last one sent wins).
+    The commands of the last `max_ahead` applied periods are kept to recognise retransmissions."""
+
+    def __init__(self, max_ahead: int):
+        self.max_ahead = int(max_ahead)
+        self.cmds: dict[int, Command] = {}
+        self.applied: dict[int, Command] = {}
+
+    def insert(self, k: int, cmd: Command, next_k: int):
+        """None if taken, else why not: 'duplicate' (a period already applied, sent again with the
+        same command: harmless), 'late' (a period already started, another command), 'too far
+        ahead'."""
+        if k < next_k:
+            return "duplicate" if self.applied.get(k) == cmd else "late"
+        if k > next_k + self.max_ahead:
+            return "too far ahead"
+        self.cmds[k] = cmd
+        return None
+
+    def take(self, k: int):
+        """The command of period k (None if absent); older ones are dropped."""
+        for old in [j for j in self.cmds if j < k]:
+            del self.cmds[old]
+        cmd = self.cmds.pop(k, None)
+        if cmd is not None:
+            self.applied[k] = cmd
+            old = k - self.max_ahead
+            if old in self.applied:
+                del self.applied[old]
+            if len(self.applied) > 2 * self.max_ahead:
+                self.applied = {j: c for j, c in self.applied.items() if j > old}
+        return cmd
+
+    def peek(self, k: int):
+        return self.cmds.get(k)
+
+    def ahead(self, k: int) -> int:
+        """How many consecutive periods from k are buffered."""
+        n = 0
+        while k + n in self.cmds:
+            n += 1
+        return n
+
+    def clear(self):
+        self.cmds.clear()
+        self.applied.clear()
+
+    def __len__(self):
+        return len(self.cmds)
+
+
+class Drive:
+    """Applies the buffered commands to the plant period by period.
+
+    state: 'running' or 'fault' (latched: torque off, brakes on). step(k) advances the plant over
+    period k and returns the command applied (None in fault or while holding through an underrun).
+    """
+
+    def __init__(self, plant: Plant, max_ahead: int, underrun_hold: int):
+        if underrun_hold < 0:
+            raise ValueError(f"underrun_hold = {underrun_hold!r} is invalid: must be >= 0 periods")
+        self.plant = plant
+        self.buffer = CommandBuffer(max_ahead)
+        self.underrun_hold = int(underrun_hold)
+        self.state = "running"
+        self.fault = None
+        self.last = None
+        self.missing = 0            # consecutive periods without a command
+        self.underruns = 0          # periods without a command, in all
+        self.faults = 0
+
+    def trip(self, reason: str):
+        """Safe stop: torque off, brakes on, fault latched with its reason."""
+        if self.state == "fault":
+            return
+        self.state = "fault"
+        self.fault = reason
+        self.faults += 1
+        self.plant.brake()
+        self.buffer.clear()
+
+    def step(self, k: int):
+        """Integrate period k. Raises PlantError when the plant cannot go on."""
+        plant = self.plant
+        if self.state == "fault":
+            plant.step((0.0, 0.0))
+            return None
+        cmd = self.buffer.take(k)
+        if cmd is None:
+            self.underruns += 1
+            self.missing += 1
+            if self.last is None or self.missing > self.underrun_hold:
+                self.trip(f"command underrun: no command for {self.missing} period(s) at "
+                          f"t = {k * plant.period:.6f} s (hold limit {self.underrun_hold})")
+                plant.step((0.0, 0.0))
+                return None
+            held = self.last
+            dt = self.missing * plant.period
+            ref = np.array([held.q_ref[0] + held.qd_ref[0] * dt, held.q_ref[1] + held.qd_ref[1] * dt,
+                            *held.qd_ref])
+            plant.step(held.tau_ff, ref, None)
+            return None
+        self.missing = 0
+        nxt = self.buffer.peek(k + 1)
+        plant.step(cmd.tau_ff, cmd.ref(), None if nxt is None else nxt.ref())
+        self.last = cmd
+        return cmd
+
+
+class LatenessStats:
+    """Lateness of a periodic loop (wake time minus its absolute deadline) in a fixed histogram of
+    1 us bins up to 100 ms (flat memory for any run length), exact max."""
+
+    BIN_NS = 1000
+    BINS = 100_000
+
+    def __init__(self):
+        self.hist = np.zeros(self.BINS + 1, dtype=np.int64)
+        self.count = 0
+        self.max_ns = 0
+        self.overruns = 0
+
+    def add(self, late_ns: int, period_ns: int):
+        late_ns = max(0, int(late_ns))
+        self.hist[min(late_ns // self.BIN_NS, self.BINS)] += 1
+        self.count += 1
+        if late_ns > self.max_ns:
+            self.max_ns = late_ns
+        if late_ns >= period_ns:
+            self.overruns += 1
+
+    def percentile_us(self, q: float) -> float:
+        if not self.count:
+            return math.nan
+        c = np.cumsum(self.hist)
+        i = int(np.searchsorted(c, math.ceil(q / 100.0 * self.count)))
+        return float(i * self.BIN_NS / 1000.0)
+
+    def summary(self) -> dict:
+        return {"periods": self.count, "p50_us": self.percentile_us(50), "p99_us": self.percentile_us(99),
+                "max_us": self.max_ns / 1000.0, "overruns": self.overruns}

@@ -1,0 +1,75 @@
+"""Our CDR encoders write what rclpy's serializer writes: the same layout, as rclpy's own
+deserializer reads it back (rclpy's buffers also carry uninitialised padding and 8 trailing bytes,
+so they are not compared byte for byte), and our decoders read what rclpy writes."""
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from fivebar_dynamics import cdr
+
+
+def _traj(rng, names, n, fields):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    m = JointTrajectory()
+    m.header.stamp.sec, m.header.stamp.nanosec = 12, 345_000_000
+    m.header.frame_id = "base"
+    m.joint_names = list(names)
+    arrays = {f: rng.normal(size=(n, len(names))) for f in fields}
+    for i in range(n):
+        pt = JointTrajectoryPoint()
+        for f in fields:
+            setattr(pt, f, arrays[f][i].tolist())
+        pt.time_from_start.sec, pt.time_from_start.nanosec = divmod(i * 1_000_000, 1_000_000_000)
+        m.points.append(pt)
+    return m, arrays
+
+
+@pytest.mark.parametrize("names,n,fields", [
+    (("motor_1", "motor_2"), 1, ("positions", "velocities", "effort")),
+    (("motor_1", "motor_2"), 200, ("positions", "velocities", "effort")),
+    (tuple(f"c{i}" for i in range(25)), 10, ("positions",)),
+    (("a", "bb", "ccc", "dddd"), 3, ("positions", "velocities", "accelerations", "effort")),
+])
+def test_window_layout_is_rclpys(rng, names, n, fields):
+    m, arrays = _traj(rng, names, n, fields)
+    from trajectory_msgs.msg import JointTrajectory
+    ours = cdr.encode_window(12_345_000_000, "base", names, 1_000_000, arrays.get("positions"),
+                             arrays.get("velocities"), arrays.get("effort"), arrays.get("accelerations"))
+    back = deserialize_message(ours, JointTrajectory)
+    assert back == m
+    stamp, frame, nm, off, f = cdr.decode_window(serialize_message(m))
+    assert stamp == 12_345_000_000 and frame == "base" and nm == list(names)
+    assert off == [i * 1_000_000 for i in range(n)]
+    for k, name in enumerate(("positions", "velocities", "accelerations", "effort")):
+        if name in arrays:
+            assert np.array_equal(np.array(f[k]), arrays[name])
+
+
+def test_joint_state_point_clock_layout_is_rclpys():
+    from geometry_msgs.msg import PointStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    js = JointState()
+    js.header.stamp.sec, js.header.stamp.nanosec = 3, 7
+    js.name = ["motor_1", "motor_2", "joint_a"]
+    js.position, js.velocity, js.effort = [1.0, -2.5, 3.25], [0.5, 0.25, -1e-300], [float("nan"), 1.0, 2.0]
+    ours = cdr.encode_joint_state(3_000_000_007, js.name, js.position, js.velocity, js.effort)
+    back = deserialize_message(ours, JointState)
+    assert list(back.name) == js.name and list(back.velocity) == list(js.velocity)
+    assert back.header == js.header and list(back.effort)[1:] == [1.0, 2.0]
+    stamp, names, pos, vel, eff = cdr.decode_joint_state(serialize_message(js))
+    assert stamp == 3_000_000_007 and names == js.name and pos.tolist() == list(js.position)
+    pt = PointStamped()
+    pt.header.stamp.sec, pt.header.frame_id = 9, "base"
+    pt.point.x, pt.point.y = 0.1, -0.2
+    assert deserialize_message(cdr.encode_point_stamped(9_000_000_000, "base", 0.1, -0.2), PointStamped) == pt
+    c = Clock()
+    c.clock.sec, c.clock.nanosec = 1, 500
+    assert deserialize_message(cdr.encode_clock(1_000_000_500), Clock) == c
+    assert cdr.decode_clock(serialize_message(c)) == 1_000_000_500
+
+
+@pytest.mark.parametrize("data", [b"", b"\x00\x01\x00\x00", b"\x00\x01\x00\x00" + b"\xff" * 12, b"\x01\x00\x00\x00abcd"])
+def test_garbage_is_a_cdr_error(data):
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_window(data)
