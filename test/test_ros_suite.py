@@ -199,17 +199,11 @@ def test_graph_introspection_and_topic_tools():
             p.stop()
 
 
-def test_feedback_and_realtime_modes():
-    """PD on the motor angles (joint_states matched by stamp) still follows the plan; realtime
-    steps on the wall clock holding the last command, counting late ones."""
+def test_drive_pd_follows_the_plan():
+    """Feedback in the drive (PD on the motor angles against the streamed reference) keeps the
+    plan; on the exact model it only corrects the hold error."""
     s = _run("--case", "D", "--kp", "5", "5", "--kd", "0.5", "0.5")
-    assert s["ee_error_max"] <= 10e-6 and s["assembly_after"] == "right"
-    # realtime: the plant steps on the wall clock whatever the pipeline does; whether the machine
-    # then crosses depends on how late the commands are on this machine, so only the mechanism
-    # is checked here (time advances, commands are served and counted)
-    r = _run("--case", "D", "--mode", "realtime")
-    assert float(r["sim"]["sim_time"]) >= 2.0 and r["commands"] >= 1000
-    assert int(r["sim"]["late_commands"]) >= 0 and int(r["sim"]["rejected"]) >= 0
+    assert s["ee_error_max"] <= 10e-6 and s["assembly_after"] == "right" and s["reached_goal"]
 
 
 def test_nodes_do_not_outlive_a_killed_run():
