@@ -2,7 +2,7 @@
 # Load both: --ros-args --params-file config/fivebar.yaml --params-file config/suite.yaml
 # `ros2 param describe NODE NAME` gives each parameter's description, range and whether it can
 # change at run time.
-planner_node:
+/**/planner_node:
   ros__parameters:
     use_sim_time: true
     case: D          # A1, A2, B, C, D or custom (then start, goal, duration, model, crossing_*)
@@ -10,19 +10,20 @@ planner_node:
     t_start: 0.0     # s of sim time at which the plan starts (a multiple of 1/rate)
     horizon: 0.2     # s: setpoints (hence commands) are streamed this far ahead of sim time
     window: 20       # control periods per setpoint (and command) message
-dynamics_node:
+/**/dynamics_node:
   ros__parameters:
     use_sim_time: true
     rate: 1000.0
     hold: zoh        # zoh: period-mean torque; foh: torque at the period end (drive ramps)
     model: plan      # plan | flexible | rigid
     diagnostics_period: 0.1
-joint_sim_node:
+/**/joint_sim_node:
   ros__parameters:
     use_sim_time: true
     mode: lockstep   # lockstep | realtime
     rate: 1000.0     # Hz: servo and command rate
     clock_rate: 100.0          # Hz of sim time: /clock (and whenever the drives wait)
+    state_rate: 1000.0         # Hz of sim time: joint_states, fivebar/end_effector
     substeps: 10     # RK4 substeps per control period
     hold: zoh
     kp: [0.0, 0.0]             # N m/rad, drive PD on the motor angle (0: pure feedforward, the paper)
@@ -38,6 +39,6 @@ joint_sim_node:
     max_time: 0.0              # s of sim time, 0 = run until stopped
     command_horizon_max: 2.0   # s: commands further ahead are rejected
     underrun_hold: 10          # periods the last command is held before the safe stop
-    start_buffer: 50           # realtime: buffered periods needed to start the clock
+    start_buffer: 0.15         # s: realtime: commands buffered before the clock starts
     stall_timeout: 5.0         # s of wall time: lockstep waiting longer is reported as a stall
-    realtime_priority: 0       # realtime: SCHED_FIFO priority of the servo loop (0: normal)
+    realtime_priority: 50      # realtime: SCHED_FIFO priority of the servo loop (0: normal scheduling)

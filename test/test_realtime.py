@@ -57,7 +57,7 @@ def test_underrun_goes_safe_within_the_hold_and_says_so(paper):
     d = domain_id()
     hold = 5
     sim = node("joint_sim_node", "-p", "joint_sim_node:mode:=realtime", "-p", f"joint_sim_node:underrun_hold:={hold}",
-               "-p", "joint_sim_node:start_buffer:=50", "-p", "joint_sim_node:diagnostics_period:=0.01",
+               "-p", "joint_sim_node:start_buffer:=0.05", "-p", "joint_sim_node:diagnostics_period:=0.01",
                "-p", "joint_sim_node:wait_for_subscribers:=1", domain=d)
     c = _Client(d)
     try:

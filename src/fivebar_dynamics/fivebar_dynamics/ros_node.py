@@ -155,8 +155,9 @@ class Params:
         self.specs[name] = spec
         from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
         try:
-            init = default if default is not None else Parameter.Type.from_parameter_value(
-                [] if kind == "floats" else {"float": 0.0, "int": 0, "bool": False, "str": ""}[kind])
+            init = default if default is not None else {
+                "float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER, "bool": Parameter.Type.BOOL,
+                "str": Parameter.Type.STRING, "floats": Parameter.Type.DOUBLE_ARRAY}[kind]
             value = self.node.declare_parameter(name, init, spec.descriptor()).value
         except InvalidParameterTypeException as e:
             given = getattr(e, "parameter", None)

@@ -51,9 +51,10 @@ class CommandBuffer:
 
     def take(self, k: int):
         """The command of period k (None if absent); older ones are dropped."""
-        for old in [j for j in self.cmds if j < k]:
-            del self.cmds[old]
         cmd = self.cmds.pop(k, None)
+        if cmd is None or k % 256 == 0:
+            for old in [j for j in self.cmds if j < k]:
+                del self.cmds[old]
         if cmd is not None:
             self.applied[k] = cmd
             old = k - self.max_ahead
@@ -140,21 +141,32 @@ class Drive:
 
 
 class LatenessStats:
-    """Lateness of a periodic loop (wake time minus its absolute deadline) in a fixed histogram of
-    1 us bins up to 100 ms (flat memory for any run length), exact max."""
+    """Lateness of a periodic loop (wake time minus its absolute deadline) in a fixed histogram
+    (flat memory for any run length): 1 us bins up to 10 ms, 100 us bins up to 2 s; exact max."""
 
-    BIN_NS = 1000
-    BINS = 100_000
+    FINE = 10_000            # 1 us bins
+    COARSE = 19_900          # 100 us bins, from 10 ms
 
     def __init__(self):
-        self.hist = np.zeros(self.BINS + 1, dtype=np.int64)
+        self.hist = np.zeros(self.FINE + self.COARSE + 1, dtype=np.int64)
         self.count = 0
         self.max_ns = 0
         self.overruns = 0
 
+    @classmethod
+    def _bin(cls, late_ns):
+        us = late_ns // 1000
+        if us < cls.FINE:
+            return us
+        return min(cls.FINE + (us - cls.FINE) // 100, cls.FINE + cls.COARSE)
+
+    @classmethod
+    def _lower_us(cls, i):
+        return float(i) if i < cls.FINE else float(cls.FINE + (i - cls.FINE) * 100)
+
     def add(self, late_ns: int, period_ns: int):
         late_ns = max(0, int(late_ns))
-        self.hist[min(late_ns // self.BIN_NS, self.BINS)] += 1
+        self.hist[self._bin(late_ns)] += 1
         self.count += 1
         if late_ns > self.max_ns:
             self.max_ns = late_ns
@@ -166,7 +178,7 @@ class LatenessStats:
             return math.nan
         c = np.cumsum(self.hist)
         i = int(np.searchsorted(c, math.ceil(q / 100.0 * self.count)))
-        return float(i * self.BIN_NS / 1000.0)
+        return self._lower_us(i)
 
     def summary(self) -> dict:
         return {"periods": self.count, "p50_us": self.percentile_us(50), "p99_us": self.percentile_us(99),

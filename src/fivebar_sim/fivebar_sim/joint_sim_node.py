@@ -6,14 +6,15 @@ Commands arrive ahead of time as windows (fivebar/joint_command, trajectory_msgs
 and are buffered by stamp; each drive applies tau = tau_ff + kp (q_ref - q_a) + kd (qd_ref - qd_a)
 from its own state (fivebar_sim.plant, fivebar_sim.drive).
 
-/clock is published every 1/clock_rate of sim time and whenever the drives wait for a command
-(every message carries its own stamp; clock_rate = rate gives a tick per period).
+/clock is published every 1/clock_rate of sim time and whenever the drives wait for a command,
+joint states and the end effector every 1/state_rate (every message carries its own stamp;
+clock_rate = state_rate = rate gives all of them every period).
 
 Modes. lockstep: period k is integrated as soon as its command is buffered, waiting only when the
 buffer is empty (the tick is re-published every retry_period of wall time while it waits), so a
 run is deterministic and as fast as the pipeline allows. realtime: period k starts at the
 absolute deadline t0 + k / rate on the monotonic clock (no drift; after a stall the loop catches
-up and counts overruns); it starts once start_buffer periods are buffered. A period without a
+up and counts overruns); it starts once start_buffer seconds of commands are buffered. A period without a
 command is an underrun: the last command is held for at most underrun_hold periods, then the
 drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault).
 """
@@ -60,6 +61,8 @@ def declare_parameters(pr: Params):
         mode=d("mode", "lockstep", "str", "lockstep: step as soon as the command is there; realtime: wall-clock "
                "deadlines", choices=("lockstep", "realtime")),
         rate=d("rate", 1000.0, "float", "servo and command rate, Hz", lo=0.0, lo_open=True, hi=20000.0),
+        state_rate=d("state_rate", 1000.0, "float", "joint_states and fivebar/end_effector, Hz of sim time "
+                     "(at most the rate)", lo=0.0, lo_open=True),
         clock_rate=d("clock_rate", 100.0, "float", "/clock rate, Hz of sim time (also published whenever the "
                      "drives wait; at most the rate)", lo=0.0, lo_open=True),
         substeps=d("substeps", 10, "int", "RK4 substeps per control period", lo=1, hi=1000),
@@ -88,11 +91,12 @@ def declare_parameters(pr: Params):
                               lo=0.0, lo_open=True, hi=60.0),
         underrun_hold=d("underrun_hold", 10, "int", "periods the last command is held without a new one before "
                         "the safe stop", lo=0, hi=100000, dynamic=True),
-        start_buffer=d("start_buffer", 50, "int", "realtime: buffered periods needed to start", lo=1, hi=100000),
+        start_buffer=d("start_buffer", 0.15, "float", "realtime: commands buffered before the clock starts, s "
+                       "(at least one period; below command_horizon_max)", lo=0.0, lo_open=True, hi=60.0),
         stall_timeout=d("stall_timeout", 5.0, "float", "lockstep: waiting longer than this for a command is "
                         "reported as a stall, s of wall time", lo=0.0, lo_open=True, dynamic=True),
-        realtime_priority=d("realtime_priority", 0, "int", "realtime: SCHED_FIFO priority of the servo loop "
-                            "(0: normal scheduling)", lo=0, hi=99),
+        realtime_priority=d("realtime_priority", 50, "int", "realtime: SCHED_FIFO priority of the servo loop, "
+                            "memory locked (0: normal scheduling); refused by the OS: a warning", lo=0, hi=99),
     )
 
 
@@ -116,8 +120,13 @@ class JointSimNode(Node):
         except KinematicsError as e:
             raise ParameterError(f"parameter 'initial_position' = {[x0, y0]}: {e}") from None
         max_ahead = max(1, int(round(c["command_horizon_max"] * self.rate)))
+        self.start_periods = max(1, int(round(c["start_buffer"] * self.rate)))
+        if self.start_periods > max_ahead:
+            raise ParameterError(f"parameter 'start_buffer' = {c['start_buffer']!r} is invalid: must be <= "
+                                 f"command_horizon_max = {c['command_horizon_max']!r} s")
         self.drive = Drive(self.plant, max_ahead, c["underrun_hold"])
         self.clock_every = max(1, int(round(self.rate / c["clock_rate"])))
+        self.state_every = max(1, int(round(self.rate / c["state_rate"])))
         self.markers_period_ns = sec_to_ns(1.0 / c["markers_rate"])
         self.diag_period_ns = sec_to_ns(c["diagnostics_period"])
         self.retry_s = c["retry_period"]
@@ -257,7 +266,7 @@ class JointSimNode(Node):
                 self.publish_tick()
 
     def _run_realtime(self, ex, keep_going):
-        while keep_going() and not (self.ready() and self.drive.buffer.ahead(0) >= self.cfg["start_buffer"]):
+        while keep_going() and not (self.ready() and self.drive.buffer.ahead(0) >= self.start_periods):
             self._wait_tick(ex)
         self._set_priority()
         t0 = time.monotonic_ns()
@@ -274,6 +283,8 @@ class JointSimNode(Node):
             self.step_period()
 
     def _set_priority(self):
+        """The servo loop as real-time code runs: SCHED_FIFO for this thread (the DDS threads keep
+        theirs), its memory locked so that no page fault stalls a period."""
         prio = self.cfg["realtime_priority"]
         if prio <= 0:
             return
@@ -282,6 +293,14 @@ class JointSimNode(Node):
             self.get_logger().info(f"servo loop on SCHED_FIFO priority {prio}")
         except (PermissionError, OSError, AttributeError) as e:
             self.get_logger().warning(f"realtime_priority {prio} not granted ({e}): normal scheduling")
+            return
+        try:
+            import ctypes
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            if libc.mlockall(1 | 2) != 0:                     # MCL_CURRENT | MCL_FUTURE
+                raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+        except OSError as e:
+            self.get_logger().warning(f"memory not locked ({e})")
 
     def step_period(self):
         """Integrate period k with the drive, then publish the tick of t_(k+1)."""
@@ -318,14 +337,17 @@ class JointSimNode(Node):
             self.pub_clock.publish(cdr.encode_clock(t_ns))
             if self.feed_clock is not None:
                 self.feed_clock(t_ns)
-        if self.pub_js.get_subscription_count():     # nobody listening: skip the serialisation
+        if self.k % self.state_every:
+            pass
+        elif self.pub_js.get_subscription_count():     # nobody listening: skip the serialisation
             spring = self.plant.spring_torques(o)
             self.pub_js.publish(cdr.encode_joint_state(
                 t_ns, JOINTS,
                 (y[4], y[5], o["q1"], o["q2"], _wrap(o["psi1"] - o["q1"]), _wrap(o["psi2"] - o["q2"])),
                 (y[6], y[7], o["qd1"], o["qd2"], o["psid1"] - o["qd1"], o["psid2"] - o["qd2"]),
                 (self.plant.applied[0], self.plant.applied[1], spring[0], spring[1], 0.0, 0.0)))
-        self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))
+        if self.k % self.state_every == 0:
+            self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))
         if t_ns >= self.next_markers:
             self.next_markers = t_ns + self.markers_period_ns
             self.pub_mk.publish(self.markers(t_ns))
@@ -387,7 +409,7 @@ class JointSimNode(Node):
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives", hardware_id="fivebar")
         st.level, st.message = self.status()
         dr = self.drive
-        vals = {"sim_time": f"{self.t_ns * 1e-9:.6f}", "real_time_factor": f"{self.real_time_factor():.5f}",
+        vals = {"mode": self.mode, "rate": f"{self.rate:g}", "sim_time": f"{self.t_ns * 1e-9:.6f}", "real_time_factor": f"{self.real_time_factor():.5f}",
                 "state": "stopped" if self.stopped else dr.state, "kappa2": f"{o['kappa2']:.6g}",
                 "assembly_mode": mode_of(o["kappa2"]),
                 "kappa1_min": f"{min(abs(o['kappa11']), abs(o['kappa12'])):.6g}",

@@ -7,7 +7,7 @@ import subprocess
 import sys
 import time
 
-from .common import UsageError, dump_json
+from .common import UsageError, add_plan_args, dump_json, spec_from_args
 
 NODES = (("fivebar_sim", "joint_sim_node", "fivebar_sim.joint_sim_node"),
          ("fivebar_dynamics", "dynamics_node", "fivebar_dynamics.dynamics_node"),
@@ -56,16 +56,19 @@ def default_domain():
 
 
 def register(sub):
-    ap = sub.add_parser("run", help="run the node suite on a case, stop when the plan is done")
-    ap.add_argument("--case", default="D", help="A1, A2, B, C or D (default D)")
-    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    ap = sub.add_parser("run", help="run the node suite on a plan, stop when the plan is done")
+    add_plan_args(ap)
+    ap.add_argument("--mode", choices=("lockstep", "realtime"), help="default: config/suite.yaml (lockstep)")
     ap.add_argument("--composed", action="store_true", help="the three nodes in one process")
+    ap.add_argument("--external-drives", action="store_true",
+                    help="start no joint_sim_node: the drives (hardware, or a sim on another host) are already "
+                    "running in the domain")
     ap.add_argument("--record", metavar="FILE.mcap", help="record every topic to this file")
-    ap.add_argument("--hold", choices=("zoh", "foh"), default="zoh")
-    ap.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz")
-    ap.add_argument("--torque-limit", type=float, default=0.0, help="N m per motor, 0 = none")
-    ap.add_argument("--kp", nargs=2, type=float, metavar=("KP1", "KP2"))
-    ap.add_argument("--kd", nargs=2, type=float, metavar=("KD1", "KD2"))
+    ap.add_argument("--hold", choices=("zoh", "foh"))
+    ap.add_argument("--rate", type=float, help="control rate, Hz (default: config/suite.yaml, 1000)")
+    ap.add_argument("--torque-limit", type=float, help="N m per motor, 0 = none")
+    ap.add_argument("--kp", nargs=2, type=float, metavar=("KP1", "KP2"), help="drive PD, N m/rad")
+    ap.add_argument("--kd", nargs=2, type=float, metavar=("KD1", "KD2"), help="drive PD, N m s/rad")
     ap.add_argument("--params-file", action="append", default=[], metavar="YAML",
                     help="more ROS parameter files (after config/fivebar.yaml and config/suite.yaml)")
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: one of its own, 100-199)")
@@ -92,43 +95,69 @@ def register(sub):
     ap.set_defaults(func=cmd_topic)
 
 
-def _node_args(args, cfg):
+def _overrides(args, spec, given_plan):
+    """{node: {parameter: value}} of what the user gave on the command line (nothing else: the
+    parameter files keep their say on the rest)."""
+    sets = {"planner_node": {}, "dynamics_node": {}, "joint_sim_node": {}}
+    if given_plan:
+        pl = sets["planner_node"]
+        pl["case"] = spec.case
+        if spec.case == "custom" or not args.case:
+            pl.update(case="custom", start=list(spec.start), goal=list(spec.goal), duration=float(spec.duration),
+                      model=spec.model, impose_crossings=bool(spec.impose_crossings))
+            for k in ("crossing_times", "crossing_speeds"):
+                if getattr(spec, k) is not None:
+                    pl[k] = [float(v) for v in getattr(spec, k)]
+        sets["joint_sim_node"]["initial_position"] = [float(v) for v in spec.start]
+    if args.rate is not None:
+        for n in sets:
+            sets[n]["rate"] = float(args.rate)
+    if args.hold is not None:
+        sets["dynamics_node"]["hold"] = sets["joint_sim_node"]["hold"] = args.hold
+    sim = sets["joint_sim_node"]
+    if args.mode is not None:
+        sim["mode"] = args.mode
+    if args.torque_limit is not None:
+        sim["torque_limit"] = float(args.torque_limit)
+    if args.kp:
+        sim["kp"] = [float(v) for v in args.kp]
+    if args.kd:
+        sim["kd"] = [float(v) for v in args.kd]
+    sim["wait_for_subscribers"] = 1          # the recorder, else the run's monitor
+    return sets
+
+
+def _node_args(args, cfg, overrides_file):
     ros = ["--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
            "--params-file", os.path.join(cfg, "suite.yaml")]
     for f in args.params_file:
         if not os.path.isfile(f):
             raise UsageError(f"--params-file {f}: no such file")
         ros += ["--params-file", f]
-    # node-specific overrides: they take precedence over the node sections of the files
-    sets = [("planner_node", "case", args.case), ("planner_node", "rate", args.rate),
-            ("dynamics_node", "rate", args.rate), ("dynamics_node", "hold", args.hold),
-            ("joint_sim_node", "rate", args.rate), ("joint_sim_node", "hold", args.hold),
-            ("joint_sim_node", "mode", args.mode), ("joint_sim_node", "torque_limit", args.torque_limit)]
-    if args.kp:
-        sets.append(("joint_sim_node", "kp", f"[{args.kp[0]},{args.kp[1]}]"))
-    if args.kd:
-        sets.append(("joint_sim_node", "kd", f"[{args.kd[0]},{args.kd[1]}]"))
-    x0, y0 = _start_position(args)
-    sets.append(("joint_sim_node", "initial_position", f"[{x0},{y0}]"))
-    observers = 1                       # the recorder, else the run's monitor
-    sets.append(("joint_sim_node", "wait_for_subscribers", observers))
-    for node, name, value in sets:
-        ros += ["-p", f"{node}:{name}:={value}"]
-    return ros
+    return ros + ["--params-file", overrides_file]
 
 
-def _start_position(args):
-    from fivebar_planner.plan import case_spec
-    return case_spec(args.case).start
+def write_overrides(path, sets):
+    """The command line's settings as a parameter file whose sections match the nodes in any
+    namespace (/**/name), loaded last so that they win."""
+    import yaml
+    doc = {f"/**/{n}": {"ros__parameters": v} for n, v in sets.items() if v}
+    with open(path, "w") as f:
+        yaml.safe_dump(doc, f, sort_keys=True)
 
 
 def cmd_run(args):
+    import tempfile
+
     import rclpy
 
-    from fivebar_planner.plan import PlanError, case_spec
+    from fivebar_planner.plan import PlanError
+    given_plan = bool(args.case or args.plan_file or any(getattr(args, k) is not None for k in
+                      ("start", "goal", "duration", "model", "crossing_times", "crossing_speeds"))
+                      or args.no_crossing_condition)
     try:
-        case_spec(args.case)
-    except PlanError as e:
+        spec = spec_from_args(args)
+    except (PlanError, ValueError, TypeError) as e:
         raise UsageError(str(e)) from None
     domain = args.domain_id if args.domain_id is not None else default_domain()
     if not 0 <= domain <= 232:
@@ -137,16 +166,22 @@ def cmd_run(args):
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH",
                                            "RMW_FASTRTPS_PUBLICATION_MODE")})
     cfg = config_dir()
-    ros = _node_args(args, cfg)
+    tmp = tempfile.TemporaryDirectory(prefix="fivebar_run_")
+    overrides_file = os.path.join(tmp.name, "command_line.yaml")
+    write_overrides(overrides_file, _overrides(args, spec, given_plan))
+    ros = _node_args(args, cfg, overrides_file)
     ns = args.namespace.strip("/")
     if ns:
         ros += ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
     cmds = []
+    if args.composed and args.external_drives:
+        raise UsageError("--composed and --external-drives exclude each other (the composed process holds the sim)")
     if args.composed:
         cmds.append(("composed", [sys.executable, "-m", "fivebar_sim.composed", *ros]))
     else:
         for _, name, mod in NODES:
-            cmds.append((name, [sys.executable, "-m", mod, *ros]))
+            if not (args.external_drives and name == "joint_sim_node"):
+                cmds.append((name, [sys.executable, "-m", mod, *ros]))
     if args.record:
         rec = [sys.executable, "-m", "fivebar_sim.recorder", "--output", args.record,
                "--last", "fivebar/end_effector", "--first", "clock", "joint_states", "fivebar/joint_command",
@@ -157,7 +192,8 @@ def cmd_run(args):
             rec += ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
         cmds.insert(0, ("recorder", rec))
     log = sys.stderr
-    print(f"fivebar run: case {args.case}, {args.mode}, {'composed' if args.composed else 'three processes'}, "
+    print(f"fivebar run: case {spec.case}, {args.mode or 'mode of the parameter files'}, "
+          f"{'composed' if args.composed else 'three processes'}, "
           f"ROS_DOMAIN_ID={domain}" + (f", namespace /{ns}" if ns else ""), file=log, flush=True)
     procs = []
     rclpy.init(args=["fivebar_run"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
@@ -218,7 +254,7 @@ def cmd_run(args):
     summary["sim_time"] = summary.get("t_last", 0.0)
     rtf = summary.get("sim", {}).get("real_time_factor")
     summary["real_time_factor"] = float(rtf) if rtf not in (None, "nan") else None
-    summary["mode"] = args.mode
+    summary["mode"] = summary.get("sim", {}).get("mode", args.mode)
     summary["composed"] = args.composed
     summary["domain_id"] = domain
     summary["exit_codes"] = {n: p.returncode for n, p in procs}
