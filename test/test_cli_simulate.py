@@ -32,13 +32,14 @@ def test_simulate_torque_csv_drives_the_plant(tmp_path):
     s = json.loads(r.stdout)
     assert s["duration"] == 2.0 and s["ee_error_max"] < 1e-5 and s["assembly_after"] == "right"
     r = fivebar("simulate", "--case", "D", "--control", "none", "--json")
+    assert r.returncode == 3
     s = json.loads(r.stdout)
     assert s["ee_error_max"] > 0.1 and s["final_C"] == [0.1, 0.345]
 
 
 def test_simulate_case_C_limited_text_report():
     r = fivebar("simulate", "--case", "C", "--torque-limit", "50")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 3, r.stderr                     # 3: the goal was not reached
     assert "goal NOT reached" in r.stdout and "saturated in" in r.stdout
 
 

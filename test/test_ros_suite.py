@@ -13,9 +13,9 @@ from rosutil import BIN, env, domain_id, fivebar, node, wait_for
 pytestmark = pytest.mark.timeout(300)
 
 
-def _run(*args):
+def _run(*args, status=0):
     r = fivebar("run", *args, "--json")
-    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.returncode == status, r.stderr[-3000:]
     return json.loads(r.stdout)
 
 
@@ -47,7 +47,7 @@ def test_lockstep_is_deterministic(runs):
 
 
 def test_case_C_with_torque_limits_misses_the_goal():
-    s = _run("--case", "C", "--torque-limit", "50")
+    s = _run("--case", "C", "--torque-limit", "50", status=3)       # 3: the goal was not reached
     assert not s["reached_goal"] and s["goal_distance"] > 0.01
     assert int(s["sim"]["saturated_periods"]) > 0
 

@@ -22,6 +22,10 @@ QOS_LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CLOCK = QOS_STREAM
+# observers that must see every sample (recorder, run monitor): a deep reader history, so that a
+# reader lagging by seconds of a fast lockstep run loses nothing
+QOS_OBSERVE = QoSProfile(depth=20000, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
 def default_sim_time(node):

@@ -270,6 +270,7 @@ class JointSimNode(Node):
             self._wait_tick(ex)
         self._set_priority()
         t0 = time.monotonic_ns()
+        self.wall_first = t0 * 1e-9
         while keep_going():
             if self.done():
                 self._idle(ex)
@@ -279,8 +280,11 @@ class JointSimNode(Node):
             if now < deadline:
                 ex.spin_once(timeout_sec=(deadline - now) * 1e-9)
                 continue
-            self.lateness.add(now - deadline, self.period_ns)
+            late = now - deadline
+            self.lateness.add(late, self.period_ns)
             self.step_period()
+            if late >= self.period_ns and self.k % 8 == 0:
+                ex.spin_once(timeout_sec=0.0)        # catching up: commands keep coming in
 
     def _set_priority(self):
         """The servo loop as real-time code runs: SCHED_FIFO for this thread (the DDS threads keep

@@ -14,7 +14,7 @@ from std_msgs.msg import String
 from fivebar_dynamics.ros_interface import stamp_to_ns
 
 from .analysis import commands_of
-from fivebar_dynamics.ros_node import QOS_LATCHED, QOS_STREAM
+from fivebar_dynamics.ros_node import QOS_LATCHED, QOS_OBSERVE, QOS_STREAM
 
 
 class Monitor(Node):
@@ -34,10 +34,10 @@ class Monitor(Node):
         self._subs = []
         if commands:
             self._subs.append(self.create_subscription(JointTrajectory, "fivebar/joint_command",
-                                                       self._raw["cmd"].append, QOS_STREAM, raw=True))
+                                                       self._raw["cmd"].append, QOS_OBSERVE, raw=True))
         if digest:
             self._subs.append(self.create_subscription(JointState, "joint_states", self._raw["js"].append,
-                                                       QOS_STREAM, raw=True))
+                                                       QOS_OBSERVE, raw=True))
         self.armed = False
         self.end_effector = end_effector
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
@@ -47,7 +47,7 @@ class Monitor(Node):
         matched: then nothing of the run is missed."""
         if not self.armed and self.plan_doc is not None and all(s.get_publisher_count() > 0 for s in self._subs):
             if self.end_effector:
-                self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_STREAM,
+                self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_OBSERVE,
                                          raw=True)
             self.armed = True
         return self.armed

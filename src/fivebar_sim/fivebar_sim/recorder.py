@@ -23,7 +23,7 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from fivebar_dynamics.ros_node import default_sim_time, main_for
+from fivebar_dynamics.ros_node import QOS_OBSERVE, default_sim_time, main_for
 
 from . import mcap_io
 from .topic_tools import message_class
@@ -131,7 +131,7 @@ class Recorder(Node):
             self.channels[topic] = (cid, tname, qos_text)
             durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-            qos = QoSProfile(depth=1000,
+            qos = QoSProfile(depth=QOS_OBSERVE.depth,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
             self.subs.append(self.create_subscription(cls, topic, self._writer_for(topic, cid), qos, raw=True))

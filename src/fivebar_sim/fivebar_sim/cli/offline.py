@@ -173,8 +173,11 @@ def cmd_simulate(args):
 
     try:
         res = simulate(p, plan, cfg, torque, progress if not args.json else None)
-    except (ValueError, PlantError) as e:
+    except ValueError as e:
         raise UsageError(str(e)) from None
+    except PlantError as e:
+        print(f"simulate: the plant stopped: {e}", file=sys.stderr)
+        return 1
     s = res.summary
     if args.csv:
         from ..plant import OUT_NAMES
@@ -185,9 +188,10 @@ def cmd_simulate(args):
                    header=",".join(head), comments="", fmt="%.12g")
     if args.plot:
         plot_simulation(p, plan, res, args.plot)
+    status = 3 if s.get("reached_goal") is False else 0        # 3: the goal was not reached
     if args.json:
         dump_json({"case": plan.spec.case, **s})
-        return 0
+        return status
     print(f"case {plan.spec.case}: {s['periods']} periods of {s['period'] * 1e3:g} ms, "
           f"{s['substeps']} RK4 substeps, torque {'at every stage' if s['exact'] else s['hold']}")
     if "ee_error_max" in s:
@@ -206,4 +210,4 @@ def cmd_simulate(args):
               f"period(s), max demand {s['max_torque_demand']:.4g} N m")
     print(f"  energy balance |E - E0 - (W_tau - D_friction)| / scale = {s['energy_balance_rel']:.2e} "
           f"(work of the torques {s['work_J']:.6g} J)")
-    return 0
+    return status

@@ -73,9 +73,10 @@ def cmd_analyze(args):
         p = RobotParams()
         files = plot_analysis(p, res, args.plot, f"case {res['case']}:")
     res.pop("series")
+    status = 3 if res.get("reached_goal") is False else 0       # 3: the recorded run missed its goal
     if args.json:
         dump_json(dict(res, plots=files))
-        return 0
+        return status
     print(f"{res['file']}: {res['messages']} messages over {res['recording_duration_s']:.3f} s")
     print(f"  {'topic':34s} {'count':>8s} {'rate [Hz]':>10s} {'max gap [s]':>12s}")
     for r in res["topics"]:
@@ -105,7 +106,7 @@ def cmd_analyze(args):
         print(f"  energy balance (sampled): {res['energy_balance_rel']:.2e} of the work")
     for f in files:
         print(f"  plot: {f}")
-    return 0
+    return status
 
 
 def cmd_play(args):
@@ -201,7 +202,7 @@ def cmd_reproduce(args):
         print(f"reproduce: case {case} through the node suite, recorded to {rec}", file=sys.stderr, flush=True)
         r = subprocess.run([exe, "run", "--case", case, "--record", rec, "--torque-limit", str(args.torque_limit),
                             "--json"], capture_output=True, text=True)
-        if r.returncode != 0:
+        if r.returncode not in (0, 3):           # 3: the goal not reached, which is case C's result
             raise UsageError(f"case {case}: fivebar run failed:\n{r.stderr[-2000:]}")
         res = _analysis(rec)
         s = res["series"]

@@ -235,7 +235,8 @@ def cmd_run(args):
             if mon.finished():
                 break
             if mon.sim_diag.get("level") == 2:
-                print(f"fivebar run: the plant stopped: {mon.sim_diag.get('message')}", file=log)
+                print(f"fivebar run: the drives report an error: {mon.sim_diag.get('message')}", file=log)
+                code = 1
                 break
             if time.monotonic() - t0 > args.timeout:
                 print(f"fivebar run: no end of plan after {args.timeout:g} s", file=log)
@@ -269,7 +270,15 @@ def cmd_run(args):
         print_run(summary)
     if code == 0 and any(rc not in (0, -signal.SIGINT) for rc in summary["exit_codes"].values()):
         code = 1
+    if code == 0 and not summary.get("reached_goal"):
+        code = EXIT_GOAL
+    if code:
+        print(f"fivebar run: exit status {code} ({EXIT_TEXT.get(code, 'failed')})", file=log)
     return code
+
+
+EXIT_GOAL = 3
+EXIT_TEXT = {1: "the run failed", 2: "bad input", 3: "the goal was not reached", 130: "interrupted"}
 
 
 def stop_all(procs, timeout=10.0):
