@@ -23,6 +23,18 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.txt
   echo "$want" > "$stamp"
 fi
+tools=../shared/ros2-tools
+if [ -f "$tools/install.sh" ]; then
+  tstamp=.venv/.ros2-tools.sha
+  twant=$(cat "$tools"/install.sh "$tools"/requirements.txt | sha256sum | cut -d' ' -f1)$(ls "$tools"/wheels | sha256sum | cut -c1-16)
+  if [ "$(cat "$tstamp" 2>/dev/null)" != "$twant" ]; then
+    echo "setup: installing the ROS 2 command-line tools from $tools"
+    bash "$tools/install.sh" .venv >/dev/null
+    echo "$twant" > "$tstamp"
+  fi
+else
+  echo "setup: $tools is absent: the tests that use ros2cli and ros2 launch will be skipped"
+fi
 echo "setup: installing fivebar_dynamics, fivebar_planner, fivebar_sim into .venv"
 .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
   --force-reinstall ./src/fivebar_dynamics ./src/fivebar_planner ./src/fivebar_sim

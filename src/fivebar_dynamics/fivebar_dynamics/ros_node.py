@@ -1,6 +1,7 @@
 """Shared plumbing of the fivebar nodes (rclpy): QoS, parameters, rejections, the spin loop."""
 from __future__ import annotations
 
+import array
 import gc
 import math
 import signal
@@ -106,8 +107,9 @@ class Spec:
             if not isinstance(value, str) or (self.choices is not None and value not in self.choices):
                 bad()
             return value
-        vals = list(value) if self.kind == "floats" else [value]
-        if self.kind == "floats" and (not isinstance(value, (list, tuple)) or
+        seq = isinstance(value, (list, tuple, array.array))
+        vals = list(value) if self.kind == "floats" and seq else [value]
+        if self.kind == "floats" and (not seq or
                                       (self.length is not None and len(vals) != self.length)):
             bad()
         for v in vals:

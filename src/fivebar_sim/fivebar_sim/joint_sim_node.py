@@ -20,13 +20,13 @@ drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault)
 """
 from __future__ import annotations
 
+import gc
 import math
 import os
 import sys
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped
 from rclpy.node import Node
@@ -48,6 +48,9 @@ from .drive import Command, Drive, LatenessStats
 from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError
 
 FIELDS = ("positions", "velocities", "effort")
+GUARD_NS = 400_000          # realtime: callbacks, markers, diagnostics, collections start only with
+                            # this much slack before the next period (at most half a period)
+GC_EVERY = 200              # periods between two young-generation collections in realtime
 
 
 def _wrap(a):
@@ -145,6 +148,10 @@ class JointSimNode(Node):
         self.next_markers = 0
         self.next_diag = 0
         self.outputs = self.plant.joint_outputs()
+        self.pending = []
+        self._markers = None
+        self.in_loop = False
+        self.next_gc = 0
         self._ready = False
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
         self.feed_clock = own_clock_feed(self)
@@ -268,23 +275,44 @@ class JointSimNode(Node):
     def _run_realtime(self, ex, keep_going):
         while keep_going() and not (self.ready() and self.drive.buffer.ahead(0) >= self.start_periods):
             self._wait_tick(ex)
+        if not keep_going():
+            return
         self._set_priority()
         t0 = time.monotonic_ns()
         self.wall_first = t0 * 1e-9
-        while keep_going():
-            if self.done():
-                self._idle(ex)
-                continue
-            deadline = t0 + self.k * self.period_ns
-            now = time.monotonic_ns()
-            if now < deadline:
-                ex.spin_once(timeout_sec=(deadline - now) * 1e-9)
-                continue
-            late = now - deadline
-            self.lateness.add(late, self.period_ns)
-            self.step_period()
-            if late >= self.period_ns and self.k % 8 == 0:
-                ex.spin_once(timeout_sec=0.0)        # catching up: commands keep coming in
+        self.in_loop = True
+        guard = min(GUARD_NS, self.period_ns // 2)
+        gc.disable()                # collections run in the slack of a period, never inside one
+        try:
+            while keep_going():
+                if self.done():
+                    self.in_loop = False
+                    self.run_pending()
+                    self._idle(ex)
+                    continue
+                deadline = t0 + self.k * self.period_ns
+                now = time.monotonic_ns()
+                if now < deadline:
+                    slack = deadline - now
+                    if slack <= guard:
+                        time.sleep(slack * 1e-9)        # no callback may start this close to a period
+                    elif self.pending:
+                        self.pending.pop(0)()
+                    elif self.k >= self.next_gc:
+                        self.next_gc = self.k + GC_EVERY
+                        gc.collect(0 if (self.k // GC_EVERY) % 10 else 1)
+                    else:
+                        ex.spin_once(timeout_sec=(slack - guard) * 1e-9)
+                    continue
+                late = now - deadline
+                self.lateness.add(late, self.period_ns)
+                self.pending.clear()        # no slack was left for the last tick's extras
+                self.step_period()
+                if late >= self.period_ns and self.k % 8 == 0:
+                    ex.spin_once(timeout_sec=0.0)        # catching up: commands keep coming in
+        finally:
+            gc.enable()
+            self.in_loop = False
 
     def _set_priority(self):
         """The servo loop as real-time code runs: SCHED_FIFO for this thread (the DDS threads keep
@@ -354,36 +382,50 @@ class JointSimNode(Node):
             self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))
         if t_ns >= self.next_markers:
             self.next_markers = t_ns + self.markers_period_ns
-            self.pub_mk.publish(self.markers(t_ns))
+            self.pending.append(self._publish_markers)
         if t_ns >= self.next_diag:
             self.next_diag = t_ns + self.diag_period_ns
-            self.diagnostics()
+            self.pending.append(self.diagnostics)
+        if not self.in_loop:
+            self.run_pending()
+
+    def run_pending(self):
+        """Markers and diagnostics of the current tick (in realtime: in the period's slack)."""
+        while self.pending:
+            self.pending.pop(0)()
+
+    def _publish_markers(self):
+        self.pub_mk.publish(self.markers(self.t_ns))
 
     def markers(self, t_ns):
+        """The linkage as markers (one MarkerArray, its points and stamps updated in place)."""
         A, B, C, D, E = joint_positions(self.p, float(self.plant.y[0]), float(self.plant.y[1]))
-        arr = MarkerArray()
-        stamp = Time()
-        set_stamp_ns(stamp, t_ns)
-        pts = [Point(x=float(v[0]), y=float(v[1]), z=0.0) for v in (A, B, C, D, E)]
-        bars = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns="fivebar", id=0)
-        bars.points = pts
-        bars.scale.x = 0.012
-        bars.color = ColorRGBA(r=0.2, g=0.4, b=0.9, a=1.0)
-        joints = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns="fivebar", id=1)
-        joints.points = pts
-        joints.scale.x = joints.scale.y = joints.scale.z = 0.025
+        if self._markers is None:
+            pts = [Point() for _ in range(5)]
+            bars = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns="fivebar", id=0)
+            bars.points = pts
+            bars.scale.x = 0.012
+            bars.color = ColorRGBA(r=0.2, g=0.4, b=0.9, a=1.0)
+            joints = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns="fivebar", id=1)
+            joints.points = pts
+            joints.scale.x = joints.scale.y = joints.scale.z = 0.025
+            base = Marker(type=Marker.LINE_LIST, action=Marker.ADD, ns="fivebar", id=2)
+            base.points = [pts[0], pts[4]]
+            base.scale.x = 0.006
+            base.color = ColorRGBA(r=0.4, g=0.4, b=0.4, a=1.0)
+            for m in (bars, joints, base):
+                m.header.frame_id = FRAME
+                m.pose.orientation.w = 1.0
+            self._markers = MarkerArray(markers=[bars, joints, base])
+            self._marker_points = pts
+        for pt, v in zip(self._marker_points, (A, B, C, D, E)):
+            pt.x, pt.y = float(v[0]), float(v[1])
         near = abs(self.outputs["kappa2"]) < 0.05
+        bars, joints, base = self._markers.markers
         joints.color = ColorRGBA(r=1.0, g=0.3 if near else 0.8, b=0.1, a=1.0)
-        base = Marker(type=Marker.LINE_LIST, action=Marker.ADD, ns="fivebar", id=2)
-        base.points = [pts[0], pts[4]]
-        base.scale.x = 0.006
-        base.color = ColorRGBA(r=0.4, g=0.4, b=0.4, a=1.0)
-        for m in (bars, joints, base):
-            m.header.frame_id = FRAME
-            m.header.stamp = stamp
-            m.pose.orientation.w = 1.0
-        arr.markers = [bars, joints, base]
-        return arr
+        for m in self._markers.markers:
+            set_stamp_ns(m.header.stamp, t_ns)
+        return self._markers
 
     def real_time_factor(self):
         if self.wall_first is None or self.wall_last is None or self.wall_last <= self.wall_first:
@@ -429,7 +471,7 @@ class JointSimNode(Node):
         self.pub_diag.publish(arr)
 
     def close(self):
-        if self.wall_first is None:
+        if self.wall_first is None or self.wall_last is None:
             return
         lat = self.lateness.summary() if self.lateness.count else None
         extra = (f"; period lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "

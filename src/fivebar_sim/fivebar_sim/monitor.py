@@ -11,6 +11,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from std_msgs.msg import String
 
+from fivebar_dynamics import cdr
 from fivebar_dynamics.ros_interface import stamp_to_ns
 
 from .analysis import commands_of
@@ -89,6 +90,13 @@ class Monitor(Node):
         """Sim time of the latest sim diagnostics (a cheap progress signal during the run)."""
         v = self.sim_diag.get("sim_time")
         return float(v) if v is not None else None
+
+    def streams_complete(self):
+        """Every per-period stream taken raw has reached the end of the plan (a fast lockstep run
+        may still be delivering when the planner says it is finished)."""
+        end = self.t_end_ns()
+        raw = self._raw["js"]
+        return not (raw and end is not None and cdr.Reader(raw[-1]).time() < end)
 
     def started(self):
         return bool(self._raw["ee"]) or (self.sim_time() or 0.0) > 0.0

@@ -433,6 +433,14 @@ class Plant:
         self._acc = np.empty(4)
         self._U = np.zeros((2 * self.substeps + 1, N_INPUT))
         self._zero4 = np.zeros(4)
+        self._warm_up()
+
+    def _warm_up(self):
+        """Load the compiled kernels now, not in the first control period (a real-time loop must
+        not pay milliseconds of dispatch there)."""
+        y = np.zeros(N_STATE)
+        fill_inputs(self._U, self.last_tau, self.last_tau, False, self._zero4, self._zero4, False, self.period)
+        integrate(self.prm, y, self.h, 1, self._U, self._acc)
 
     def set_gains(self, kp, kd):
         """Drive PD gains per motor (N m/rad, N m s/rad); may change between periods."""

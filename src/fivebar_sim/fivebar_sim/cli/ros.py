@@ -123,7 +123,9 @@ def _overrides(args, spec, given_plan):
         sim["kp"] = [float(v) for v in args.kp]
     if args.kd:
         sim["kd"] = [float(v) for v in args.kd]
-    sim["wait_for_subscribers"] = 1          # the recorder, else the run's monitor
+    # observers of the end effector the first period waits for: the recorder, and the run's monitor
+    # when it takes the streams itself (no recording, or a digest of the joint states)
+    sim["wait_for_subscribers"] = (1 if args.record else 0) + (1 if (not args.record or args.digest) else 0)
     return sets
 
 
@@ -199,7 +201,7 @@ def cmd_run(args):
     rclpy.init(args=["fivebar_run"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
     from .. import monitor as mon_mod
     mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest, commands=args.digest,
-                          end_effector=not args.record)
+                          end_effector=not args.record or args.digest)
     interrupted = [False]
 
     def on_signal(signum, frame):
@@ -244,7 +246,7 @@ def cmd_run(args):
                 break
         wall = time.monotonic() - (started or t0)
         end = time.monotonic() + 0.5
-        while time.monotonic() < end:
+        while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic() < end + 10):
             ex.spin_once(timeout_sec=0.05)
     finally:
         stop_all(procs)
