@@ -5,7 +5,6 @@ import math
 import os
 import subprocess
 
-import numpy as np
 import pytest
 
 from rosutil import BIN, env, domain_id, fivebar, node, wait_for

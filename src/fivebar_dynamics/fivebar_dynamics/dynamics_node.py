@@ -13,7 +13,6 @@ drive's (joint_sim_node kp, kd), not this node's: it acts without transport late
 from __future__ import annotations
 
 import json
-import math
 import sys
 
 import numpy as np
@@ -33,6 +32,7 @@ from .ros_node import (QOS_LATCHED, QOS_STREAM, Params, Rejects, declare_robot, 
 MATCH_TOL = 1e-9
 FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
 MAX_WINDOW = 100_000
+SERVED_CACHE = 256          # windows whose commands are kept to answer a repeated window at once
 
 
 class DynamicsNode(Node):
@@ -71,6 +71,7 @@ class DynamicsNode(Node):
         self.served = {"plan": 0, "jet": 0}
         self.kappa2 = float("nan")
         self.next_diag = 0
+        self._served = {}
         self.pub_cmd = self.create_publisher(JointTrajectory, "fivebar/joint_command", QOS_STREAM)
         self.pub_ff = self.create_publisher(JointTrajectory, "fivebar/feedforward", QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
@@ -114,12 +115,18 @@ class DynamicsNode(Node):
                           q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(), W=ff.W[0].T.copy(), kappa2=ff.kappa2,
                           C=np.column_stack([c[0][0], c[1][0]]), n=n)
         self.plan_id = plan_id
+        self._served.clear()
         flags = "; torques unbounded near a crossing whose condition is not met" if ff.unbounded.any() else ""
         finite = cmd[np.isfinite(cmd).all(axis=1)]
         self.get_logger().info(f"following plan {plan_id}: {n} periods, peak |tau| "
                                f"{np.max(np.abs(finite), initial=0.0):.4g} N m{flags}")
 
     def on_setpoints(self, data):
+        cached = self._served.get(bytes(data)) if self.table is not None else None
+        if cached is not None:          # a window sent again (the drives waited): the same commands
+            for out in cached:
+                self.pub_cmd.publish(out)
+            return
         try:
             stamps, v = window_points(data, SETPOINT_CHANNELS, ("positions",), MAX_WINDOW)
         except MessageError as e:
@@ -136,7 +143,12 @@ class DynamicsNode(Node):
         if self.feed_clock is not None:
             self.feed_clock(t0)
         ref, tau, ff = self._serve(stamps, v["positions"])
-        self.pub_cmd.publish(encode_window(t0, FRAME, MOTORS, self.period_ns, ref[:, :2], ref[:, 2:], tau))
+        cmd = encode_window(t0, FRAME, MOTORS, self.period_ns, ref[:, :2], ref[:, 2:], tau)
+        self.pub_cmd.publish(cmd)
+        if self.table is not None:
+            self._served[bytes(data)] = (cmd,)
+            while len(self._served) > SERVED_CACHE:
+                self._served.pop(next(iter(self._served)))
         if self.publish_ff and self.pub_ff.get_subscription_count():
             self.pub_ff.publish(encode_window(t0, FRAME, FF_JOINTS, self.period_ns, *ff))
         t_last = int(stamps[-1])
