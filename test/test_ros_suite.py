@@ -226,3 +226,12 @@ def test_nodes_do_not_outlive_a_killed_run():
                    for k in kids)
     assert wait_for(gone, timeout=20)
     time.sleep(0.2)
+
+
+def test_a_plant_stop_ends_the_run_with_its_reason():
+    """Case C without torque limits diverges at the crossing: the drives publish the stop (ERROR,
+    time and reason) and `fivebar run` ends with status 1 instead of waiting for its timeout."""
+    r = fivebar("run", "--case", "C", "--timeout", "120")
+    assert r.returncode == 1, r.stderr[-3000:]
+    assert "the drives report an error: plant stopped: simulation stopped at t = 1.0" in r.stderr
+    assert "no end of plan" not in r.stderr
