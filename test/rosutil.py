@@ -11,8 +11,9 @@ BIN = os.path.dirname(sys.executable)
 
 
 def domain_id():
-    """A ROS_DOMAIN_ID for one test: away from 0 and from `fivebar run`'s default range."""
-    return 200 + (os.getpid() * 7 + next(_counter)) % 30
+    """A ROS_DOMAIN_ID for one test, not reused within a test session of up to 133 calls (a node
+    that outlives its test cannot cross-talk with a later one): 100..232, away from 0."""
+    return 100 + (os.getpid() * 7 + next(_counter)) % 133
 
 
 def env(domain):
