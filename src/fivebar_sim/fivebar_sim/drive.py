@@ -78,9 +78,6 @@ class CommandBuffer:
         self.cmds.clear()
         self.applied.clear()
 
-    def __len__(self):
-        return len(self.cmds)
-
 
 class Drive:
     """Applies the buffered commands to the plant period by period.

@@ -55,19 +55,18 @@ MB1_, MC1_, MC2_, MC3_, MD2_ = 5, 6, 7, 8, 9
 IA_, K_, N_, SIG1_, SIG2_ = 10, 11, 12, 13, 14
 CM_, CL_, RIGID_, T1STOP_ = 15, 16, 17, 18
 KP1_, KP2_, KD1_, KD2_, TLIM_, BRAKE_ = 19, 20, 21, 22, 23, 24
-N_PRM = 25
 
 
-def pack(p: RobotParams, c_motor: float = 0.0, c_link: float = 0.0, kp=(0.0, 0.0), kd=(0.0, 0.0),
-         torque_limit: float | None = None) -> np.ndarray:
-    """Parameters as the flat array the kernels take (offsets: the *_ constants above)."""
+def pack(p: RobotParams, c_motor: float = 0.0, c_link: float = 0.0) -> np.ndarray:
+    """Parameters as the flat array the kernels take (offsets: the *_ constants above); the servo
+    gains, torque limit and brake slots start at 0 (Plant.set_gains, set_torque_limit, brake)."""
     m = p.masses
     s1, s2 = p.sigma
     rigid = 1.0 if p.rigid else 0.0
     k = 0.0 if p.rigid else p.k
     return np.array([p.L1, p.L2, p.L3, p.L4, p.a, m.m_B1, m.m_C1, m.m_C2, m.m_C3, m.m_D2,
                      p.I_a, k, p.n, s1, s2, c_motor, c_link, rigid, TYPE1_STOP,
-                     kp[0], kp[1], kd[0], kd[1], torque_limit or 0.0, 0.0], dtype=float)
+                     0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dtype=float)
 
 
 @njit(cache=True)
@@ -408,15 +407,12 @@ class Plant:
             raise ValueError(f"hold = {hold!r} is invalid: must be one of {HOLDS}")
         if servo_update not in SERVO_UPDATES:
             raise ValueError(f"servo_update = {servo_update!r} is invalid: must be one of {SERVO_UPDATES}")
-        if torque_limit is not None and not (torque_limit > 0):
-            raise ValueError(f"torque_limit = {torque_limit!r} is invalid: must be > 0 N m or None")
         for name, v in (("c_motor", c_motor), ("c_link", c_link)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r} is invalid: must be a finite number >= 0 (N m s/rad)")
         self.p = p
-        self.c_motor, self.c_link = float(c_motor), float(c_link)
-        self.torque_limit = torque_limit
-        self.prm = pack(p, c_motor, c_link, torque_limit=torque_limit)
+        self.prm = pack(p, c_motor, c_link)
+        self.set_torque_limit(torque_limit)
         self.servo_update = servo_update
         self.set_gains(kp, kd)
         self.period = float(period)
@@ -451,7 +447,7 @@ class Plant:
         self.prm[KD1_:KD2_ + 1] = self.kd if stage else 0.0
 
     def set_torque_limit(self, torque_limit: float | None):
-        if torque_limit is not None and not (torque_limit > 0 and math.isfinite(torque_limit)):
+        if torque_limit is not None and not (torque_limit > 0):
             raise ValueError(f"torque_limit = {torque_limit!r} is invalid: must be > 0 N m or None")
         self.torque_limit = torque_limit
         self.prm[TLIM_] = torque_limit or 0.0
@@ -476,9 +472,6 @@ class Plant:
         self.y[6:8] = 0.0
         self.prm[BRAKE_] = 1.0
         self.last_tau = np.zeros(2)
-
-    def release_brake(self):
-        self.prm[BRAKE_] = 0.0
 
     def reset_at_rest(self, x: float, y: float, t: float = 0.0):
         """C at (x, y) in the working mode (its assembly mode follows from C), at rest, springs
