@@ -59,7 +59,8 @@ def realtime_run(plan, rate, composed, domain, tmp):
     dur = 62.0 if plan == "60s" else 4.0
     bare = subprocess.Popen([sys.executable, "-c", BARE, str(int(round(1e9 / rate))), str(dur), str(PRIORITY)],
                             stdout=subprocess.PIPE, text=True)
-    args = PLANS[plan] + ["--mode", "realtime", "--rate", str(rate), "--record", os.path.join(tmp, "rt.mcap")]
+    args = PLANS[plan] + ["--mode", "realtime", "--rate", str(rate), "--record", os.path.join(tmp, "rt.mcap"),
+                         "--overwrite"]
     s = fivebar(args + (["--composed"] if composed else []), domain)
     b = [float(v) for v in bare.communicate()[0].split()]
     os.remove(os.path.join(tmp, "rt.mcap"))
@@ -73,7 +74,7 @@ def realtime_run(plan, rate, composed, domain, tmp):
 
 def lockstep_run(plan, rate, domain, tmp):
     args = PLANS[plan] + ["--mode", "lockstep", "--rate", str(rate), "--record", os.path.join(tmp, "ls.mcap"),
-                          "--digest"]
+                          "--overwrite", "--digest"]
     s = fivebar(args, domain)
     os.remove(os.path.join(tmp, "ls.mcap"))
     return {"rtf": s["real_time_factor"], "err": s["ee_error_max"], "digest": s["joint_states_digest"],

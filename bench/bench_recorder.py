@@ -100,7 +100,7 @@ def suite(domain, tmp):
     for rec in (False, True):
         args = [os.path.join(BIN, "fivebar"), "run", "--case", "D", "--json", "--domain-id", str(domain + rec)]
         if rec:
-            args += ["--record", out]
+            args += ["--record", out, "--overwrite"]
         r = subprocess.run(args, capture_output=True, text=True, env=env(domain), timeout=300)
         s = json.loads(r.stdout)
         res[rec] = (s["real_time_factor"], r.stderr)

@@ -8,8 +8,10 @@
     case: D          # A1, A2, B, C, D or custom (then start, goal, duration, model, crossing_*)
     rate: 1000.0     # Hz, setpoint grid = control rate
     t_start: 0.0     # s of sim time at which the plan starts (a multiple of 1/rate)
-    horizon: 0.2     # s: setpoints (hence commands) are streamed this far ahead of sim time
+    horizon: 1.0     # s: setpoints (hence commands) are streamed this far ahead of sim time
     window: 20       # control periods per setpoint (and command) message
+    clock_jump_max: 1.0        # s: a /clock jump beyond this is taken only when the next tick confirms it
+    diagnostics_period: 1.0    # s of sim time
 /**/dynamics_node:
   ros__parameters:
     use_sim_time: true
@@ -17,6 +19,8 @@
     hold: zoh        # zoh: period-mean torque; foh: torque at the period end (drive ramps)
     model: plan      # plan | flexible | rigid
     diagnostics_period: 0.1
+    setpoint_lead_max: 2.0     # s: setpoint windows further ahead of /clock are rejected
+    clock_jump_max: 1.0
 /**/joint_sim_node:
   ros__parameters:
     use_sim_time: true
@@ -40,5 +44,6 @@
     command_horizon_max: 2.0   # s: commands further ahead are rejected
     underrun_hold: 10          # periods the last command is held before the safe stop
     start_buffer: 0.15         # s: realtime: commands buffered before the clock starts
+    start_settle: 0.3          # s of wall time: after wait_for_subscribers observers matched, before period 0
     stall_timeout: 5.0         # s of wall time: lockstep waiting longer is reported as a stall
     realtime_priority: 50      # realtime: SCHED_FIFO priority of the servo loop (0: normal scheduling)

@@ -126,6 +126,9 @@ def test_buffer_refuses_late_and_far_commands_and_knows_retransmissions(paper):
     assert dr.buffer.insert(1, cmds[4], 2) == "late"
     assert dr.buffer.insert(13, cmds[4], 2) == "too far ahead"
     assert dr.buffer.insert(12, cmds[4], 2) is None
+    assert dr.buffer.insert(2, cmds[2], 2) is None                 # the same again: no conflict
+    assert dr.buffer.insert(2, cmds[3], 2) == "conflict"           # another one: taken, flagged
+    assert dr.buffer.peek(2) == cmds[3]
 
 
 def test_underrun_holds_then_stops_safely(paper):

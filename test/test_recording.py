@@ -214,14 +214,15 @@ def test_bad_files_and_paths(tmp_path):
     r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(empty)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "none of the suite's topics" in r.stderr
     d = domain_id()
-    for out, needle in ((tmp_path / "no" / "dir" / "x.mcap", "cannot open"), ("/dev/full", "No space left")):
+    for out, needle, status in ((tmp_path / "no" / "dir" / "x.mcap", "is not a writable directory", 2),
+                                ("/dev/full", "No space left", 1)):
         p = subprocess.run([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(out), "--flush-interval",
                             "0.1", "--ros-args", "-p", "use_sim_time:=false"], capture_output=True, text=True,
                            timeout=30, env=env(d))
-        assert p.returncode == 1 and needle in p.stderr, (out, p.stderr[-1000:])
+        assert p.returncode == status and needle in p.stderr, (out, p.stderr[-1000:])
     r = subprocess.run([os.path.join(BIN, "fivebar"), "record", "--output", str(tmp_path / "no" / "x.mcap")],
                        capture_output=True, text=True, timeout=30, env=env(d))
-    assert r.returncode == 1 and "cannot open" in r.stderr
+    assert r.returncode == 2 and "is not a writable directory" in r.stderr
 
 
 def test_bag_directory_with_metadata_yaml(tmp_path):

@@ -1,7 +1,6 @@
 """ROS 2 parameter files (the `/**: ros__parameters:` YAML form) read without rclpy."""
 from __future__ import annotations
 
-import fnmatch
 import math
 
 import yaml
@@ -27,26 +26,42 @@ def read_yaml_mapping(path, what: str, error=ParameterError) -> dict:
             doc = yaml.safe_load(f) or {}
     except OSError as e:
         raise error(f"cannot read {what} {path}: {e.strerror}") from None
-    except yaml.YAMLError as e:
-        raise error(f"{what} {path} is not valid YAML: {e}") from None
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        text = getattr(e, "problem", None) or " ".join(str(e).split())
+        raise error(f"{what} {path} is not valid YAML{where}: {text}") from None
     if not isinstance(doc, dict):
         raise error(f"{what} {path} must hold a mapping")
     return doc
 
 
-def load_ros_params(path, node: str = "") -> dict:
-    """Flat {dotted.name: value} of every section of a ROS 2 parameter file matching `node`."""
-    doc = read_yaml_mapping(path, "parameter file")
-    out = {}
+def node_sections(path, doc):
+    """(section name, flat parameters) of each node section; ParameterError on anything else."""
     for pattern, body in doc.items():
-        name = str(pattern)
-        if not (name in ("/**", "**") or fnmatch.fnmatch("/" + node.lstrip("/"), name)
-                or fnmatch.fnmatch(node, name)):
-            continue
-        if not isinstance(body, dict) or "ros__parameters" not in body:
-            raise ParameterError(f"section {name!r} of {path} has no ros__parameters")
-        out.update(_flatten(body["ros__parameters"] or {}))
-    return out
+        if (not isinstance(body, dict) or "ros__parameters" not in body
+                or not isinstance(body["ros__parameters"], (dict, type(None)))):
+            raise ParameterError(f"section {str(pattern)!r} of {path} is not a node section with ros__parameters "
+                                 "(a ROS 2 parameter file: '/**:' or 'node_name:', then 'ros__parameters:')")
+        yield str(pattern), _flatten(body["ros__parameters"] or {})
+
+
+def load_robot_file(path) -> RobotParams:
+    """The robot.* parameters of a parameter file, from any of its node sections (they must
+    agree); ParameterError when the file is not a parameter file or holds none."""
+    doc = read_yaml_mapping(path, "robot file")
+    vals, where = {}, {}
+    for name, flat in node_sections(path, doc):
+        for k, v in flat.items():
+            if k.startswith("robot."):
+                if k in vals and vals[k] != v:
+                    raise ParameterError(f"{path}: {k} is {vals[k]!r} in section {where[k]!r} but {v!r} "
+                                         f"in {name!r}")
+                vals[k], where[k] = v, name
+    if not vals:
+        raise ParameterError(f"{path} holds no robot.* parameter (expected e.g. "
+                             "'/**: ros__parameters: robot.k: 100.0')")
+    return robot_from_flat(vals)
 
 
 def robot_from_flat(flat: dict, prefix: str = "robot.") -> RobotParams:
@@ -62,4 +77,4 @@ def robot_from_flat(flat: dict, prefix: str = "robot.") -> RobotParams:
 
 
 def load_robot(path=None) -> RobotParams:
-    return RobotParams() if path is None else robot_from_flat(load_ros_params(path))
+    return RobotParams() if path is None else load_robot_file(path)

@@ -18,16 +18,18 @@ import sys
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from .feedforward import KAPPA_WINDOW, feedforward, feedforward_jets, period_commands, torque_along
+from .kinematics import KinematicsError
 from .params import ParameterError
-from .cdr import encode_window
+from .cdr import CdrError, decode_clock, encode_window
+from .clock_guard import ClockGuard
 from .ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError, sec_to_ns, set_stamp_ns, setpoint_jet,
                             trajectory_from_document, window_points)
-from .ros_node import (QOS_LATCHED, QOS_STREAM, Params, Rejects, declare_robot, default_sim_time, guarded,
-                       main_for, own_clock_feed)
+from .ros_node import QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources, declare_robot, guarded, main_for
 
 MATCH_TOL = 1e-9
 FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
@@ -38,7 +40,6 @@ SERVED_CACHE = 256          # windows whose commands are kept to answer a repeat
 class DynamicsNode(Node):
     def __init__(self, **kw):
         super().__init__("dynamics_node", **kw)
-        default_sim_time(self)
         self.rejects = Rejects(self)
         pr = self.params = Params(self, self._apply)
         self.p = declare_robot(pr)
@@ -57,6 +58,12 @@ class DynamicsNode(Node):
                                                    dynamic=True))
         self.publish_ff = pr.declare("publish_feedforward", True, "bool",
                                      "publish fivebar/feedforward windows (when subscribed)", dynamic=True)
+        self.lead_max_ns = sec_to_ns(pr.declare(
+            "setpoint_lead_max", 2.0, "float", "setpoint windows starting further ahead of /clock are rejected, s "
+            "(at least the planner's horizon)", lo=0.0, lo_open=True, hi=3600.0, dynamic=True))
+        self.clock = ClockGuard(sec_to_ns(pr.declare(
+            "clock_jump_max", 1.0, "float", "a /clock tick further than this from the last one (ahead, or back: a "
+            "restart) is taken only when the next tick confirms it, s", lo=0.0, lo_open=True, hi=3600.0)))
         self.period = 1.0 / self.rate
         self.period_ns = sec_to_ns(self.period)
         self.traj = None
@@ -69,6 +76,8 @@ class DynamicsNode(Node):
         self.commands = 0
         self.nonfinite = 0
         self.served = {"plan": 0, "jet": 0}
+        self.plans_refused = 0
+        self.last_served = None
         self.kappa2 = float("nan")
         self.next_diag = 0
         self._served = {}
@@ -78,13 +87,18 @@ class DynamicsNode(Node):
         self.create_subscription(String, "fivebar/plan", guarded(self, self.rejects, self.on_plan), QOS_LATCHED)
         self.create_subscription(JointTrajectory, "fivebar/setpoint",
                                  guarded(self, self.rejects, self.on_setpoints), QOS_STREAM, raw=True)
-        self.feed_clock = own_clock_feed(self)
+        self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock), QOS_CLOCK, raw=True)
+        self.sources = Sources(self)
+        for topic in ("fivebar/setpoint", "fivebar/plan", "/clock"):
+            self.sources.watch(topic)
         pr.arm()
         self.get_logger().info(f"dynamics: {self.hold} commands at {self.rate:g} Hz, model {self.model}")
 
     def _apply(self, name, value):
         if name == "diagnostics_period":
             self.diag_period_ns = sec_to_ns(value)
+        elif name == "setpoint_lead_max":
+            self.lead_max_ns = sec_to_ns(value)
         elif name == "publish_feedforward":
             self.publish_ff = value
 
@@ -94,15 +108,40 @@ class DynamicsNode(Node):
         return self.model == "rigid"
 
     def on_plan(self, msg):
+        """Follow one plan at a time: another plan is taken only while no setpoint of the current
+        one has been served, or once commands for all of it have been sent, and only if it
+        starts after the last command sent; the same plan again is ignored."""
         try:
             doc = json.loads(msg.data)
             traj, t_start, rate, plan_id = trajectory_from_document(doc, self.p)
         except (ValueError, MessageError) as e:
             self.rejects("plan", str(e))
             return
+        if plan_id == self.plan_id:
+            return
         if abs(rate - self.rate) > 1e-9 * self.rate:
             self.rejects("plan", f"plan rate {rate:g} Hz differs from this node's rate {self.rate:g} Hz")
             return
+        if self.traj is not None and self.served["plan"] and not self._finished():
+            self.rejects("second plan", f"plan {plan_id} arrived while plan {self.plan_id} is running "
+                         f"(until t = {self.t_start_ns * 1e-9 + self.traj.T:g} s): ignored")
+            self.plans_refused += 1
+            return
+        if self.last_served is not None and sec_to_ns(t_start) <= self.last_served:
+            self.rejects("late plan", f"plan {plan_id} starts at t = {t_start:g} s, not after the commands already sent "
+                         f"(to t = {self.last_served * 1e-9:.6f} s): ignored (set the planner's t_start)")
+            self.plans_refused += 1
+            return
+        try:
+            self._take_plan(traj, t_start, plan_id)
+        except (KinematicsError, ArithmeticError, ValueError) as e:
+            self.rejects("plan", f"plan {plan_id} cannot be followed: {e}")
+
+    def _finished(self):
+        """Commands for the whole of the current plan have been sent."""
+        return self.last_served is not None and self.last_served >= self.t_start_ns + sec_to_ns(self.traj.T)
+
+    def _take_plan(self, traj, t_start, plan_id):
         rigid = self._rigid(traj)
         n = int(round(traj.T * self.rate))
         tk = np.arange(n + 1) * self.period
@@ -115,6 +154,7 @@ class DynamicsNode(Node):
                           q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(), W=ff.W[0].T.copy(), kappa2=ff.kappa2,
                           C=np.column_stack([c[0][0], c[1][0]]), n=n)
         self.plan_id = plan_id
+        self.served["plan"] = 0
         self._served.clear()
         flags = "; torques unbounded near a crossing whose condition is not met" if ff.unbounded.any() else ""
         finite = cmd[np.isfinite(cmd).all(axis=1)]
@@ -140,8 +180,11 @@ class DynamicsNode(Node):
         if np.any(stamps - t0 != np.arange(len(stamps)) * self.period_ns):
             self.rejects("setpoint", "window points are not one control period apart")
             return
-        if self.feed_clock is not None:
-            self.feed_clock(t0)
+        now = self.clock.now
+        if now is not None and t0 > now + self.lead_max_ns:
+            self.rejects("setpoint from the future", f"window at {t0 * 1e-9:.6f} s, /clock {now * 1e-9:.6f} s, "
+                         f"setpoint_lead_max {self.lead_max_ns * 1e-9:g} s")
+            return
         ref, tau, ff = self._serve(stamps, v["positions"])
         cmd = encode_window(t0, FRAME, MOTORS, self.period_ns, ref[:, :2], ref[:, 2:], tau)
         self.pub_cmd.publish(cmd)
@@ -152,9 +195,16 @@ class DynamicsNode(Node):
         if self.publish_ff and self.pub_ff.get_subscription_count():
             self.pub_ff.publish(encode_window(t0, FRAME, FF_JOINTS, self.period_ns, *ff))
         t_last = int(stamps[-1])
+        self.last_served = t_last if self.last_served is None else max(self.last_served, t_last)
         if t_last >= self.next_diag:
             self.next_diag = t_last + self.diag_period_ns
             self._diagnostics(t_last)
+
+    def on_clock(self, data):
+        try:
+            self.clock.offer(decode_clock(data))
+        except CdrError as e:
+            self.rejects("clock", str(e))
 
     def _plan_rows(self, stamps, values):
         """Plan table rows of the setpoints (-1 where a setpoint is not on the plan)."""
@@ -215,6 +265,11 @@ class DynamicsNode(Node):
             a[~np.isfinite(a)] = 0.0
         return ref, tau, (ffp, ffv, ffe)
 
+    def close(self):
+        """The final counts, for whoever watches the run."""
+        if self.last_served is not None:
+            self._diagnostics(self.last_served)
+
     def _diagnostics(self, t_ns):
         arr = DiagnosticArray()
         set_stamp_ns(arr.header.stamp, t_ns)
@@ -226,7 +281,7 @@ class DynamicsNode(Node):
         st.message = "following the plan" if self.table is not None else "no plan: from setpoint jets"
         vals = {"kappa2": f"{self.kappa2:.6g}", "near_type2": str(near), "plan_id": str(self.plan_id),
                 "served_from_plan": str(self.served["plan"]), "served_from_jet": str(self.served["jet"]),
-                "rejected": str(self.rejects.total), "non_finite_feedforward": str(self.nonfinite),
+                "rejected": str(self.rejects.total), "clock_ticks_dropped": str(self.clock.rejected), "plans_refused": str(self.plans_refused), "non_finite_feedforward": str(self.nonfinite),
                 "commands": str(self.commands), "peak_command_1": f"{self.peak[0]:.9g}",
                 "peak_command_2": f"{self.peak[1]:.9g}"}
         if self.traj is not None:
@@ -236,6 +291,9 @@ class DynamicsNode(Node):
                 if not cr.condition_met:
                     st.level = DiagnosticStatus.WARN
                     st.message = "a crossing of the plan does not meet t_s . W_p = 0: torques unbounded there"
+        foreign = self.sources.report(vals)
+        if foreign and st.level == DiagnosticStatus.OK:
+            st.level, st.message = DiagnosticStatus.WARN, foreign
         if self.nonfinite:
             st.level = DiagnosticStatus.ERROR
             st.message = f"{self.nonfinite} non-finite feedforward torque(s): last finite command repeated"

@@ -140,31 +140,80 @@ def plan_document(plan, t_start: float, rate: float) -> dict:
     return doc
 
 
-def trajectory_from_document(doc: dict, p):
+MAX_PLAN_PERIODS = 10_000_000      # a plan's table is evaluated whole: bound the work before it starts
+MAX_PLAN_DEGREE = 200
+
+
+def _number(v, what, lo=None, hi=None, lo_open=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise MessageError(f"plan {what} = {v!r} is not a finite number")
+    if (lo is not None and (v < lo or (lo_open and v == lo))) or (hi is not None and v > hi):
+        rng = f"{'>' if lo_open else '>='} {lo:g}" if lo is not None else ""
+        rng += (" and " if rng and hi is not None else "") + (f"<= {hi:g}" if hi is not None else "")
+        raise MessageError(f"plan {what} = {v!r} is out of range: must be {rng}")
+    return float(v)
+
+
+def _point(v, what):
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise MessageError(f"plan {what} = {v!r} is not a point [x, y]")
+    return tuple(_number(c, what) for c in v)
+
+
+def trajectory_from_document(doc, p):
     """(trajectory, t_start, rate, plan_id) from a plan document, for robot parameters p.
 
-    The law is rebuilt from its Chebyshev coefficients; each crossing's condition is checked
-    again with p. MessageError if the document is malformed or made for another robot.
+    Every field is checked (finite numbers, duration > 0, rate, t_start on the rate's grid, at
+    most MAX_PLAN_PERIODS periods, the robot equal to p's); the law is rebuilt from its Chebyshev
+    coefficients and must go from s = 0 to s = 1; each crossing's condition is checked again with
+    p. MessageError says what is wrong.
     """
     from .params import RobotParams
     from .trajectory import CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory, condition_residual
 
+    if not isinstance(doc, dict):
+        raise MessageError("plan document is not a JSON object")
     try:
         if doc.get("format") != "fivebar.plan/1":
             raise MessageError(f"plan format {doc.get('format')!r} is not fivebar.plan/1")
+        if not isinstance(doc["robot"], dict):
+            raise MessageError("plan robot is not a mapping")
         robot = {k: (math.inf if v == "inf" else v) for k, v in doc["robot"].items()}
         theirs = RobotParams(**robot)
         if theirs.to_dict() != p.to_dict():
             diff = [k for k, v in p.to_dict().items() if theirs.to_dict()[k] != v]
             raise MessageError(f"the plan was made for other robot parameters ({', '.join(diff)})")
         sp = doc["spec"]
-        law = ChebLaw(float(sp["duration"]), doc["chebyshev"])
-        traj = LineTrajectory(sp["start"], sp["goal"], law, sp["model"] == "rigid")
-        for c in doc.get("crossings", []):
-            _, rel, _ = condition_residual(p, traj, c["t_s"])
-            traj.crossings.append(CrossingInfo(float(c["t_s"]), bool(c["imposed"]) and abs(rel) < CONDITION_TOL))
-        return traj, float(doc["t_start"]), float(doc["rate"]), str(doc["plan_id"])
-    except (KeyError, TypeError, ValueError) as e:
+        if not isinstance(sp, dict):
+            raise MessageError("plan spec is not a mapping")
+        rate = _number(doc["rate"], "rate", 0.0, 20000.0, lo_open=True)
+        T = _number(sp["duration"], "spec.duration", 0.0, MAX_PLAN_PERIODS / rate, lo_open=True)
+        t_start = _number(doc["t_start"], "t_start", 0.0, 1e9)
+        if abs(t_start * rate - round(t_start * rate)) > 1e-6:
+            raise MessageError(f"plan t_start = {t_start!r} is not on the grid of rate {rate:g} Hz")
+        start, goal = _point(sp["start"], "spec.start"), _point(sp["goal"], "spec.goal")
+        if sp["model"] not in ("rigid", "flexible"):
+            raise MessageError(f"plan spec.model = {sp['model']!r} is not rigid or flexible")
+        coef = doc["chebyshev"]
+        if not isinstance(coef, list) or not 1 <= len(coef) <= MAX_PLAN_DEGREE + 1:
+            raise MessageError(f"plan chebyshev is not a list of 1..{MAX_PLAN_DEGREE + 1} coefficients")
+        law = ChebLaw(T, [_number(c, "chebyshev coefficient") for c in coef])
+        s0, s1 = float(law.taylor(0.0, 0)[0]), float(law.taylor(T, 0)[0])
+        if abs(s0) > 1e-9 or abs(s1 - 1.0) > 1e-9:
+            raise MessageError(f"plan law does not go from s = 0 to 1 (s(0) = {s0:.3g}, s(T) = {s1:.3g})")
+        plan_id = doc["plan_id"]
+        if not isinstance(plan_id, str) or not plan_id:
+            raise MessageError("plan plan_id is not a string")
+        traj = LineTrajectory(start, goal, law, sp["model"] == "rigid")
+        crossings = doc.get("crossings", [])
+        if not isinstance(crossings, list):
+            raise MessageError("plan crossings is not a list")
+        for c in crossings:
+            t_s = _number(c["t_s"], "crossing t_s", 0.0, T)
+            _, rel, _ = condition_residual(p, traj, t_s)
+            traj.crossings.append(CrossingInfo(t_s, bool(c["imposed"]) and abs(rel) < CONDITION_TOL))
+        return traj, t_start, rate, plan_id
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
         if isinstance(e, MessageError):
             raise
-        raise MessageError(f"plan document is malformed: {e}") from None
+        raise MessageError(f"plan document is malformed: {type(e).__name__}: {e}") from None

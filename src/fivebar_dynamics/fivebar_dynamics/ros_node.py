@@ -29,28 +29,10 @@ QOS_OBSERVE = QoSProfile(depth=20000, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
-def default_sim_time(node):
-    """use_sim_time defaults to true for the suite's nodes unless given on the command line."""
-    if "use_sim_time" not in getattr(node, "_parameter_overrides", {}):
-        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-
-
-def own_clock_feed(node):
-    """Take the node's sim-time clock off /clock: returns feed(stamp) that sets it, or None when the
-    node does not use sim time. For nodes whose clock the messages driving them already carry
-    (the sim knows its time, the dynamics gets it with each setpoint): one fewer /clock reader."""
-    ts = getattr(node, "_time_source", None)
-    if ts is None or getattr(ts, "_clock_sub", None) is None:
-        return None
-    node.destroy_subscription(ts._clock_sub)
-    ts._clock_sub = None
-    from rosgraph_msgs.msg import Clock
-    msg = Clock()
-
-    def feed(t_ns: int):
-        msg.clock.sec, msg.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
-        ts.clock_callback(msg)
-    return feed
+def with_sim_time_default(argv):
+    """argv with use_sim_time:=true put before the user's ROS arguments: the suite runs on the
+    drives' /clock unless a later -p or --params-file says otherwise (later settings win)."""
+    return [argv[0], "--ros-args", "-p", "use_sim_time:=true", "--", *argv[1:]]
 
 
 _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
@@ -240,16 +222,43 @@ class Rejects:
     def __init__(self, node):
         self.node = node
         self.counts = {}
+        self.logged = {}
 
     def __call__(self, reason: str, detail: str = ""):
+        import time
         self.counts[reason] = self.counts.get(reason, 0) + 1
-        self.node.get_logger().warning(
-            f"rejected a message ({reason}): {detail} [{self.counts[reason]} so far]",
-            throttle_duration_sec=1.0)
+        now = time.monotonic()
+        if now - self.logged.get(reason, -math.inf) >= 1.0:
+            self.logged[reason] = now
+            self.node.get_logger().warning(f"rejected a message ({reason}): {detail} [{self.counts[reason]} so far]")
 
     @property
     def total(self):
         return sum(self.counts.values())
+
+
+class Sources:
+    """The publishers a node sees on the topics it consumes (graph API). More than expected means
+    a second source: another run in the same domain, or a foreign node."""
+
+    def __init__(self, node):
+        self.node = node
+        self.topics = {}
+
+    def watch(self, topic: str, expected: int = 1):
+        self.topics[topic] = (self.node.resolve_topic_name(topic), expected)
+
+    def counts(self) -> dict:
+        return {t: self.node.count_publishers(fq) for t, (fq, _) in self.topics.items()}
+
+    def report(self, vals: dict) -> str:
+        """Adds publishers_<topic> to vals; returns the warning text ('' when all is as expected)."""
+        bad = []
+        for t, n in self.counts().items():
+            vals["publishers_" + t.strip("/").replace("/", "_")] = str(n)
+            if n > self.topics[t][1]:
+                bad.append(f"{n} publishers on {self.topics[t][0]} (expected {self.topics[t][1]})")
+        return "; ".join(bad) + (": a second source (another run in this domain?)" if bad else "")
 
 
 def guarded(node, rejects, fn):
@@ -310,7 +319,12 @@ def main_for(factories, args=None, should_stop=None) -> int:
     """Console-script body: build the nodes (exit 2 on a bad parameter), spin, shut down."""
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=with_sim_time_default(sys.argv if args is None else args),
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as e:          # rcl's RCLError: an argument or parameter file it cannot parse
+        print(f"bad ROS arguments, exiting: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _on_signal)
     nodes = []
@@ -331,7 +345,10 @@ def main_for(factories, args=None, should_stop=None) -> int:
     for n in nodes:
         close = getattr(n, "close", None)
         if close:
-            close()
+            try:
+                close()
+            except Exception as e:  # noqa: BLE001 - shutting down: report, never a traceback
+                n.get_logger().warning(f"on close: {type(e).__name__}: {e}")
         n.destroy_node()
     rclpy.try_shutdown()
     return code

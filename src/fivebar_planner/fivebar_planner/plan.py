@@ -85,6 +85,8 @@ class Plan(LineTrajectory):
             "conditions": [[c.t, c.order, c.value] for c in self.law.conditions],
             "residuals": self.law.residuals.tolist(),
             "max_residual": float(np.max(np.abs(self.law.residuals))),
+            "relative_residuals": self.law.relative_residuals.tolist(),
+            "max_relative_residual": float(np.max(np.abs(self.law.relative_residuals))),
             "condition_number": self.law.condition_number,
             "crossings": [{
                 "t_s": c.t_s, "s_star": c.s_star, "point": list(c.point), "imposed": c.imposed,
@@ -201,6 +203,9 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
     _check_law(plan, roots)
     for c in plan.crossings:
         c.residual, c.residual_rel, c.t_s_vector = condition_residual(p, plan, c.t_s)
+        if c.imposed and not c.condition_met:
+            raise PlanError(f"the crossing condition t_s . W_p = 0 at t_s = {c.t_s:.9g} s cannot be met at this "
+                            f"duration (relative residual {c.residual_rel:.3g}, tolerance {CONDITION_TOL:g})")
     return plan
 
 

@@ -11,18 +11,20 @@ import json
 import sys
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_dynamics import jet as J
+from fivebar_dynamics.clock_guard import ClockGuard
 from fivebar_dynamics.kinematics import leg_jets
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.cdr import CdrError, decode_clock, encode_window
 from fivebar_dynamics.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, plan_document, sec_to_ns
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, declare_robot,
-                                       default_sim_time, guarded, main_for, own_clock_feed)
+from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources, declare_robot,
+                                       guarded, main_for)
 
 from .plan import CASES, PlanError, PlanSpec, build_plan, case_spec
 
@@ -61,18 +63,23 @@ def spec_from_parameters(pr: Params) -> PlanSpec:
 class PlannerNode(Node):
     def __init__(self, **kw):
         super().__init__("planner_node", **kw)
-        default_sim_time(self)
         self.rejects = Rejects(self)
-        pr = self.params = Params(self)
+        pr = self.params = Params(self, self._apply)
         p = declare_robot(pr)
         spec = spec_from_parameters(pr)
         self.rate = pr.declare("rate", 1000.0, "float", "setpoint grid = control rate, Hz", lo=0.0, lo_open=True,
                                hi=20000.0)
         self.t_start = pr.declare("t_start", 0.0, "float", "sim time at which the plan starts, s (on the grid)",
                                   lo=0.0)
-        horizon = pr.declare("horizon", 0.2, "float", "setpoints are sent this far ahead of sim time, s",
-                             lo=0.0, lo_open=True, hi=10.0)
+        horizon = pr.declare("horizon", 1.0, "float", "setpoints are sent this far ahead of sim time, s "
+                             "(at most the drives' command_horizon_max)", lo=0.0, lo_open=True, hi=10.0)
+        jump = pr.declare("clock_jump_max", 1.0, "float", "a /clock tick further than this from the last one "
+                          "(ahead, or back: a restart) is taken only when the next tick confirms it, s",
+                          lo=0.0, lo_open=True, hi=3600.0)
         self.window = pr.declare("window", 20, "int", "control periods per setpoint message", lo=1, hi=10000)
+        self.diag_period_ns = sec_to_ns(pr.declare("diagnostics_period", 1.0, "float",
+                                                   "diagnostics period, s of sim time", lo=0.0, lo_open=True,
+                                                   dynamic=True))
         if abs(self.t_start * self.rate - round(self.t_start * self.rate)) > 1e-6:
             raise ParameterError(f"parameter 't_start' = {self.t_start!r} is invalid: must be a multiple of "
                                  f"the period 1/rate = {1.0 / self.rate:g} s")
@@ -90,14 +97,16 @@ class PlannerNode(Node):
         self.plan_id = doc["plan_id"]
         self.sent = 0
         self.last_tick = None
+        self.clock = ClockGuard(sec_to_ns(jump))
         self.pub_plan = self.create_publisher(String, "fivebar/plan", QOS_LATCHED)
         self.pub_plan.publish(String(data=json.dumps(doc)))
         self.pub_status = self.create_publisher(String, "fivebar/planner_status", QOS_LATCHED)
         self.pub_sp = self.create_publisher(JointTrajectory, "fivebar/setpoint", QOS_STREAM)
-        # the same subscription feeds the node's sim-time clock, so /clock is read once here
-        self.clock_feeds = []
-        self.share_clock_of(self)
         self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock), QOS_CLOCK, raw=True)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
+        self.sources = Sources(self)
+        self.sources.watch("/clock")
+        self.next_diag = 0
         self.status = None
         self._set_status("waiting")
         pr.arm()
@@ -107,6 +116,10 @@ class PlannerNode(Node):
             f"plan {self.plan_id}: case {spec.case}, {spec.model}, degree {self.plan.law.degree}, "
             f"T = {self.plan.T:g} s from t = {self.t_start:g} s at {self.rate:g} Hz; {cr}; setpoints "
             f"{self.horizon} periods ahead in windows of {self.window}")
+
+    def _apply(self, name, value):
+        if name == "diagnostics_period":
+            self.diag_period_ns = sec_to_ns(value)
 
     def _setpoint_table(self):
         """Channel values at every tick of the plan (batch); rows beyond hold the goal."""
@@ -129,28 +142,51 @@ class PlannerNode(Node):
             if status == "finished":
                 self.get_logger().info(f"plan {self.plan_id} finished at t = {self.t_start + self.plan.T:g} s")
 
-    def share_clock_of(self, node):
-        """Feed node's sim-time clock from this node's /clock subscription instead of its own
-        (the planner's process then reads /clock once)."""
-        feed = own_clock_feed(node)
-        if feed is not None:
-            self.clock_feeds.append(feed)
-
     def on_clock(self, data):
         try:
             t_ns = decode_clock(data)
         except CdrError as e:
             self.rejects("clock", str(e))
             return
-        for feed in self.clock_feeds:
-            feed(t_ns)
-        self.tick(t_ns)
+        dropped = self.clock.rejected
+        restarts = self.clock.restarts
+        taken = self.clock.offer(t_ns)
+        if self.clock.rejected > dropped:
+            self.rejects("clock jump", "a /clock tick further than clock_jump_max from the last one was not "
+                         "confirmed by the next tick: dropped")
+        if self.clock.restarts > restarts:
+            self.get_logger().warning(f"/clock went back to t = {t_ns * 1e-9:.6f} s (the drives restarted): "
+                                      "setpoints are sent again from there")
+        if taken:
+            self.tick(t_ns)
+            if t_ns >= self.next_diag or t_ns < self.next_diag - self.diag_period_ns:
+                self.next_diag = t_ns + self.diag_period_ns
+                self._diagnostics(t_ns)
+
+    def close(self):
+        """The final counts, for whoever watches the run."""
+        if self.clock.now is not None:
+            self._diagnostics(self.clock.now)
+
+    def _diagnostics(self, t_ns):
+        arr = DiagnosticArray()
+        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+        vals = {"plan_id": self.plan_id, "status": self.status, "sent_until": f"{self.sent * self.period_ns * 1e-9:.6f}",
+                "clock_ticks_dropped": str(self.clock.rejected), "clock_restarts": str(self.clock.restarts),
+                "rejected": str(self.rejects.total)}
+        foreign = self.sources.report(vals)
+        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: planner", hardware_id="fivebar",
+                              level=DiagnosticStatus.WARN if foreign else DiagnosticStatus.OK,
+                              message=foreign or f"plan {self.plan_id} {self.status}")
+        st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
+        arr.status = [st]
+        self.pub_diag.publish(arr)
 
     def tick(self, t_ns):
         """Send the setpoints up to t_ns + horizon that are not sent yet (from t_ns again when the
         tick repeats: the drives wait, something may have been lost)."""
         k_now = -(-t_ns // self.period_ns)
-        if t_ns == self.last_tick or self.sent < k_now:
+        if self.last_tick is None or t_ns <= self.last_tick or self.sent < k_now:
             self.sent = k_now
         self.last_tick = t_ns
         while self.sent < k_now + self.horizon:

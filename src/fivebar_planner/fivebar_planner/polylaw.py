@@ -29,6 +29,9 @@ class Condition:
     value: float
 
 
+RELATIVE_RESIDUAL_TOL = 1e-9
+
+
 class PolyLaw(ChebLaw):
     """s(t) on [0, T] of minimum degree through a set of conditions."""
 
@@ -68,6 +71,14 @@ class PolyLaw(ChebLaw):
         super().__init__(T, coef)
         self._u_mono = cheb.cheb2poly(coef)
         self.residuals = np.array([self.derivative(c.t, c.order) - c.value for c in conds])
+        # each residual relative to the size of its derivative over [0, T] (at least 1)
+        grid = np.linspace(0.0, T, 201)
+        scale = [max(1.0, abs(c.value), float(np.max(np.abs(self.derivative(grid, c.order))))) for c in conds]
+        self.relative_residuals = self.residuals / np.array(scale)
+        worst = float(np.max(np.abs(self.relative_residuals)))
+        if not worst <= RELATIVE_RESIDUAL_TOL:
+            raise LawError(f"the law misses its conditions by {worst:.3g} of the derivatives' size (tolerance "
+                           f"{RELATIVE_RESIDUAL_TOL:g}): T = {T:g} s cannot be met in floating point")
 
     def monomial_seconds(self) -> np.ndarray:
         """Coefficients c_j of s(t) = sum c_j t^j with t in seconds (for display)."""

@@ -90,7 +90,7 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     robot = {k: (math.inf if v == "inf" else v) for k, v in plan_doc["robot"].items()}
     p = RobotParams(**robot)
     traj, t_start, rate, plan_id = trajectory_from_document(plan_doc, p)
-    out.update(plan_id=plan_id, case=plan_doc["spec"]["case"], model=plan_doc["spec"]["model"],
+    out.update(robot=p.to_dict(), plan_id=plan_id, case=plan_doc["spec"]["case"], model=plan_doc["spec"]["model"],
                degree=plan_doc["degree"], t_start=t_start, duration=traj.T,
                crossings=[{"t_s": c.t_s + t_start, "condition_met": c.condition_met} for c in traj.crossings])
     if not ee:
@@ -209,9 +209,13 @@ def commands_of(windows) -> dict:
 
 def analyze(path, progress=None) -> dict:
     names, data, stats, all_counts = load(path, progress)
-    plan_doc = None
+    plans = {}
     for m in data.get("fivebar/plan", []):
-        plan_doc = json.loads(m.data)
+        try:
+            doc = json.loads(m.data)
+            plans.setdefault(str(doc["plan_id"]), doc)
+        except (ValueError, TypeError, KeyError):
+            continue
     ee = {stamp_to_ns(m.header.stamp): (m.point.x, m.point.y) for m in data.get("fivebar/end_effector", [])}
     cmd = commands_of(data.get("fivebar/joint_command", []))
     js = {}
@@ -223,11 +227,14 @@ def analyze(path, progress=None) -> dict:
             continue
         js[stamp_to_ns(m.header.stamp)] = ([m.position[i] for i in ix], [m.velocity[i] for i in ix],
                                            [m.effort[i] for i in ix])
-    diag = {}
+    diag, followed = {}, None
     for m in data.get("diagnostics", []):
         for st in m.status:
             if "harmonic drives" in st.name:
                 diag = {kv.key: kv.value for kv in st.values}
+            elif "feedforward" in st.name:
+                followed = followed or {kv.key: kv.value for kv in st.values}.get("plan_id")
+    plan_doc = plans.get(followed, next(iter(plans.values()), None))
     t_all = [t for v in stats.values() for t in v]
     out = analyze_data(plan_doc, ee, cmd, js, diag)
     out["file"] = str(path)

@@ -30,7 +30,8 @@ class Command:
 
 class CommandBuffer:
     """Commands by period index. Accepts a period from `next` (the one about to be applied) up to
-    `max_ahead` periods later; a period already buffered is replaced (the last one sent wins).
+    `max_ahead` periods later; a period already buffered is replaced (the last one sent wins,
+    a different command is counted as a conflict).
     The commands of the last `max_ahead` applied periods are kept to recognise retransmissions."""
 
     def __init__(self, max_ahead: int):
@@ -39,15 +40,17 @@ class CommandBuffer:
         self.applied: dict[int, Command] = {}
 
     def insert(self, k: int, cmd: Command, next_k: int):
-        """None if taken, else why not: 'duplicate' (a period already applied, sent again with the
-        same command: harmless), 'late' (a period already started, another command), 'too far
-        ahead'."""
+        """None if taken, 'conflict' if taken in place of another command for the same period (the
+        last one sent wins; two sources?), else why not: 'duplicate' (a period already applied,
+        sent again with the same command: harmless), 'late' (a period already started, another
+        command), 'too far ahead'."""
         if k < next_k:
             return "duplicate" if self.applied.get(k) == cmd else "late"
         if k > next_k + self.max_ahead:
             return "too far ahead"
+        old = self.cmds.get(k)
         self.cmds[k] = cmd
-        return None
+        return "conflict" if old is not None and old != cmd else None
 
     def take(self, k: int):
         """The command of period k (None if absent); older ones are dropped."""

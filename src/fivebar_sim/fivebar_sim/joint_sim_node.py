@@ -40,8 +40,8 @@ from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_o
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns, set_stamp_ns,
                                             window_points)
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STREAM, Params, Rejects, declare_robot, default_sim_time,
-                                       guarded, main_for, own_clock_feed)
+from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STREAM, Params, Rejects, Sources, declare_robot, guarded,
+                                       main_for)
 
 from .drive import Command, Drive, LatenessStats
 from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError
@@ -89,6 +89,8 @@ def declare_parameters(pr: Params):
         max_time=d("max_time", 0.0, "float", "stop stepping at this sim time, s (0: never)", lo=0.0),
         wait_for_subscribers=d("wait_for_subscribers", 0, "int", "observers of fivebar/end_effector to wait for "
                                "before the first period", lo=0, hi=100),
+        start_settle=d("start_settle", 0.3, "float", "after those observers are matched, the first period waits this "
+                       "long (s of wall time; the tick is repeated, the commands re-sent)", lo=0.0, hi=60.0),
         command_horizon_max=d("command_horizon_max", 2.0, "float", "commands accepted up to this far ahead, s",
                               lo=0.0, lo_open=True, hi=60.0),
         underrun_hold=d("underrun_hold", 10, "int", "periods the last command is held without a new one before "
@@ -105,7 +107,6 @@ def declare_parameters(pr: Params):
 class JointSimNode(Node):
     def __init__(self, **kw):
         super().__init__("joint_sim_node", **kw)
-        default_sim_time(self)
         self.rejects = Rejects(self)
         self.params = Params(self, self._apply)
         self.p = declare_robot(self.params)
@@ -138,6 +139,8 @@ class JointSimNode(Node):
         self.stalls = 0
         self.late = 0
         self.duplicates = 0
+        self.conflicts = 0
+        self.foreign = ""
         self.stalled = None
         self.lateness = LatenessStats()
         self.latency = LatenessStats()
@@ -152,14 +155,17 @@ class JointSimNode(Node):
         self.in_loop = False
         self.next_gc = 0
         self._ready = False
+        self._matched = None
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
-        self.feed_clock = own_clock_feed(self)
         self.pub_js = self.create_publisher(JointState, "joint_states", QOS_STREAM)
         self.pub_ee = self.create_publisher(PointStamped, "fivebar/end_effector", QOS_STREAM)
         self.pub_mk = self.create_publisher(MarkerArray, "fivebar/markers", QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
         self.create_subscription(JointTrajectory, "fivebar/joint_command",
                                  guarded(self, self.rejects, self.on_command), QOS_STREAM, raw=True)
+        self.sources = Sources(self)
+        self.sources.watch("fivebar/joint_command")
+        self.sources.watch("/clock")
         self.params.arm()
         self.get_logger().info(
             f"harmonic drives: {self.mode} at {self.rate:g} Hz, {c['substeps']} RK4 substeps, {c['hold']}, "
@@ -201,6 +207,8 @@ class JointSimNode(Node):
             why = self.drive.buffer.insert(k, Command(tuple(q[i]), tuple(qd[i]), tuple(tau[i])), self.k)
             if why == "duplicate":
                 self.duplicates += 1
+            elif why == "conflict":
+                self.conflicts += 1
             elif why is not None:
                 if why == "late":
                     self.late += 1
@@ -211,11 +219,19 @@ class JointSimNode(Node):
         return self.stopped is not None or (self.max_time_ns and self.t_ns >= self.max_time_ns)
 
     def ready(self):
-        """The first period waits for wait_for_subscribers observers of the states."""
-        if not self._ready:
-            self._ready = self.pub_ee.get_subscription_count() >= self.cfg["wait_for_subscribers"]
-            if self._ready and self.cfg["wait_for_subscribers"]:
-                self.get_logger().info(f"{self.cfg['wait_for_subscribers']} observer(s) matched")
+        """The first period waits for wait_for_subscribers observers of the states, then for
+        start_settle of wall time (the tick repeated meanwhile, so the command streams, re-sent,
+        reach observers whose readers the publishers have only just matched)."""
+        if self._ready:
+            return True
+        need = self.cfg["wait_for_subscribers"]
+        if self._matched is None and self.pub_ee.get_subscription_count() >= need:
+            self._matched = time.monotonic()
+            if need:
+                self.get_logger().info(f"{need} observer(s) matched")
+        if self._matched is not None and (not need or time.monotonic() - self._matched >= self.cfg["start_settle"]):
+            self._ready = True
+            if need:
                 self.publish_tick()             # the observers get the first state too
         return self._ready
 
@@ -366,8 +382,6 @@ class JointSimNode(Node):
         self.t_pub = time.monotonic()
         if self.k % self.clock_every == 0 or self.drive.buffer.peek(self.k) is None:
             self.pub_clock.publish(cdr.encode_clock(t_ns))
-            if self.feed_clock is not None:
-                self.feed_clock(t_ns)
         if self.k % self.state_every:
             pass
         elif self.pub_js.get_subscription_count():     # nobody listening: skip the serialisation
@@ -441,6 +455,11 @@ class JointSimNode(Node):
         if self.stalled:
             return DiagnosticStatus.ERROR, self.stalled
         msg = f"{self.mode}, t = {self.t_ns * 1e-9:.3f} s"
+        if self.foreign:
+            return DiagnosticStatus.WARN, msg + f", {self.foreign}"
+        if self.conflicts:
+            return DiagnosticStatus.WARN, msg + (f", {self.conflicts} conflicting command(s): two commands for the "
+                                                 "same period (a second source?)")
         if dr.underruns:
             return DiagnosticStatus.WARN, msg + f", {dr.underruns} command underrun(s)"
         if self.plant.saturated_periods:
@@ -452,16 +471,18 @@ class JointSimNode(Node):
         arr = DiagnosticArray()
         set_stamp_ns(arr.header.stamp, self.t_ns)
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives", hardware_id="fivebar")
-        st.level, st.message = self.status()
         dr = self.drive
-        vals = {"mode": self.mode, "rate": f"{self.rate:g}", "sim_time": f"{self.t_ns * 1e-9:.6f}", "real_time_factor": f"{self.real_time_factor():.5f}",
-                "state": "stopped" if self.stopped else dr.state, "kappa2": f"{o['kappa2']:.6g}",
+        vals = {}
+        self.foreign = self.sources.report(vals)
+        st.level, st.message = self.status()
+        vals.update({"mode": self.mode, "rate": f"{self.rate:g}", "sim_time": f"{self.t_ns * 1e-9:.6f}", "real_time_factor": f"{self.real_time_factor():.5f}",
+                "state": "stopped" if self.stopped else dr.state, "kappa2": f"{o['kappa2']:.6g}", "c_x": f"{self.plant.y[0]:.9f}", "c_y": f"{self.plant.y[1]:.9f}",
                 "assembly_mode": mode_of(o["kappa2"]),
                 "kappa1_min": f"{min(abs(o['kappa11']), abs(o['kappa12'])):.6g}",
                 "saturated_periods": str(self.plant.saturated_periods), "underruns": str(dr.underruns),
                 "late_commands": str(self.late), "duplicate_commands": str(self.duplicates),
                 "faults": str(dr.faults), "stalls": str(self.stalls), "buffered_periods": str(dr.buffer.ahead(self.k)),
-                "rejected": str(self.rejects.total)}
+                "rejected": str(self.rejects.total), "conflicting_commands": str(self.conflicts)})
         for key, stats in (("period_lateness", self.lateness), ("wait", self.latency)):
             if stats.count:
                 vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})
@@ -470,6 +491,7 @@ class JointSimNode(Node):
         self.pub_diag.publish(arr)
 
     def close(self):
+        self.diagnostics()          # the final counts, for whoever watches the run
         if self.wall_first is None or self.wall_last is None:
             return
         lat = self.lateness.summary() if self.lateness.count else None

@@ -24,7 +24,11 @@ class Monitor(Node):
 
     def __init__(self, namespace="", digest=False, commands=False, end_effector=True):
         super().__init__("fivebar_run_monitor", namespace=namespace)
-        self.plan_doc = None
+        self.plans = {}
+        self.first_plan = None
+        self.bad_messages = 0
+        self.foreign = {}
+        self.followed = []
         self.status = None
         self._raw = {"ee": [], "cmd": [], "js": []}
         self._ee_max = -1
@@ -42,6 +46,18 @@ class Monitor(Node):
         self.armed = False
         self.end_effector = end_effector
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
+
+    EXPECTED_PUBLISHERS = {"fivebar/plan": 1, "fivebar/setpoint": 1, "fivebar/joint_command": 1, "/clock": 1,
+                           "joint_states": 1, "fivebar/end_effector": 1, "fivebar/feedforward": 1,
+                           "fivebar/markers": 1, "fivebar/planner_status": 1, "/diagnostics": 3}
+
+    def check_sources(self):
+        """Publishers on the suite's topics beyond the run's own (graph API): the most seen so far."""
+        for topic, expected in self.EXPECTED_PUBLISHERS.items():
+            n = self.count_publishers(self.resolve_topic_name(topic))
+            if n > expected:
+                self.foreign[topic] = max(n, self.foreign.get(topic, 0))
+        return self.foreign
 
     def arm(self):
         """Subscribe to fivebar/end_effector, which the sim waits for, once the other streams are
@@ -66,11 +82,33 @@ class Monitor(Node):
             self.js_raw[stamp_to_ns(m.header.stamp)] = bytes(b)
         self.cmd = commands_of(deserialize_message(b, JointTrajectory) for b in self._raw["cmd"])
 
+    @property
+    def plan_doc(self):
+        """The plan that ran: the first one the dynamics node reported following, else the first seen."""
+        return self.plans.get(self.followed[0] if self.followed else None, self.plans.get(self.first_plan))
+
+    def _json(self, m, keys):
+        try:
+            doc = json.loads(m.data)
+            if isinstance(doc, dict) and all(k in doc for k in keys):
+                return doc
+        except ValueError:
+            pass
+        self.bad_messages += 1
+        self.get_logger().warning(f"ignored a malformed message [{self.bad_messages} so far]",
+                                  throttle_duration_sec=1.0)
+        return None
+
     def _plan(self, m):
-        self.plan_doc = json.loads(m.data)
+        doc = self._json(m, ("plan_id", "spec", "t_start", "rate"))
+        if doc is not None:
+            self.plans[str(doc["plan_id"])] = doc
+            self.first_plan = self.first_plan or str(doc["plan_id"])
 
     def _status(self, m):
-        self.status = json.loads(m.data)
+        doc = self._json(m, ("status", "plan_id", "t_end"))
+        if doc is not None and isinstance(doc.get("t_end"), (int, float)):
+            self.status = doc
 
     def _diag(self, m):
         for st in m.status:
@@ -80,6 +118,8 @@ class Monitor(Node):
                                      if isinstance(st.level, bytes) else int(st.level))
             elif "feedforward" in st.name:
                 self.dyn_diag = vals
+                if vals.get("plan_id", "None") != "None" and vals["plan_id"] not in self.followed:
+                    self.followed.append(vals["plan_id"])
 
     def t_end_ns(self):
         if self.status is None:

@@ -23,7 +23,7 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from fivebar_dynamics.ros_node import QOS_OBSERVE, default_sim_time, main_for
+from fivebar_dynamics.ros_node import QOS_OBSERVE, main_for
 
 from . import mcap_io
 from .topic_tools import message_class
@@ -38,6 +38,7 @@ def parse_args(argv):
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--output", help="a bare .mcap file")
     g.add_argument("--bag-dir", help="a rosbag2 directory: DIR/DIR_0.mcap and DIR/metadata.yaml")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing output")
     ap.add_argument("--topics", nargs="+", help="record only these topics")
     ap.add_argument("--regex", help="record only topics matching this regular expression")
     ap.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
@@ -49,15 +50,34 @@ def parse_args(argv):
     return ap.parse_args(argv)
 
 
+def check_output(opts):
+    """RecorderError unless the output may be written: an existing file or a bag directory that
+    is not empty is only replaced with --overwrite (as rosbag2 refuses an existing bag)."""
+    target = opts.bag_dir or opts.output
+    if opts.bag_dir and os.path.exists(target) and not os.path.isdir(target):
+        raise RecorderError(f"--bag-dir {target} exists and is not a directory")
+    if opts.output and os.path.isdir(target):
+        raise RecorderError(f"--output {target} is a directory (for a bag directory use --bag-dir)")
+    exists = os.path.isfile(target) if opts.output else (os.path.isdir(target) and bool(os.listdir(target)))
+    if exists and not opts.overwrite:
+        raise RecorderError(f"{target} already exists: not overwritten (give --overwrite to replace it)")
+    parent = os.path.dirname(os.path.abspath(target))
+    if opts.output and not os.access(parent, os.W_OK):
+        raise RecorderError(f"cannot write {target}: {parent} is not a writable directory")
+
+
 class Recorder(Node):
     def __init__(self, opts, **kw):
         super().__init__("fivebar_recorder", **kw)
-        default_sim_time(self)
         from mcap.writer import CompressionType, Writer
 
         self.opts = opts
+        check_output(opts)
         if opts.bag_dir:
-            os.makedirs(opts.bag_dir, exist_ok=True)
+            try:
+                os.makedirs(opts.bag_dir, exist_ok=True)
+            except OSError as e:
+                raise RecorderError(f"cannot create the bag directory {opts.bag_dir}: {e.strerror}") from None
             base = os.path.basename(os.path.normpath(opts.bag_dir))
             self.rel = f"{base}_0.mcap"
             self.path = os.path.join(opts.bag_dir, self.rel)
@@ -197,7 +217,7 @@ def main(argv=None):
             r = Recorder(opts)
         except RecorderError as e:
             print(f"fivebar recorder: error: {e}", file=sys.stderr)
-            raise SystemExit(1)
+            raise SystemExit(2)
         holder.append(r)
         return r
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 
 from fivebar_dynamics.kinematics import KinematicsError
@@ -37,6 +38,11 @@ def main(argv=None):
     except EXPECTED as e:
         print(f"fivebar {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:
+        if e.errno is None or e.filename is None:
+            raise
+        print(f"fivebar {args.command}: error: {e.filename}: {e.strerror}", file=sys.stderr)
+        return 1 if e.errno in (errno.ENOSPC, errno.EIO, errno.EDQUOT) else 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:

@@ -40,8 +40,57 @@ def add_plan_args(ap, default_case="D"):
     ap.set_defaults(_default_case=default_case)
 
 
+def writable(path, what, directory=False):
+    """UsageError (naming the option) unless `path` can be written: a file whose directory exists
+    and is writable, or a directory that exists writable or can be made."""
+    import os
+    if path is None:
+        return
+    target = os.path.abspath(path)
+    if directory:
+        if os.path.exists(target) and not os.path.isdir(target):
+            raise UsageError(f"{what} {path} exists and is not a directory")
+        while not os.path.exists(target):
+            target = os.path.dirname(target)
+    elif os.path.isdir(target):
+        raise UsageError(f"{what} {path} is a directory")
+    else:
+        target = os.path.dirname(target)
+    if not os.path.isdir(target) or not os.access(target, os.W_OK | os.X_OK):
+        raise UsageError(f"{what} {path}: {target} is not a writable directory")
+
+
 def robot_from_args(args):
     return load_robot(getattr(args, "robot", None))
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _plan_value(key, v):
+    """A plan file's or option's value in the type PlanSpec takes; UsageError naming the key."""
+    if v is None and key in ("crossing_times", "crossing_speeds"):
+        return None
+    if key in ("start", "goal"):
+        if not isinstance(v, (list, tuple)) or len(v) != 2 or not all(_is_number(c) for c in v):
+            raise UsageError(f"{key} = {v!r} is invalid: must be two finite numbers [x, y] (m)")
+        return tuple(float(c) for c in v)
+    if key in ("crossing_times", "crossing_speeds"):
+        if not isinstance(v, (list, tuple)) or not all(_is_number(c) for c in v):
+            raise UsageError(f"{key} = {v!r} is invalid: must be a list of finite numbers, one per crossing")
+        return tuple(float(c) for c in v)
+    if key == "duration":
+        if not _is_number(v) or v <= 0:
+            raise UsageError(f"duration = {v!r} is invalid: must be a finite number > 0 (s)")
+        return float(v)
+    if key == "model" and v not in ("rigid", "flexible"):
+        raise UsageError(f"model = {v!r} is invalid: must be rigid or flexible")
+    if key == "impose_crossings" and not isinstance(v, bool):
+        raise UsageError(f"impose_crossings = {v!r} is invalid: must be true or false")
+    if key == "case" and not isinstance(v, str):
+        raise UsageError(f"case = {v!r} is invalid: must be a string")
+    return v
 
 
 def spec_from_args(args) -> PlanSpec:
@@ -58,9 +107,8 @@ def spec_from_args(args) -> PlanSpec:
             custom[name] = v
     if args.no_crossing_condition:
         custom["impose_crossings"] = False
-    for k in ("start", "goal", "crossing_times", "crossing_speeds"):
-        if k in custom and custom[k] is not None:
-            custom[k] = tuple(custom[k])
+    for k, v in list(custom.items()):
+        custom[k] = _plan_value(k, v)
     case = args.case or custom.pop("case", None)
     if case is None and not custom:
         case = args._default_case
@@ -97,5 +145,5 @@ def dump_json(obj):
     print(json.dumps(to_jsonable(obj), indent=1))
 
 
-__all__ = ["UsageError", "ParameterError", "add_plan_args", "add_robot_args", "plan_from_args",
+__all__ = ["UsageError", "ParameterError", "writable", "add_plan_args", "add_robot_args", "plan_from_args",
            "robot_from_args", "spec_from_args", "dump_json", "to_jsonable"]

@@ -11,7 +11,7 @@ from fivebar_dynamics.feedforward import feedforward
 from fivebar_planner.plan import PAPER_COEFFICIENTS
 
 from ..plots import plot_feedforward
-from .common import UsageError, add_plan_args, add_robot_args, dump_json, plan_from_args
+from .common import UsageError, add_plan_args, add_robot_args, dump_json, plan_from_args, writable
 
 
 def register(sub):
@@ -67,14 +67,14 @@ def cmd_plan(args):
     print(f"case {rep['case']}: {rep['model']} model, C0 = {tuple(rep['start'])} -> Cf = "
           f"{tuple(rep['goal'])} m in T = {rep['duration']:g} s")
     print(f"degree {rep['degree']} ({len(rep['conditions'])} conditions), condition number "
-          f"{rep['condition_number']:.3g}, max residual {rep['max_residual']:.2e}")
+          f"{rep['condition_number']:.3g}, max residual {rep['max_relative_residual']:.2e} (relative to max |s^(k)|)")
     paper = rep["paper_coefficients"]
     print(f"{'j':>3} {'c_j (t in s)':>22} {'paper':>12}")
     for j, c in enumerate(rep["coefficients"]):
         pv = f"{paper[j]:12.6g}" if paper is not None and j < len(paper) else ""
         print(f"{j:>3} {c:22.12g} {pv}")
-    print("conditions  (t [s], order, value, residual):")
-    for (t, k, v), r in zip(rep["conditions"], rep["residuals"]):
+    print("conditions  (t [s], order, value, residual relative to max |s^(k)| over [0, T]):")
+    for (t, k, v), r in zip(rep["conditions"], rep["relative_residuals"]):
         print(f"  s^({k})({t:g}) = {v:.15g}   residual {r:.2e}")
     if not rep["crossings"]:
         print("no type 2 crossing on the segment")
@@ -95,6 +95,9 @@ def _instants(args, plan):
         if not np.isfinite(args.rate) or args.rate <= 0:
             raise UsageError(f"--rate {args.rate} is invalid: must be > 0 Hz")
         n = int(round(plan.T * args.rate))
+        if n > MAX_INSTANTS:
+            raise UsageError(f"--rate {args.rate:g} gives {n} instants over T = {plan.T:g} s: at most "
+                             f"{MAX_INSTANTS} (rate <= {MAX_INSTANTS / plan.T:g} Hz)")
         return np.arange(n + 1) / args.rate
     if args.t:
         t = np.array(args.t, dtype=float)
@@ -105,7 +108,12 @@ def _instants(args, plan):
     return np.linspace(0.0, plan.T, 9)
 
 
+MAX_INSTANTS = 10_000_000
+
+
 def cmd_feedforward(args):
+    writable(args.csv, "--csv")
+    writable(args.plot, "--plot")
     p, plan = plan_from_args(args)
     t = _instants(args, plan)
     ff = feedforward(p, plan, t)
@@ -148,6 +156,8 @@ def cmd_simulate(args):
     from ..plots import plot_simulation
     from ..simulate import SimConfig, csv_torque, simulate
 
+    writable(args.csv, "--csv")
+    writable(args.plot, "--plot")
     p, plan = plan_from_args(args)
     cfg = SimConfig(period=args.period, substeps=args.substeps, hold=args.hold,
                     torque_limit=args.torque_limit, c_motor=args.c_motor, c_link=args.c_link,

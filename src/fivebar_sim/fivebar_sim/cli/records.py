@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from .common import UsageError, dump_json
+from .common import UsageError, dump_json, writable
 
 
 def register(sub):
@@ -64,14 +64,13 @@ def _analysis(path):
 
 
 def cmd_analyze(args):
+    writable(args.plot, "--plot", directory=True)
     res = _analysis(args.file)
     files = []
     if args.plot:
-        from fivebar_dynamics.params import RobotParams
-
         from ..plots import plot_analysis
-        p = RobotParams()
-        files = plot_analysis(p, res, args.plot, f"case {res['case']}:")
+        from fivebar_dynamics.params import RobotParams
+        files = plot_analysis(RobotParams.from_dict(res["robot"]), res, args.plot, f"case {res['case']}:")
     res.pop("series")
     status = 3 if res.get("reached_goal") is False else 0       # 3: the recorded run missed its goal
     if args.json:
@@ -127,10 +126,12 @@ def cmd_play(args):
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *a: stop.append(1))
     try:
+        from mcap.exceptions import McapError
         try:
             player = Player(args.file, args.rate, args.topics, args.clock, args.clock_rate, args.loop)
-        except (ValueError, OSError) as e:
-            raise UsageError(str(e)) from None
+        except (ValueError, OSError, McapError, KeyError) as e:
+            raise UsageError(f"{args.file} is not a readable MCAP recording ({e}); for a killed recording try "
+                             "`fivebar mcap recover`") from None
         ex = rclpy.executors.SingleThreadedExecutor()
         ex.add_node(player)
         player.wait_for_subscribers(args.wait, spin=lambda t: ex.spin_once(timeout_sec=t))
@@ -193,6 +194,7 @@ def _model_torque_near_crossing(case):
 
 def cmd_reproduce(args):
     from ..plots import plot_table1
+    writable(args.out, "--out", directory=True)
     os.makedirs(args.out, exist_ok=True)
     exe = os.path.join(os.path.dirname(sys.executable), "fivebar")
     rows = []
@@ -200,8 +202,8 @@ def cmd_reproduce(args):
     for i, case in enumerate(args.cases):
         rec = os.path.join(args.out, f"case_{case}.mcap")
         print(f"reproduce: case {case} through the node suite, recorded to {rec}", file=sys.stderr, flush=True)
-        r = subprocess.run([exe, "run", "--case", case, "--record", rec, "--torque-limit", str(args.torque_limit),
-                            "--json"], capture_output=True, text=True)
+        r = subprocess.run([exe, "run", "--case", case, "--record", rec, "--overwrite", "--torque-limit",
+                            str(args.torque_limit), "--json"], capture_output=True, text=True)
         if r.returncode not in (0, 3):           # 3: the goal not reached, which is case C's result
             raise UsageError(f"case {case}: fivebar run failed:\n{r.stderr[-2000:]}")
         res = _analysis(rec)

@@ -1,11 +1,15 @@
 """`fivebar run` (the node suite, one command) and `fivebar topic` (inspection without ros2cli)."""
 from __future__ import annotations
 
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+
+from fivebar_dynamics.params import ParameterError
 
 from .common import UsageError, add_plan_args, dump_json, spec_from_args
 
@@ -51,8 +55,35 @@ def _die_with_parent():
         pass
 
 
+DOMAINS = range(100, 233)
+
+
+def domain_in_use(domain: int) -> bool:
+    """A DDS participant of this host is in the domain: a UDP port of the domain's range
+    (7400 + 250 d .. + 249, the RTPS port mapping) is bound (/proc/net/udp, udp6)."""
+    lo, hi = 7400 + 250 * domain, 7400 + 250 * domain + 249
+    for name in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(name) as f:
+                next(f)
+                for line in f:
+                    port = int(line.split()[1].rsplit(":", 1)[1], 16)
+                    if lo <= port <= hi:
+                        return True
+        except (OSError, StopIteration, ValueError, IndexError):
+            continue
+    return False
+
+
 def default_domain():
-    return 100 + os.getpid() % 100
+    """A domain in 100..232 that no participant on this host uses (first free one from a
+    pid-dependent start); UsageError when all are taken."""
+    start = os.getpid() % len(DOMAINS)
+    for i in range(len(DOMAINS)):
+        d = DOMAINS[(start + i) % len(DOMAINS)]
+        if not domain_in_use(d):
+            return d
+    raise UsageError("no free ROS_DOMAIN_ID in 100..232 on this host: give one with --domain-id")
 
 
 def register(sub):
@@ -64,6 +95,7 @@ def register(sub):
                     help="start no joint_sim_node: the drives (hardware, or a sim on another host) are already "
                     "running in the domain")
     ap.add_argument("--record", metavar="FILE.mcap", help="record every topic to this file")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
     ap.add_argument("--hold", choices=("zoh", "foh"))
     ap.add_argument("--rate", type=float, help="control rate, Hz (default: config/suite.yaml, 1000)")
     ap.add_argument("--torque-limit", type=float, help="N m per motor, 0 = none")
@@ -71,7 +103,8 @@ def register(sub):
     ap.add_argument("--kd", nargs=2, type=float, metavar=("KD1", "KD2"), help="drive PD, N m s/rad")
     ap.add_argument("--params-file", action="append", default=[], metavar="YAML",
                     help="more ROS parameter files (after config/fivebar.yaml and config/suite.yaml)")
-    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: one of its own, 100-199)")
+    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a free one of 100-232; given: "
+                    "used as it is, e.g. to meet --external-drives)")
     ap.add_argument("--namespace", default="", help="run the machine under /NAMESPACE")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
     ap.add_argument("--digest", action="store_true",
@@ -101,13 +134,11 @@ def _overrides(args, spec, given_plan):
     sets = {"planner_node": {}, "dynamics_node": {}, "joint_sim_node": {}}
     if given_plan:
         pl = sets["planner_node"]
-        pl["case"] = spec.case
-        if spec.case == "custom" or not args.case:
-            pl.update(case="custom", start=list(spec.start), goal=list(spec.goal), duration=float(spec.duration),
-                      model=spec.model, impose_crossings=bool(spec.impose_crossings))
-            for k in ("crossing_times", "crossing_speeds"):
-                if getattr(spec, k) is not None:
-                    pl[k] = [float(v) for v in getattr(spec, k)]
+        pl.update(case=spec.case, start=list(spec.start), goal=list(spec.goal), duration=float(spec.duration),
+                  model=spec.model, impose_crossings=bool(spec.impose_crossings))
+        for k in ("crossing_times", "crossing_speeds"):
+            if getattr(spec, k) is not None:
+                pl[k] = [float(v) for v in getattr(spec, k)]
         sets["joint_sim_node"]["initial_position"] = [float(v) for v in spec.start]
     if args.rate is not None:
         for n in sets:
@@ -148,6 +179,45 @@ def write_overrides(path, sets):
         yaml.safe_dump(doc, f, sort_keys=True)
 
 
+NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def _finite(name, v, lo, hi=math.inf, lo_open=False):
+    if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+        rng = f"{'>' if lo_open else '>='} {lo:g}" + (f" and <= {hi:g}" if math.isfinite(hi) else "")
+        raise UsageError(f"{name} {v!r} is invalid: must be a finite number {rng}")
+
+
+def check_run_args(args):
+    """The run's own options, before anything starts (the nodes check their parameters again)."""
+    from fivebar_dynamics.config import read_yaml_mapping, node_sections
+    if args.rate is not None:
+        _finite("--rate", args.rate, 0.0, 20000.0, lo_open=True)
+    if args.torque_limit is not None:
+        _finite("--torque-limit", args.torque_limit, 0.0)
+    for name in ("kp", "kd"):
+        for v in getattr(args, name) or ():
+            _finite(f"--{name}", v, 0.0)
+    _finite("--timeout", args.timeout, 0.0, lo_open=True)
+    ns = args.namespace.strip("/")
+    if ns and not NAME.fullmatch(ns):
+        raise UsageError(f"--namespace {args.namespace!r} is invalid: ROS names are letters, digits and '_' "
+                         "separated by '/', not starting with a digit")
+    if args.record:
+        from types import SimpleNamespace
+
+        from ..recorder import RecorderError, check_output
+        try:
+            check_output(SimpleNamespace(output=args.record, bag_dir=None, overwrite=args.overwrite))
+        except RecorderError as e:
+            raise UsageError(f"--record: {e}") from None
+    for f in args.params_file:
+        try:
+            list(node_sections(f, read_yaml_mapping(f, "--params-file")))
+        except ParameterError as e:
+            raise UsageError(str(e)) from None
+
+
 def cmd_run(args):
     import tempfile
 
@@ -161,6 +231,7 @@ def cmd_run(args):
         spec = spec_from_args(args)
     except (PlanError, ValueError, TypeError) as e:
         raise UsageError(str(e)) from None
+    check_run_args(args)
     domain = args.domain_id if args.domain_id is not None else default_domain()
     if not 0 <= domain <= 232:
         raise UsageError(f"--domain-id {domain} is invalid: must be 0..232")
@@ -185,7 +256,7 @@ def cmd_run(args):
             if not (args.external_drives and name == "joint_sim_node"):
                 cmds.append((name, [sys.executable, "-m", mod, *ros]))
     if args.record:
-        rec = [sys.executable, "-m", "fivebar_sim.recorder", "--output", args.record,
+        rec = [sys.executable, "-m", "fivebar_sim.recorder", "--output", args.record, "--overwrite",
                "--last", "fivebar/end_effector", "--first", "clock", "joint_states", "fivebar/joint_command",
                "fivebar/setpoint", "fivebar/plan", "fivebar/feedforward", "fivebar/markers", "/diagnostics",
                "fivebar/planner_status", "--ros-args",
@@ -220,14 +291,22 @@ def cmd_run(args):
             if name == "recorder":
                 time.sleep(0.5)
         started = None
+        next_check = 0.0
         while True:
             ex.spin_once(timeout_sec=0.05)
             mon.arm()
+            if time.monotonic() >= next_check:
+                next_check = time.monotonic() + 1.0
+                mon.check_sources()
             if interrupted[0]:
                 print("fivebar run: interrupted, stopping the nodes", file=log)
                 code = 130
                 break
             dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]
+            if dead and dead[0][1] == 2 and started is None:
+                print(f"fivebar run: {dead[0][0]} refused its parameters (its message is above)", file=log)
+                code = 2
+                break
             if dead:
                 print(f"fivebar run: {dead[0][0]} exited with status {dead[0][1]}", file=log)
                 code = 1
@@ -249,9 +328,16 @@ def cmd_run(args):
         while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic() < end + 10):
             ex.spin_once(timeout_sec=0.05)
     finally:
-        stop_all(procs)
+        mon.check_sources()
+        stop_all(procs, spin=lambda: ex.spin_once(timeout_sec=0.02))
         for s, h in old.items():
             signal.signal(s, h)
+    if code == 2:
+        ex.remove_node(mon)
+        mon.destroy_node()
+        rclpy.try_shutdown()
+        print("fivebar run: exit status 2 (bad input)", file=log)
+        return code
     summary = mon_mod.summarize_run(mon, args.record if args.record and os.path.exists(args.record) else None)
     summary["wall_time"] = wall
     summary["sim_time"] = summary.get("t_last", 0.0)
@@ -261,6 +347,7 @@ def cmd_run(args):
     summary["composed"] = args.composed
     summary["domain_id"] = domain
     summary["exit_codes"] = {n: p.returncode for n, p in procs}
+    summary["cross_talk"] = cross_talk(mon, summary)
     if args.record:
         summary["record"] = args.record
     ex.remove_node(mon)
@@ -270,8 +357,13 @@ def cmd_run(args):
         dump_json(summary)
     else:
         print_run(summary)
-    if code == 0 and any(rc not in (0, -signal.SIGINT) for rc in summary["exit_codes"].values()):
-        code = 1
+    bad = {n: rc for n, rc in summary["exit_codes"].items() if rc not in (0, -signal.SIGINT)}
+    if bad:
+        print(f"fivebar run: node(s) ended with a status: {bad}", file=log)
+        code = code or 1
+    if summary["cross_talk"]:
+        print(f"fivebar run: messages from another source: {'; '.join(summary['cross_talk'])}", file=log)
+        code = code or EXIT_FOREIGN
     if code == 0 and not summary.get("reached_goal"):
         code = EXIT_GOAL
     if code:
@@ -280,24 +372,43 @@ def cmd_run(args):
 
 
 EXIT_GOAL = 3
-EXIT_TEXT = {1: "the run failed", 2: "bad input", 3: "the goal was not reached", 130: "interrupted"}
+EXIT_FOREIGN = 4
+EXIT_TEXT = {1: "the run failed", 2: "bad input", 3: "the goal was not reached",
+             4: "another source published on the suite's topics", 130: "interrupted"}
 
 
-def stop_all(procs, timeout=10.0):
-    """SIGINT every child (a clean rclpy shutdown), then SIGTERM, then SIGKILL if they hang."""
+def cross_talk(mon, summary) -> list:
+    """What says that something besides this run's nodes published on its topics."""
+    out = [f"{n} publishers on {t}" for t, n in mon.check_sources().items()]
+    if mon.bad_messages:
+        out.append(f"{mon.bad_messages} malformed plan or status message(s)")
+    for who, key, what in (("sim", "conflicting_commands", "conflicting drive commands"),
+                           ("dynamics", "plans_refused", "plans refused while one was running")):
+        n = int(summary.get(who, {}).get(key, 0) or 0)
+        if n:
+            out.append(f"{n} {what}")
+    return out
+
+
+def stop_all(procs, timeout=10.0, spin=None):
+    """SIGINT every child (a clean rclpy shutdown: the nodes publish their last diagnostics, which
+    spin() takes in the meantime), then SIGTERM, then SIGKILL if they hang."""
     for _, p in procs[::-1]:
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout
-    for sig in (signal.SIGTERM, signal.SIGKILL):
+    for sig, wait in ((signal.SIGTERM, timeout), (signal.SIGKILL, 3.0)):
+        deadline = time.monotonic() + wait
+        while any(p.poll() is None for _, p in procs) and time.monotonic() < deadline:
+            spin() if spin is not None else time.sleep(0.02)
         for _, p in procs:
-            try:
-                p.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
+            if p.poll() is None:
                 p.send_signal(sig)
-        deadline = time.monotonic() + 3.0
     for _, p in procs:
         p.wait()
+    if spin is not None:
+        end = time.monotonic() + 0.2
+        while time.monotonic() < end:
+            spin()
 
 
 def print_run(s):

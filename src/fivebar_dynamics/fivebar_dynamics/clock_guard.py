@@ -1,0 +1,40 @@
+"""A receiver's notion of sim time from /clock ticks that no single tick can move for good."""
+from __future__ import annotations
+
+
+class ClockGuard:
+    """Follows /clock. A tick that goes forward by at most max_step_ns (or repeats) is taken at
+    once. Any other tick (a jump ahead, or back in time: a restarted clock) is only held: the next
+    tick confirms it when it lies within [held, held + max_step_ns], else the held tick is
+    dropped and counted as rejected. A single foreign or corrupt tick is thus never taken, a real
+    restart or jump is taken one tick late."""
+
+    def __init__(self, max_step_ns: int):
+        if max_step_ns <= 0:
+            raise ValueError("max_step_ns must be > 0")
+        self.max_step_ns = int(max_step_ns)
+        self.now: int | None = None
+        self.held: int | None = None
+        self.rejected = 0
+        self.restarts = 0
+
+    def offer(self, t_ns: int) -> bool:
+        """True when t_ns is taken as the new time (then `now` is t_ns)."""
+        t_ns = int(t_ns)
+        if self.now is None or 0 <= t_ns - self.now <= self.max_step_ns:
+            self._drop_held()
+            self.now = t_ns
+            return True
+        if self.held is not None and 0 <= t_ns - self.held <= self.max_step_ns:
+            if t_ns < self.now:
+                self.restarts += 1
+            self.now, self.held = t_ns, None
+            return True
+        self._drop_held()
+        self.held = t_ns
+        return False
+
+    def _drop_held(self):
+        if self.held is not None:
+            self.rejected += 1
+            self.held = None

@@ -1,0 +1,310 @@
+"""Fault injection on real DDS, each in a domain of its own: foreign and future-stamped messages,
+bad plans, a frozen or restarted node, two runs in one domain. Each asserts what the suite does,
+how it reports it and the exit status (README, fault table)."""
+import json
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from rosutil import BIN, domain_id, env, node, wait_for
+
+pytestmark = pytest.mark.timeout(300)
+
+
+class Injector:
+    """A foreign node in the run's domain; `fivebar run` is started beside it and its output kept."""
+
+    def __init__(self, d):
+        import rclpy
+        os.environ.update(env(d))
+        rclpy.init()
+        self.rclpy = rclpy
+        self.d = d
+        self.n = rclpy.create_node("injector")
+        self.clock_ns = 0
+        self.own = set()            # stamps of the ticks this node sends itself: not the run's time
+        from rosgraph_msgs.msg import Clock
+
+        from fivebar_dynamics.ros_interface import stamp_to_ns
+        from fivebar_dynamics.ros_node import QOS_STREAM
+
+        def on_clock(m):
+            t = stamp_to_ns(m.clock)
+            if t not in self.own:
+                self.clock_ns = max(self.clock_ns, t)
+        self.n.create_subscription(Clock, "/clock", on_clock, QOS_STREAM)
+
+    def publisher(self, msg_type, topic, qos=None):
+        from fivebar_dynamics.ros_node import QOS_STREAM
+        return self.n.create_publisher(msg_type, topic, qos or QOS_STREAM)
+
+    def run(self, tmp_path, *args, every=0.05, action=None, during=None):
+        """`fivebar run ARGS --json --domain-id d`; action(wall_s) every `every` s, during(proc)
+        once per loop; returns (exit status, summary or None, stderr)."""
+        out, err = tmp_path / "out.json", tmp_path / "err.log"
+        with open(out, "w") as fo, open(err, "w") as fe:
+            p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", *args, "--json", "--domain-id", str(self.d)],
+                                 stdout=fo, stderr=fe, env=env(self.d))
+            t0 = time.monotonic()
+            next_act = t0
+            while p.poll() is None and time.monotonic() - t0 < 240:
+                self.rclpy.spin_once(self.n, timeout_sec=0.01)
+                if action is not None and time.monotonic() >= next_act:
+                    next_act += every
+                    action(time.monotonic() - t0)
+                if during is not None:
+                    during(p)
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+        text = out.read_text()
+        return p.returncode, (json.loads(text) if text.strip() else None), err.read_text()
+
+    def close(self):
+        self.n.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+@pytest.fixture
+def injector():
+    inj = Injector(domain_id())
+    yield inj
+    inj.close()
+
+
+def _setpoint_window(stamp_ns, rows=20):
+    import numpy as np
+
+    from fivebar_dynamics.cdr import encode_window
+    from fivebar_dynamics.ros_interface import FRAME, SETPOINT_CHANNELS
+    return encode_window(stamp_ns, FRAME, SETPOINT_CHANNELS, 1_000_000, np.zeros((rows, len(SETPOINT_CHANNELS))))
+
+
+def test_future_stamps_and_clock_jumps_move_no_node_for_good(injector, tmp_path):
+    """Throughout a realtime run: /clock ticks 5 s and 1 ms ahead and setpoint windows 5 s ahead.
+    The planner drops the unconfirmed jumps, the dynamics node rejects the windows, the plan is
+    followed as without them, and the run reports the foreign source with status 4."""
+    from rosgraph_msgs.msg import Clock
+    from trajectory_msgs.msg import JointTrajectory
+
+    from fivebar_dynamics.cdr import encode_clock
+    clock = injector.publisher(Clock, "/clock")
+    sp = injector.publisher(JointTrajectory, "fivebar/setpoint")
+    sent = []
+
+    def act(_):
+        t = injector.clock_ns
+        injector.own.update((t + 5_000_000_000, t + 1_000_000))
+        clock.publish(encode_clock(t + 5_000_000_000))
+        clock.publish(encode_clock(t + 1_000_000))
+        sp.publish(_setpoint_window(t + 5_000_000_000))
+        sent.append(t)
+    status, s, err = injector.run(tmp_path, "--case", "D", "--mode", "realtime", action=act)
+    assert status == 4, err[-3000:]
+    assert len(sent) > 20
+    assert s["reached_goal"] and s["ee_error_max"] <= 1e-6 and s["assembly_after"] == "right"
+    assert int(s["sim"]["underruns"]) == 0 and int(s["sim"]["late_commands"]) == 0
+    assert "rejected a message (setpoint from the future)" in err
+    assert "rejected a message (clock jump)" in err
+    assert "publishers on /clock" in err and "exit status 4" in err
+
+
+def test_bad_and_second_plans_are_refused(injector, tmp_path):
+    """A malformed plan latched before the run, then again and again a plan with duration -1 and
+    a valid plan of another case (t_start 0): all refused with their reasons (a second plan
+    while one runs; later, a plan that starts before the commands already sent); the run follows
+    case D's plan exactly, its summary names that plan, and it ends with status 4."""
+    from std_msgs.msg import String
+
+    from fivebar_dynamics.params import RobotParams
+    from fivebar_dynamics.ros_interface import plan_document
+    from fivebar_dynamics.ros_node import QOS_LATCHED
+    from fivebar_planner.plan import build_plan, case_spec
+    pub = injector.publisher(String, "fivebar/plan", QOS_LATCHED)
+    pub.publish(String(data="{not json"))
+    other = plan_document(build_plan(case_spec("B"), RobotParams()), 0.0, 1000.0)
+    negative = json.loads(json.dumps(other))
+    negative["spec"]["duration"] = -1
+    negative["plan_id"] = "negative"
+
+    def act(t):
+        if t > 3.0:
+            pub.publish(String(data=json.dumps(negative)))
+            pub.publish(String(data=json.dumps(other)))
+    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "6", "--crossing-times", "3",
+                                  "--crossing-speeds", "0.3333333333333333", "--mode", "realtime", action=act,
+                                  every=0.2)
+    assert status == 4, err[-3000:]
+    assert s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-6 and s["duration"] == 6.0
+    assert all(rc in (0, -2) for rc in s["exit_codes"].values())
+    assert "plan spec.duration = -1 is out of range: must be > 0" in err
+    assert f"rejected a message (second plan): plan {other['plan_id']} arrived while plan" in err
+    assert f"plan {other['plan_id']} starts at t = 0 s, not after the commands already sent" in err
+    assert int(s["dynamics"]["plans_refused"]) >= 2
+
+
+def test_a_second_command_source_is_detected(injector, tmp_path):
+    """Another publisher sends 20 N m commands for the periods ahead: the drives count the
+    conflicting commands and warn, and the run ends with status 4 instead of 0."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from fivebar_dynamics.cdr import encode_window
+    pub = injector.publisher(JointTrajectory, "fivebar/joint_command")
+    import numpy as np
+
+    def act(_):
+        k = injector.clock_ns // 1_000_000 + 500
+        pub.publish(encode_window(k * 1_000_000, "base", ("motor_1", "motor_2"), 1_000_000, np.zeros((5, 2)),
+                                  np.zeros((5, 2)), np.full((5, 2), 20.0)))
+    status, s, err = injector.run(tmp_path, "--case", "D", "--mode", "realtime", action=act)
+    assert status == 4, err[-3000:]
+    assert int(s["sim"]["conflicting_commands"]) > 0
+    assert "2 publishers on fivebar/joint_command" in err and "conflicting drive commands" in err
+
+
+def test_two_runs_in_one_domain_both_fail(tmp_path):
+    d = domain_id()
+    cmd = [os.path.join(BIN, "fivebar"), "run", "--mode", "realtime", "--domain-id", str(d)]
+    a = subprocess.Popen(cmd + ["--case", "D"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         env=env(d))
+    time.sleep(1.0)
+    b = subprocess.run(cmd + ["--case", "B"], capture_output=True, text=True, env=env(d), timeout=200)
+    err_a = a.communicate(timeout=200)[1]
+    for status, err in ((a.returncode, err_a), (b.returncode, b.stderr)):
+        assert status == 4 or (status == 1 and "node(s) ended with a status" in err), err[-3000:]
+        assert "fivebar run: messages from another source" in err
+
+
+def test_a_run_picks_a_free_domain():
+    from fivebar_sim.cli.ros import DOMAINS, default_domain, domain_in_use
+    busy = DOMAINS[os.getpid() % len(DOMAINS)]            # where default_domain() starts looking
+    assert not domain_in_use(busy)
+    p = node("planner_node", domain=busy)
+    try:
+        assert wait_for(lambda: domain_in_use(busy), timeout=30)
+        assert default_domain() != busy
+    finally:
+        p.stop()
+
+
+def _child(parent, name):
+    out = subprocess.run(["pgrep", "-P", str(parent.pid), "-f", name], capture_output=True, text=True).stdout.split()
+    return int(out[0]) if out else None
+
+
+def _cont(frozen):
+    """SIGCONT the frozen process once (it may be gone: then nothing)."""
+    if "pid" in frozen and "cont" not in frozen:
+        frozen["cont"] = True
+        try:
+            os.kill(frozen["pid"], signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+
+
+def test_frozen_dynamics_node_trips_the_drives(injector, tmp_path):
+    """SIGSTOP of the dynamics node in realtime: the drives run on the buffered commands, then
+    hold for underrun_hold periods and stop safely (ERROR); the run ends at once with status 1."""
+    frozen = {}
+
+    def during(p):
+        if "t" not in frozen and injector.clock_ns > 2_000_000_000:
+            pid = _child(p, "dynamics_node")
+            if pid:
+                os.kill(pid, signal.SIGSTOP)
+                frozen.update(t=injector.clock_ns, pid=pid, wall=time.monotonic())
+        elif "t" in frozen and "cont" not in frozen and time.monotonic() > frozen["wall"] + 3.0:
+            _cont(frozen)
+    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "10", "--crossing-times", "5",
+                                  "--crossing-speeds", "0.2", "--mode", "realtime", during=during)
+    _cont(frozen)
+    assert status == 1, err[-3000:]
+    assert "fivebar run: the drives report an error: fault: command underrun: no command for 11 period(s)" in err
+    t_stop = float(err.split("period(s) at t = ")[1].split(" s")[0])
+    assert frozen["t"] * 1e-9 < t_stop < frozen["t"] * 1e-9 + 1.5      # the 1 s horizon, then the hold
+    assert not s["reached_goal"]
+
+
+def test_lockstep_stall_ends_the_run(injector, tmp_path):
+    """SIGSTOP of the dynamics node in lockstep: the drives wait, report the stall after
+    stall_timeout of wall time (ERROR), and the run ends with status 1."""
+    cfg = tmp_path / "stall.yaml"
+    cfg.write_text("/**/joint_sim_node:\n  ros__parameters:\n    stall_timeout: 1.0\n")
+    frozen = {}
+
+    def during(p):
+        if "pid" not in frozen and injector.clock_ns > 1_000_000_000:
+            pid = _child(p, "dynamics_node")
+            if pid:
+                os.kill(pid, signal.SIGSTOP)
+                frozen.update(pid=pid, wall=time.monotonic())
+        elif "pid" in frozen and "cont" not in frozen and time.monotonic() > frozen["wall"] + 3.0:
+            _cont(frozen)
+    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "60", "--crossing-times", "30",
+                                  "--crossing-speeds", "0.033", "--params-file", str(cfg), during=during)
+    _cont(frozen)
+    assert status == 1, err[-3000:]
+    assert "fivebar run: the drives report an error: lockstep stalled: no command for t = " in err
+
+
+def test_restarted_nodes_recover_in_lockstep():
+    """Three nodes started by hand, lockstep, a 60 s plan. The dynamics node killed (SIGKILL)
+    before the crossing and started again: the drives wait, then go on. The sim killed after the plan and
+    started again: time goes back to 0 and the plan runs again. Both times the goal is reached."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
+
+    from fivebar_dynamics.ros_node import QOS_STREAM
+    d = domain_id()
+    sim_args = ("-p", "joint_sim_node:max_time:=62.0", "-p", "joint_sim_node:diagnostics_period:=0.1",
+                "-p", "joint_sim_node:wait_for_subscribers:=1")       # this test's end-effector reader
+    plan = ("-p", "planner_node:duration:=60.0", "-p", "planner_node:crossing_times:=[30.0]",
+            "-p", "planner_node:crossing_speeds:=[0.0333333333333333]")
+    procs = {"sim": node("joint_sim_node", *sim_args, domain=d), "dyn": node("dynamics_node", domain=d),
+             "plan": node("planner_node", *plan, domain=d)}
+    os.environ.update(env(d))
+    rclpy.init()
+    n = rclpy.create_node("restart_test")
+    diag = {}
+
+    def on_diag(m):
+        for st in m.status:
+            if "harmonic drives" in st.name:
+                diag.update({kv.key: kv.value for kv in st.values})
+    n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS_STREAM)
+    n.create_subscription(PointStamped, "fivebar/end_effector", lambda m: None, QOS_STREAM, raw=True)
+
+    def t_sim():
+        return float(diag.get("sim_time", 0.0))
+
+    def at_goal():
+        return (abs(float(diag["c_x"]) + 0.1) < 1e-6 and abs(float(diag["c_y"]) - 0.145) < 1e-6
+                and diag["assembly_mode"] == "right" and diag["faults"] == "0")
+
+    def spin():
+        rclpy.spin_once(n, timeout_sec=0.02)
+    try:
+        assert wait_for(lambda: t_sim() > 3.0, spin=spin, timeout=60)
+        procs["dyn"].p.kill()
+        procs["dyn"].p.wait()
+        stopped_at = t_sim()
+        procs["dyn"] = node("dynamics_node", domain=d)
+        assert wait_for(lambda: t_sim() >= 62.0, spin=spin, timeout=120)
+        assert stopped_at < 30.0 and at_goal(), (stopped_at, diag)
+        procs["sim"].p.kill()
+        procs["sim"].p.wait()
+        diag.clear()
+        procs["sim"] = node("joint_sim_node", *sim_args, domain=d)
+        assert wait_for(lambda: diag and t_sim() < 5.0, spin=spin, timeout=60)
+        assert wait_for(lambda: t_sim() >= 62.0, spin=spin, timeout=120)
+        assert at_goal()
+        assert all(p.p.poll() is None for p in procs.values())
+    finally:
+        n.destroy_node()
+        rclpy.try_shutdown()
+        outs = {k: p.stop() for k, p in procs.items()}
+    assert "/clock went back to t = 0" in outs["plan"]
