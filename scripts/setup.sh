@@ -39,3 +39,13 @@ echo "setup: installing fivebar_dynamics, fivebar_planner, fivebar_sim into .ven
 .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
   --force-reinstall ./src/fivebar_dynamics ./src/fivebar_planner ./src/fivebar_sim
 rm -rf src/*/build src/*/*.egg-info
+# ros2 run finds executables in <prefix>/lib/<package>/ (what colcon installs): give each console
+# script of the packages a copy there (same venv interpreter)
+.venv/bin/python - <<'PY'
+import importlib.metadata as md, os, shutil, sys
+for pkg in ("fivebar_dynamics", "fivebar_planner", "fivebar_sim"):
+    dest = os.path.join(sys.prefix, "lib", pkg)
+    os.makedirs(dest, exist_ok=True)
+    for ep in md.distribution(pkg).entry_points.select(group="console_scripts"):
+        shutil.copy2(os.path.join(sys.prefix, "bin", ep.name), os.path.join(dest, ep.name))
+PY

@@ -69,6 +69,19 @@ def test_joint_state_point_clock_layout_is_rclpys():
     assert cdr.decode_clock(serialize_message(c)) == 1_000_000_500
 
 
+def test_diagnostics_layout_is_rclpys():
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    statuses = [(2, "/ns/joint_sim_node: harmonic drives", "fault: ü", "fivebar", {"a": "1", "sim_time": "0.5"}),
+                (0, "x", "", "", {})]
+    back = deserialize_message(cdr.encode_diagnostics(7_000_000_001, statuses), DiagnosticArray)
+    want = DiagnosticArray()
+    want.header.stamp.sec, want.header.stamp.nanosec = 7, 1
+    want.status = [DiagnosticStatus(level=bytes((lv,)), name=n, message=m, hardware_id=h,
+                                    values=[KeyValue(key=k, value=v) for k, v in vals.items()])
+                   for lv, n, m, h, vals in statuses]
+    assert back == want
+
+
 @pytest.mark.parametrize("data", [b"", b"\x00\x01\x00\x00", b"\x00\x01\x00\x00" + b"\xff" * 12, b"\x01\x00\x00\x00abcd"])
 def test_garbage_is_a_cdr_error(data):
     with pytest.raises(cdr.CdrError):

@@ -181,7 +181,6 @@ def test_two_runs_in_one_domain_both_fail(tmp_path):
 def test_a_run_picks_a_free_domain():
     from fivebar_sim.cli.ros import DOMAINS, default_domain, domain_in_use
     busy = DOMAINS[os.getpid() % len(DOMAINS)]            # where default_domain() starts looking
-    assert not domain_in_use(busy)
     p = node("planner_node", domain=busy)
     try:
         assert wait_for(lambda: domain_in_use(busy), timeout=30)
@@ -308,3 +307,83 @@ def test_restarted_nodes_recover_in_lockstep():
         rclpy.try_shutdown()
         outs = {k: p.stop() for k, p in procs.items()}
     assert "/clock went back to t = 0" in outs["plan"]
+
+
+def test_a_killed_run_leaves_no_shared_memory_behind():
+    """SIGKILL of `fivebar run` leaves the Fast DDS segments of its own participant in /dev/shm;
+    the next run removes them (and only segments that no process holds)."""
+    from fivebar_sim import shm
+    d = domain_id()
+    p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--duration", "20", "--crossing-times",
+                          "10", "--crossing-speeds", "0.1", "--mode", "realtime", "--domain-id", str(d)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env(d))
+    state = os.path.join(shm.state_dir(), f"{p.pid}.json")
+
+    def noted():
+        try:
+            with open(state) as f:
+                return len(json.load(f)) >= 4
+        except (OSError, ValueError):
+            return False
+    try:
+        assert wait_for(noted, timeout=60)
+        with open(state) as f:
+            segments = json.load(f)
+    finally:
+        p.kill()
+        p.wait()
+    assert wait_for(lambda: not subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True).stdout, timeout=30)
+    left = [s for s in segments if os.path.exists(s) and not shm.in_use(s)]
+    assert left                                     # what SIGKILL leaves behind
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--domain-id", str(domain_id())],
+                       capture_output=True, text=True, env=env(d), timeout=200)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "shared-memory file(s) left by an earlier run" in r.stderr
+    assert not [s for s in left if os.path.exists(s) and not shm.in_use(s)]
+    assert not os.path.exists(state)
+
+
+def test_ten_minutes_of_sim_time_keep_memory_flat():
+    """10 minutes of sim time in lockstep (600,000 periods: the plan, then its goal held): no node's
+    resident memory grows by more than 2 MB between minute 1 and minute 10 (60 B per period, as
+    once measured, would be 32 MB)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from fivebar_dynamics.ros_node import QOS_STREAM
+    d = domain_id()
+    procs = {"sim": node("joint_sim_node", "-p", "joint_sim_node:max_time:=600.0", domain=d),
+             "dyn": node("dynamics_node", domain=d), "plan": node("planner_node", domain=d)}
+    os.environ.update(env(d))
+    rclpy.init()
+    n = rclpy.create_node("memory_test")
+    t = [0.0]
+
+    def on_diag(m):
+        for st in m.status:
+            if "harmonic drives" in st.name:
+                t[0] = max(t[0], float(next(kv.value for kv in st.values if kv.key == "sim_time")))
+    n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS_STREAM)
+
+    def rss():
+        out = {}
+        for k, p in procs.items():
+            with open(f"/proc/{p.p.pid}/status") as f:
+                out[k] = next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) * 1024
+        return out
+
+    def spin():
+        rclpy.spin_once(n, timeout_sec=0.05)
+    try:
+        assert wait_for(lambda: t[0] >= 60.0, spin=spin, timeout=120)
+        first = rss()
+        assert wait_for(lambda: t[0] >= 600.0, spin=spin, timeout=600)
+        last = rss()
+    finally:
+        n.destroy_node()
+        rclpy.try_shutdown()
+        for p in procs.values():
+            p.stop()
+    growth = {k: last[k] - first[k] for k in first}
+    print("resident memory growth from minute 1 to minute 10 (bytes):", growth)
+    assert all(g < 2 * 1024 * 1024 for g in growth.values()), growth

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
+import rosbag2_rules
 from rosutil import BIN, Proc, domain_id, env, fivebar, wait_for
 
 pytestmark = pytest.mark.timeout(300)
@@ -44,10 +46,14 @@ def test_two_independent_readers_decode_everything(recording):
         for schema, channel, message, ros in reader.iter_decoded_messages():
             n_mcap[channel.topic] = n_mcap.get(channel.topic, 0) + 1
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-    assert "rosbag2" in meta and "rosbag2_bagfile_information" in meta["rosbag2"]["serialized_metadata"]
+    assert "rosbag2" in meta and "serialized_metadata" in meta["rosbag2"]
     for ch in summary.channels.values():
         assert ch.message_encoding == "cdr" and "offered_qos_profiles" in ch.metadata
         assert summary.schemas[ch.schema_id].encoding == "ros2msg"
+        pkg, _, name = summary.schemas[ch.schema_id].name.split("/")
+        with open(os.path.join(_share(pkg), "msg", name + ".json")) as fh:
+            installed = json.load(fh)["type_hashes"][0]["hash_string"]   # rosidl's own hash of the type
+        assert ch.metadata["topic_type_hash"] == installed
     with AnyReader([Path(f)]) as r:                      # types from the embedded schemas only
         n_rb = {}
         for conn, t, raw in r.messages():
@@ -228,7 +234,6 @@ def test_bad_files_and_paths(tmp_path):
 def test_bag_directory_with_metadata_yaml(tmp_path):
     """--bag-dir writes DIR/DIR_0.mcap and a metadata.yaml that rosbag2 readers take."""
     import rclpy
-    import yaml
     from rosbags.rosbag2 import Reader
     from std_msgs.msg import String
 
@@ -252,6 +257,8 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
     finally:
         rclpy.try_shutdown()
     rec.stop()
+    assert rosbag2_rules.metadata_yaml(bag / "metadata.yaml") == 9
+    assert rosbag2_rules.mcap_file(bag / "bag_0.mcap") == 9
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == "mcap" and meta["message_count"] == 50
     assert meta["relative_file_paths"] == ["bag_0.mcap"]
@@ -260,3 +267,60 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
         assert [c.topic for c in r.connections] == ["/probe"]
     r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(bag)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "none of the suite's topics" in r.stderr and "/probe" in r.stderr
+
+
+def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
+    """The recording's file system (600 kB) fills up mid-run (realtime, a flush every 0.5 s): the
+    recorder fails and says so, the robot finishes its plan (summary from the run's own
+    observer), the status is 1, and what was written can be recovered."""
+    full = tmp_path / "full"
+    full.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(full)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        rec = full / "run.mcap"
+        r = fivebar("run", "--case", "D", "--mode", "realtime", "--record", str(rec), "--json")
+        assert r.returncode == 1, r.stderr[-3000:]
+        assert "fivebar run: the recorder failed (status 1): the run goes on unrecorded" in r.stderr
+        assert "No space left" in r.stderr
+        s = json.loads(r.stdout)
+        assert s["recorder_failed"] and s["reached_goal"] and s["ee_error_max"] <= 1e-6
+        out = tmp_path / "recovered.mcap"
+        r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(rec), "-o", str(out)],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0 and "recovered" in r.stdout, r.stderr
+        assert int(r.stdout.split()[1]) > 0
+    finally:
+        subprocess.run(["umount", str(full)], capture_output=True)
+
+
+def test_recordings_pass_rosbag2s_rules(recording, tmp_path):
+    """Our recording's metadata record and channels decode by rosbag2 Jazzy's rules (version 9,
+    QoS with policy names, infinite durations as rmw writes them); so does a bag written by
+    rosbags' own rosbag2 writer; the forms rosbag2 rejects fail."""
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    f, _ = recording
+    assert rosbag2_rules.mcap_file(f) == 9
+    with open(f, "rb") as fh:
+        text = next(m for m in make_reader(fh).iter_metadata() if m.name == "rosbag2").metadata["serialized_metadata"]
+    ours = yaml.safe_load(text)
+    profile = ours["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"][0]
+    assert profile["reliability"] == "reliable" and profile["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    ref = tmp_path / "reference"
+    with Writer(ref, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        msgtype = "std_msgs/msg/String"
+        conn = w.add_connection("/chatter", msgtype, typestore=ts)
+        w.write(conn, 42, ts.serialize_cdr(ts.types[msgtype](data="hi"), msgtype))
+    assert rosbag2_rules.mcap_file(next(ref.glob("*.mcap"))) == 9
+    assert rosbag2_rules.metadata_yaml(ref / "metadata.yaml") == 9
+    for bad in ({"rosbag2_bagfile_information": ours}, dict(ours, version=8),
+                dict(ours, topics_with_message_count=[{"message_count": 1, "topic_metadata": dict(
+                    ours["topics_with_message_count"][0]["topic_metadata"], offered_qos_profiles=yaml.safe_dump(
+                        [profile]))}])):
+        with pytest.raises(rosbag2_rules.Rosbag2Error):
+            rosbag2_rules.bag_metadata(bad)
+

@@ -69,3 +69,81 @@ def test_param_describe_names_each_parameter(sim_node):
     assert "Type: double" in by["rate"] and "Hz" in by["rate"] and "Read only: true" in by["rate"]
     assert "Min value: 0.0" in by["rate"] and "Max value: 20000.0" in by["rate"]
     assert "Type: string" in by["mode"] and "realtime" in by["mode"]
+
+
+def test_ros2_run_finds_and_starts_each_node():
+    """`ros2 pkg executables` lists what the set-up installed in <prefix>/lib/<package>, and
+    `ros2 run` starts each node (a bad parameter, given the same way, stops it with status 2)."""
+    d = domain_id()
+    r = subprocess.run([ROS2, "pkg", "executables"], capture_output=True, text=True, timeout=60, env=env(d))
+    listed = set(r.stdout.split("\n"))
+    for line in ("fivebar_sim joint_sim_node", "fivebar_dynamics dynamics_node", "fivebar_planner planner_node"):
+        assert line in listed, r.stdout
+    cfg = os.path.join(os.path.dirname(__file__), "..", "config")
+    for pkg, exe in (("fivebar_sim", "joint_sim_node"), ("fivebar_dynamics", "dynamics_node"),
+                     ("fivebar_planner", "planner_node")):
+        p = subprocess.Popen([ROS2, "run", pkg, exe, "--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
+                              "--params-file", os.path.join(cfg, "suite.yaml")], env=env(d),
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        try:
+            assert wait_for(lambda: f"/{exe}" in ros2(d, "node", "list").stdout, timeout=60)
+        finally:
+            p.send_signal(2)
+            out = p.communicate(timeout=30)[0]
+        assert p.returncode == 0 and "Traceback" not in out, out[-2000:]
+    r = subprocess.run([ROS2, "run", "fivebar_sim", "joint_sim_node", "--ros-args", "-p", "rate:=-5.0"],
+                       capture_output=True, text=True, timeout=60, env=env(d))
+    assert r.returncode == 2 and "parameter 'rate'" in r.stdout + r.stderr
+
+
+def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
+    import rosbag2_rules
+    d = domain_id()
+    rec = tmp_path / "launch.mcap"
+    r = subprocess.run([ROS2, "launch", "fivebar_sim", "fivebar.launch.py", "case:=D", f"record:={rec}"],
+                       capture_output=True, text=True, timeout=240, env=env(d))
+    out = r.stdout + r.stderr
+    assert "goal reached; assembly left -> right" in out, out[-4000:]
+    assert "watch ended with status 0" in out or "process has finished cleanly" in out, out[-3000:]
+    assert rosbag2_rules.mcap_file(rec) == 9
+    a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"], capture_output=True, text=True,
+                       timeout=120)
+    import json
+    s = json.loads(a.stdout)
+    assert a.returncode == 0 and s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-5
+
+
+def test_namespaced_run_really_runs_case_B():
+    from rosutil import fivebar
+    import json
+    r = fivebar("run", "--case", "B", "--mode", "realtime", "--namespace", "robot1", "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout)
+    assert s["case"] == "B" and s["mode"] == "realtime" and s["reached_goal"]
+    assert float(s["sim"]["real_time_factor"]) == pytest.approx(1.0, abs=0.01)
+
+
+def test_ros2_topic_echo_of_every_topic():
+    d = domain_id()
+    procs = [node(exe, "-p", "joint_sim_node:mode:=realtime", "-p", "planner_node:duration:=60.0",
+                  "-p", "planner_node:crossing_times:=[30.0]", "-p", "planner_node:crossing_speeds:=[0.0333]",
+                  domain=d) for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
+    topics = {"/clock": "rosgraph_msgs/msg/Clock", "/joint_states": "sensor_msgs/msg/JointState",
+              "/fivebar/end_effector": "geometry_msgs/msg/PointStamped",
+              "/fivebar/markers": "visualization_msgs/msg/MarkerArray",
+              "/fivebar/setpoint": "trajectory_msgs/msg/JointTrajectory",
+              "/fivebar/joint_command": "trajectory_msgs/msg/JointTrajectory",
+              "/fivebar/feedforward": "trajectory_msgs/msg/JointTrajectory",
+              "/fivebar/plan": "std_msgs/msg/String", "/fivebar/planner_status": "std_msgs/msg/String",
+              "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+    try:
+        assert wait_for(lambda: all(t in ros2(d, "topic", "list").stdout for t in topics), timeout=60)
+        for topic, typ in topics.items():
+            qos = ["--qos-durability", "transient_local"] if topic in ("/fivebar/plan", "/fivebar/planner_status") \
+                else []
+            r = subprocess.run([ROS2, "topic", "echo", "--once", "--no-daemon", *qos, topic, typ], capture_output=True,
+                               text=True, timeout=60, env=env(d))
+            assert r.returncode == 0 and r.stdout.rstrip().endswith("---"), (topic, r.stdout[-500:], r.stderr[-500:])
+    finally:
+        for p in procs:
+            p.stop()

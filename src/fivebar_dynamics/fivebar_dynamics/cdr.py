@@ -191,3 +191,23 @@ def encode_clock(t_ns: int) -> bytes:
 
 def decode_clock(data) -> int:
     return Reader(data).time()
+
+
+def encode_diagnostics(stamp_ns: int, statuses) -> bytes:
+    """diagnostic_msgs/DiagnosticArray of (level, name, message, hardware_id, {key: value})
+    statuses. (rclpy's conversion of message objects keeps about one object per distinct string
+    it publishes: a slow leak for diagnostics whose values change every time.)"""
+    w = Writer()
+    w.header(stamp_ns, "")
+    w.u32(len(statuses))
+    for level, name, message, hardware_id, values in statuses:
+        w.b += bytes(level[:1]) if isinstance(level, (bytes, bytearray)) else bytes((int(level),))
+        w.string(name)
+        w.string(message)
+        w.string(hardware_id)
+        w.u32(len(values))
+        for k, v in values.items():
+            w.string(k)
+            w.string(v)
+    return w.bytes()
+

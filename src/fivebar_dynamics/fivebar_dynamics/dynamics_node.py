@@ -13,10 +13,11 @@ drive's (joint_sim_node kp, kd), not this node's: it acts without transport late
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
@@ -25,15 +26,16 @@ from trajectory_msgs.msg import JointTrajectory
 from .feedforward import KAPPA_WINDOW, feedforward, feedforward_jets, period_commands, torque_along
 from .kinematics import KinematicsError
 from .params import ParameterError
-from .cdr import CdrError, decode_clock, encode_window
+from .cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from .clock_guard import ClockGuard
-from .ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError, sec_to_ns, set_stamp_ns, setpoint_jet,
+from .ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError, sec_to_ns, setpoint_jet,
                             trajectory_from_document, window_points)
 from .ros_node import QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources, declare_robot, guarded, main_for
 
 MATCH_TOL = 1e-9
 FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
 MAX_WINDOW = 100_000
+MAX_CANDIDATES = 4          # valid plans kept until the setpoints show which one is followed
 SERVED_CACHE = 256          # windows whose commands are kept to answer a repeated window at once
 
 
@@ -77,6 +79,7 @@ class DynamicsNode(Node):
         self.nonfinite = 0
         self.served = {"plan": 0, "jet": 0}
         self.plans_refused = 0
+        self.candidates = {}
         self.last_served = None
         self.kappa2 = float("nan")
         self.next_diag = 0
@@ -108,16 +111,18 @@ class DynamicsNode(Node):
         return self.model == "rigid"
 
     def on_plan(self, msg):
-        """Follow one plan at a time: another plan is taken only while no setpoint of the current
-        one has been served, or once commands for all of it have been sent, and only if it
-        starts after the last command sent; the same plan again is ignored."""
+        """One plan at a time. A valid plan is taken at once when there is none; otherwise it is
+        kept as a candidate, taken when the setpoints match it and not the current plan, as long
+        as no command has been served from the current one. A plan is refused while the current
+        one is being served (until commands for all of it are sent) and when it starts before the
+        last command sent. The same plan again is ignored."""
         try:
             doc = json.loads(msg.data)
             traj, t_start, rate, plan_id = trajectory_from_document(doc, self.p)
         except (ValueError, MessageError) as e:
             self.rejects("plan", str(e))
             return
-        if plan_id == self.plan_id:
+        if plan_id == self.plan_id or plan_id in self.candidates:
             return
         if abs(rate - self.rate) > 1e-9 * self.rate:
             self.rejects("plan", f"plan rate {rate:g} Hz differs from this node's rate {self.rate:g} Hz")
@@ -132,10 +137,28 @@ class DynamicsNode(Node):
                          f"(to t = {self.last_served * 1e-9:.6f} s): ignored (set the planner's t_start)")
             self.plans_refused += 1
             return
+        self.candidates[plan_id] = (traj, t_start)
+        while len(self.candidates) > MAX_CANDIDATES:
+            self.candidates.pop(next(iter(self.candidates)))
+        if self.traj is None or (self.served["plan"] and self._finished()):
+            self._take(plan_id)
+
+    def _take(self, plan_id):
+        traj, t_start = self.candidates.pop(plan_id)
         try:
             self._take_plan(traj, t_start, plan_id)
         except (KinematicsError, ArithmeticError, ValueError) as e:
             self.rejects("plan", f"plan {plan_id} cannot be followed: {e}")
+
+    def _candidate_for(self, stamp_ns, values):
+        """A candidate plan on which the setpoint (its C) lies, else None."""
+        n = len(SETPOINT_CHANNELS) // 5
+        for plan_id, (traj, t_start) in self.candidates.items():
+            tau = min(max((stamp_ns - sec_to_ns(t_start)) * 1e-9, 0.0), traj.T)
+            c = traj.c_jet(np.array([tau]), 0)
+            if math.hypot(values[0] - c[0][0][0], values[n] - c[1][0][0]) <= MATCH_TOL:
+                return plan_id
+        return None
 
     def _finished(self):
         """Commands for the whole of the current plan have been sent."""
@@ -180,6 +203,12 @@ class DynamicsNode(Node):
         if np.any(stamps - t0 != np.arange(len(stamps)) * self.period_ns):
             self.rejects("setpoint", "window points are not one control period apart")
             return
+        if self.candidates and not self.served["plan"] and self.table is not None:
+            if self._plan_rows(stamps[:1], v["positions"][:1], quiet=True)[0] < 0:
+                match = self._candidate_for(t0, v["positions"][0])
+                if match is not None:
+                    self.get_logger().info(f"the setpoints follow plan {match}, not {self.plan_id}: switching")
+                    self._take(match)
         now = self.clock.now
         if now is not None and t0 > now + self.lead_max_ns:
             self.rejects("setpoint from the future", f"window at {t0 * 1e-9:.6f} s, /clock {now * 1e-9:.6f} s, "
@@ -206,7 +235,7 @@ class DynamicsNode(Node):
         except CdrError as e:
             self.rejects("clock", str(e))
 
-    def _plan_rows(self, stamps, values):
+    def _plan_rows(self, stamps, values, quiet=False):
         """Plan table rows of the setpoints (-1 where a setpoint is not on the plan)."""
         tb = self.table
         if tb is None:
@@ -216,7 +245,7 @@ class DynamicsNode(Node):
         n = len(SETPOINT_CHANNELS) // 5
         on = (rel % self.period_ns == 0) & (np.hypot(values[:, 0] - tb["C"][k, 0],
                                                        values[:, n] - tb["C"][k, 1]) <= MATCH_TOL)
-        if not on.all():
+        if not on.all() and not quiet:
             bad = int(stamps[np.argmin(on)])
             self.rejects("setpoint off plan", f"setpoint at {bad * 1e-9:.6f} s is not on plan {self.plan_id}")
         return np.where(on, k, -1)
@@ -271,8 +300,6 @@ class DynamicsNode(Node):
             self._diagnostics(self.last_served)
 
     def _diagnostics(self, t_ns):
-        arr = DiagnosticArray()
-        set_stamp_ns(arr.header.stamp, t_ns)
         st = DiagnosticStatus()
         st.name = f"{self.get_fully_qualified_name()}: feedforward"
         st.hardware_id = "fivebar"
@@ -300,9 +327,7 @@ class DynamicsNode(Node):
         if near and self.table is None:
             st.level = DiagnosticStatus.WARN
             st.message = "near a type 2 singularity without a plan: plain division, accuracy degraded"
-        st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
-        arr.status = [st]
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(encode_diagnostics(t_ns, [(st.level, st.name, st.message, st.hardware_id, vals)]))
 
 
 def main(args=None):

@@ -23,6 +23,10 @@ QOS_LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CLOCK = QOS_STREAM
+# the drives' per-period states: a reader (a recorder) may lag a fast lockstep loop by 20000
+# states (20 s of sim time at 1 kHz) before the oldest unread ones are overwritten
+QOS_STATES = QoSProfile(depth=20000, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # observers that must see every sample (recorder, run monitor): a deep reader history, so that a
 # reader lagging by seconds of a fast lockstep run loses nothing
 QOS_OBSERVE = QoSProfile(depth=20000, history=HistoryPolicy.KEEP_LAST,

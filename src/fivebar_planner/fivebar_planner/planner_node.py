@@ -11,7 +11,7 @@ import json
 import sys
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
@@ -21,7 +21,7 @@ from fivebar_dynamics import jet as J
 from fivebar_dynamics.clock_guard import ClockGuard
 from fivebar_dynamics.kinematics import leg_jets
 from fivebar_dynamics.params import ParameterError
-from fivebar_dynamics.cdr import CdrError, decode_clock, encode_window
+from fivebar_dynamics.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from fivebar_dynamics.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, plan_document, sec_to_ns
 from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources, declare_robot,
                                        guarded, main_for)
@@ -169,8 +169,6 @@ class PlannerNode(Node):
             self._diagnostics(self.clock.now)
 
     def _diagnostics(self, t_ns):
-        arr = DiagnosticArray()
-        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
         vals = {"plan_id": self.plan_id, "status": self.status, "sent_until": f"{self.sent * self.period_ns * 1e-9:.6f}",
                 "clock_ticks_dropped": str(self.clock.rejected), "clock_restarts": str(self.clock.restarts),
                 "rejected": str(self.rejects.total)}
@@ -178,9 +176,7 @@ class PlannerNode(Node):
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: planner", hardware_id="fivebar",
                               level=DiagnosticStatus.WARN if foreign else DiagnosticStatus.OK,
                               message=foreign or f"plan {self.plan_id} {self.status}")
-        st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
-        arr.status = [st]
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(encode_diagnostics(t_ns, [(st.level, st.name, st.message, st.hardware_id, vals)]))
 
     def tick(self, t_ns):
         """Send the setpoints up to t_ns + horizon that are not sent yet (from t_ns again when the

@@ -26,7 +26,7 @@ import os
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point, PointStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -40,8 +40,8 @@ from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_o
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns, set_stamp_ns,
                                             window_points)
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STREAM, Params, Rejects, Sources, declare_robot, guarded,
-                                       main_for)
+from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources, declare_robot,
+                                       guarded, main_for)
 
 from .drive import Command, Drive, LatenessStats
 from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError
@@ -157,8 +157,8 @@ class JointSimNode(Node):
         self._ready = False
         self._matched = None
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
-        self.pub_js = self.create_publisher(JointState, "joint_states", QOS_STREAM)
-        self.pub_ee = self.create_publisher(PointStamped, "fivebar/end_effector", QOS_STREAM)
+        self.pub_js = self.create_publisher(JointState, "joint_states", QOS_STATES)
+        self.pub_ee = self.create_publisher(PointStamped, "fivebar/end_effector", QOS_STATES)
         self.pub_mk = self.create_publisher(MarkerArray, "fivebar/markers", QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
         self.create_subscription(JointTrajectory, "fivebar/joint_command",
@@ -468,8 +468,6 @@ class JointSimNode(Node):
 
     def diagnostics(self):
         o = self.outputs
-        arr = DiagnosticArray()
-        set_stamp_ns(arr.header.stamp, self.t_ns)
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives", hardware_id="fivebar")
         dr = self.drive
         vals = {}
@@ -486,9 +484,8 @@ class JointSimNode(Node):
         for key, stats in (("period_lateness", self.lateness), ("wait", self.latency)):
             if stats.count:
                 vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})
-        st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
-        arr.status = [st]
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(st.level, st.name, st.message, st.hardware_id,
+                                                                  vals)]))
 
     def close(self):
         self.diagnostics()          # the final counts, for whoever watches the run

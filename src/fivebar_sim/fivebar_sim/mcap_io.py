@@ -4,7 +4,8 @@ Schemas: encoding 'ros2msg', data = the root .msg text followed, for every depen
 first, dependencies of a definition in sorted order, each once), by a line of 80 '=', a line
 'MSG: pkg/Type' and that definition's .msg text: the .msg files installed under
 share/<pkg>/msg/. Channels: message encoding 'cdr', metadata offered_qos_profiles (YAML).
-A metadata record 'rosbag2' holds the bag metadata (YAML) as rosbag2's MCAP storage does.
+Channels also carry topic_type_hash (RIHS01). A metadata record 'rosbag2' holds the bag
+metadata (version 9, YAML) in its key serialized_metadata, as rosbag2's MCAP storage does.
 """
 from __future__ import annotations
 
@@ -72,40 +73,71 @@ def message_definition(type_name: str) -> str:
     return build(type_name)
 
 
+# rmw's names of the policies (rmw_qos_*_policy_to_str), indexed by the enum values
+HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
+RELIABILITY = ("system_default", "reliable", "best_effort", "unknown", "best_available")
+DURABILITY = ("system_default", "transient_local", "volatile", "unknown", "best_available")
+LIVELINESS = ("system_default", "automatic", "manual_by_node", "manual_by_topic", "unknown", "best_available")
+INFINITE = {"sec": 9223372036, "nsec": 854775807}       # RMW_DURATION_INFINITE
+
+
+def _duration(d) -> dict:
+    ns = getattr(d, "nanoseconds", 0)
+    if ns >= 2 ** 63 - 1 or ns < 0:
+        return dict(INFINITE)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _name(names, value) -> str:
+    v = int(value)
+    return names[v] if 0 <= v < len(names) else "unknown"
+
+
+def qos_profiles(profiles) -> list:
+    """Offered QoS profiles in rosbag2's version-9 form: policy names, durations {sec, nsec}."""
+    return [{"history": _name(HISTORY, q.history), "depth": int(q.depth),
+             "reliability": _name(RELIABILITY, q.reliability), "durability": _name(DURABILITY, q.durability),
+             "deadline": _duration(q.deadline), "lifespan": _duration(q.lifespan),
+             "liveliness": _name(LIVELINESS, q.liveliness),
+             "liveliness_lease_duration": _duration(q.liveliness_lease_duration),
+             "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions)} for q in profiles]
+
+
 def qos_yaml(profiles) -> str:
-    """offered_qos_profiles as rosbag2 stores them (a YAML list, numeric policies)."""
-    out = []
-    for q in profiles:
-        def dur(d):
-            ns = d.nanoseconds if hasattr(d, "nanoseconds") else 0
-            if ns <= 0 or ns >= 2 ** 63 - 1:
-                return {"sec": 2147483647, "nsec": 4294967295}
-            return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-        out.append({"history": int(q.history), "depth": int(q.depth), "reliability": int(q.reliability),
-                    "durability": int(q.durability), "deadline": dur(q.deadline), "lifespan": dur(q.lifespan),
-                    "liveliness": int(q.liveliness), "liveliness_lease_duration": dur(q.liveliness_lease_duration),
-                    "avoid_ros_namespace_conventions": False})
-    return yaml.safe_dump(out, sort_keys=False)
+    """A channel's offered_qos_profiles metadata: the version-9 profiles as a YAML sequence."""
+    return yaml.safe_dump(qos_profiles(profiles), sort_keys=False)
+
+
+def type_hash(infos) -> str:
+    """The RIHS01 type hash the publishers offer ('' when unknown or when they disagree)."""
+    hashes = set()
+    for i in infos:
+        th = getattr(i, "topic_type_hash", None)
+        if th is not None and getattr(th, "version", 0) == 1:
+            hashes.add("RIHS01_" + bytes(th.value).hex())
+    return hashes.pop() if len(hashes) == 1 else ""
 
 
 def bag_metadata(relative_path, start_ns, end_ns, topics, counts, compression=""):
-    """rosbag2 BagMetadata (version 9) as a dict: topics = {name: (type, qos_yaml)}."""
+    """rosbag2 BagMetadata (version 9) as rosbag2_storage's YAML encoder writes it:
+    topics = {name: (type, qos profiles (qos_profiles()), type hash)}. The MCAP `rosbag2` record
+    holds it as it is; metadata.yaml holds it under `rosbag2_bagfile_information`."""
     dur = max(0, end_ns - start_ns)
     total = sum(counts.values())
-    return {"rosbag2_bagfile_information": {
+    return {
         "version": 9, "storage_identifier": "mcap",
         "duration": {"nanoseconds": dur}, "starting_time": {"nanoseconds_since_epoch": start_ns},
         "message_count": total,
         "topics_with_message_count": [
             {"topic_metadata": {"name": n, "type": t, "serialization_format": "cdr",
-                                "offered_qos_profiles": q, "type_description_hash": ""},
-             "message_count": counts.get(n, 0)} for n, (t, q) in topics.items()],
+                                "offered_qos_profiles": q, "type_description_hash": h},
+             "message_count": counts.get(n, 0)} for n, (t, q, h) in topics.items()],
         "compression_format": "", "compression_mode": "",
         "relative_file_paths": [relative_path],
         "files": [{"path": relative_path, "starting_time": {"nanoseconds_since_epoch": start_ns},
                    "duration": {"nanoseconds": dur}, "message_count": total}],
         "custom_data": {"recorder": "fivebar", "compression": compression},
-        "ros_distro": "jazzy"}}
+        "ros_distro": "jazzy"}
 
 
 def resolve_mcap(path) -> str:

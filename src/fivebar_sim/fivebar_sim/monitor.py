@@ -22,7 +22,7 @@ class Monitor(Node):
     """Per-tick topics are taken raw (serialized) during the run and decoded afterwards, so that
     observing costs the loop as little as possible."""
 
-    def __init__(self, namespace="", digest=False, commands=False, end_effector=True):
+    def __init__(self, namespace="", digest=False, commands=False):
         super().__init__("fivebar_run_monitor", namespace=namespace)
         self.plans = {}
         self.first_plan = None
@@ -44,7 +44,6 @@ class Monitor(Node):
             self._subs.append(self.create_subscription(JointState, "joint_states", self._raw["js"].append,
                                                        QOS_OBSERVE, raw=True))
         self.armed = False
-        self.end_effector = end_effector
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
 
     EXPECTED_PUBLISHERS = {"fivebar/plan": 1, "fivebar/setpoint": 1, "fivebar/joint_command": 1, "/clock": 1,
@@ -63,9 +62,8 @@ class Monitor(Node):
         """Subscribe to fivebar/end_effector, which the sim waits for, once the other streams are
         matched: then nothing of the run is missed."""
         if not self.armed and self.plan_doc is not None and all(s.get_publisher_count() > 0 for s in self._subs):
-            if self.end_effector:
-                self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_OBSERVE,
-                                         raw=True)
+            self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_OBSERVE,
+                                     raw=True)
             self.armed = True
         return self.armed
 
@@ -148,8 +146,8 @@ class Monitor(Node):
 
 
 def summarize_run(mon: Monitor, recording=None) -> dict:
-    """Tracking error, torques, crossing and assembly modes of what the monitor saw, or of the
-    run's recording (then the monitor does not take the per-period streams itself)."""
+    """Tracking error, torques, crossing and assembly modes of the run's recording, or of what the
+    monitor saw (no recording, or a failed one)."""
     from .analysis import AnalysisError, analyze, analyze_data
 
     mon.decode()

@@ -23,8 +23,8 @@ def _qos(meta: dict) -> QoSProfile:
     durable = reliable = True
     try:
         profiles = yaml.safe_load(meta.get("offered_qos_profiles", "")) or []
-        durable = all(int(q.get("durability", 2)) == 1 for q in profiles) if profiles else False
-        reliable = all(int(q.get("reliability", 1)) == 1 for q in profiles) if profiles else True
+        durable = all(q.get("durability") in ("transient_local", 1) for q in profiles) if profiles else False
+        reliable = all(q.get("reliability", 1) in ("reliable", 1) for q in profiles) if profiles else True
     except (yaml.YAMLError, AttributeError, TypeError, ValueError):
         durable = False
     return QoSProfile(depth=1000,

@@ -146,9 +146,12 @@ class Recorder(Node):
             except (ImportError, AttributeError, OSError, ValueError) as e:
                 self.get_logger().warning(f"not recording {topic} [{tname}]: {e}", once=True)
                 continue
-            qos_text = mcap_io.qos_yaml([i.qos_profile for i in infos])
-            cid = self.w.register_channel(topic, "cdr", self.schemas[tname], {"offered_qos_profiles": qos_text})
-            self.channels[topic] = (cid, tname, qos_text)
+            profiles = mcap_io.qos_profiles([i.qos_profile for i in infos])
+            th = mcap_io.type_hash(infos)
+            cid = self.w.register_channel(topic, "cdr", self.schemas[tname],
+                                          {"offered_qos_profiles": yaml.safe_dump(profiles, sort_keys=False),
+                                           "topic_type_hash": th})
+            self.channels[topic] = (cid, tname, profiles, th)
             durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
             qos = QoSProfile(depth=QOS_OBSERVE.depth,
@@ -181,16 +184,15 @@ class Recorder(Node):
             self.f.close()
             return
         start = self.first_ns or 0
-        topics = {t: (tn, q) for t, (_, tn, q) in self.channels.items()}
+        topics = {t: (tn, q, h) for t, (_, tn, q, h) in self.channels.items()}
         meta = mcap_io.bag_metadata(self.rel, start, self.last_ns, topics, self.counts, self.opts.compression)
-        text = yaml.safe_dump(meta, sort_keys=False)
         try:
-            self.w.add_metadata("rosbag2", {"serialized_metadata": text, "ROS_DISTRO": "jazzy"})
+            self.w.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(meta, sort_keys=False)})
             self.w.finish()
             self.f.close()
             if self.opts.bag_dir:
                 with open(os.path.join(self.opts.bag_dir, "metadata.yaml"), "w") as f:
-                    f.write(text)
+                    yaml.safe_dump({"rosbag2_bagfile_information": meta}, f, sort_keys=False)
         except OSError as e:
             self.failed = f"writing {self.path} failed: {e.strerror or e}"
             self.get_logger().error(self.failed)

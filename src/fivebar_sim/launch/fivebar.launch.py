@@ -1,34 +1,56 @@
 """ros2 launch fivebar_sim fivebar.launch.py [case:=D] [mode:=lockstep] [namespace:=robot1]
+    [record:=run.mcap] [timeout:=300.0]
 
-Starts planner_node, dynamics_node and joint_sim_node with config/fivebar.yaml and
-config/suite.yaml (installed in share/fivebar_sim/config). With a namespace, /clock is remapped
-into it too, so that two machines can run side by side.
+The machine's nodes (fivebar_sim.bringup.NODES, as `fivebar run` starts them) with
+config/fivebar.yaml and config/suite.yaml (share/fivebar_sim/config), the recorder when record is
+given, and `fivebar watch`, which ends the launch when the plan is done (or the drives fail), with
+the run's summary. A node or the recorder that fails ends it too.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, ExecuteProcess, LogInfo, OpaqueFunction, \
+    RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from fivebar_sim import bringup
 
-def _nodes(context):
+
+def _end_on_exit(action, only_failure):
+    def on_exit(event, context):
+        if only_failure and event.returncode == 0:
+            return None
+        return [LogInfo(msg=f"{event.action.name} ended with status {event.returncode}: ending the launch"),
+                EmitEvent(event=Shutdown(reason=f"{event.action.name} ended"))]
+    return RegisterEventHandler(OnProcessExit(target_action=action, on_exit=on_exit))
+
+
+def _actions(context):
     cfg = os.path.join(get_package_share_directory("fivebar_sim"), "config")
-    files = [os.path.join(cfg, "fivebar.yaml"), os.path.join(cfg, "suite.yaml")]
+    files = bringup.parameter_files(cfg)
     ns = LaunchConfiguration("namespace").perform(context).strip("/")
-    case = LaunchConfiguration("case").perform(context)
-    mode = LaunchConfiguration("mode").perform(context)
-    remap = [("/clock", f"/{ns}/clock")] if ns else []
-    common = dict(namespace=ns, output="screen", remappings=remap)
-    return [
-        Node(package="fivebar_sim", executable="joint_sim_node", name="joint_sim_node",
-             parameters=files + [{"mode": mode}], **common),
-        Node(package="fivebar_dynamics", executable="dynamics_node", name="dynamics_node",
-             parameters=files, **common),
-        Node(package="fivebar_planner", executable="planner_node", name="planner_node",
-             parameters=files + [{"case": case}], **common),
-    ]
+    record = LaunchConfiguration("record").perform(context)
+    timeout = float(LaunchConfiguration("timeout").perform(context))
+    overrides = {
+        "planner_node": {"case": LaunchConfiguration("case").perform(context)},
+        "joint_sim_node": {"mode": LaunchConfiguration("mode").perform(context),
+                           "wait_for_subscribers": bringup.observers(bool(record))},
+    }
+    out = []
+    for package, executable, _ in bringup.NODES:
+        node = Node(package=package, executable=executable, name=executable, namespace=ns, output="screen",
+                    remappings=bringup.remaps(ns), parameters=files + [overrides.get(executable, {})])
+        out += [node, _end_on_exit(node, only_failure=False)]
+    if record:
+        rec = ExecuteProcess(cmd=bringup.recorder_command(record, False, ns), name="recorder", output="screen")
+        out += [rec, _end_on_exit(rec, only_failure=True)]
+    watch = ExecuteProcess(cmd=bringup.watch_command(ns, timeout), name="watch", output="screen")
+    out += [watch, _end_on_exit(watch, only_failure=False)]
+    return out
 
 
 def generate_launch_description():
@@ -36,5 +58,7 @@ def generate_launch_description():
         DeclareLaunchArgument("case", default_value="D", description="A1, A2, B, C or D"),
         DeclareLaunchArgument("mode", default_value="lockstep", description="lockstep or realtime"),
         DeclareLaunchArgument("namespace", default_value="", description="e.g. robot1"),
-        OpaqueFunction(function=_nodes),
+        DeclareLaunchArgument("record", default_value="", description="record every topic to this .mcap file"),
+        DeclareLaunchArgument("timeout", default_value="300.0", description="wall-clock limit, s"),
+        OpaqueFunction(function=_actions),
     ])

@@ -1,3 +1,4 @@
+"""python -m fivebar_sim.cli: the `fivebar` command."""
 import sys
 
 from . import main

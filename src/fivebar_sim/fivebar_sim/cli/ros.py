@@ -11,11 +11,9 @@ import time
 
 from fivebar_dynamics.params import ParameterError
 
+from ..bringup import NODES, observers, parameter_files, recorder_command
 from .common import UsageError, add_plan_args, dump_json, spec_from_args
 
-NODES = (("fivebar_sim", "joint_sim_node", "fivebar_sim.joint_sim_node"),
-         ("fivebar_dynamics", "dynamics_node", "fivebar_dynamics.dynamics_node"),
-         ("fivebar_planner", "planner_node", "fivebar_planner.planner_node"))
 
 
 def config_dir():
@@ -112,6 +110,12 @@ def register(sub):
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_run)
 
+    ap = sub.add_parser("watch", help="observe a running suite until its plan is done; exit status as `run`")
+    ap.add_argument("--namespace", default="", help="the machine's namespace")
+    ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
+    ap.add_argument("--json", action="store_true")
+    ap.set_defaults(func=cmd_watch)
+
     ap = sub.add_parser("topic", help="list, echo, hz: like `ros2 topic`, through rclpy")
     tsub = ap.add_subparsers(dest="topic_cmd", required=True, metavar="VERB")
     a = tsub.add_parser("list")
@@ -156,13 +160,12 @@ def _overrides(args, spec, given_plan):
         sim["kd"] = [float(v) for v in args.kd]
     # observers of the end effector the first period waits for: the recorder, and the run's monitor
     # when it takes the streams itself (no recording, or a digest of the joint states)
-    sim["wait_for_subscribers"] = (1 if args.record else 0) + (1 if (not args.record or args.digest) else 0)
+    sim["wait_for_subscribers"] = observers(bool(args.record))
     return sets
 
 
 def _node_args(args, cfg, overrides_file):
-    ros = ["--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
-           "--params-file", os.path.join(cfg, "suite.yaml")]
+    ros = ["--ros-args"] + [a for f in parameter_files(cfg) for a in ("--params-file", f)]
     for f in args.params_file:
         if not os.path.isfile(f):
             raise UsageError(f"--params-file {f}: no such file")
@@ -256,23 +259,21 @@ def cmd_run(args):
             if not (args.external_drives and name == "joint_sim_node"):
                 cmds.append((name, [sys.executable, "-m", mod, *ros]))
     if args.record:
-        rec = [sys.executable, "-m", "fivebar_sim.recorder", "--output", args.record, "--overwrite",
-               "--last", "fivebar/end_effector", "--first", "clock", "joint_states", "fivebar/joint_command",
-               "fivebar/setpoint", "fivebar/plan", "fivebar/feedforward", "fivebar/markers", "/diagnostics",
-               "fivebar/planner_status", "--ros-args",
-               "-p", "use_sim_time:=true"]
-        if ns:
-            rec += ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
+        rec = recorder_command(args.record, True, ns)
         cmds.insert(0, ("recorder", rec))
     log = sys.stderr
     print(f"fivebar run: case {spec.case}, {args.mode or 'mode of the parameter files'}, "
           f"{'composed' if args.composed else 'three processes'}, "
           f"ROS_DOMAIN_ID={domain}" + (f", namespace /{ns}" if ns else ""), file=log, flush=True)
+    from .. import shm
+    stale = shm.clean_stale()
+    if stale:
+        print(f"fivebar run: removed {len(stale)} shared-memory file(s) left by an earlier run", file=log)
+    segments = shm.RunSegments()
     procs = []
     rclpy.init(args=["fivebar_run"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
     from .. import monitor as mon_mod
-    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest, commands=args.digest,
-                          end_effector=not args.record or args.digest)
+    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest, commands=args.digest)
     interrupted = [False]
 
     def on_signal(signum, frame):
@@ -291,6 +292,7 @@ def cmd_run(args):
             if name == "recorder":
                 time.sleep(0.5)
         started = None
+        recorder_failed = None
         next_check = 0.0
         while True:
             ex.spin_once(timeout_sec=0.05)
@@ -298,11 +300,21 @@ def cmd_run(args):
             if time.monotonic() >= next_check:
                 next_check = time.monotonic() + 1.0
                 mon.check_sources()
+                segments.note([os.getpid()] + [p.pid for _, p in procs if p.poll() is None])
             if interrupted[0]:
                 print("fivebar run: interrupted, stopping the nodes", file=log)
                 code = 130
                 break
-            dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]
+            if recorder_failed is None and any(n == "recorder" and p.poll() is not None for n, p in procs):
+                recorder_failed = next(p.returncode for n, p in procs if n == "recorder")
+                if started is None and not mon.started():
+                    print(f"fivebar run: the recorder failed (status {recorder_failed}) before the first period: "
+                          "nothing has moved, the run is not started", file=log)
+                    code = 1
+                    break
+                print(f"fivebar run: the recorder failed (status {recorder_failed}): the run goes on unrecorded; "
+                      f"`fivebar mcap recover {args.record}` salvages what was written", file=log)
+            dead = [(n, p.returncode) for n, p in procs if p.poll() is not None and n != "recorder"]
             if dead and dead[0][1] == 2 and started is None:
                 print(f"fivebar run: {dead[0][0]} refused its parameters (its message is above)", file=log)
                 code = 2
@@ -330,6 +342,7 @@ def cmd_run(args):
     finally:
         mon.check_sources()
         stop_all(procs, spin=lambda: ex.spin_once(timeout_sec=0.02))
+        segments.finish()
         for s, h in old.items():
             signal.signal(s, h)
     if code == 2:
@@ -338,7 +351,11 @@ def cmd_run(args):
         rclpy.try_shutdown()
         print("fivebar run: exit status 2 (bad input)", file=log)
         return code
-    summary = mon_mod.summarize_run(mon, args.record if args.record and os.path.exists(args.record) else None)
+    rec_status = next((p.returncode for n, p in procs if n == "recorder"), 0)
+    if recorder_failed is None and rec_status not in (0, -signal.SIGINT):
+        recorder_failed = rec_status          # it failed on closing the file
+    recorded = args.record if args.record and recorder_failed is None and os.path.exists(args.record) else None
+    summary = mon_mod.summarize_run(mon, recorded)
     summary["wall_time"] = wall
     summary["sim_time"] = summary.get("t_last", 0.0)
     rtf = summary.get("sim", {}).get("real_time_factor")
@@ -350,6 +367,7 @@ def cmd_run(args):
     summary["cross_talk"] = cross_talk(mon, summary)
     if args.record:
         summary["record"] = args.record
+        summary["recorder_failed"] = recorder_failed is not None
     ex.remove_node(mon)
     mon.destroy_node()
     rclpy.try_shutdown()
@@ -357,18 +375,85 @@ def cmd_run(args):
         dump_json(summary)
     else:
         print_run(summary)
-    bad = {n: rc for n, rc in summary["exit_codes"].items() if rc not in (0, -signal.SIGINT)}
-    if bad:
-        print(f"fivebar run: node(s) ended with a status: {bad}", file=log)
+    if recorder_failed is not None:
+        print(f"fivebar run: the recording {args.record} is incomplete (the recorder failed)", file=log)
         code = code or 1
-    if summary["cross_talk"]:
-        print(f"fivebar run: messages from another source: {'; '.join(summary['cross_talk'])}", file=log)
+    return run_status(code, summary, "fivebar run", log)
+
+
+def run_status(code, summary, who, log):
+    """The exit status of a run from its summary (README: exit status), printed when not 0."""
+    bad = {n: rc for n, rc in summary.get("exit_codes", {}).items()
+           if rc not in (0, -signal.SIGINT) and n != "recorder"}
+    if bad:
+        print(f"{who}: node(s) ended with a status: {bad}", file=log)
+        code = code or 1
+    if summary.get("cross_talk"):
+        print(f"{who}: messages from another source: {'; '.join(summary['cross_talk'])}", file=log)
         code = code or EXIT_FOREIGN
     if code == 0 and not summary.get("reached_goal"):
         code = EXIT_GOAL
     if code:
-        print(f"fivebar run: exit status {code} ({EXIT_TEXT.get(code, 'failed')})", file=log)
+        print(f"{who}: exit status {code} ({EXIT_TEXT.get(code, 'failed')})", file=log)
     return code
+
+
+def cmd_watch(args):
+    """Observe a running suite until its plan is done (or its drives fail), then summarise it
+    with the exit status of `fivebar run`: what the launch file runs beside the nodes."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    from .. import monitor as mon_mod
+    ns = args.namespace.strip("/")
+    if ns and not NAME.fullmatch(ns):
+        raise UsageError(f"--namespace {args.namespace!r} is invalid")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=["fivebar_watch"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
+    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "")
+    ex = EventsExecutor()
+    ex.add_node(mon)
+    stop = []
+    old = {sg: signal.signal(sg, lambda *a: stop.append(1)) for sg in (signal.SIGINT, signal.SIGTERM)}
+    code, t0, next_check = 0, time.monotonic(), 0.0
+    try:
+        while True:
+            ex.spin_once(timeout_sec=0.05)
+            mon.arm()
+            if time.monotonic() >= next_check:
+                next_check = time.monotonic() + 1.0
+                mon.check_sources()
+            if stop:
+                code = 130
+                break
+            if mon.finished():
+                break
+            if mon.sim_diag.get("level") == 2:
+                print(f"fivebar watch: the drives report an error: {mon.sim_diag.get('message')}", file=sys.stderr)
+                code = 1
+                break
+            if time.monotonic() - t0 > args.timeout:
+                print(f"fivebar watch: no end of plan after {args.timeout:g} s", file=sys.stderr)
+                code = 1
+                break
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic() < end + 10):
+            ex.spin_once(timeout_sec=0.05)
+        summary = mon_mod.summarize_run(mon)
+        summary["cross_talk"] = cross_talk(mon, summary)
+    finally:
+        for sg, h in old.items():
+            signal.signal(sg, h)
+        ex.remove_node(mon)
+        mon.destroy_node()
+        rclpy.try_shutdown()
+    if args.json:
+        dump_json(summary)
+    else:
+        summary.setdefault("sim_time", summary.get("t_last", 0.0))
+        summary.setdefault("real_time_factor", None)
+        print_run(summary)
+    return run_status(code, summary, "fivebar watch", sys.stderr)
 
 
 EXIT_GOAL = 3

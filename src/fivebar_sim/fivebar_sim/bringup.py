@@ -1,0 +1,48 @@
+"""The node set of a run and how it is started: one definition for `fivebar run` and for
+`ros2 launch fivebar_sim fivebar.launch.py` (no rclpy here)."""
+from __future__ import annotations
+
+import os
+import sys
+
+# (package, executable, module): the machine's nodes, in start order
+NODES = (("fivebar_sim", "joint_sim_node", "fivebar_sim.joint_sim_node"),
+         ("fivebar_dynamics", "dynamics_node", "fivebar_dynamics.dynamics_node"),
+         ("fivebar_planner", "planner_node", "fivebar_planner.planner_node"))
+# the recorder takes fivebar/end_effector (which the drives wait for) only once these are recorded
+RECORD_FIRST = ("clock", "joint_states", "fivebar/joint_command", "fivebar/setpoint", "fivebar/plan",
+                "fivebar/feedforward", "fivebar/markers", "/diagnostics", "fivebar/planner_status")
+RECORD_LAST = "fivebar/end_effector"
+
+
+def parameter_files(cfg_dir: str) -> list:
+    """The robot's and the suite's parameter files, in load order."""
+    return [os.path.join(cfg_dir, "fivebar.yaml"), os.path.join(cfg_dir, "suite.yaml")]
+
+
+def remaps(namespace: str) -> list:
+    """(from, to) of a machine under /namespace: /clock moves with it."""
+    ns = namespace.strip("/")
+    return [("/clock", f"/{ns}/clock")] if ns else []
+
+
+def observers(record: bool) -> int:
+    """wait_for_subscribers of the drives: the run's own observer, and the recorder."""
+    return 1 + (1 if record else 0)
+
+
+def recorder_command(output: str, overwrite: bool, namespace: str) -> list:
+    ns = namespace.strip("/")
+    cmd = [sys.executable, "-m", "fivebar_sim.recorder", "--output", output, "--last", RECORD_LAST,
+           "--first", *RECORD_FIRST]
+    if overwrite:
+        cmd.append("--overwrite")
+    cmd += ["--ros-args", "-p", "use_sim_time:=true"]
+    if ns:
+        cmd += ["-r", f"__ns:=/{ns}"] + [a for f, t in remaps(ns) for a in ("-r", f"{f}:={t}")]
+    return cmd
+
+
+def watch_command(namespace: str, timeout: float) -> list:
+    return [sys.executable, "-m", "fivebar_sim.cli", "watch", "--namespace", namespace.strip("/"),
+            "--timeout", str(timeout)]
