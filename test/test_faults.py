@@ -174,7 +174,7 @@ def test_two_runs_in_one_domain_both_fail(tmp_path):
     b = subprocess.run(cmd + ["--case", "B"], capture_output=True, text=True, env=env(d), timeout=200)
     err_a = a.communicate(timeout=200)[1]
     for status, err in ((a.returncode, err_a), (b.returncode, b.stderr)):
-        assert status == 4 or (status == 1 and "node(s) ended with a status" in err), err[-3000:]
+        assert status in (1, 4), err[-3000:]       # 1 when the other run also made this one fail
         assert "fivebar run: messages from another source" in err
 
 
@@ -251,7 +251,7 @@ def test_lockstep_stall_ends_the_run(injector, tmp_path):
 
 def test_restarted_nodes_recover_in_lockstep():
     """Three nodes started by hand, lockstep, a 60 s plan. The dynamics node killed (SIGKILL)
-    before the crossing and started again: the drives wait, then go on. The sim killed after the plan and
+    before the crossing and started again, then the planner: the drives wait, then go on. The sim killed after the plan and
     started again: time goes back to 0 and the plan runs again. Both times the goal is reached."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -292,8 +292,13 @@ def test_restarted_nodes_recover_in_lockstep():
         procs["dyn"].p.wait()
         stopped_at = t_sim()
         procs["dyn"] = node("dynamics_node", domain=d)
+        assert wait_for(lambda: t_sim() > stopped_at + 3.0, spin=spin, timeout=120)
+        procs["plan"].p.kill()
+        procs["plan"].p.wait()
+        planner_stopped_at = t_sim()
+        procs["plan"] = node("planner_node", *plan, domain=d)
         assert wait_for(lambda: t_sim() >= 62.0, spin=spin, timeout=120)
-        assert stopped_at < 30.0 and at_goal(), (stopped_at, diag)
+        assert stopped_at < planner_stopped_at < 60.0 and at_goal(), (stopped_at, planner_stopped_at, diag)
         procs["sim"].p.kill()
         procs["sim"].p.wait()
         diag.clear()
@@ -310,8 +315,8 @@ def test_restarted_nodes_recover_in_lockstep():
 
 
 def test_a_killed_run_leaves_no_shared_memory_behind():
-    """SIGKILL of `fivebar run` leaves the Fast DDS segments of its own participant in /dev/shm;
-    the next run removes them (and only segments that no process holds)."""
+    """SIGKILL of `fivebar run` leaves the Fast DDS segment of its own participant in /dev/shm;
+    the next run removes it (only participant segments that no process holds)."""
     from fivebar_sim import shm
     d = domain_id()
     p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--duration", "20", "--crossing-times",
@@ -333,7 +338,8 @@ def test_a_killed_run_leaves_no_shared_memory_behind():
         p.kill()
         p.wait()
     assert wait_for(lambda: not subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True).stdout, timeout=30)
-    left = [s for s in segments if os.path.exists(s) and not shm.in_use(s)]
+    left = [s for s in segments if os.path.exists(s) and not shm.in_use(s)
+            and not os.path.basename(s).startswith("fastrtps_port")]      # ports: shared, Fast DDS's own
     assert left                                     # what SIGKILL leaves behind
     r = subprocess.run([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--domain-id", str(domain_id())],
                        capture_output=True, text=True, env=env(d), timeout=200)

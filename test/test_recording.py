@@ -8,7 +8,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -134,7 +133,7 @@ def test_playback_reproduces_messages_and_timing(recording):
     from geometry_msgs.msg import PointStamped
     from mcap.reader import make_reader
 
-    from fivebar_dynamics.ros_node import QOS_STREAM
+    from fivebar_dynamics.ros_node import QOS_OBSERVE
     f, _ = recording
     with open(f, "rb") as fh:
         rec = [(m.log_time, bytes(m.data)) for s, c, m in make_reader(fh).iter_messages(topics=["/fivebar/end_effector"])]
@@ -145,7 +144,7 @@ def test_playback_reproduces_messages_and_timing(recording):
         n = rclpy.create_node("play_test")
         got = []
         n.create_subscription(PointStamped, "fivebar/end_effector", lambda b: got.append((time.monotonic(), bytes(b))),
-                              QOS_STREAM, raw=True)
+                              QOS_OBSERVE, raw=True)
         play = Proc([os.path.join(BIN, "fivebar"), "play", str(f), "--topics", "/fivebar/end_effector",
                      "--rate", "1.0"], d)
         assert wait_for(lambda: len(got) >= len(rec) or play.p.poll() is not None,

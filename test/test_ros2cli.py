@@ -1,7 +1,11 @@
 """What a ROS user types, with the real ROS 2 Jazzy tools (../shared/ros2-tools): `ros2 param set`
 takes effect on a dynamic parameter and is refused on a read-only one without killing the node,
-`ros2 param describe` names the parameter, its type, range and description."""
+`ros2 param describe` names the parameter, its type, range and description; `ros2 run` of each
+node from the README set-up; `ros2 launch` of case D, recorded, ends by itself; `ros2 topic echo`
+of every topic; a namespaced `fivebar run --case B` runs B."""
+import json
 import os
+import signal
 import subprocess
 import time
 
@@ -88,7 +92,7 @@ def test_ros2_run_finds_and_starts_each_node():
         try:
             assert wait_for(lambda: f"/{exe}" in ros2(d, "node", "list").stdout, timeout=60)
         finally:
-            p.send_signal(2)
+            os.killpg(p.pid, signal.SIGINT)          # Ctrl-C: to the whole process group
             out = p.communicate(timeout=30)[0]
         assert p.returncode == 0 and "Traceback" not in out, out[-2000:]
     r = subprocess.run([ROS2, "run", "fivebar_sim", "joint_sim_node", "--ros-args", "-p", "rate:=-5.0"],
@@ -108,14 +112,12 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
     assert rosbag2_rules.mcap_file(rec) == 9
     a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"], capture_output=True, text=True,
                        timeout=120)
-    import json
     s = json.loads(a.stdout)
     assert a.returncode == 0 and s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-5
 
 
 def test_namespaced_run_really_runs_case_B():
     from rosutil import fivebar
-    import json
     r = fivebar("run", "--case", "B", "--mode", "realtime", "--namespace", "robot1", "--json")
     assert r.returncode == 0, r.stderr[-3000:]
     s = json.loads(r.stdout)
@@ -139,8 +141,8 @@ def test_ros2_topic_echo_of_every_topic():
     try:
         assert wait_for(lambda: all(t in ros2(d, "topic", "list").stdout for t in topics), timeout=60)
         for topic, typ in topics.items():
-            qos = ["--qos-durability", "transient_local"] if topic in ("/fivebar/plan", "/fivebar/planner_status") \
-                else []
+            latched = topic in ("/fivebar/plan", "/fivebar/planner_status")
+            qos = ["--qos-durability", "transient_local", "--qos-reliability", "reliable"] if latched else []
             r = subprocess.run([ROS2, "topic", "echo", "--once", "--no-daemon", *qos, topic, typ], capture_output=True,
                                text=True, timeout=60, env=env(d))
             assert r.returncode == 0 and r.stdout.rstrip().endswith("---"), (topic, r.stdout[-500:], r.stderr[-500:])

@@ -6,21 +6,27 @@
   <description>Simulated harmonic-drive joints of the 5R (plant and joint node), the fivebar command line, recorder, player and analysis.</description>
   <maintainer email="dev@fivebar.invalid">fivebar developers</maintainer>
   <license>Apache-2.0</license>
-
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>fivebar_dynamics</exec_depend>
+  <exec_depend>fivebar_planner</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>fivebar_dynamics</exec_depend>
-  <exec_depend>fivebar_planner</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-mcap-ros2-support</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

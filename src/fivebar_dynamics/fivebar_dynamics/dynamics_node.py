@@ -81,6 +81,7 @@ class DynamicsNode(Node):
         self.plans_refused = 0
         self.candidates = {}
         self.last_served = None
+        self.plan_span = None       # first and last instant served from the current plan's table
         self.kappa2 = float("nan")
         self.next_diag = 0
         self._served = {}
@@ -111,28 +112,33 @@ class DynamicsNode(Node):
         return self.model == "rigid"
 
     def on_plan(self, msg):
-        """One plan at a time. A valid plan is taken at once when there is none; otherwise it is
-        kept as a candidate, taken when the setpoints match it and not the current plan, as long
-        as no command has been served from the current one. A plan is refused while the current
-        one is being served (until commands for all of it are sent) and when it starts before the
-        last command sent. The same plan again is ignored."""
+        """One plan at a time. A valid plan is taken at once when there is none (or the current one
+        is done and it starts after the last command sent); otherwise it is kept as a candidate,
+        taken only when the setpoints follow it and not the current plan, and both plans agree at
+        every instant served so far (the commands sent are then the candidate's too). A plan that
+        arrives while another is served is reported (a second source). The same plan again is
+        ignored."""
         try:
             doc = json.loads(msg.data)
             traj, t_start, rate, plan_id = trajectory_from_document(doc, self.p)
         except (ValueError, MessageError) as e:
             self.rejects("plan", str(e))
             return
-        if plan_id == self.plan_id or plan_id in self.candidates:
+        if plan_id == self.plan_id:
             return
+        if plan_id in self.candidates:
+            if not (self.served["plan"] and self._finished()):
+                return
+            del self.candidates[plan_id]        # the current plan is done: judged again as a new plan
         if abs(rate - self.rate) > 1e-9 * self.rate:
             self.rejects("plan", f"plan rate {rate:g} Hz differs from this node's rate {self.rate:g} Hz")
             return
         if self.traj is not None and self.served["plan"] and not self._finished():
             self.rejects("second plan", f"plan {plan_id} arrived while plan {self.plan_id} is running "
-                         f"(until t = {self.t_start_ns * 1e-9 + self.traj.T:g} s): ignored")
+                         f"(until t = {self.t_start_ns * 1e-9 + self.traj.T:g} s): not taken, unless the setpoints "
+                         "follow it and it agrees with all that was served")
             self.plans_refused += 1
-            return
-        if self.last_served is not None and sec_to_ns(t_start) <= self.last_served:
+        elif self.last_served is not None and sec_to_ns(t_start) <= self.last_served:
             self.rejects("late plan", f"plan {plan_id} starts at t = {t_start:g} s, not after the commands already sent "
                          f"(to t = {self.last_served * 1e-9:.6f} s): ignored (set the planner's t_start)")
             self.plans_refused += 1
@@ -149,6 +155,20 @@ class DynamicsNode(Node):
             self._take_plan(traj, t_start, plan_id)
         except (KinematicsError, ArithmeticError, ValueError) as e:
             self.rejects("plan", f"plan {plan_id} cannot be followed: {e}")
+
+    def _agrees_so_far(self, plan_id, samples=2000):
+        """The candidate's path equals the current plan's over every instant served from the current
+        plan's table (sampled), so that the commands already sent are the candidate's too (e.g. both
+        hold the same start; what was off the plan came from the setpoints' own jets)."""
+        if self.plan_span is None:
+            return True
+        traj, t_start = self.candidates[plan_id]
+        k = np.unique(np.linspace(*self.plan_span, samples) // self.period_ns).astype(np.int64)
+        rel = k - self.t_start_ns // self.period_ns
+        ours = self.table["C"][np.clip(rel, 0, self.table["n"])]
+        tau = np.clip((k * self.period_ns - sec_to_ns(t_start)) * 1e-9, 0.0, traj.T)
+        c = traj.c_jet(tau, 0)
+        return bool(np.max(np.hypot(ours[:, 0] - c[0][0], ours[:, 1] - c[1][0])) <= MATCH_TOL)
 
     def _candidate_for(self, stamp_ns, values):
         """A candidate plan on which the setpoint (its C) lies, else None."""
@@ -178,6 +198,7 @@ class DynamicsNode(Node):
                           C=np.column_stack([c[0][0], c[1][0]]), n=n)
         self.plan_id = plan_id
         self.served["plan"] = 0
+        self.plan_span = None
         self._served.clear()
         flags = "; torques unbounded near a crossing whose condition is not met" if ff.unbounded.any() else ""
         finite = cmd[np.isfinite(cmd).all(axis=1)]
@@ -203,11 +224,12 @@ class DynamicsNode(Node):
         if np.any(stamps - t0 != np.arange(len(stamps)) * self.period_ns):
             self.rejects("setpoint", "window points are not one control period apart")
             return
-        if self.candidates and not self.served["plan"] and self.table is not None:
+        if self.candidates and self.table is not None:
             if self._plan_rows(stamps[:1], v["positions"][:1], quiet=True)[0] < 0:
                 match = self._candidate_for(t0, v["positions"][0])
-                if match is not None:
-                    self.get_logger().info(f"the setpoints follow plan {match}, not {self.plan_id}: switching")
+                if match is not None and self._agrees_so_far(match):
+                    self.get_logger().info(f"the setpoints follow plan {match}, not {self.plan_id}, and both agree "
+                                           "on all that was served: switching")
                     self._take(match)
         now = self.clock.now
         if now is not None and t0 > now + self.lead_max_ns:
@@ -262,6 +284,9 @@ class DynamicsNode(Node):
         on = rows >= 0
         if on.any():
             k = rows[on]
+            first, last = int(stamps[on][0]), int(stamps[on][-1])
+            self.plan_span = (first, last) if self.plan_span is None else (min(self.plan_span[0], first),
+                                                                          max(self.plan_span[1], last))
             ref[on] = np.hstack([tb["qa"][k], tb["qad"][k]])
             tau[on] = tb["cmd"][k]
             ffp[on] = np.hstack([tb["qa"][k], tb["q"][k]])

@@ -27,7 +27,7 @@ def _qos(meta: dict) -> QoSProfile:
         reliable = all(q.get("reliability", 1) in ("reliable", 1) for q in profiles) if profiles else True
     except (yaml.YAMLError, AttributeError, TypeError, ValueError):
         durable = False
-    return QoSProfile(depth=1000,
+    return QoSProfile(depth=20000,          # a reader may lag 20 s of a 1 kHz stream without a loss
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
                       reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
 

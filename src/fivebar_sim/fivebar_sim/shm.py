@@ -1,10 +1,10 @@
 """Fast DDS shared-memory files of our own runs: noted while a run lives, removed when no process
 holds them any more (a run or a node ended by SIGKILL cannot remove its own).
 
-Fast DDS keeps, per participant, a segment /dev/shm/fastrtps_<id> and per locator port a segment
-/dev/shm/fastrtps_port<N>, each with a lock file <segment>_el that every live user holds locked
-(flock). A segment whose lock nobody holds is a leftover. Only segments that processes of our runs
-had open are ever considered; Linux only.
+Fast DDS keeps, per participant, a segment /dev/shm/fastrtps_<id> with a lock file <segment>_el
+that its owner holds locked (flock) while it lives: a segment whose lock nobody holds is a
+leftover. Only participant segments that processes of our runs had open are ever removed; Linux
+only.
 """
 from __future__ import annotations
 
@@ -60,13 +60,15 @@ def in_use(segment: str) -> bool:
 
 
 def remove_unused(segments) -> list:
-    """Remove each segment (with its lock file and semaphore) that no process holds; the removed."""
+    """Remove each participant segment (with its lock file) that no process holds; the removed.
+    Port segments (fastrtps_port<N>) are shared by every participant of a domain and are left to
+    Fast DDS, which takes over stale ones itself."""
     removed = []
     for seg in sorted(segments):
-        if not os.path.basename(seg).startswith("fastrtps_") or in_use(seg):
-            continue
         name = os.path.basename(seg)
-        for path in (seg, seg + "_el", os.path.join(SHM, f"sem.{name}_mutex")):
+        if not name.startswith("fastrtps_") or name.startswith("fastrtps_port") or in_use(seg):
+            continue
+        for path in (seg, seg + "_el"):
             try:
                 os.unlink(path)
                 removed.append(path)

@@ -141,8 +141,23 @@ def to_jsonable(obj):
     return obj
 
 
+_JSON_OUT = []
+
+
+def keep_stdout_for_json():
+    """From here on, what C libraries write to stdout (Fast DDS logs) goes to stderr, so that
+    --json output stays a JSON document; dump_json writes to the original stdout."""
+    import os
+    import sys
+    if not _JSON_OUT:
+        sys.stdout.flush()
+        _JSON_OUT.append(os.fdopen(os.dup(1), "w"))
+        os.dup2(2, 1)
+
+
 def dump_json(obj):
-    print(json.dumps(to_jsonable(obj), indent=1))
+    out = _JSON_OUT[0] if _JSON_OUT else None
+    print(json.dumps(to_jsonable(obj), indent=1), file=out, flush=True)
 
 
 __all__ = ["UsageError", "ParameterError", "writable", "add_plan_args", "add_robot_args", "plan_from_args",

@@ -12,7 +12,7 @@ import time
 from fivebar_dynamics.params import ParameterError
 
 from ..bringup import NODES, observers, parameter_files, recorder_command
-from .common import UsageError, add_plan_args, dump_json, spec_from_args
+from .common import UsageError, add_plan_args, dump_json, keep_stdout_for_json, spec_from_args
 
 
 
@@ -265,6 +265,8 @@ def cmd_run(args):
     print(f"fivebar run: case {spec.case}, {args.mode or 'mode of the parameter files'}, "
           f"{'composed' if args.composed else 'three processes'}, "
           f"ROS_DOMAIN_ID={domain}" + (f", namespace /{ns}" if ns else ""), file=log, flush=True)
+    if args.json:
+        keep_stdout_for_json()
     from .. import shm
     stale = shm.clean_stale()
     if stale:
@@ -291,54 +293,34 @@ def cmd_run(args):
                                                  start_new_session=True, preexec_fn=_die_with_parent)))
             if name == "recorder":
                 time.sleep(0.5)
-        started = None
-        recorder_failed = None
-        next_check = 0.0
-        while True:
-            ex.spin_once(timeout_sec=0.05)
-            mon.arm()
-            if time.monotonic() >= next_check:
-                next_check = time.monotonic() + 1.0
-                mon.check_sources()
-                segments.note([os.getpid()] + [p.pid for _, p in procs if p.poll() is None])
-            if interrupted[0]:
-                print("fivebar run: interrupted, stopping the nodes", file=log)
-                code = 130
-                break
-            if recorder_failed is None and any(n == "recorder" and p.poll() is not None for n, p in procs):
-                recorder_failed = next(p.returncode for n, p in procs if n == "recorder")
-                if started is None and not mon.started():
-                    print(f"fivebar run: the recorder failed (status {recorder_failed}) before the first period: "
-                          "nothing has moved, the run is not started", file=log)
-                    code = 1
-                    break
-                print(f"fivebar run: the recorder failed (status {recorder_failed}): the run goes on unrecorded; "
+        state = {"started": None, "recorder_failed": None}
+
+        def check():
+            """The run's own failures: the recorder, a node that ended."""
+            if state["recorder_failed"] is None and any(n == "recorder" and p.poll() is not None for n, p in procs):
+                state["recorder_failed"] = rc = next(p.returncode for n, p in procs if n == "recorder")
+                if state["started"] is None and not mon.started():
+                    print(f"fivebar run: the recorder failed (status {rc}) before the first period: nothing has "
+                          "moved, the run is not started", file=log)
+                    return 1
+                print(f"fivebar run: the recorder failed (status {rc}): the run goes on unrecorded; "
                       f"`fivebar mcap recover {args.record}` salvages what was written", file=log)
             dead = [(n, p.returncode) for n, p in procs if p.poll() is not None and n != "recorder"]
-            if dead and dead[0][1] == 2 and started is None:
+            if dead and dead[0][1] == 2 and state["started"] is None:
                 print(f"fivebar run: {dead[0][0]} refused its parameters (its message is above)", file=log)
-                code = 2
-                break
+                return 2
             if dead:
                 print(f"fivebar run: {dead[0][0]} exited with status {dead[0][1]}", file=log)
-                code = 1
-                break
-            if started is None and mon.started():
-                started = time.monotonic()
-            if mon.finished():
-                break
-            if mon.sim_diag.get("level") == 2:
-                print(f"fivebar run: the drives report an error: {mon.sim_diag.get('message')}", file=log)
-                code = 1
-                break
-            if time.monotonic() - t0 > args.timeout:
-                print(f"fivebar run: no end of plan after {args.timeout:g} s", file=log)
-                code = 1
-                break
-        wall = time.monotonic() - (started or t0)
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic() < end + 10):
-            ex.spin_once(timeout_sec=0.05)
+                return 1
+            if state["started"] is None and mon.started():
+                state["started"] = time.monotonic()
+            return None
+
+        code = observe(mon, ex, args.timeout, "fivebar run", log, lambda: interrupted[0], check,
+                       lambda: segments.note([os.getpid()] + [p.pid for _, p in procs if p.poll() is None]))
+        recorder_failed = state["recorder_failed"]
+        wall = time.monotonic() - (state["started"] or t0)
+        drain(mon, ex, code)
     finally:
         mon.check_sources()
         stop_all(procs, spin=lambda: ex.spin_once(timeout_sec=0.02))
@@ -398,6 +380,41 @@ def run_status(code, summary, who, log):
     return code
 
 
+def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=None):
+    """Spin the run's observer until the plan is done (0), the drives report an ERROR or no end
+    comes within timeout s (1), interrupted() (130), or check() returns a status."""
+    t0, next_check = time.monotonic(), 0.0
+    while True:
+        ex.spin_once(timeout_sec=0.05)
+        mon.arm()
+        if time.monotonic() >= next_check:
+            next_check = time.monotonic() + 1.0
+            mon.check_sources()
+            if every_second is not None:
+                every_second()
+        if interrupted():
+            print(f"{who}: interrupted, stopping", file=log)
+            return 130
+        status = check() if check is not None else None
+        if status is not None:
+            return status
+        if mon.finished():
+            return 0
+        if mon.sim_diag.get("level") == 2:
+            print(f"{who}: the drives report an error: {mon.sim_diag.get('message')}", file=log)
+            return 1
+        if time.monotonic() - t0 > timeout:
+            print(f"{who}: no end of plan after {timeout:g} s", file=log)
+            return 1
+
+
+def drain(mon, ex, code):
+    """Take what is still in flight: 0.5 s, and up to 10 s more until the streams reach the plan's end."""
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic() < end + 10):
+        ex.spin_once(timeout_sec=0.05)
+
+
 def cmd_watch(args):
     """Observe a running suite until its plan is done (or its drives fail), then summarise it
     with the exit status of `fivebar run`: what the launch file runs beside the nodes."""
@@ -409,36 +426,17 @@ def cmd_watch(args):
     if ns and not NAME.fullmatch(ns):
         raise UsageError(f"--namespace {args.namespace!r} is invalid")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if args.json:
+        keep_stdout_for_json()
     rclpy.init(args=["fivebar_watch"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
     mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "")
     ex = EventsExecutor()
     ex.add_node(mon)
     stop = []
     old = {sg: signal.signal(sg, lambda *a: stop.append(1)) for sg in (signal.SIGINT, signal.SIGTERM)}
-    code, t0, next_check = 0, time.monotonic(), 0.0
     try:
-        while True:
-            ex.spin_once(timeout_sec=0.05)
-            mon.arm()
-            if time.monotonic() >= next_check:
-                next_check = time.monotonic() + 1.0
-                mon.check_sources()
-            if stop:
-                code = 130
-                break
-            if mon.finished():
-                break
-            if mon.sim_diag.get("level") == 2:
-                print(f"fivebar watch: the drives report an error: {mon.sim_diag.get('message')}", file=sys.stderr)
-                code = 1
-                break
-            if time.monotonic() - t0 > args.timeout:
-                print(f"fivebar watch: no end of plan after {args.timeout:g} s", file=sys.stderr)
-                code = 1
-                break
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic() < end + 10):
-            ex.spin_once(timeout_sec=0.05)
+        code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr, lambda: bool(stop))
+        drain(mon, ex, code)
         summary = mon_mod.summarize_run(mon)
         summary["cross_talk"] = cross_talk(mon, summary)
     finally:
