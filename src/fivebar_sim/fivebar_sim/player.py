@@ -57,16 +57,21 @@ class Player(Node):
         self.clock_period_ns = int(1e9 / clock_rate)
         self.sent = 0
 
-    def wait_for_subscribers(self, timeout=3.0, spin=None):
+    def wait_for_subscribers(self, timeout=3.0, spin=None, settle=0.5):
+        """Wait up to timeout s for a reader on every topic, then settle s more: a reader matches
+        the writer a little after the writer matches it, and drops what comes before."""
         end = time.monotonic() + timeout
+        matched = None
         while time.monotonic() < end:
-            if all(p.get_subscription_count() > 0 for p in self.pubs.values()):
+            if matched is None and all(p.get_subscription_count() > 0 for p in self.pubs.values()):
+                matched = time.monotonic()
+            if matched is not None and time.monotonic() - matched >= settle:
                 return True
             if spin:
                 spin(0.05)
             else:
                 time.sleep(0.05)
-        return False
+        return matched is not None
 
     def play(self, should_stop=lambda: False, spin=None):
         """Publish everything once (or forever with loop); returns the number of messages sent."""
