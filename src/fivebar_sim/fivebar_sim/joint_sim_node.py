@@ -380,7 +380,7 @@ class JointSimNode(Node):
             return
         y = self.plant.y
         self.t_pub = time.monotonic()
-        if self.k % self.clock_every == 0 or self.drive.buffer.peek(self.k) is None:
+        if self.k % self.clock_every == 0 or (not self.in_loop and self.drive.buffer.peek(self.k) is None):
             self.pub_clock.publish(cdr.encode_clock(t_ns))
         if self.k % self.state_every:
             pass
