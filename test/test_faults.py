@@ -138,7 +138,9 @@ def test_bad_and_second_plans_are_refused(injector, tmp_path):
                                   "--crossing-speeds", "0.3333333333333333", "--mode", "realtime", action=act,
                                   every=0.2)
     assert status == 4, err[-3000:]
-    assert s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-6 and s["duration"] == 6.0
+    # within 0.1 mm: when the foreign plan came first, the periods served before the switch came
+    # from the setpoints' own jets (the torque at the instant instead of the period's mean)
+    assert s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-4 and s["duration"] == 6.0
     assert all(rc in (0, -2) for rc in s["exit_codes"].values())
     assert "plan spec.duration = -1 is out of range: must be > 0" in err
     assert f"rejected a message (second plan): plan {other['plan_id']} arrived while plan" in err

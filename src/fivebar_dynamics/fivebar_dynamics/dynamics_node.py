@@ -30,7 +30,8 @@ from .cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from .clock_guard import ClockGuard
 from .ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError, sec_to_ns, setpoint_jet,
                             trajectory_from_document, window_points)
-from .ros_node import QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources, declare_robot, guarded, main_for
+from .ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects, Sources, declare_robot, guarded,
+                       main_for)
 
 MATCH_TOL = 1e-9
 FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
@@ -88,7 +89,8 @@ class DynamicsNode(Node):
         self.pub_cmd = self.create_publisher(JointTrajectory, "fivebar/joint_command", QOS_STREAM)
         self.pub_ff = self.create_publisher(JointTrajectory, "fivebar/feedforward", QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
-        self.create_subscription(String, "fivebar/plan", guarded(self, self.rejects, self.on_plan), QOS_LATCHED)
+        self.create_subscription(String, "fivebar/plan", guarded(self, self.rejects, self.on_plan),
+                                 QOS_LATCHED_READER)
         self.create_subscription(JointTrajectory, "fivebar/setpoint",
                                  guarded(self, self.rejects, self.on_setpoints), QOS_STREAM, raw=True)
         self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock), QOS_CLOCK, raw=True)

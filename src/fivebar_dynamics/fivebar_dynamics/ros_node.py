@@ -22,6 +22,11 @@ QOS_STREAM = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
 QOS_LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# readers of the latched topics: deep enough that latched samples of several writers arriving at
+# once (a second source) cannot overwrite one another before they are taken
+QOS_LATCHED_READER = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CLOCK = QOS_STREAM
 # the drives' per-period states: a reader (a recorder) may lag a fast lockstep loop by 20000
 # states (20 s of sim time at 1 kHz) before the oldest unread ones are overwritten

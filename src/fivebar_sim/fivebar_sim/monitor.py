@@ -15,7 +15,7 @@ from fivebar_dynamics import cdr
 from fivebar_dynamics.ros_interface import stamp_to_ns
 
 from .analysis import commands_of
-from fivebar_dynamics.ros_node import QOS_LATCHED, QOS_OBSERVE, QOS_STREAM
+from fivebar_dynamics.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM
 
 
 class Monitor(Node):
@@ -34,8 +34,8 @@ class Monitor(Node):
         self._ee_max = -1
         self.sim_diag = {}
         self.dyn_diag = {}
-        self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED)
-        self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED)
+        self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED_READER)
+        self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED_READER)
         self._subs = []
         if commands:
             self._subs.append(self.create_subscription(JointTrajectory, "fivebar/joint_command",
