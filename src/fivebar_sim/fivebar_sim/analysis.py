@@ -233,7 +233,7 @@ def analyze(path, progress=None) -> dict:
             if "harmonic drives" in st.name:
                 diag = {kv.key: kv.value for kv in st.values}
             elif "feedforward" in st.name:
-                followed = followed or {kv.key: kv.value for kv in st.values}.get("plan_id")
+                followed = {kv.key: kv.value for kv in st.values}.get("plan_id", followed)
     plan_doc = plans.get(followed, next(iter(plans.values()), None))
     t_all = [t for v in stats.values() for t in v]
     out = analyze_data(plan_doc, ee, cmd, js, diag)

@@ -82,8 +82,8 @@ class Monitor(Node):
 
     @property
     def plan_doc(self):
-        """The plan that ran: the first one the dynamics node reported following, else the first seen."""
-        return self.plans.get(self.followed[0] if self.followed else None, self.plans.get(self.first_plan))
+        """The plan that ran: the one the dynamics node last reported following, else the first seen."""
+        return self.plans.get(self.followed[-1] if self.followed else None, self.plans.get(self.first_plan))
 
     def _json(self, m, keys):
         try:
