@@ -164,21 +164,24 @@ class DynamicsNode(Node):
         hold the same start; what was off the plan came from the setpoints' own jets)."""
         if self.plan_span is None:
             return True
-        traj, t_start = self.candidates[plan_id]
         k = np.unique(np.linspace(*self.plan_span, samples) // self.period_ns).astype(np.int64)
-        rel = k - self.t_start_ns // self.period_ns
-        ours = self.table["C"][np.clip(rel, 0, self.table["n"])]
-        tau = np.clip((k * self.period_ns - sec_to_ns(t_start)) * 1e-9, 0.0, traj.T)
+        ours = self.table["C"][np.clip(k - self.t_start_ns // self.period_ns, 0, self.table["n"])]
+        x, y = self._candidate_path(plan_id, k * self.period_ns)
+        return bool(np.max(np.hypot(ours[:, 0] - x, ours[:, 1] - y)) <= MATCH_TOL)
+
+    def _candidate_path(self, plan_id, stamps_ns):
+        """C (x, y arrays) of a candidate plan at the instants stamps_ns (held before and after it)."""
+        traj, t_start = self.candidates[plan_id]
+        tau = np.clip((np.asarray(stamps_ns, dtype=np.int64) - sec_to_ns(t_start)) * 1e-9, 0.0, traj.T)
         c = traj.c_jet(tau, 0)
-        return bool(np.max(np.hypot(ours[:, 0] - c[0][0], ours[:, 1] - c[1][0])) <= MATCH_TOL)
+        return c[0][0], c[1][0]
 
     def _candidate_for(self, stamp_ns, values):
         """A candidate plan on which the setpoint (its C) lies, else None."""
         n = len(SETPOINT_CHANNELS) // 5
-        for plan_id, (traj, t_start) in self.candidates.items():
-            tau = min(max((stamp_ns - sec_to_ns(t_start)) * 1e-9, 0.0), traj.T)
-            c = traj.c_jet(np.array([tau]), 0)
-            if math.hypot(values[0] - c[0][0][0], values[n] - c[1][0][0]) <= MATCH_TOL:
+        for plan_id in self.candidates:
+            x, y = self._candidate_path(plan_id, [stamp_ns])
+            if math.hypot(values[0] - x[0], values[n] - y[0]) <= MATCH_TOL:
                 return plan_id
         return None
 
@@ -210,8 +213,7 @@ class DynamicsNode(Node):
     def on_setpoints(self, data):
         cached = self._served.get(bytes(data)) if self.table is not None else None
         if cached is not None:          # a window sent again (the drives waited): the same commands
-            for out in cached:
-                self.pub_cmd.publish(out)
+            self.pub_cmd.publish(cached)
             return
         try:
             stamps, v = window_points(data, SETPOINT_CHANNELS, ("positions",), MAX_WINDOW)
@@ -242,7 +244,7 @@ class DynamicsNode(Node):
         cmd = encode_window(t0, FRAME, MOTORS, self.period_ns, ref[:, :2], ref[:, 2:], tau)
         self.pub_cmd.publish(cmd)
         if self.table is not None:
-            self._served[bytes(data)] = (cmd,)
+            self._served[bytes(data)] = cmd
             while len(self._served) > SERVED_CACHE:
                 self._served.pop(next(iter(self._served)))
         if self.publish_ff and self.pub_ff.get_subscription_count():

@@ -328,9 +328,7 @@ def cmd_run(args):
         for s, h in old.items():
             signal.signal(s, h)
     if code == 2:
-        ex.remove_node(mon)
-        mon.destroy_node()
-        rclpy.try_shutdown()
+        _close(ex, mon)
         print("fivebar run: exit status 2 (bad input)", file=log)
         return code
     rec_status = next((p.returncode for n, p in procs if n == "recorder"), 0)
@@ -350,13 +348,8 @@ def cmd_run(args):
     if args.record:
         summary["record"] = args.record
         summary["recorder_failed"] = recorder_failed is not None
-    ex.remove_node(mon)
-    mon.destroy_node()
-    rclpy.try_shutdown()
-    if args.json:
-        dump_json(summary)
-    else:
-        print_run(summary)
+    _close(ex, mon)
+    _report(summary, args.json)
     if recorder_failed is not None:
         print(f"fivebar run: the recording {args.record} is incomplete (the recorder failed)", file=log)
         code = code or 1
@@ -442,16 +435,27 @@ def cmd_watch(args):
     finally:
         for sg, h in old.items():
             signal.signal(sg, h)
-        ex.remove_node(mon)
-        mon.destroy_node()
-        rclpy.try_shutdown()
-    if args.json:
-        dump_json(summary)
-    else:
+        _close(ex, mon)
+    if not args.json:
         summary.setdefault("sim_time", summary.get("t_last", 0.0))
         summary.setdefault("real_time_factor", None)
-        print_run(summary)
+    _report(summary, args.json)
     return run_status(code, summary, "fivebar watch", sys.stderr)
+
+
+def _close(ex, mon):
+    """Take the run's observer down with its rclpy context."""
+    import rclpy
+    ex.remove_node(mon)
+    mon.destroy_node()
+    rclpy.try_shutdown()
+
+
+def _report(summary, as_json):
+    if as_json:
+        dump_json(summary)
+    else:
+        print_run(summary)
 
 
 EXIT_GOAL = 3
