@@ -24,11 +24,23 @@ def env(domain):
     return e
 
 
-def fivebar(*args, domain=None, timeout=300):
+RUN_TIMEOUT = 150      # s: a test's `fivebar run` gives up on its own well before the test's limit
+
+
+def fivebar(*args, domain=None, timeout=240):
+    """`fivebar ARGS` in a domain of its own; a run gets --timeout RUN_TIMEOUT unless it has one,
+    so that a run that never ends reports why (its stderr) instead of being killed mute."""
     d = domain if domain is not None else domain_id()
     extra = ["--domain-id", str(d)] if args[0] == "run" else []
-    return subprocess.run([os.path.join(BIN, "fivebar"), *args, *extra],
-                          capture_output=True, text=True, timeout=timeout, env=env(d))
+    if args[0] == "run" and "--timeout" not in args:
+        extra += ["--timeout", str(RUN_TIMEOUT)]
+    try:
+        return subprocess.run([os.path.join(BIN, "fivebar"), *args, *extra],
+                              capture_output=True, text=True, timeout=timeout, env=env(d))
+    except subprocess.TimeoutExpired as e:
+        err = e.stderr.decode(errors="replace") if isinstance(e.stderr, bytes) else (e.stderr or "")
+        raise AssertionError(f"fivebar {' '.join(args)} still running after {timeout} s; its stderr:\n"
+                             f"{err[-4000:]}") from None
 
 
 class Proc:

@@ -4,11 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from fivebar_dynamics import jet as J
 from fivebar_dynamics.dynamics import link_kinetic_energy
 from fivebar_dynamics.feedforward import FeedforwardEvaluator, feedforward, feedforward_jets
 from fivebar_dynamics.kinematics import leg_jets
-from fivebar_dynamics.params import RobotParams
 
 
 def _energy(p, plan, t, rigid):

@@ -6,7 +6,6 @@ import pytest
 
 from fivebar_dynamics.feedforward import feedforward
 from fivebar_dynamics.kinematics import KinematicsError, leg_jets
-from fivebar_dynamics.params import RobotParams
 from fivebar_sim.plant import Plant, PlantError, integrate, pack, rhs
 from fivebar_sim.simulate import SimConfig, simulate
 

@@ -269,22 +269,43 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
 
 
 def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
-    """The recording's file system (600 kB) fills up mid-run (realtime, a flush every 0.5 s): the
-    recorder fails and says so, the robot finishes its plan (summary from the run's own
-    observer), the status is 1, and what was written can be recovered."""
+    """The recording's file system fills up mid-run (realtime; a filler file takes what is left
+    once the drives report their first period): the recorder fails and says so, the robot
+    finishes its plan (summary from the run's own observer), the status is 1, and what was
+    written can be recovered."""
     full = tmp_path / "full"
     full.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(full)],
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(full)],
                       capture_output=True).returncode != 0:
         pytest.skip("cannot mount a small tmpfs here (needs root)")
     try:
-        rec = full / "run.mcap"
-        r = fivebar("run", "--case", "D", "--mode", "realtime", "--record", str(rec), "--json")
-        assert r.returncode == 1, r.stderr[-3000:]
-        assert "fivebar run: the recorder failed (status 1): the run goes on unrecorded" in r.stderr
-        assert "No space left" in r.stderr
-        s = json.loads(r.stdout)
+        rec, log = full / "run.mcap", tmp_path / "run.log"
+        d = domain_id()
+        with open(log, "w") as err:
+            p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--mode", "realtime",
+                                  "--record", str(rec), "--json", "--domain-id", str(d)],
+                                 stdout=subprocess.PIPE, stderr=err, text=True, env=env(d))
+            try:
+                assert wait_for(lambda: "first period at t = 0" in log.read_text() or p.poll() is not None, 60)
+                assert p.poll() is None, log.read_text()[-3000:]
+                with open(full / "filler", "wb") as f:
+                    try:
+                        while True:
+                            f.write(b"\0" * 65536)
+                            f.flush()
+                    except OSError:
+                        pass
+                out, _ = p.communicate(timeout=120)
+            finally:
+                if p.poll() is None:
+                    p.kill()
+        text = log.read_text()
+        assert p.returncode == 1, text[-3000:]
+        assert "fivebar run: the recorder failed (status 1): the run goes on unrecorded" in text, text[-3000:]
+        assert "No space left" in text
+        s = json.loads(out)
         assert s["recorder_failed"] and s["reached_goal"] and s["ee_error_max"] <= 1e-6
+        (full / "filler").unlink()
         out = tmp_path / "recovered.mcap"
         r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(rec), "-o", str(out)],
                            capture_output=True, text=True, timeout=60)

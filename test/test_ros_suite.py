@@ -5,6 +5,7 @@ import math
 import os
 import subprocess
 
+import numpy as np
 import pytest
 
 from rosutil import BIN, env, domain_id, fivebar, node, wait_for
@@ -24,12 +25,25 @@ def runs():
             "composed": _run("--case", "D", "--composed", "--digest")}
 
 
+def _fine_peak(case):
+    """max abs(tau) of the plan's feedforward on a 10 us grid (the offline model, not the nodes)."""
+    from fivebar_dynamics.feedforward import feedforward
+    from fivebar_dynamics.params import RobotParams
+    from fivebar_planner.plan import build_plan, case_spec
+    p = RobotParams()
+    plan = build_plan(case_spec(case), p)
+    return float(np.max(np.abs(feedforward(p, plan, np.linspace(0.0, plan.T, 200001)).tau[0])))
+
+
 def test_case_D_three_processes_follows_the_plan(runs):
+    """Tracking within 10 um; the commands (zoh: each the mean over its period) peak at most at
+    the plan's fine-grid peak and within 1e-3 N m of it."""
     s = runs["three"]
     assert s["ee_error_max"] <= 10e-6 and s["ee_error_crossing"] <= 10e-6
     assert s["assembly_before"] == "left" and s["assembly_after"] == "right" and s["reached_goal"]
     assert s["crossing_condition_met"] and s["type2_crossings"] == 1
-    assert s["commands"] >= 2000 and max(s["peak_command"]) == pytest.approx(7.4451, abs=1e-3)
+    peak = _fine_peak("D")
+    assert s["commands"] >= 2000 and peak - 1e-3 <= max(s["peak_command"]) <= peak + 1e-12
     assert all(rc in (0, -2) for rc in s["exit_codes"].values())
 
 

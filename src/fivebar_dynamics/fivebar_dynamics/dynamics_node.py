@@ -172,8 +172,7 @@ class DynamicsNode(Node):
     def _candidate_path(self, plan_id, stamps_ns):
         """C (x, y arrays) of a candidate plan at the instants stamps_ns (held before and after it)."""
         traj, t_start = self.candidates[plan_id]
-        tau = np.clip((np.asarray(stamps_ns, dtype=np.int64) - sec_to_ns(t_start)) * 1e-9, 0.0, traj.T)
-        c = traj.c_jet(tau, 0)
+        c = traj.c_jet(traj.plan_time((np.asarray(stamps_ns, dtype=np.int64) - sec_to_ns(t_start)) * 1e-9), 0)
         return c[0][0], c[1][0]
 
     def _candidate_for(self, stamp_ns, values):

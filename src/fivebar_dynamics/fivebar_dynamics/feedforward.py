@@ -152,8 +152,7 @@ GL3 = ((0.5 - 15 ** 0.5 / 10, 5 / 18), (0.5, 8 / 18), (0.5 + 15 ** 0.5 / 10, 5 /
 
 def torque_along(p: RobotParams, traj, t, rigid: bool | None = None):
     """Feedforward torques (N, 2) at times t, held at rest outside the trajectory's [0, T]."""
-    tt = np.clip(np.asarray(t, dtype=float), 0.0, traj.T)
-    return feedforward(p, traj, tt, rigid=rigid).tau[0].T
+    return feedforward(p, traj, traj.plan_time(t), rigid=rigid).tau[0].T
 
 
 def period_commands(torque_of_t, t_k, period: float, hold: str):

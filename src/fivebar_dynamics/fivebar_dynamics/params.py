@@ -82,6 +82,18 @@ class RobotParams:
         """Signs of the working modes as used by inverse kinematics: +1 = left of base->C."""
         return (1.0 if self.mode_1 == "left" else -1.0, 1.0 if self.mode_2 == "left" else -1.0)
 
+    def spring_deflection(self, q_d, q_a):
+        """q_d + q_a/n (rad): the spring's twist, zero when unloaded (sign convention above)."""
+        return q_d + q_a / self.n
+
+    def spring_torque(self, q_d, q_a):
+        """Torque of the spring on the actuated link, -k (q_d + q_a/n) (N m)."""
+        return -self.k * self.spring_deflection(q_d, q_a)
+
+    def spring_energy(self, q_d, q_a):
+        """k/2 (q_d + q_a/n)^2 (J) of one joint."""
+        return 0.5 * self.k * self.spring_deflection(q_d, q_a) ** 2
+
     def replace(self, **changes) -> "RobotParams":
         return dataclasses.replace(self, **changes)
 

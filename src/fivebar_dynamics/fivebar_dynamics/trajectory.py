@@ -75,6 +75,11 @@ class LineTrajectory:
     def T(self) -> float:
         return self.law.T
 
+    def plan_time(self, t):
+        """Time within the plan, held at its ends: before 0 the robot waits at the start, after T
+        at the goal."""
+        return np.clip(np.asarray(t, dtype=float), 0.0, self.T)
+
     def c_jet(self, t, order: int):
         """Jet of C at t (float or array): ([x, x', x''/2, ...], [y, ...])."""
         s = self.law.taylor(t, order)

@@ -8,7 +8,9 @@ Before t_start the setpoints hold the start, after the plan the goal.
 from __future__ import annotations
 
 import json
+import math
 import sys
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -27,6 +29,8 @@ from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Param
                                        guarded, main_for)
 
 from .plan import CASES, PlanError, PlanSpec, build_plan, case_spec
+
+RESEND_MIN_S = 0.2     # a repeated /clock tick sends the horizon again at most this often (s of wall time)
 
 
 def spec_from_parameters(pr: Params) -> PlanSpec:
@@ -97,6 +101,7 @@ class PlannerNode(Node):
         self.plan_id = doc["plan_id"]
         self.sent = 0
         self.last_tick = None
+        self.last_resend = -math.inf
         self.clock = ClockGuard(sec_to_ns(jump))
         self.pub_plan = self.create_publisher(String, "fivebar/plan", QOS_LATCHED)
         self.pub_plan.publish(String(data=json.dumps(doc)))
@@ -179,10 +184,16 @@ class PlannerNode(Node):
         self.pub_diag.publish(encode_diagnostics(t_ns, [(st.level, st.name, st.message, st.hardware_id, vals)]))
 
     def tick(self, t_ns):
-        """Send the setpoints up to t_ns + horizon that are not sent yet (from t_ns again when the
-        tick repeats: the drives wait, something may have been lost)."""
+        """Send the setpoints up to t_ns + horizon that are not sent yet; from t_ns again when the
+        tick goes back (the drives restarted) or repeats (the drives wait, something may have been
+        lost; at most every RESEND_MIN_S of wall time, so that a long wait is no flood)."""
         k_now = -(-t_ns // self.period_ns)
-        if self.last_tick is None or t_ns <= self.last_tick or self.sent < k_now:
+        again = self.last_tick is not None and t_ns == self.last_tick
+        if again and time.monotonic() - self.last_resend >= RESEND_MIN_S:
+            self.last_resend = time.monotonic()
+        elif again:
+            again = False
+        if self.last_tick is None or t_ns < self.last_tick or again or self.sent < k_now:
             self.sent = k_now
         self.last_tick = t_ns
         while self.sent < k_now + self.horizon:

@@ -11,6 +11,8 @@ from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_m
 from fivebar_dynamics.params import RobotParams
 from fivebar_dynamics.ros_interface import stamp_to_ns, trajectory_from_document, window_stamps
 
+from . import metrics
+
 SUITE = ("fivebar/end_effector", "joint_states", "fivebar/joint_command", "fivebar/plan")
 
 
@@ -96,100 +98,106 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     if not ee:
         raise AnalysisError("the recording holds no fivebar/end_effector messages")
     keys = sorted(ee)
-    t = np.array(keys) * 1e-9
-    C = np.array([ee[k] for k in keys])
-    tau_plan = np.clip(t - t_start, 0.0, traj.T)
-    c = traj.c_jet(tau_plan, 0)
+    t_all = np.array(keys) * 1e-9
+    C_all = np.array([ee[k] for k in keys])
+    during = metrics.plan_mask(t_all, t_start, traj.T)
+    if not during.any():
+        raise AnalysisError(f"no fivebar/end_effector message within the plan (t = {t_start:.3f} .. "
+                            f"{t_start + traj.T:.3f} s; the samples span {t_all[0]:.3f} .. {t_all[-1]:.3f} s)")
+    t, C = t_all[during], C_all[during]
+    c = traj.c_jet(traj.plan_time(t - t_start), 0)
     Cp = np.column_stack([c[0][0], c[1][0]])
-    e = np.hypot(*(C - Cp).T)
     k2 = type2_measure(p, C[:, 0], C[:, 1])
     try:
         k11, k12 = type1_measures(p, C[:, 0], C[:, 1])
         k1 = np.minimum(np.abs(k11), np.abs(k12))
     except KinematicsError:
         k1 = np.full(len(t), np.nan)
-    dt = np.diff(t, append=t[-1])
-    end_idx = int(np.searchsorted(t, t_start + traj.T))
-    end_idx = min(end_idx, len(t) - 1)
-    out.update(samples=len(t), t_first=float(t[0]), t_last=float(t[-1]),
-               ee_error_max=float(e.max()), ee_error_rms=float(np.sqrt(np.mean(e ** 2))),
-               ee_error_end=float(e[end_idx]), final_C=C[end_idx].tolist(), t_final=float(t[end_idx]),
-               goal=plan_doc["spec"]["goal"],
-               goal_distance=float(np.hypot(*(C[end_idx] - np.array(plan_doc["spec"]["goal"])))),
-               assembly_before="left" if k2[0] > 0 else "right",
-               assembly_after="left" if k2[end_idx] > 0 else "right",
-               type2_crossings=int(np.sum(np.sign(k2[1:]) != np.sign(k2[:-1]))),
-               time_near_type2_s=float(np.sum(dt[np.abs(k2) < 0.05])),
-               time_near_type1_s=float(np.sum(dt[k1 < 0.05])))
-    out["reached_goal"] = out["goal_distance"] < 1e-3
+    ts = traj.crossings[0].t_s + t_start if traj.crossings else None
+    out.update(samples=len(t), t_first=float(t[0]), t_last=float(t[-1]))
+    out.update(metrics.tracking(t, C, Cp, plan_doc["spec"]["goal"], ts))
+    out.update(metrics.assembly(k2), time_near_type2_s=metrics.time_near(t, k2),
+               time_near_type1_s=metrics.time_near(t, k1))
+    later = t_all > t[-1]
+    out.update(metrics.after_plan(t_all[later], C_all[later], C[-1]))
     if traj.crossings:
-        ts = traj.crossings[0].t_s + t_start
-        i = int(np.argmin(np.abs(t - ts)))
-        out["crossing_time"] = ts
-        out["ee_error_crossing"] = float(e[i])
         out["crossing_condition_met"] = traj.crossings[0].condition_met
-    out["series"] = {"t": t, "C": C, "C_plan": Cp, "error": e, "kappa2": k2}
+    out["series"] = {"t": t, "C": C, "C_plan": Cp, "error": np.hypot(*(C - Cp).T), "kappa2": k2}
     if cmd:
-        ck = sorted(cmd)
-        tau = np.array([cmd[k][:2] for k in ck], dtype=float)
-        tc = np.array(ck) * 1e-9
-        peak_i = np.argmax(np.abs(tau), axis=0)
-        out["commands"] = len(tau)
-        out["peak_command"] = np.max(np.abs(tau), axis=0).tolist()
-        out["peak_command_time"] = [float(tc[j]) for j in peak_i]
-        out["series"].update(t_cmd=tc, tau=tau)
-        if traj.crossings:
-            ts = traj.crossings[0].t_s + t_start
-            near = np.abs(tc - ts) < 0.05
-            far = ~near & (tc >= t_start) & (tc <= t_start + traj.T)
-            if near.any() and far.any():
-                out["torque_ratio_near_crossing"] = float(np.max(np.abs(tau[near])) / max(np.max(np.abs(tau[far])), 1e-12))
+        out.update(_command_metrics(cmd, traj, t_start, out["series"]))
     if js:
-        jk = sorted(js)
-        pos = np.array([js[k][0] for k in jk], dtype=float)
-        vel = np.array([js[k][1] for k in jk], dtype=float)
-        eff = np.array([js[k][2] for k in jk], dtype=float)
-        tj = np.array(jk) * 1e-9
-        out["peak_applied"] = np.max(np.abs(eff[:, :2]), axis=0).tolist()
-        if cmd:
-            demand = np.array([cmd.get(k, (np.nan, np.nan))[:2] for k in jk[:-1]], dtype=float)
-            applied = eff[1:, :2]
-            sat = np.abs(demand - applied) > 1e-9 * np.maximum(1.0, np.abs(demand))
-            out["saturated_periods"] = int(np.sum(np.any(sat & np.isfinite(demand), axis=1)))
-        try:
-            from fivebar_dynamics.feedforward import feedforward
-            ffp = feedforward(p, traj, np.clip(tj - t_start, 0.0, traj.T))
-            out["link_error_max"] = float(np.max(np.abs(pos[:, 2:4] - ffp.q[0].T)))
-            fin = np.isfinite(ffp.qa[0]).all(axis=0)
-            if fin.any():
-                out["motor_error_max"] = float(np.max(np.abs(pos[fin, 0:2] - ffp.qa[0].T[fin])))
-        except (KinematicsError, ValueError):
-            pass
-        if not p.rigid and len(tj) > 2:
-            # energy balance: links + motors + springs against the work of the applied torques
-            from fivebar_dynamics.dynamics import link_kinetic_energy
-            from fivebar_dynamics.kinematics import leg_jets
-            eq = {k: i for i, k in enumerate(keys)}
-            both = [j for j, k in enumerate(jk) if k in eq]
-            if len(both) > 3:
-                Cj = C[[eq[jk[j]] for j in both]]
-                tt = tj[both]
-                pos, vel, eff = pos[both], vel[both], eff[both]
-                vC = np.gradient(Cj, tt, axis=0)
-                lj = leg_jets(p, ([Cj[:, 0], vC[:, 0]], [Cj[:, 1], vC[:, 1]]))
-                T = link_kinetic_energy(p, (lj.P[0][1], lj.P[1][1]), (vC[:, 0], vC[:, 1]), (lj.Q[0][1], lj.Q[1][1]))
-                Tm = 0.5 * p.I_a * (vel[:, 0] ** 2 + vel[:, 1] ** 2)
-                Vs = 0.5 * p.k * ((pos[:, 2] + pos[:, 0] / p.n) ** 2 + (pos[:, 3] + pos[:, 1] / p.n) ** 2)
-                E = T + Tm + Vs
-                power = eff[1:, 0] * 0.5 * (vel[1:, 0] + vel[:-1, 0]) + eff[1:, 1] * 0.5 * (vel[1:, 1] + vel[:-1, 1])
-                W = np.concatenate([[0.0], np.cumsum(power * np.diff(tt))])
-                scale = max(np.max(np.abs(W)), np.max(np.abs(E - E[0])), 1e-12)
-                out["energy_balance_rel"] = float(np.max(np.abs(E - E[0] - W)) / scale)
-                out["energy_note"] = ("from sampled states: link velocity by finite differences, work by "
-                                      "the trapezoid rule (discretisation error of order the period squared)")
+        out.update(_joint_metrics(p, traj, t_start, js, cmd, dict(zip(keys, C_all))))
     if diag:
         out["sim"] = diag
     return out
+
+
+def _command_metrics(cmd, traj, t_start, series) -> dict:
+    """Peak commands within the plan and their times; the peak near the crossing against the peak
+    elsewhere in the plan. `commands` counts every command received."""
+    ck = sorted(cmd)
+    tc_all = np.array(ck) * 1e-9
+    tau_all = np.array([cmd[k][:2] for k in ck], dtype=float)
+    series.update(t_cmd=tc_all, tau=tau_all)
+    during = metrics.plan_mask(tc_all, t_start, traj.T)
+    out = {"commands": len(ck)}
+    if not during.any():
+        return out
+    tc, tau = tc_all[during], tau_all[during]
+    peak_i = np.argmax(np.abs(tau), axis=0)
+    out["peak_command"] = np.max(np.abs(tau), axis=0).tolist()
+    out["peak_command_time"] = [float(tc[j]) for j in peak_i]
+    if traj.crossings:
+        near = np.abs(tc - (traj.crossings[0].t_s + t_start)) < 0.05
+        if near.any() and (~near).any():
+            out["torque_ratio_near_crossing"] = float(np.max(np.abs(tau[near])) /
+                                                      max(np.max(np.abs(tau[~near])), 1e-12))
+    return out
+
+
+def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
+    """From joint states within the plan: peak applied torque, saturated periods, link and motor
+    errors against the feedforward's, and the energy balance (flexible joints)."""
+    jk = [k for k in sorted(js) if metrics.plan_mask(k * 1e-9, t_start, traj.T)]
+    if not jk:
+        return {}
+    pos, vel, eff = (np.array([js[k][i] for k in jk], dtype=float) for i in range(3))
+    tj = np.array(jk) * 1e-9
+    out = {"peak_applied": np.max(np.abs(eff[:, :2]), axis=0).tolist()}
+    if cmd:
+        demand = np.array([cmd.get(k, (np.nan, np.nan))[:2] for k in jk[:-1]], dtype=float)
+        sat = np.abs(demand - eff[1:, :2]) > 1e-9 * np.maximum(1.0, np.abs(demand))
+        out["saturated_periods"] = int(np.sum(np.any(sat & np.isfinite(demand), axis=1)))
+    try:
+        from fivebar_dynamics.feedforward import feedforward
+        ffp = feedforward(p, traj, traj.plan_time(tj - t_start))
+        out["link_error_max"] = float(np.max(np.abs(pos[:, 2:4] - ffp.q[0].T)))
+        fin = np.isfinite(ffp.qa[0]).all(axis=0)
+        if fin.any():
+            out["motor_error_max"] = float(np.max(np.abs(pos[fin, 0:2] - ffp.qa[0].T[fin])))
+    except (KinematicsError, ValueError):
+        pass
+    both = [j for j, k in enumerate(jk) if k in ee]
+    if not p.rigid and len(both) > 3:
+        out["energy_balance_rel"] = _energy_balance(p, tj[both], np.array([ee[jk[j]] for j in both]),
+                                                    pos[both], vel[both], eff[both])
+        out["energy_note"] = ("from sampled states: link velocity by finite differences, work by "
+                              "the trapezoid rule (discretisation error of order the period squared)")
+    return out
+
+
+def _energy_balance(p, t, C, pos, vel, eff) -> float:
+    """Links + motors + springs against the work of the applied motor torques."""
+    from fivebar_dynamics.dynamics import link_kinetic_energy
+    from fivebar_dynamics.kinematics import leg_jets
+    vC = np.gradient(C, t, axis=0)
+    lj = leg_jets(p, ([C[:, 0], vC[:, 0]], [C[:, 1], vC[:, 1]]))
+    T = link_kinetic_energy(p, (lj.P[0][1], lj.P[1][1]), (vC[:, 0], vC[:, 1]), (lj.Q[0][1], lj.Q[1][1]))
+    Tm = 0.5 * p.I_a * (vel[:, 0] ** 2 + vel[:, 1] ** 2)
+    Vs = p.spring_energy(pos[:, 2], pos[:, 0]) + p.spring_energy(pos[:, 3], pos[:, 1])
+    power = eff[1:, 0] * 0.5 * (vel[1:, 0] + vel[:-1, 0]) + eff[1:, 1] * 0.5 * (vel[1:, 1] + vel[:-1, 1])
+    W = np.concatenate([[0.0], np.cumsum(power * np.diff(t))])
+    return metrics.energy_balance(T + Tm + Vs, W)
 
 
 def commands_of(windows) -> dict:

@@ -49,6 +49,8 @@ from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError
 FIELDS = ("positions", "velocities", "effort")
 GUARD_NS = 400_000          # realtime: callbacks, markers, diagnostics, collections start only with
                             # this much slack before the next period (at most half a period)
+UNMATCHED_TICK_S = 0.5      # the waiting tick's re-publication while the observers are not matched yet (s of
+                            # wall time): every re-published tick makes the planner send its horizon again
 GC_EVERY = 200              # periods between two young-generation collections in realtime
 
 
@@ -251,9 +253,11 @@ class JointSimNode(Node):
             self.diagnostics()
 
     def _wait_tick(self, ex):
-        """Waiting for commands: serve callbacks; re-publish the tick every retry_period."""
+        """Waiting for commands: serve callbacks; re-publish the tick every retry_period (every
+        UNMATCHED_TICK_S while the observers the first period waits for are not matched)."""
         ex.spin_once(timeout_sec=self.retry_s / 2)
-        if time.monotonic() - self.t_pub > self.retry_s:
+        every = self.retry_s if self._matched is not None else max(self.retry_s, UNMATCHED_TICK_S)
+        if time.monotonic() - self.t_pub > every:
             self.next_diag = self.t_ns
             self.publish_tick()
 
@@ -295,6 +299,8 @@ class JointSimNode(Node):
         self._set_priority()
         t0 = time.monotonic_ns()
         self.wall_first = t0 * 1e-9
+        self.get_logger().info(f"first period at t = {self.t_ns * 1e-9:.6f} s: the servo clock runs "
+                               f"({self.drive.buffer.ahead(self.k)} periods of commands buffered)")
         self.in_loop = True
         guard = min(GUARD_NS, self.period_ns // 2)
         gc.disable()                # collections run in the slack of a period, never inside one
@@ -466,6 +472,16 @@ class JointSimNode(Node):
             return DiagnosticStatus.WARN, msg + f", torque saturated in {self.plant.saturated_periods} periods"
         return DiagnosticStatus.OK, msg
 
+    def _waiting_for(self) -> str:
+        """What the first period still waits for (diagnostics; a run that never starts says why)."""
+        need = self.cfg["wait_for_subscribers"]
+        if self._matched is None:
+            return f"observers: {self.pub_ee.get_subscription_count()} of {need} matched on fivebar/end_effector"
+        if not self._ready:
+            return "the start_settle after the observers matched"
+        need_cmds = self.start_periods if self.mode == "realtime" else 1
+        return f"commands: {self.drive.buffer.ahead(self.k)} of {need_cmds} period(s) buffered"
+
     def diagnostics(self):
         o = self.outputs
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives", hardware_id="fivebar")
@@ -481,6 +497,8 @@ class JointSimNode(Node):
                 "late_commands": str(self.late), "duplicate_commands": str(self.duplicates),
                 "faults": str(dr.faults), "stalls": str(self.stalls), "buffered_periods": str(dr.buffer.ahead(self.k)),
                 "rejected": str(self.rejects.total), "conflicting_commands": str(self.conflicts)})
+        if self.k == 0 and self.wall_first is None:
+            vals["waiting_for"] = self._waiting_for()
         for key, stats in (("period_lateness", self.lateness), ("wait", self.latency)):
             if stats.count:
                 vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})

@@ -514,7 +514,7 @@ class Plant:
         if self.p.rigid:
             return (math.nan, math.nan)
         o = self.joint_outputs() if o is None else o
-        return (-self.p.k * (o["q1"] + self.y[4] / self.p.n), -self.p.k * (o["q2"] + self.y[5] / self.p.n))
+        return (self.p.spring_torque(o["q1"], self.y[4]), self.p.spring_torque(o["q2"], self.y[5]))
 
     def energy(self) -> float:
         o = self.joint_outputs()

@@ -54,7 +54,7 @@ def plot_feedforward(plan, ff, path):
     for i in range(2):
         ax[0].plot(ff.t, tau[i], label=f"actuator {i + 1}")
         if not ff.rigid:
-            ax[1].plot(ff.t, -(ff.qa[0, i] / p.n + ff.q[0, i]), label=f"joint {i + 1}")
+            ax[1].plot(ff.t, -p.spring_deflection(ff.q[0, i], ff.qa[0, i]), label=f"joint {i + 1}")
     ax[0].set_ylabel("motor torque tau [N m]")
     ax[1].set_ylabel("spring deflection\n-(q_d + q_a/n) [rad]")
     ax[2].plot(ff.t, ff.kappa2, color="k")

@@ -14,6 +14,7 @@ import numpy as np
 from fivebar_dynamics.feedforward import feedforward, period_commands, torque_along
 from fivebar_dynamics.params import RobotParams
 
+from . import metrics
 from .plant import OUT_NAMES, Plant
 
 CONTROLS = ("feedforward", "none")
@@ -115,7 +116,7 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
             progress(k + 1, n)
     C_plan = q_plan = qa_plan = None
     if plan is not None:
-        tc = np.clip(t, 0.0, plan.T)
+        tc = plan.plan_time(t)
         ff = feedforward(p, plan, tc)
         c = plan.c_jet(tc, 0)
         C_plan = np.column_stack([c[0][0], c[1][0]])
@@ -134,39 +135,29 @@ def _applied(res: SimResult):
 
 
 def summarize(p, res: SimResult, plan) -> dict:
+    """Energy balance and peaks over the whole run; tracking, goal and assembly modes over the plan
+    (metrics.py, as for a recorded run)."""
     t, y = res.t, res.y
-    kappa2 = res.column("kappa2")
     E = res.column("T_links") + res.column("V_springs") + res.column("T_motors")
-    work = y[:, 8]
-    diss = y[:, 9]
-    bal = E - E[0] - (work - diss)
-    scale = max(np.max(np.abs(work)), np.max(np.abs(E - E[0])), 1e-300)
     s = {
         "duration": float(t[-1]), "periods": len(t) - 1, "period": res.config.period,
         "substeps": res.config.substeps, "hold": res.config.hold, "exact": res.config.exact,
-        "assembly_before": "left" if kappa2[0] > 0 else "right",
-        "assembly_after": "left" if kappa2[-1] > 0 else "right",
-        "type2_crossings": int(np.sum(np.sign(kappa2[1:]) != np.sign(kappa2[:-1]))),
         "peak_tau": np.max(np.abs(_applied(res)), axis=0).tolist(),
         "final_C": y[-1, :2].tolist(),
-        "energy_balance_rel": float(np.max(np.abs(bal)) / scale),
-        "work_J": float(work[-1]),
+        "energy_balance_rel": metrics.energy_balance(E, y[:, 8] - y[:, 9]),
+        "work_J": float(y[-1, 8]),
         "saturated_periods": res.saturated_periods,
         "max_torque_demand": res.max_demand,
         "torque_limit": res.config.torque_limit,
     }
+    s.update(metrics.assembly(res.column("kappa2")))
     if res.C_plan is not None:
-        e = np.hypot(y[:, 0] - res.C_plan[:, 0], y[:, 1] - res.C_plan[:, 1])
-        s["ee_error_max"] = float(e.max())
-        s["ee_error_end"] = float(e[-1])
-        s["goal"] = list(plan.spec.goal)
-        s["goal_distance"] = float(np.hypot(y[-1, 0] - plan.spec.goal[0], y[-1, 1] - plan.spec.goal[1]))
-        if res.crossing_time is not None:
-            i = int(np.argmin(np.abs(t - res.crossing_time)))
-            s["crossing_time"] = res.crossing_time
-            s["ee_error_crossing"] = float(e[i])
+        during = metrics.plan_mask(t, 0.0, plan.T)
+        s.update(metrics.tracking(t[during], y[during, :2], res.C_plan[during], plan.spec.goal, res.crossing_time))
+        s.update(metrics.assembly(res.column("kappa2")[during]))
+        later = ~during & (t > plan.T)
+        s.update(metrics.after_plan(t[later], y[later, :2], y[during, :2][-1]))
         q = np.column_stack([res.column("q1"), res.column("q2")])
-        s["link_error_max"] = float(np.max(np.abs(q - res.q_plan)))
-        s["motor_error_max"] = float(np.max(np.abs(y[:, 4:6] - res.qa_plan)))
-        s["reached_goal"] = bool(s["goal_distance"] < 1e-3)
+        s["link_error_max"] = float(np.max(np.abs(q - res.q_plan)[during]))
+        s["motor_error_max"] = float(np.max(np.abs(y[:, 4:6] - res.qa_plan)[during]))
     return s

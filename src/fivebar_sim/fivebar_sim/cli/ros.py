@@ -221,6 +221,16 @@ def check_run_args(args):
             raise UsageError(str(e)) from None
 
 
+TEARDOWN_S = 300.0      # beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
+
+
+def _watchdog(timeout):
+    """However the run's teardown goes, the process ends: past timeout + TEARDOWN_S every thread's
+    traceback goes to stderr and the process exits with status 1."""
+    import faulthandler
+    faulthandler.dump_traceback_later(timeout + TEARDOWN_S, exit=True)
+
+
 def cmd_run(args):
     import tempfile
 
@@ -235,6 +245,7 @@ def cmd_run(args):
     except (PlanError, ValueError, TypeError) as e:
         raise UsageError(str(e)) from None
     check_run_args(args)
+    _watchdog(args.timeout)
     domain = args.domain_id if args.domain_id is not None else default_domain()
     if not 0 <= domain <= 232:
         raise UsageError(f"--domain-id {domain} is invalid: must be 0..232")
@@ -397,7 +408,12 @@ def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=No
             print(f"{who}: the drives report an error: {mon.sim_diag.get('message')}", file=log)
             return 1
         if time.monotonic() - t0 > timeout:
-            print(f"{who}: no end of plan after {timeout:g} s", file=log)
+            why = mon.sim_diag.get("waiting_for")
+            seen = (f"the drives wait for {why}" if why else
+                    f"drives at t = {mon.sim_diag['sim_time']} s" if "sim_time" in mon.sim_diag else
+                    "no diagnostics from the drives")
+            plan = "plan seen" if mon.plan_doc is not None else "no plan seen"
+            print(f"{who}: no end of plan after {timeout:g} s ({seen}; {plan})", file=log)
             return 1
 
 
@@ -418,6 +434,7 @@ def cmd_watch(args):
     ns = args.namespace.strip("/")
     if ns and not NAME.fullmatch(ns):
         raise UsageError(f"--namespace {args.namespace!r} is invalid")
+    _watchdog(args.timeout)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if args.json:
         keep_stdout_for_json()
