@@ -5,7 +5,7 @@ import mpmath as mp
 import numpy as np
 import pytest
 
-from fivebar_dynamics import jet as J
+from fivebar_dynamics import jet
 from fivebar_dynamics.kinematics import (KinematicsError, assembly_mode, dk, ik, joint_positions,
                                          leg_jets, matrices_AB, type1_measures, type2_measure,
                                          uncontrollable_twist)
@@ -129,6 +129,6 @@ def test_jets_against_high_precision_derivatives(paper):
     mine = [lj.q1, lj.q2, lj.psi1, lj.psi2]
     for i in range(4):
         ref = [mp.diff(lambda t: _mp_ik_angles(paper, *path(t))[i], 0, k) for k in range(5)]
-        got = J.to_derivatives(mine[i])
+        got = jet.to_derivatives(mine[i])
         for k in range(5):
             assert got[k] == pytest.approx(float(ref[k]), rel=1e-11, abs=1e-11), (i, k)

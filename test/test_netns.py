@@ -74,4 +74,6 @@ def test_realtime_across_two_network_namespaces(two_hosts, tmp_path):
     errors = [line for line in out.splitlines() if "ERROR" in line or "WARN" in line]
     assert int(s["sim"]["underruns"]) == 0 and int(s["sim"]["late_commands"]) == 0, errors
     assert s["reached_goal"] and s["assembly_after"] == "right"
-    assert s["ee_error_max"] == pytest.approx(2.4952539650e-07, abs=1e-9)    # the lockstep value
+    assert s["samples"] == 2001, {k: s.get(k) for k in ("samples", "t_first", "t_last", "received")}
+    assert s["ee_error_max"] == pytest.approx(2.4952539650e-07, abs=1e-9), (   # the lockstep value
+        {k: s.get(k) for k in ("samples", "t_first", "t_last", "received", "commands", "sim")}, errors)

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from fivebar_dynamics import jet as J
+from fivebar_dynamics import jet
 from fivebar_dynamics.config import load_robot
 from fivebar_dynamics.dynamics import link_kinetic_energy
 from fivebar_dynamics.kinematics import leg_jets
@@ -99,21 +99,21 @@ def test_unknown_parameter_is_named():
 
 def test_jet_arithmetic_against_closed_forms():
     t = 0.3
-    e = J.from_derivatives([math.exp(t)] * 6)          # exp
-    s = J.from_derivatives([math.sin(t), math.cos(t), -math.sin(t), -math.cos(t), math.sin(t), math.cos(t)])
-    prod = J.to_derivatives(J.mul(e, s))               # (e^t sin t)^(k) = 2^(k/2) e^t sin(t + k pi/4)
+    e = jet.from_derivatives([math.exp(t)] * 6)          # exp
+    s = jet.from_derivatives([math.sin(t), math.cos(t), -math.sin(t), -math.cos(t), math.sin(t), math.cos(t)])
+    prod = jet.to_derivatives(jet.mul(e, s))               # (e^t sin t)^(k) = 2^(k/2) e^t sin(t + k pi/4)
     want = [2 ** (k / 2) * math.exp(t) * math.sin(t + k * math.pi / 4) for k in range(6)]
     assert np.allclose(prod, want, rtol=1e-13)
-    quo = J.to_derivatives(J.div(s, e))                # e^-t sin t: 2^(k/2) e^-t sin(t + 3k pi/4)
+    quo = jet.to_derivatives(jet.div(s, e))                # e^-t sin t: 2^(k/2) e^-t sin(t + 3k pi/4)
     want = [2 ** (k / 2) * math.exp(-t) * math.sin(t + 3 * k * math.pi / 4) for k in range(6)]
     assert np.allclose(quo, want, rtol=1e-12)
-    r = J.sqrt(J.from_derivatives([1 + t, 1, 0, 0]))   # sqrt(1 + t)
+    r = jet.sqrt(jet.from_derivatives([1 + t, 1, 0, 0]))   # sqrt(1 + t)
     want = [(1 + t) ** 0.5, 0.5 * (1 + t) ** -0.5, -0.25 * (1 + t) ** -1.5, 0.375 * (1 + t) ** -2.5]
-    assert np.allclose(J.to_derivatives(r), want, rtol=1e-13)
+    assert np.allclose(jet.to_derivatives(r), want, rtol=1e-13)
     # removable 0/0: sin(h)/h at 0 = 1 - h^2/6 + h^4/120
     sin0 = [0.0, 1.0, 0.0, -1 / 6, 0.0, 1 / 120]
     h = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
-    assert np.allclose(J.div_removable(sin0, h), [1, 0, -1 / 6, 0, 1 / 120], rtol=1e-15)
+    assert np.allclose(jet.div_removable(sin0, h), [1, 0, -1 / 6, 0, 1 / 120], rtol=1e-15)
     poly = [1.0, -2.0, 0.5, 3.0]
-    assert np.allclose(J.shift(poly, 0.7), J.from_derivatives(
+    assert np.allclose(jet.shift(poly, 0.7), jet.from_derivatives(
         [1 - 1.4 + 0.245 + 3 * 0.343, -2 + 0.7 + 9 * 0.49, 1 + 18 * 0.7, 18]), rtol=1e-13)

@@ -114,5 +114,5 @@ def test_realtime_applies_exactly_the_lockstep_commands():
     assert rt["reached_goal"] and rt["assembly_after"] == "right"
     assert int(rt["sim"]["underruns"]) == 0 and int(rt["sim"]["late_commands"]) == 0
     assert abs(rt["ee_error_max"] - ls["ee_error_max"]) <= 1e-9
-    assert float(rt["sim"]["period_lateness_periods"]) > 2000
+    assert float(rt["sim"]["period_lateness_periods"]) >= 2000          # every period of the plan
     assert math.isfinite(float(rt["sim"]["period_lateness_p99_us"]))

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import jet as J
+from . import jet
 from .kinematics import LegJets
 from .params import RobotParams
 
@@ -40,33 +40,33 @@ class WrenchJets:
 
 def wrench_jets(p: RobotParams, lj: LegJets) -> WrenchJets:
     m = p.masses
-    G_B = J.vderiv(J.vderiv(lj.P))
-    G_C = J.vderiv(J.vderiv(lj.C))
-    G_D = J.vderiv(J.vderiv(lj.Q))
-    F_B = J.vlin((m.m_B1, G_B), (m.m_C1, G_C))
-    F_D = J.vlin((m.m_D2, G_D), (m.m_C3, G_C))
-    W_p = J.vlin((m.m_C1, G_B), (m.m_C2, G_C), (m.m_C3, G_D))
+    G_B = jet.vderiv(jet.vderiv(lj.P))
+    G_C = jet.vderiv(jet.vderiv(lj.C))
+    G_D = jet.vderiv(jet.vderiv(lj.Q))
+    F_B = jet.vlin((m.m_B1, G_B), (m.m_C1, G_C))
+    F_D = jet.vlin((m.m_D2, G_D), (m.m_C3, G_C))
+    W_p = jet.vlin((m.m_C1, G_B), (m.m_C2, G_C), (m.m_C3, G_D))
     return WrenchJets(
         F_B=F_B, F_D=F_D, W_p=W_p,
-        Wb_star=(J.vcross(lj.P, F_B), J.vcross(lj.Q, F_D)),
-        N1=J.vcross(W_p, lj.S), N2=J.vcross(lj.R, W_p), Dn=J.vcross(lj.R, lj.S),
-        PxR=J.vcross(lj.P, lj.R), QxS=J.vcross(lj.Q, lj.S))
+        Wb_star=(jet.vcross(lj.P, F_B), jet.vcross(lj.Q, F_D)),
+        N1=jet.vcross(W_p, lj.S), N2=jet.vcross(lj.R, W_p), Dn=jet.vcross(lj.R, lj.S),
+        PxR=jet.vcross(lj.P, lj.R), QxS=jet.vcross(lj.Q, lj.S))
 
 
 def bar_ratios(w: WrenchJets):
     """(nu_1, nu_2) by plain series division: valid away from type 2 singularities."""
-    return J.div(w.N1, w.Dn), J.div(w.N2, w.Dn)
+    return jet.div(w.N1, w.Dn), jet.div(w.N2, w.Dn)
 
 
 def bar_ratios_limit(w: WrenchJets):
     """(nu_1, nu_2) as the limit of the removable 0/0 at a type 2 singularity (one order less)."""
-    return J.div_removable(w.N1, w.Dn), J.div_removable(w.N2, w.Dn)
+    return jet.div_removable(w.N1, w.Dn), jet.div_removable(w.N2, w.Dn)
 
 
 def link_torque(w: WrenchJets, nu=None):
     """W = W_b* + J^T W_p as a pair of jets; nu overrides the bar ratios (crossing limit)."""
     nu1, nu2 = bar_ratios(w) if nu is None else nu
-    return (J.add(w.Wb_star[0], J.mul(w.PxR, nu1)), J.add(w.Wb_star[1], J.mul(w.QxS, nu2)))
+    return (jet.add(w.Wb_star[0], jet.mul(w.PxR, nu1)), jet.add(w.Wb_star[1], jet.mul(w.QxS, nu2)))
 
 
 def link_kinetic_energy(p: RobotParams, VB, VC, VD):

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import jet as J
+from . import jet
 from .dynamics import bar_ratios, bar_ratios_limit, link_torque, wrench_jets
 from .kinematics import leg_jets
 from .params import RobotParams
@@ -54,7 +54,7 @@ class Feedforward:
 
 def _stack(jets):
     """Pair of jets -> array (orders, 2, N) of derivatives."""
-    d0, d1 = J.to_derivatives(jets[0]), J.to_derivatives(jets[1])
+    d0, d1 = jet.to_derivatives(jets[0]), jet.to_derivatives(jets[1])
     return np.array([np.broadcast_arrays(a, b) for a, b in zip(d0, d1)], dtype=float)
 
 
@@ -69,19 +69,19 @@ class CrossingSeries:
         self.nu = bar_ratios_limit(w)
 
     def at(self, h, order):
-        return tuple(J.shift(nu, h)[: order + 1] for nu in self.nu)
+        return tuple(jet.shift(nu, h)[: order + 1] for nu in self.nu)
 
 
 def torques_from_link(p: RobotParams, q, W, rigid: bool):
     """q_a and tau jets from the q_d jets and the link torque jets W (pairs of jets)."""
     if rigid:
-        qa = (J.scale(q[0], -p.n), J.scale(q[1], -p.n))
-        qdd = J.vderiv(J.vderiv(q))
-        tau = tuple(J.add(J.scale(qdd[i], -p.n * p.I_a), J.scale(W[i], -1.0 / p.n)) for i in range(2))
+        qa = (jet.scale(q[0], -p.n), jet.scale(q[1], -p.n))
+        qdd = jet.vderiv(jet.vderiv(q))
+        tau = tuple(jet.add(jet.scale(qdd[i], -p.n * p.I_a), jet.scale(W[i], -1.0 / p.n)) for i in range(2))
     else:
-        qa = tuple(J.sub(J.scale(W[i], -p.n / p.k), J.scale(q[i], p.n)) for i in range(2))
-        qadd = J.vderiv(J.vderiv(qa))
-        tau = tuple(J.sub(J.scale(qadd[i], p.I_a), J.scale(W[i], 1.0 / p.n)) for i in range(2))
+        qa = tuple(jet.sub(jet.scale(W[i], -p.n / p.k), jet.scale(q[i], p.n)) for i in range(2))
+        qadd = jet.vderiv(jet.vderiv(qa))
+        tau = tuple(jet.sub(jet.scale(qadd[i], p.I_a), jet.scale(W[i], 1.0 / p.n)) for i in range(2))
     return qa, tau
 
 
@@ -107,7 +107,7 @@ def feedforward_jets(p: RobotParams, c, rigid: bool | None = None, nu_fn=None):
 
 
 def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = None,
-                kappa_window: float = KAPPA_WINDOW, _series_cache: dict | None = None) -> Feedforward:
+                kappa_window: float = KAPPA_WINDOW) -> Feedforward:
     """Feedforward along a trajectory (anything with c_jet(t, order) and crossings) at times t.
 
     rigid defaults to the trajectory's model when it has one, else to k = inf in p.
@@ -124,7 +124,6 @@ def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = No
     with np.errstate(divide="ignore", invalid="ignore"):
         nu = [list(v) for v in bar_ratios(w)]
     unbounded = np.zeros(t.shape, dtype=bool)
-    cache = {} if _series_cache is None else _series_cache
     for cr in getattr(traj, "crossings", ()):
         near = (np.abs(kappa2) < kappa_window) & (np.abs(t - cr.t_s) < 0.25 * traj.T)
         if not np.any(near):
@@ -132,10 +131,7 @@ def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = No
         if not cr.condition_met:
             unbounded |= near
             continue
-        key = (id(traj), cr.t_s)
-        if key not in cache:
-            cache[key] = CrossingSeries(p, traj, cr.t_s)
-        series = cache[key].at(t[near] - cr.t_s, len(nu[0]) - 1)
+        series = CrossingSeries(p, traj, cr.t_s).at(t[near] - cr.t_s, len(nu[0]) - 1)
         for i in range(2):
             for j in range(len(nu[i])):
                 nu[i][j] = np.where(near, 0.0, nu[i][j])

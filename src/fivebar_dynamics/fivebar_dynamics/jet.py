@@ -119,31 +119,7 @@ def shift(a, h):
     return out
 
 
-def value_at(a, h):
-    """Evaluate the Taylor polynomial at offset h (Horner)."""
-    acc = a[-1]
-    for c in reversed(a[:-1]):
-        acc = acc * h + c
-    return acc
-
-
-def truncate(a, order):
-    return list(a[: order + 1])
-
-
 # Planar vectors of jets.
-
-def vsub(u, v):
-    return (sub(u[0], v[0]), sub(u[1], v[1]))
-
-
-def vadd(u, v):
-    return (add(u[0], v[0]), add(u[1], v[1]))
-
-
-def vscale(u, s):
-    return (scale(u[0], s), scale(u[1], s))
-
 
 def vlin(*terms):
     """Linear combination sum(c_i * u_i) of vector jets, truncated to the shortest."""
@@ -155,10 +131,6 @@ def vlin(*terms):
             xs[j] = xs[j] + c * u[0][j]
             ys[j] = ys[j] + c * u[1][j]
     return (xs, ys)
-
-
-def vdot(u, v):
-    return add(mul(u[0], v[0]), mul(u[1], v[1]))
 
 
 def vcross(u, v):
@@ -177,7 +149,3 @@ def vcross(u, v):
 
 def vderiv(u):
     return (deriv(u[0]), deriv(u[1]))
-
-
-def vtruncate(u, order):
-    return (truncate(u[0], order), truncate(u[1], order))

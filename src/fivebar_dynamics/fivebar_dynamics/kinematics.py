@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import numpy as np
 
-from . import jet as J
+from . import jet
 from .params import RobotParams
 
 
@@ -109,8 +109,8 @@ def _angle_jet(v, length2):
     ang = np.arctan2(v[1][0], v[0][0]) if isinstance(v[0][0], np.ndarray) else math.atan2(v[1][0], v[0][0])
     if len(v[0]) == 1:
         return [ang]
-    rate = J.scale(J.vcross(v, J.vderiv(v)), 1.0 / length2)
-    return J.integrate(rate, ang)
+    rate = jet.scale(jet.vcross(v, jet.vderiv(v)), 1.0 / length2)
+    return jet.integrate(rate, ang)
 
 
 def _leg_vectors(c, base, r_p_len, elbow0):

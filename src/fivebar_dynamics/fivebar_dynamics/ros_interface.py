@@ -160,6 +160,14 @@ def _point(v, what):
     return tuple(_number(c, what) for c in v)
 
 
+def robot_from_document(doc: dict):
+    """The RobotParams a plan document was made for (its k = inf travels as "inf" in JSON)."""
+    from .params import RobotParams
+    if not isinstance(doc.get("robot"), dict):
+        raise MessageError("plan robot is not a mapping")
+    return RobotParams(**{k: (math.inf if v == "inf" else v) for k, v in doc["robot"].items()})
+
+
 def trajectory_from_document(doc, p):
     """(trajectory, t_start, rate, plan_id) from a plan document, for robot parameters p.
 
@@ -168,7 +176,6 @@ def trajectory_from_document(doc, p):
     coefficients and must go from s = 0 to s = 1; each crossing's condition is checked again with
     p. MessageError says what is wrong.
     """
-    from .params import RobotParams
     from .trajectory import CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory, condition_residual
 
     if not isinstance(doc, dict):
@@ -176,10 +183,7 @@ def trajectory_from_document(doc, p):
     try:
         if doc.get("format") != "fivebar.plan/1":
             raise MessageError(f"plan format {doc.get('format')!r} is not fivebar.plan/1")
-        if not isinstance(doc["robot"], dict):
-            raise MessageError("plan robot is not a mapping")
-        robot = {k: (math.inf if v == "inf" else v) for k, v in doc["robot"].items()}
-        theirs = RobotParams(**robot)
+        theirs = robot_from_document(doc)
         if theirs.to_dict() != p.to_dict():
             diff = [k for k, v in p.to_dict().items() if theirs.to_dict()[k] != v]
             raise MessageError(f"the plan was made for other robot parameters ({', '.join(diff)})")

@@ -19,7 +19,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from fivebar_dynamics import jet as J
+from fivebar_dynamics import jet
 from fivebar_dynamics.clock_guard import ClockGuard
 from fivebar_dynamics.kinematics import leg_jets
 from fivebar_dynamics.params import ParameterError
@@ -128,14 +128,13 @@ class PlannerNode(Node):
 
     def _setpoint_table(self):
         """Channel values at every tick of the plan (batch); rows beyond hold the goal."""
-        tau = np.arange(self.n_ticks + 1) / self.rate
-        tau = np.minimum(tau, self.plan.T)
-        c = self.plan.c_jet(tau, SETPOINT_ORDER)
+        t_plan = self.plan.plan_time(np.arange(self.n_ticks + 1) / self.rate)
+        c = self.plan.c_jet(t_plan, SETPOINT_ORDER)
         lj = leg_jets(self.p, c)
-        s = self.plan.law.taylor(tau, SETPOINT_ORDER)
+        s = self.plan.law.taylor(t_plan, SETPOINT_ORDER)
         cols = []
         for j in (c[0], c[1], lj.q1, lj.q2, s):
-            cols += [np.broadcast_to(v, tau.shape) for v in J.to_derivatives(j)]
+            cols += [np.broadcast_to(v, t_plan.shape) for v in jet.to_derivatives(j)]
         return np.column_stack(cols)
 
     def _set_status(self, status):

@@ -2,14 +2,12 @@
 from __future__ import annotations
 
 import json
-import math
 from collections import defaultdict
 
 import numpy as np
 
 from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
-from fivebar_dynamics.params import RobotParams
-from fivebar_dynamics.ros_interface import stamp_to_ns, trajectory_from_document, window_stamps
+from fivebar_dynamics.ros_interface import robot_from_document, stamp_to_ns, trajectory_from_document, window_stamps
 
 from . import metrics
 
@@ -89,8 +87,7 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     out = {}
     if plan_doc is None:
         raise AnalysisError("the recording holds no fivebar/plan: nothing to compare with")
-    robot = {k: (math.inf if v == "inf" else v) for k, v in plan_doc["robot"].items()}
-    p = RobotParams(**robot)
+    p = robot_from_document(plan_doc)
     traj, t_start, rate, plan_id = trajectory_from_document(plan_doc, p)
     out.update(robot=p.to_dict(), plan_id=plan_id, case=plan_doc["spec"]["case"], model=plan_doc["spec"]["model"],
                degree=plan_doc["degree"], t_start=t_start, duration=traj.T,

@@ -154,6 +154,7 @@ class JointSimNode(Node):
         self.outputs = self.plant.joint_outputs()
         self.pending = []
         self._markers = None
+        self._marker_points = None
         self.in_loop = False
         self.next_gc = 0
         self._ready = False

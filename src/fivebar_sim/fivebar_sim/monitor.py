@@ -31,8 +31,11 @@ class Monitor(Node):
         self.followed = []
         self.status = None
         self._raw = {"ee": [], "cmd": [], "js": []}
+        self.ee, self.js_raw, self.cmd = {}, {}, {}          # decoded from _raw by decode()
         self._ee_max = -1
-        self.sim_diag = {}
+        self.sim_diag = {}          # the drives' status up to the first report at or after the plan's end
+        self.sim_after = {}         # their last report after it (the run's teardown; external drives
+                                    # starved of commands once the run stops its nodes)
         self.dyn_diag = {}
         self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED_READER)
         self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED_READER)
@@ -112,8 +115,12 @@ class Monitor(Node):
         for st in m.status:
             vals = {kv.key: kv.value for kv in st.values}
             if "harmonic drives" in st.name:
-                self.sim_diag = dict(vals, message=st.message, level=int.from_bytes(st.level, "little")
-                                     if isinstance(st.level, bytes) else int(st.level))
+                d = dict(vals, message=st.message, level=int.from_bytes(st.level, "little")
+                         if isinstance(st.level, bytes) else int(st.level))
+                if self.finished():
+                    self.sim_after = d
+                else:
+                    self.sim_diag = d
             elif "feedforward" in st.name:
                 self.dyn_diag = vals
                 if vals.get("plan_id", "None") != "None" and vals["plan_id"] not in self.followed:
@@ -161,6 +168,9 @@ def summarize_run(mon: Monitor, recording=None) -> dict:
     except AnalysisError as e:
         return {"plan_id": None, "error": str(e), "sim": mon.sim_diag}
     out.pop("series", None)
+    if mon.sim_after:
+        out["sim_after_plan"] = {k: mon.sim_after.get(k) for k in
+                                 ("sim_time", "state", "level", "message", "underruns", "faults", "late_commands")}
     out["dynamics"] = mon.dyn_diag
     if "peak_command" not in out and "peak_command_1" in mon.dyn_diag:
         out["peak_command"] = [float(mon.dyn_diag["peak_command_1"]), float(mon.dyn_diag["peak_command_2"])]

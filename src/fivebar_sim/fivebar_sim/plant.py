@@ -38,7 +38,7 @@ except ImportError:  # pragma: no cover - numba is in requirements; this keeps t
             return args[0]
         return lambda f: f
 
-from fivebar_dynamics.kinematics import dk, ik, type2_measure
+from fivebar_dynamics.kinematics import assembly_mode, dk, ik
 from fivebar_dynamics.params import RobotParams
 
 TYPE1_STOP = 1e-3
@@ -594,4 +594,4 @@ class Plant:
         self.t += self.period
 
     def assembly_mode(self) -> str:
-        return "left" if type2_measure(self.p, self.y[0], self.y[1]) > 0 else "right"
+        return assembly_mode(self.p, self.y[0], self.y[1])
