@@ -62,11 +62,12 @@ def main():
     diff = np.max(np.hypot(*(xs - ys).T))
     sim = n * period
     print(f"case D, {sim:g} s at {1 / period:g} Hz (zero-order hold of the period-mean torque):")
-    print(f"  plant RK4, 10 substeps   {best * 1e3:8.1f} ms   {sim / best:8.1f}x real time (target >= 20x)"
-          f"   max |C - C_plan| = {err_rk4:.3e} m")
+    print(f"  plant RK4, 10 substeps   {best * 1e3:8.1f} ms   {sim / best:8.1f}x real time "
+          f"(target >= 20x)   max |C - C_plan| = {err_rk4:.3e} m")
     print(f"  solve_ivp DOP853 1e-10   {dt_ivp * 1e3:8.1f} ms   {sim / dt_ivp:8.1f}x real time"
           f"   max |C - C_plan| = {err_ivp:.3e} m   ({nfev} evaluations)")
-    print(f"  plant is {dt_ivp / best:.1f}x faster; the two trajectories differ by at most {diff:.2e} m")
+    print(f"  plant is {dt_ivp / best:.1f}x faster; the two trajectories differ by at most "
+          f"{diff:.2e} m")
 
 
 if __name__ == "__main__":

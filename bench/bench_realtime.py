@@ -20,7 +20,8 @@ import tempfile
 import time
 
 PLANS = {"D": ["--case", "D"],
-         "60s": ["--duration", "60", "--crossing-times", "30", "--crossing-speeds", str(1.0 / 30.0)]}
+         "60s": ["--duration", "60", "--crossing-times", "30", "--crossing-speeds",
+                 str(1.0 / 30.0)]}
 BARE = r"""
 import os, sys, time
 import numpy as np
@@ -37,48 +38,53 @@ for k in range(n):
         time.sleep((dl - now) * 1e-9)
     late[k] = time.monotonic_ns() - dl
 a = late / 1e3
-print(f"{np.percentile(a, 50):.1f} {np.percentile(a, 99):.1f} {a.max():.1f} {int((late >= period).sum())}")
+p50, p99 = np.percentile(a, 50), np.percentile(a, 99)
+print(f"{p50:.1f} {p99:.1f} {a.max():.1f} {int((late >= period).sum())}")
 """
 
 
-PRIORITY = 50      # the bare loop runs as the drives' servo loop does (config/suite.yaml realtime_priority)
+# the bare loop runs as the drives' servo loop does (config/suite.yaml realtime_priority)
+PRIORITY = 50
 
 
 def fivebar(args, domain, timeout=900):
     exe = os.path.join(os.path.dirname(sys.executable), "fivebar")
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    r = subprocess.run([exe, "run", *args, "--json", "--domain-id", str(domain)], capture_output=True, text=True,
-                       timeout=timeout, env=env)
+    r = subprocess.run([exe, "run", *args, "--json", "--domain-id", str(domain)],
+                       capture_output=True, text=True, timeout=timeout, env=env)
     if r.returncode != 0:
-        raise SystemExit(f"fivebar run {' '.join(args)} failed ({r.returncode}): {r.stderr[-2000:]}")
+        raise SystemExit(f"fivebar run {' '.join(args)} failed ({r.returncode}): "
+                         f"{r.stderr[-2000:]}")
     return json.loads(r.stdout)
 
 
 def realtime_run(plan, rate, composed, domain, tmp):
     """One realtime run with a bare deadline loop beside it for the run's duration."""
     dur = 62.0 if plan == "60s" else 4.0
-    bare = subprocess.Popen([sys.executable, "-c", BARE, str(int(round(1e9 / rate))), str(dur), str(PRIORITY)],
-                            stdout=subprocess.PIPE, text=True)
-    args = PLANS[plan] + ["--mode", "realtime", "--rate", str(rate), "--record", os.path.join(tmp, "rt.mcap"),
-                         "--overwrite"]
+    bare = subprocess.Popen([sys.executable, "-c", BARE, str(int(round(1e9 / rate))), str(dur),
+                             str(PRIORITY)], stdout=subprocess.PIPE, text=True)
+    args = PLANS[plan] + ["--mode", "realtime", "--rate", str(rate), "--record",
+                          os.path.join(tmp, "rt.mcap"), "--overwrite"]
     s = fivebar(args + (["--composed"] if composed else []), domain)
     b = [float(v) for v in bare.communicate()[0].split()]
     os.remove(os.path.join(tmp, "rt.mcap"))
     d = s["sim"]
-    return {"underruns": int(d["underruns"]), "late": int(d["late_commands"]), "rtf": float(d["real_time_factor"]),
+    return {"underruns": int(d["underruns"]), "late": int(d["late_commands"]),
+            "rtf": float(d["real_time_factor"]),
             "p50": float(d["period_lateness_p50_us"]), "p99": float(d["period_lateness_p99_us"]),
-            "max": float(d["period_lateness_max_us"]), "overruns": int(d["period_lateness_overruns"]),
+            "max": float(d["period_lateness_max_us"]),
+            "overruns": int(d["period_lateness_overruns"]),
             "bare_p50": b[0], "bare_p99": b[1], "bare_max": b[2], "err": s["ee_error_max"],
             "goal": s["reached_goal"]}
 
 
 def lockstep_run(plan, rate, domain, tmp):
-    args = PLANS[plan] + ["--mode", "lockstep", "--rate", str(rate), "--record", os.path.join(tmp, "ls.mcap"),
-                          "--overwrite", "--digest"]
+    args = PLANS[plan] + ["--mode", "lockstep", "--rate", str(rate), "--record",
+                          os.path.join(tmp, "ls.mcap"), "--overwrite", "--digest"]
     s = fivebar(args, domain)
     os.remove(os.path.join(tmp, "ls.mcap"))
-    return {"rtf": s["real_time_factor"], "err": s["ee_error_max"], "digest": s["joint_states_digest"],
-            "goal": s["reached_goal"]}
+    return {"rtf": s["real_time_factor"], "err": s["ee_error_max"],
+            "digest": s["joint_states_digest"], "goal": s["reached_goal"]}
 
 
 def main():
@@ -101,11 +107,13 @@ def main():
             ok &= good or rate != 1000
             print(f"{plan:4s} lockstep {rate} Hz, three processes + recorder: real time x "
                   f"{', '.join(f'{v:.2f}' for v in rtf)} (target >= 3 at 1 kHz); digest "
-                  f"{'identical' if same else 'DIFFERS'} ({ls[0]['digest'][:12]}); max |C - C_plan| "
+                  f"{'identical' if same else 'DIFFERS'} ({ls[0]['digest'][:12]}); max |C - "
+                  f"C_plan| "
                   f"{ls[0]['err']:.3e} m", flush=True)
         for rate, composed in ((1000, False), (2000, False), (1000, True)):
             rows = [realtime_run(plan, rate, composed, domain, tmp) for _ in range(a.repeat)]
-            name = f"realtime {rate} Hz, {'composed' if composed else 'three processes'} + recorder"
+            name = (f"realtime {rate} Hz, {'composed' if composed else 'three processes'} + "
+                    f"recorder")
             print(f"{plan:4s} {name}:", flush=True)
             for r in rows:
                 ratio = r["p99"] / r["bare_p99"] if r["bare_p99"] > 0 else float("nan")
@@ -113,11 +121,15 @@ def main():
                 good = (r["underruns"] == 0 and r["late"] == 0 and abs(r["rtf"] - 1.0) <= 0.005
                         and ratio <= 1.5 and derr <= 1e-9 and r["goal"])
                 ok &= good
-                print(f"       underruns {r['underruns']}, late {r['late']}, real-time factor {r['rtf']:.5f}; "
-                      f"lateness p50/p99/max {r['p50']:.0f}/{r['p99']:.0f}/{r['max']:.0f} us, {r['overruns']} "
-                      f"overruns; bare loop {r['bare_p50']:.0f}/{r['bare_p99']:.0f}/{r['bare_max']:.0f} us "
+                print(f"       underruns {r['underruns']}, late {r['late']}, real-time factor "
+                      f"{r['rtf']:.5f}; "
+                      f"lateness p50/p99/max {r['p50']:.0f}/{r['p99']:.0f}/{r['max']:.0f} us, "
+                      f"{r['overruns']} "
+                      f"overruns; bare loop "
+                      f"{r['bare_p50']:.0f}/{r['bare_p99']:.0f}/{r['bare_max']:.0f} us "
                       f"(p99 ratio {ratio:.2f}); |err - lockstep| {derr:.1e} m; goal "
-                      f"{'reached' if r['goal'] else 'NOT reached'} {'' if good else '  <-- misses a target'}",
+                      f"{'reached' if r['goal'] else 'NOT reached'} "
+                      f"{'' if good else '  <-- misses a target'}",
                       flush=True)
     print(f"bench_realtime: {'all targets met' if ok else 'some targets missed'} "
           f"({time.monotonic() - t_start:.0f} s)")

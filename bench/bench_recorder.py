@@ -52,11 +52,13 @@ rclpy.try_shutdown()
 
 def saturation(n, domain, tmp):
     out = os.path.join(tmp, "sat.mcap")
-    rec = subprocess.Popen([sys.executable, "-m", "fivebar_sim.recorder", "--output", out, "--topics", "joint_states",
+    rec = subprocess.Popen([sys.executable, "-m", "fivebar_sim.recorder", "--output", out,
+                            "--topics", "joint_states",
                             "--ros-args", "-p", "use_sim_time:=false"], env=env(domain),
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     time.sleep(1.5)
-    pub = subprocess.run([sys.executable, "-c", PUBLISHER, str(n)], env=env(domain), capture_output=True, text=True)
+    pub = subprocess.run([sys.executable, "-c", PUBLISHER, str(n)], env=env(domain),
+                         capture_output=True, text=True)
     pub_s = float(pub.stdout.strip().splitlines()[-1])
     rec.send_signal(2)
     log = rec.communicate(timeout=30)[0]
@@ -85,10 +87,12 @@ def saturation(n, domain, tmp):
             w.add_message(cid, i * 1000000, data, i * 1000000, i)
         w.finish()
     base_s = time.perf_counter() - t0
-    print(f"saturation, {n} JointState messages ({len(data)} B each), publisher busy {pub_s:.3f} s:")
+    print(f"saturation, {n} JointState messages ({len(data)} B each), publisher busy {pub_s:.3f} "
+          f"s:")
     print(f"  recorder wrote {got} of {n} ({100 * got / n:.1f}%), {got / pub_s:,.0f} msg/s, "
           f"{size / pub_s / 1e6:.2f} MB/s of file")
-    print(f"  baseline mcap Writer alone: {n / base_s:,.0f} msg/s ({base_s / pub_s:.3f} of the publisher's time)")
+    print(f"  baseline mcap Writer alone: {n / base_s:,.0f} msg/s ({base_s / pub_s:.3f} of the "
+          f"publisher's time)")
     m_cpu = re.search(r"recorder CPU ([\d.]+) s over ([\d.]+) s", log)
     if m_cpu:
         print(f"  recorder CPU {m_cpu.group(1)} s over {m_cpu.group(2)} s of its life")
@@ -98,26 +102,32 @@ def suite(domain, tmp):
     out = os.path.join(tmp, "run.mcap")
     res = {}
     for rec in (False, True):
-        args = [os.path.join(BIN, "fivebar"), "run", "--case", "D", "--json", "--domain-id", str(domain + rec)]
+        args = [os.path.join(BIN, "fivebar"), "run", "--case", "D", "--json", "--domain-id",
+                str(domain + rec)]
         if rec:
             args += ["--record", out, "--overwrite"]
         r = subprocess.run(args, capture_output=True, text=True, env=env(domain), timeout=300)
         s = json.loads(r.stdout)
         res[rec] = (s["real_time_factor"], r.stderr)
-    m_cpu = re.search(r"recorder CPU ([\d.]+) s over ([\d.]+) s \(([\d.]+)% of one core\)", res[True][1])
+    m_cpu = re.search(r"recorder CPU ([\d.]+) s over ([\d.]+) s \(([\d.]+)% of one core\)",
+                      res[True][1])
     size = os.path.getsize(out)
     from mcap.reader import make_reader
     with open(out, "rb") as f:
         n = make_reader(f).get_summary().statistics.message_count
-    print(f"suite rates (case D, 1 kHz lockstep, three processes): {n} messages, {size / 1e6:.2f} MB recorded")
-    print(f"  real-time factor without recording {res[False][0]:.2f}x, with recording {res[True][0]:.2f}x")
+    print(f"suite rates (case D, 1 kHz lockstep, three processes): {n} messages, {size / 1e6:.2f} "
+          f"MB recorded")
+    print(f"  real-time factor without recording {res[False][0]:.2f}x, with recording "
+          f"{res[True][0]:.2f}x")
     if m_cpu:
-        print(f"  recorder CPU {m_cpu.group(1)} s over {m_cpu.group(2)} s ({m_cpu.group(3)}% of one core)")
+        print(f"  recorder CPU {m_cpu.group(1)} s over {m_cpu.group(2)} s ({m_cpu.group(3)}% of "
+              f"one core)")
     from fivebar_sim.analysis import analyze
     t0 = time.perf_counter()
     analyze(out)
     dt = time.perf_counter() - t0
-    print(f"fivebar analyze: {dt:.2f} s for {n} messages = {dt / n * 1e6:.1f} s per million messages")
+    print(f"fivebar analyze: {dt:.2f} s for {n} messages = {dt / n * 1e6:.1f} s per million "
+          f"messages")
 
 
 def main():

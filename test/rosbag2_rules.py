@@ -52,7 +52,8 @@ def qos(node, what="qos"):
         for k in ("reliability", "durability", "liveliness"):
             _int(_get(node, k, what), f"{what}.{k}")
     else:
-        for k, names in (("history", HISTORY), ("reliability", RELIABILITY), ("durability", DURABILITY),
+        for k, names in (("history", HISTORY), ("reliability", RELIABILITY), ("durability",
+                                                                              DURABILITY),
                          ("liveliness", LIVELINESS)):
             v = _get(node, k, what)
             if v not in names:
@@ -79,7 +80,8 @@ def topic_metadata(node, version, what):
     if version >= 9:
         qos_sequence(q, what + ".offered_qos_profiles")
     elif version >= 4:
-        text = _str(q, what + ".offered_qos_profiles")        # as<std::string>(): a sequence throws
+        # as<std::string>(): a sequence throws
+        text = _str(q, what + ".offered_qos_profiles")
         if text:
             for i, p in enumerate(yaml.safe_load(text) or []):
                 qos(p, f"{what}.offered_qos_profiles[{i}]")
@@ -100,7 +102,8 @@ def bag_metadata(node):
     if not isinstance(topics, list):
         raise Rosbag2Error("topics_with_message_count is not a sequence")
     for i, t in enumerate(topics):
-        topic_metadata(_get(t, "topic_metadata", f"topic {i}"), version, f"topics_with_message_count[{i}]")
+        topic_metadata(_get(t, "topic_metadata", f"topic {i}"), version,
+                       f"topics_with_message_count[{i}]")
         _uint(_get(t, "message_count", f"topic {i}"), f"topic {i}.message_count")
     paths = _get(node, "relative_file_paths", what)
     if not isinstance(paths, list):
@@ -116,7 +119,8 @@ def bag_metadata(node):
             raise Rosbag2Error("files is not a sequence")
         for i, f in enumerate(files):
             _str(_get(f, "path", f"files[{i}]"), f"files[{i}].path")
-            _uint(_get(_get(f, "starting_time", f"files[{i}]"), "nanoseconds_since_epoch", "starting_time"), "t")
+            _uint(_get(_get(f, "starting_time", f"files[{i}]"), "nanoseconds_since_epoch",
+                       "starting_time"), "t")
             _uint(_get(_get(f, "duration", f"files[{i}]"), "nanoseconds", "duration"), "duration")
             _uint(_get(f, "message_count", f"files[{i}]"), f"files[{i}].message_count")
     if version >= 6:
@@ -131,7 +135,8 @@ def bag_metadata(node):
 
 def mcap_file(path):
     """What rosbag2_storage_mcap reads of a file: the `rosbag2` record's serialized_metadata as
-    BagMetadata, and each channel's offered_qos_profiles (version 9: a sequence). Returns the metadata's version."""
+    BagMetadata, and each channel's offered_qos_profiles (version 9: a sequence). Returns the
+    metadata's version."""
     from mcap.reader import make_reader
     with open(path, "rb") as f:
         r = make_reader(f)

@@ -38,8 +38,10 @@ def fivebar(*args, domain=None, timeout=240):
         return subprocess.run([os.path.join(BIN, "fivebar"), *args, *extra],
                               capture_output=True, text=True, timeout=timeout, env=env(d))
     except subprocess.TimeoutExpired as e:
-        err = e.stderr.decode(errors="replace") if isinstance(e.stderr, bytes) else (e.stderr or "")
-        raise AssertionError(f"fivebar {' '.join(args)} still running after {timeout} s; its stderr:\n"
+        err = e.stderr.decode(errors="replace") if isinstance(e.stderr,
+                                                              bytes) else (e.stderr or "")
+        raise AssertionError(f"fivebar {' '.join(args)} still running after {timeout} s; its "
+                             f"stderr:\n"
                              f"{err[-4000:]}") from None
 
 
@@ -63,7 +65,8 @@ class Proc:
 
 def node(executable, *ros_args, domain):
     cfg = os.path.join(os.path.dirname(__file__), "..", "config")
-    return Proc([os.path.join(BIN, executable), "--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
+    return Proc([os.path.join(BIN, executable), "--ros-args",
+                 "--params-file", os.path.join(cfg, "fivebar.yaml"),
                  "--params-file", os.path.join(cfg, "suite.yaml"), *ros_args], domain)
 
 

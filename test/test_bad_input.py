@@ -13,8 +13,10 @@ BIN = os.path.dirname(sys.executable)
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("bad")
     f = {"binary": d / "binary.yaml", "letters": d / "letters.yaml", "scalar": d / "scalar.yaml",
-         "garbage": d / "garbage.yaml", "top_robot": d / "top_robot.yaml", "no_robot": d / "no_robot.yaml",
-         "exists": d / "exists.mcap", "random": d / "random.mcap", "truncated": d / "truncated.mcap"}
+         "garbage": d / "garbage.yaml", "top_robot": d / "top_robot.yaml",
+         "no_robot": d / "no_robot.yaml",
+         "exists": d / "exists.mcap", "random": d / "random.mcap",
+         "truncated": d / "truncated.mcap"}
     f["binary"].write_bytes(bytes(range(128, 256)) * 3)
     f["letters"].write_text("crossing_times: [a]\n")
     f["scalar"].write_text("crossing_times: 1.0\n")
@@ -47,7 +49,8 @@ CASES = [
     (["play", "{truncated}"], "is not a readable MCAP recording"),
     (["analyze", "{random}"], "is not a readable MCAP file"),
     (["feedforward", "--rate", "1e9"], "gives 2000000000 instants"),
-    (["simulate", "--csv", "/nonexistent/x.csv"], "--csv /nonexistent/x.csv: /nonexistent is not a writable"),
+    (["simulate", "--csv", "/nonexistent/x.csv"],
+     "--csv /nonexistent/x.csv: /nonexistent is not a writable"),
     (["feedforward", "--plot", "/nonexistent/x.png"], "--plot /nonexistent/x.png"),
     (["analyze", "{exists}", "--plot", "{exists}"], "--plot"),
 ]
@@ -56,8 +59,10 @@ CASES = [
 @pytest.mark.parametrize("args,needle", CASES, ids=[" ".join(a) for a, _ in CASES])
 def test_bad_input_is_one_line_and_status_2(files, args, needle):
     before = open(files["exists"], "rb").read()
-    r = subprocess.run([os.path.join(BIN, "fivebar"), *[a.format(**files) for a in args]], capture_output=True,
-                       text=True, timeout=120, env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    r = subprocess.run([os.path.join(BIN, "fivebar"), *[a.format(**files) for a in args]],
+                       capture_output=True,
+                       text=True, timeout=120, env=dict(os.environ,
+                                                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
     out = r.stdout + r.stderr
     assert r.returncode == 2, out[-2000:]
     assert "Traceback" not in out and needle in out, out[-2000:]

@@ -34,7 +34,8 @@ def test_window_layout_is_rclpys(rng, names, n, fields):
     m, arrays = _traj(rng, names, n, fields)
     from trajectory_msgs.msg import JointTrajectory
     ours = cdr.encode_window(12_345_000_000, "base", names, 1_000_000, arrays.get("positions"),
-                             arrays.get("velocities"), arrays.get("effort"), arrays.get("accelerations"))
+                             arrays.get("velocities"), arrays.get("effort"),
+                             arrays.get("accelerations"))
     back = deserialize_message(ours, JointTrajectory)
     assert back == m
     stamp, frame, nm, off, f = cdr.decode_window(serialize_message(m))
@@ -52,7 +53,8 @@ def test_joint_state_point_clock_layout_is_rclpys():
     js = JointState()
     js.header.stamp.sec, js.header.stamp.nanosec = 3, 7
     js.name = ["motor_1", "motor_2", "joint_a"]
-    js.position, js.velocity, js.effort = [1.0, -2.5, 3.25], [0.5, 0.25, -1e-300], [float("nan"), 1.0, 2.0]
+    js.position, js.velocity, js.effort = [1.0, -2.5, 3.25], [0.5, 0.25, -1e-300], [float("nan"),
+                                                                                    1.0, 2.0]
     ours = cdr.encode_joint_state(3_000_000_007, js.name, js.position, js.velocity, js.effort)
     back = deserialize_message(ours, JointState)
     assert list(back.name) == js.name and list(back.velocity) == list(js.velocity)
@@ -62,7 +64,8 @@ def test_joint_state_point_clock_layout_is_rclpys():
     pt = PointStamped()
     pt.header.stamp.sec, pt.header.frame_id = 9, "base"
     pt.point.x, pt.point.y = 0.1, -0.2
-    assert deserialize_message(cdr.encode_point_stamped(9_000_000_000, "base", 0.1, -0.2), PointStamped) == pt
+    assert deserialize_message(cdr.encode_point_stamped(9_000_000_000, "base", 0.1, -0.2),
+                               PointStamped) == pt
     c = Clock()
     c.clock.sec, c.clock.nanosec = 1, 500
     assert deserialize_message(cdr.encode_clock(1_000_000_500), Clock) == c
@@ -71,7 +74,8 @@ def test_joint_state_point_clock_layout_is_rclpys():
 
 def test_diagnostics_layout_is_rclpys():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    statuses = [(2, "/ns/joint_sim_node: harmonic drives", "fault: ü", "fivebar", {"a": "1", "sim_time": "0.5"}),
+    statuses = [(2, "/ns/joint_sim_node: harmonic "
+                 "drives", "fault: ü", "fivebar", {"a": "1", "sim_time": "0.5"}),
                 (0, "x", "", "", {})]
     back = deserialize_message(cdr.encode_diagnostics(7_000_000_001, statuses), DiagnosticArray)
     want = DiagnosticArray()
@@ -82,7 +86,8 @@ def test_diagnostics_layout_is_rclpys():
     assert back == want
 
 
-@pytest.mark.parametrize("data", [b"", b"\x00\x01\x00\x00", b"\x00\x01\x00\x00" + b"\xff" * 12, b"\x01\x00\x00\x00abcd"])
+@pytest.mark.parametrize("data", [b"", b"\x00\x01\x00\x00", b"\x00\x01\x00\x00" + b"\xff" * 12,
+                                  b"\x01\x00\x00\x00abcd"])
 def test_garbage_is_a_cdr_error(data):
     with pytest.raises(cdr.CdrError):
         cdr.decode_window(data)

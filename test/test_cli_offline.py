@@ -35,7 +35,8 @@ def test_plan_text_shows_paper_beside_ours():
 
 
 def test_feedforward_json_shape_and_values():
-    out = json.loads(fivebar("feedforward", "--case", "D", "--t", "0.5", "1.0", "1.5", "--json").stdout)
+    out = json.loads(fivebar("feedforward", "--case", "D", "--t", "0.5", "1.0", "1.5",
+                             "--json").stdout)
     assert out["t"] == [0.5, 1.0, 1.5]
     for key in ("q", "qa", "tau"):
         assert np.array(out[key]).shape == (3, 2)

@@ -14,19 +14,23 @@ def fivebar(*args):
 
 def test_simulate_case_D_json_and_files(tmp_path):
     png, csv = tmp_path / "sim.png", tmp_path / "sim.csv"
-    r = fivebar("simulate", "--case", "D", "--hold", "foh", "--json", "--plot", str(png), "--csv", str(csv))
+    r = fivebar("simulate", "--case", "D", "--hold", "foh", "--json", "--plot", str(png), "--csv",
+                str(csv))
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["ee_error_max"] < 1e-6 and s["assembly_before"] == "left" and s["assembly_after"] == "right"
+    assert (s["ee_error_max"] < 1e-6 and s["assembly_before"] == "left" and s["assembly_after"]
+            == "right")
     assert s["energy_balance_rel"] < 1e-8 and png.stat().st_size > 20_000
     data = np.genfromtxt(csv, delimiter=",", names=True)
     assert len(data) == 2001 and abs(data["x"][-1] + 0.1) < 1e-6
 
 
 def test_simulate_torque_csv_drives_the_plant(tmp_path):
-    """The feedforward written by `fivebar feedforward` drives the plant like --control feedforward."""
+    """The feedforward written by `fivebar feedforward` drives the plant like --control
+    feedforward."""
     ff = tmp_path / "ff.csv"
-    assert fivebar("feedforward", "--case", "D", "--rate", "4000", "--csv", str(ff)).returncode == 0
+    assert fivebar("feedforward", "--case", "D", "--rate", "4000", "--csv",
+                   str(ff)).returncode == 0
     r = fivebar("simulate", "--case", "D", "--torque-csv", str(ff), "--json")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)

@@ -88,7 +88,8 @@ def test_zero_gains_are_the_paper_feedforward(paper):
 
 
 def _commands(n):
-    return [Command((0.1 * k, -0.1 * k), (0.01, 0.02), (math.sin(0.3 * k), math.cos(0.2 * k))) for k in range(n)]
+    return [Command((0.1 * k, -0.1 * k), (0.01, 0.02), (math.sin(0.3 * k),
+                                                        math.cos(0.2 * k))) for k in range(n)]
 
 
 def test_commands_are_applied_by_stamp_whatever_the_arrival_order(paper, rng):
@@ -183,4 +184,5 @@ def test_lateness_percentiles_and_overruns():
     st.add(2_500_000, 1_000_000)               # a 2.5 ms stall: one overrun
     s = st.summary()
     assert s["periods"] == 101 and s["overruns"] == 1 and s["max_us"] == 2500.0
-    assert s["p50_us"] == pytest.approx(51.0, abs=1.0) and s["p99_us"] == pytest.approx(100.0, abs=1.0)
+    assert s["p50_us"] == pytest.approx(51.0, abs=1.0) and s["p99_us"] == pytest.approx(100.0,
+                                                                                        abs=1.0)

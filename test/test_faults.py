@@ -15,7 +15,8 @@ pytestmark = pytest.mark.timeout(300)
 
 
 class Injector:
-    """A foreign node in the run's domain; `fivebar run` is started beside it and its output kept."""
+    """A foreign node in the run's domain; `fivebar run` is started beside it and its output
+    kept."""
 
     def __init__(self, d):
         import rclpy
@@ -25,7 +26,8 @@ class Injector:
         self.d = d
         self.n = rclpy.create_node("injector")
         self.clock_ns = 0
-        self.own = set()            # stamps of the ticks this node sends itself: not the run's time
+        # stamps of the ticks this node sends itself: not the run's time
+        self.own = set()
         from rosgraph_msgs.msg import Clock
 
         from fivebar_dynamics.ros_interface import stamp_to_ns
@@ -46,7 +48,8 @@ class Injector:
         once per loop; returns (exit status, summary or None, stderr)."""
         out, err = tmp_path / "out.json", tmp_path / "err.log"
         with open(out, "w") as fo, open(err, "w") as fe:
-            p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", *args, "--json", "--domain-id", str(self.d)],
+            p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", *args, "--json",
+                                  "--domain-id", str(self.d)],
                                  stdout=fo, stderr=fe, env=env(self.d))
             t0 = time.monotonic()
             next_act = t0
@@ -80,7 +83,8 @@ def _setpoint_window(stamp_ns, rows=20):
 
     from fivebar_dynamics.cdr import encode_window
     from fivebar_dynamics.ros_interface import FRAME, SETPOINT_CHANNELS
-    return encode_window(stamp_ns, FRAME, SETPOINT_CHANNELS, 1_000_000, np.zeros((rows, len(SETPOINT_CHANNELS))))
+    values = np.zeros((rows, len(SETPOINT_CHANNELS)))
+    return encode_window(stamp_ns, FRAME, SETPOINT_CHANNELS, 1_000_000, values)
 
 
 def test_future_stamps_and_clock_jumps_move_no_node_for_good(injector, tmp_path):
@@ -134,13 +138,15 @@ def test_bad_and_second_plans_are_refused(injector, tmp_path):
         if t > 3.0:
             pub.publish(String(data=json.dumps(negative)))
             pub.publish(String(data=json.dumps(other)))
-    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "6", "--crossing-times", "3",
-                                  "--crossing-speeds", "0.3333333333333333", "--mode", "realtime", action=act,
-                                  every=0.2)
+    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "6", "--crossing-times",
+                                  "3",
+                                  "--crossing-speeds", "0.3333333333333333", "--mode", "realtime",
+                                  action=act, every=0.2)
     assert status == 4, err[-3000:]
     # within 0.1 mm: when the foreign plan came first, the periods served before the switch came
     # from the setpoints' own jets (the torque at the instant instead of the period's mean)
-    assert s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-4 and s["duration"] == 6.0
+    assert (s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-4 and s["duration"]
+            == 6.0)
     assert all(rc in (0, -2) for rc in s["exit_codes"].values())
     assert "plan spec.duration = -1 is out of range: must be > 0" in err
     assert f"rejected a message (second plan): plan {other['plan_id']} arrived while plan" in err
@@ -159,8 +165,8 @@ def test_a_second_command_source_is_detected(injector, tmp_path):
 
     def act(_):
         k = injector.clock_ns // 1_000_000 + 500
-        pub.publish(encode_window(k * 1_000_000, "base", ("motor_1", "motor_2"), 1_000_000, np.zeros((5, 2)),
-                                  np.zeros((5, 2)), np.full((5, 2), 20.0)))
+        pub.publish(encode_window(k * 1_000_000, "base", ("motor_1", "motor_2"), 1_000_000,
+                                  np.zeros((5, 2)), np.zeros((5, 2)), np.full((5, 2), 20.0)))
     status, s, err = injector.run(tmp_path, "--case", "D", "--mode", "realtime", action=act)
     assert status == 4, err[-3000:]
     assert int(s["sim"]["conflicting_commands"]) > 0
@@ -170,10 +176,11 @@ def test_a_second_command_source_is_detected(injector, tmp_path):
 def test_two_runs_in_one_domain_both_fail(tmp_path):
     d = domain_id()
     cmd = [os.path.join(BIN, "fivebar"), "run", "--mode", "realtime", "--domain-id", str(d)]
-    a = subprocess.Popen(cmd + ["--case", "D"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                         env=env(d))
+    a = subprocess.Popen(cmd + ["--case", "D"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True, env=env(d))
     time.sleep(1.0)
-    b = subprocess.run(cmd + ["--case", "B"], capture_output=True, text=True, env=env(d), timeout=200)
+    b = subprocess.run(cmd + ["--case", "B"], capture_output=True, text=True, env=env(d),
+                       timeout=200)
     err_a = a.communicate(timeout=200)[1]
     for status, err in ((a.returncode, err_a), (b.returncode, b.stderr)):
         assert status in (1, 4), err[-3000:]       # 1 when the other run also made this one fail
@@ -192,7 +199,8 @@ def test_a_run_picks_a_free_domain():
 
 
 def _child(parent, name):
-    out = subprocess.run(["pgrep", "-P", str(parent.pid), "-f", name], capture_output=True, text=True).stdout.split()
+    out = subprocess.run(["pgrep", "-P", str(parent.pid), "-f", name], capture_output=True,
+                         text=True).stdout.split()
     return int(out[0]) if out else None
 
 
@@ -219,13 +227,16 @@ def test_frozen_dynamics_node_trips_the_drives(injector, tmp_path):
                 frozen.update(t=injector.clock_ns, pid=pid, wall=time.monotonic())
         elif "t" in frozen and "cont" not in frozen and time.monotonic() > frozen["wall"] + 3.0:
             _cont(frozen)
-    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "10", "--crossing-times", "5",
+    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "10", "--crossing-times",
+                                  "5",
                                   "--crossing-speeds", "0.2", "--mode", "realtime", during=during)
     _cont(frozen)
     assert status == 1, err[-3000:]
-    assert "fivebar run: the drives report an error: fault: command underrun: no command for 11 period(s)" in err
+    assert ("fivebar run: the drives report an error: fault: command underrun: no command for 11 "
+            "period(s)" in err)
     t_stop = float(err.split("period(s) at t = ")[1].split(" s")[0])
-    assert frozen["t"] * 1e-9 < t_stop < frozen["t"] * 1e-9 + 1.5      # the 1 s horizon, then the hold
+    # the 1 s horizon, then the hold
+    assert frozen["t"] * 1e-9 < t_stop < frozen["t"] * 1e-9 + 1.5
     assert not s["reached_goal"]
 
 
@@ -244,8 +255,10 @@ def test_lockstep_stall_ends_the_run(injector, tmp_path):
                 frozen.update(pid=pid, wall=time.monotonic())
         elif "pid" in frozen and "cont" not in frozen and time.monotonic() > frozen["wall"] + 3.0:
             _cont(frozen)
-    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "60", "--crossing-times", "30",
-                                  "--crossing-speeds", "0.033", "--params-file", str(cfg), during=during)
+    status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "60", "--crossing-times",
+                                  "30",
+                                  "--crossing-speeds", "0.033", "--params-file", str(cfg),
+                                  during=during)
     _cont(frozen)
     assert status == 1, err[-3000:]
     assert "fivebar run: the drives report an error: lockstep stalled: no command for t = " in err
@@ -253,7 +266,8 @@ def test_lockstep_stall_ends_the_run(injector, tmp_path):
 
 def test_restarted_nodes_recover_in_lockstep():
     """Three nodes started by hand, lockstep, a 60 s plan. The dynamics node killed (SIGKILL)
-    before the crossing and started again, then the planner: the drives wait, then go on. The sim killed after the plan and
+    before the crossing and started again, then the planner: the drives wait, then go on. The sim
+    killed after the plan and
     started again: time goes back to 0 and the plan runs again. Both times the goal is reached."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -261,11 +275,14 @@ def test_restarted_nodes_recover_in_lockstep():
 
     from fivebar_dynamics.ros_node import QOS_STREAM
     d = domain_id()
-    sim_args = ("-p", "joint_sim_node:max_time:=62.0", "-p", "joint_sim_node:diagnostics_period:=0.1",
-                "-p", "joint_sim_node:wait_for_subscribers:=1")       # this test's end-effector reader
+    sim_args = ("-p", "joint_sim_node:max_time:=62.0", "-p",
+                "joint_sim_node:diagnostics_period:=0.1",
+                # this test's end-effector reader
+                "-p", "joint_sim_node:wait_for_subscribers:=1")
     plan = ("-p", "planner_node:duration:=60.0", "-p", "planner_node:crossing_times:=[30.0]",
             "-p", "planner_node:crossing_speeds:=[0.0333333333333333]")
-    procs = {"sim": node("joint_sim_node", *sim_args, domain=d), "dyn": node("dynamics_node", domain=d),
+    procs = {"sim": node("joint_sim_node", *sim_args, domain=d), "dyn": node("dynamics_node",
+                                                                             domain=d),
              "plan": node("planner_node", *plan, domain=d)}
     os.environ.update(env(d))
     rclpy.init()
@@ -277,7 +294,8 @@ def test_restarted_nodes_recover_in_lockstep():
             if "harmonic drives" in st.name:
                 diag.update({kv.key: kv.value for kv in st.values})
     n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS_STREAM)
-    n.create_subscription(PointStamped, "fivebar/end_effector", lambda m: None, QOS_STREAM, raw=True)
+    n.create_subscription(PointStamped, "fivebar/end_effector", lambda m: None, QOS_STREAM,
+                          raw=True)
 
     def t_sim():
         return float(diag.get("sim_time", 0.0))
@@ -300,7 +318,8 @@ def test_restarted_nodes_recover_in_lockstep():
         planner_stopped_at = t_sim()
         procs["plan"] = node("planner_node", *plan, domain=d)
         assert wait_for(lambda: t_sim() >= 62.0, spin=spin, timeout=120)
-        assert stopped_at < planner_stopped_at < 60.0 and at_goal(), (stopped_at, planner_stopped_at, diag)
+        assert stopped_at < planner_stopped_at < 60.0 and at_goal(), (stopped_at,
+                                                                      planner_stopped_at, diag)
         procs["sim"].p.kill()
         procs["sim"].p.wait()
         diag.clear()
@@ -321,8 +340,10 @@ def test_a_killed_run_leaves_no_shared_memory_behind():
     the next run removes it (only participant segments that no process holds)."""
     from fivebar_sim import shm
     d = domain_id()
-    p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--duration", "20", "--crossing-times",
-                          "10", "--crossing-speeds", "0.1", "--mode", "realtime", "--domain-id", str(d)],
+    p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--duration", "20",
+                          "--crossing-times",
+                          "10", "--crossing-speeds", "0.1", "--mode", "realtime", "--domain-id",
+                          str(d)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env(d))
     state = os.path.join(shm.state_dir(), f"{p.pid}.json")
 
@@ -339,12 +360,14 @@ def test_a_killed_run_leaves_no_shared_memory_behind():
     finally:
         p.kill()
         p.wait()
-    assert wait_for(lambda: not subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True).stdout, timeout=30)
+    assert wait_for(lambda: not subprocess.run(["pgrep", "-P", str(p.pid)],
+                                               capture_output=True).stdout, timeout=30)
     left = [s for s in segments if os.path.exists(s) and not shm.in_use(s)
-            and not os.path.basename(s).startswith("fastrtps_port")]      # ports: shared, Fast DDS's own
+            # ports: shared, Fast DDS's own
+            and not os.path.basename(s).startswith("fastrtps_port")]
     assert left                                     # what SIGKILL leaves behind
-    r = subprocess.run([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--domain-id", str(domain_id())],
-                       capture_output=True, text=True, env=env(d), timeout=200)
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--domain-id",
+                        str(domain_id())], capture_output=True, text=True, env=env(d), timeout=200)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "shared-memory file(s) left by an earlier run" in r.stderr
     assert not [s for s in left if os.path.exists(s) and not shm.in_use(s)]
@@ -352,9 +375,9 @@ def test_a_killed_run_leaves_no_shared_memory_behind():
 
 
 def test_ten_minutes_of_sim_time_keep_memory_flat():
-    """10 minutes of sim time in lockstep (600,000 periods: the plan, then its goal held): no node's
-    resident memory grows by more than 2 MB between minute 1 and minute 10 (60 B per period, as
-    once measured, would be 32 MB)."""
+    """10 minutes of sim time in lockstep (600,000 periods: the plan, then its goal held): no
+    node's resident memory grows by more than 2 MB between minute 1 and minute 10 (60 B per period,
+    as once measured, would be 32 MB)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
@@ -377,7 +400,8 @@ def test_ten_minutes_of_sim_time_keep_memory_flat():
         out = {}
         for k, p in procs.items():
             with open(f"/proc/{p.p.pid}/status") as f:
-                out[k] = next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) * 1024
+                out[k] = next(int(line.split()[1]) for line in f
+                              if line.startswith("VmRSS")) * 1024
         return out
 
     def spin():

@@ -28,7 +28,8 @@ def test_power_balance(paper, plans, case):
     """sum tau_i qdot_a,i = dE/dt (dE/dt by a 5-point stencil), also through the crossing."""
     plan = plans[case]
     rigid = plan.rigid
-    t = np.concatenate([np.linspace(0.05, 1.95, 39), [1.0, 1.0 + 3e-6, 1.0 - 4e-4, 1.0 + 2e-3, 0.99, 1.01]])
+    t = np.concatenate([np.linspace(0.05, 1.95, 39), [1.0, 1.0 + 3e-6, 1.0 - 4e-4, 1.0 + 2e-3,
+                                                      0.99, 1.01]])
     h = 1e-3
     stencil = {-2: 1 / 12, -1: -2 / 3, 1: 2 / 3, 2: -1 / 12}
     dE = sum(w * _energy(paper, plan, t + k * h, rigid)[0] for k, w in stencil.items()) / h
@@ -40,7 +41,8 @@ def test_power_balance(paper, plans, case):
 
 
 def test_motor_equation_with_exact_derivatives(paper, plans):
-    """tau = I_a qdd_a + (k/n)(q_d + q_a/n), with qdd_a checked against finite differences of q_a."""
+    """tau = I_a qdd_a + (k/n)(q_d + q_a/n), with qdd_a checked against finite differences of
+    q_a."""
     plan = plans["D"]
     t = np.array([0.3, 0.8, 1.0, 1.2, 1.7])
     ff = feedforward(paper, plan, t)

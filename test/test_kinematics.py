@@ -56,7 +56,8 @@ def test_A_B_against_finite_differences_of_closure(p, rng):
     def f(q1, q2, x, y):
         bx, by = ax + p.L1 * math.cos(q1), ay + p.L1 * math.sin(q1)
         dx, dy = ex + p.L4 * math.cos(q2), ey + p.L4 * math.sin(q2)
-        return np.array([(x - bx) ** 2 + (y - by) ** 2 - p.L2 ** 2, (x - dx) ** 2 + (y - dy) ** 2 - p.L3 ** 2])
+        return np.array([(x - bx) ** 2 + (y - by) ** 2 - p.L2 ** 2,
+                         (x - dx) ** 2 + (y - dy) ** 2 - p.L3 ** 2])
 
     h = 1e-6
     for x, y in zip(*_points(rng, 20)):
@@ -122,7 +123,8 @@ def test_jets_against_high_precision_derivatives(paper):
     cx3, cy3 = 2.0, 1.5
 
     def path(t):
-        return (x0 + vx * t + ax_ * t * t / 2 + cx3 * t ** 3, y0 + vy * t + ay_ * t * t / 2 + cy3 * t ** 3)
+        return (x0 + vx * t + ax_ * t * t / 2 + cx3 * t ** 3,
+                y0 + vy * t + ay_ * t * t / 2 + cy3 * t ** 3)
 
     c = ([x0, vx, ax_ / 2, cx3, 0.0], [y0, vy, ay_ / 2, cy3, 0.0])
     lj = leg_jets(paper, c)

@@ -24,11 +24,13 @@ def two_hosts():
     a, b, va, vb = f"fb{tag}a", f"fb{tag}b", f"fv{tag}a", f"fv{tag}b"
     r = _ip("netns", "add", a)
     if r.returncode != 0:
-        pytest.skip(f"cannot create network namespaces here: {r.stderr.strip() or 'ip netns add failed'}")
+        pytest.skip(f"cannot create network namespaces here: "
+                    f"{r.stderr.strip() or 'ip netns add failed'}")
     try:
         steps = [("netns", "add", b), ("link", "add", va, "type", "veth", "peer", "name", vb),
                  ("link", "set", va, "netns", a), ("link", "set", vb, "netns", b),
-                 ("-n", a, "addr", "add", "10.231.77.1/30", "dev", va), ("-n", b, "addr", "add", "10.231.77.2/30", "dev", vb),
+                 ("-n", a, "addr", "add", "10.231.77.1/30", "dev", va),
+                 ("-n", b, "addr", "add", "10.231.77.2/30", "dev", vb),
                  ("-n", a, "link", "set", "lo", "up"), ("-n", b, "link", "set", "lo", "up"),
                  ("-n", a, "link", "set", va, "up"), ("-n", b, "link", "set", vb, "up")]
         for s in steps:
@@ -52,18 +54,23 @@ def test_realtime_across_two_network_namespaces(two_hosts, tmp_path):
 
     def host_env(peer):
         e = env(d)
-        e.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_STATIC_PEERS=peer, FASTDDS_BUILTIN_TRANSPORTS="UDPv4",
+        e.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_STATIC_PEERS=peer,
+                 FASTDDS_BUILTIN_TRANSPORTS="UDPv4",
                  FASTRTPS_DEFAULT_PROFILES_FILE=os.path.join(CFG, "fastdds_network.xml"))
         return e
-    sim = subprocess.Popen(["ip", "netns", "exec", ns_a, os.path.join(BIN, "joint_sim_node"), "--ros-args",
+    sim = subprocess.Popen(["ip", "netns", "exec", ns_a, os.path.join(BIN, "joint_sim_node"),
+                            "--ros-args",
                             "--params-file", os.path.join(CFG, "fivebar.yaml"), "--params-file",
                             os.path.join(CFG, "suite.yaml"), "-p", "joint_sim_node:mode:=realtime",
-                            "-p", "joint_sim_node:wait_for_subscribers:=1", "-p", "joint_sim_node:start_buffer:=0.3"],
-                           env=host_env(ip_b), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            "-p", "joint_sim_node:wait_for_subscribers:=1", "-p",
+                            "joint_sim_node:start_buffer:=0.3"],
+                           env=host_env(ip_b), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True)
     try:
-        r = subprocess.run(["ip", "netns", "exec", ns_b, os.path.join(BIN, "fivebar"), "run", "--case", "D",
-                            "--external-drives", "--record", str(rec), "--params-file", str(horizon),
-                            "--json", "--domain-id", str(d), "--timeout", "120"],
+        r = subprocess.run(["ip", "netns", "exec", ns_b, os.path.join(BIN, "fivebar"), "run",
+                            "--case", "D",
+                            "--external-drives", "--record", str(rec), "--params-file",
+                            str(horizon), "--json", "--domain-id", str(d), "--timeout", "120"],
                            env=host_env(ip_a), capture_output=True, text=True, timeout=200)
         assert r.returncode == 0, r.stderr[-3000:] + r.stdout[-3000:]
         s = json.loads(r.stdout)
@@ -74,6 +81,7 @@ def test_realtime_across_two_network_namespaces(two_hosts, tmp_path):
     errors = [line for line in out.splitlines() if "ERROR" in line or "WARN" in line]
     assert int(s["sim"]["underruns"]) == 0 and int(s["sim"]["late_commands"]) == 0, errors
     assert s["reached_goal"] and s["assembly_after"] == "right"
-    assert s["samples"] == 2001, {k: s.get(k) for k in ("samples", "t_first", "t_last", "received")}
-    assert s["ee_error_max"] == pytest.approx(2.4952539650e-07, abs=1e-9), (   # the lockstep value
-        {k: s.get(k) for k in ("samples", "t_first", "t_last", "received", "commands", "sim")}, errors)
+    details = {k: s.get(k) for k in ("samples", "t_first", "t_last", "received", "sim")}
+    assert s["samples"] == 2001, details
+    lockstep = 2.4952539650e-07
+    assert s["ee_error_max"] == pytest.approx(lockstep, abs=1e-9), (details, errors)

@@ -57,7 +57,7 @@ def test_point_masses_equal_rigid_links(geom, rng):
         w1, w4 = lj.q1[1], lj.q2[1]
         w2, w3 = lj.psi1[1], lj.psi2[1]
 
-        def body(m, I, vg, w):
+        def body(m, I, vg, w):  # noqa: E741 (I: inertia, as in the paper)
             return 0.5 * m * (vg[0] ** 2 + vg[1] ** 2) + 0.5 * I * w * w
 
         def comb(a, u, b, v):
@@ -72,7 +72,8 @@ def test_point_masses_equal_rigid_links(geom, rng):
 
 BAD = [
     ("L1", 0.0, "> 0"), ("L3", -0.1, "> 0"), ("a", 0.0, "> 0"), ("m2", -1.0, "> 0"),
-    ("I4", 0.0, "> 0"), ("I_a", float("nan"), "> 0"), ("r2", 1.2, "[0, 1]"), ("r1", -0.1, "[0, 1]"),
+    ("I4", 0.0, "> 0"), ("I_a", float("nan"), "> 0"), ("r2", 1.2, "[0, 1]"), ("r1", -0.1,
+                                                                              "[0, 1]"),
     ("r3", 0.0, "(0, 1)"), ("k", 0.0, "> 0"), ("k", -5.0, "> 0"), ("n", 0.0, "> 0"),
     ("n", float("inf"), "> 0"), ("mode_1", "up", "one of"), ("a", 0.6, "cannot close"),
     ("I2", 0.05, "negative mass"),
@@ -100,15 +101,19 @@ def test_unknown_parameter_is_named():
 def test_jet_arithmetic_against_closed_forms():
     t = 0.3
     e = jet.from_derivatives([math.exp(t)] * 6)          # exp
-    s = jet.from_derivatives([math.sin(t), math.cos(t), -math.sin(t), -math.cos(t), math.sin(t), math.cos(t)])
-    prod = jet.to_derivatives(jet.mul(e, s))               # (e^t sin t)^(k) = 2^(k/2) e^t sin(t + k pi/4)
+    s = jet.from_derivatives([math.sin(t), math.cos(t), -math.sin(t), -math.cos(t), math.sin(t),
+                              math.cos(t)])
+    # (e^t sin t)^(k) = 2^(k/2) e^t sin(t + k pi/4)
+    prod = jet.to_derivatives(jet.mul(e, s))
     want = [2 ** (k / 2) * math.exp(t) * math.sin(t + k * math.pi / 4) for k in range(6)]
     assert np.allclose(prod, want, rtol=1e-13)
-    quo = jet.to_derivatives(jet.div(s, e))                # e^-t sin t: 2^(k/2) e^-t sin(t + 3k pi/4)
+    # e^-t sin t: 2^(k/2) e^-t sin(t + 3k pi/4)
+    quo = jet.to_derivatives(jet.div(s, e))
     want = [2 ** (k / 2) * math.exp(-t) * math.sin(t + 3 * k * math.pi / 4) for k in range(6)]
     assert np.allclose(quo, want, rtol=1e-12)
     r = jet.sqrt(jet.from_derivatives([1 + t, 1, 0, 0]))   # sqrt(1 + t)
-    want = [(1 + t) ** 0.5, 0.5 * (1 + t) ** -0.5, -0.25 * (1 + t) ** -1.5, 0.375 * (1 + t) ** -2.5]
+    want = [(1 + t) ** 0.5, 0.5 * (1 + t) ** -0.5, -0.25 * (1 + t) ** -1.5,
+            0.375 * (1 + t) ** -2.5]
     assert np.allclose(jet.to_derivatives(r), want, rtol=1e-13)
     # removable 0/0: sin(h)/h at 0 = 1 - h^2/6 + h^4/120
     sin0 = [0.0, 1.0, 0.0, -1 / 6, 0.0, 1 / 120]

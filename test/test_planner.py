@@ -15,8 +15,10 @@ def test_case_A_is_the_classical_quintic(plans):
     tau = t / 2
     for case in ("A1", "A2"):
         assert plans[case].law.degree == 5
-        assert np.allclose(plans[case].law(t), 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5, atol=1e-14)
-    assert np.allclose(plans["A1"].law.monomial_seconds(), [0, 0, 0, 1.25, -0.9375, 0.1875], atol=1e-13)
+        assert np.allclose(plans[case].law(t), 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5,
+                           atol=1e-14)
+    assert np.allclose(plans["A1"].law.monomial_seconds(), [0, 0, 0, 1.25, -0.9375, 0.1875],
+                       atol=1e-13)
 
 
 def test_case_C_is_the_ninth_order_law(plans):
@@ -28,7 +30,8 @@ def test_case_C_is_the_ninth_order_law(plans):
 
 
 def test_degrees_and_residuals(plans):
-    assert {c: p.law.degree for c, p in plans.items()} == {"A1": 5, "A2": 5, "B": 8, "C": 9, "D": 12}
+    assert {c: p.law.degree for c, p in plans.items()} == {"A1": 5, "A2": 5, "B": 8, "C": 9,
+                                                           "D": 12}
     for p in plans.values():
         assert np.max(np.abs(p.law.residuals)) <= 1e-12
         for c in p.law.conditions:
@@ -98,7 +101,8 @@ def test_custom_geometry_point_and_speed():
 
 
 def test_rigid_custom_has_degree_eight():
-    plan = build_plan(PlanSpec(model="rigid", duration=3.0, crossing_times=(1.4,), crossing_speeds=(0.7,)))
+    plan = build_plan(PlanSpec(model="rigid", duration=3.0, crossing_times=(1.4,),
+                               crossing_speeds=(0.7,)))
     assert plan.law.degree == 8 and plan.crossings[0].condition_met
 
 
@@ -129,7 +133,8 @@ def test_polylaw_errors_and_conditioning():
     with pytest.raises(LawError, match="T ="):
         PolyLaw(-1.0, [(0.0, 0, 0.0)])
     # a degree-16 law stays solvable with small residuals in the scaled Chebyshev basis
-    conds = [(0.0, k, 0.0) for k in range(8)] + [(2.0, k, 1.0 if k == 0 else 0.0) for k in range(8)]
+    conds = [(0.0, k, 0.0) for k in range(8)] + [(2.0, k,
+                                                  1.0 if k == 0 else 0.0) for k in range(8)]
     law = PolyLaw(2.0, conds + [(0.7, 0, 0.2)])
     assert law.degree == 16
     grid = np.linspace(0.0, 2.0, 401)

@@ -14,7 +14,8 @@ def _coasting(p, x, y, vx, vy, substeps=10):
     """C moving, motors turning with it (q_a = -n q_d, qd_a = -n qd_d): springs unloaded."""
     lj = leg_jets(p, ([x, vx], [y, vy]))
     pl = Plant(p, substeps=substeps)
-    pl.set_state([x, y, vx, vy, -p.n * lj.q1[0], -p.n * lj.q2[0], -p.n * lj.q1[1], -p.n * lj.q2[1]])
+    pl.set_state([x, y, vx, vy, -p.n * lj.q1[0], -p.n * lj.q2[0], -p.n * lj.q1[1],
+                  -p.n * lj.q2[1]])
     return pl
 
 

@@ -30,14 +30,17 @@ class _Client:
         self.js = {}
         self.diag = []
         from geometry_msgs.msg import PointStamped
-        self.n.create_subscription(PointStamped, "fivebar/end_effector", lambda m: None, QOS_STREAM)
+        self.n.create_subscription(PointStamped, "fivebar/end_effector", lambda m: None,
+                                   QOS_STREAM)
         self.n.create_subscription(JointState, "joint_states", lambda m: self.js.__setitem__(
-            stamp_to_ns(m.header.stamp), (list(m.position), list(m.velocity), list(m.effort))), QOS_STREAM)
+            stamp_to_ns(m.header.stamp), (list(m.position), list(m.velocity), list(m.effort))),
+                                   QOS_STREAM)
 
         def on_diag(m):
             for st in m.status:
                 if "harmonic drives" in st.name:
-                    lvl = st.level if isinstance(st.level, int) else int.from_bytes(st.level, "little")
+                    lvl = st.level if isinstance(st.level, int) else int.from_bytes(st.level,
+                                                                                    "little")
                     self.diag.append((lvl, st.message, {kv.key: kv.value for kv in st.values}))
         self.n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS_STREAM)
 
@@ -56,12 +59,15 @@ class _Client:
 def test_underrun_goes_safe_within_the_hold_and_says_so(paper):
     d = domain_id()
     hold = 5
-    sim = node("joint_sim_node", "-p", "joint_sim_node:mode:=realtime", "-p", f"joint_sim_node:underrun_hold:={hold}",
-               "-p", "joint_sim_node:start_buffer:=0.05", "-p", "joint_sim_node:diagnostics_period:=0.01",
+    sim = node("joint_sim_node", "-p", "joint_sim_node:mode:=realtime", "-p",
+               f"joint_sim_node:underrun_hold:={hold}",
+               "-p", "joint_sim_node:start_buffer:=0.05", "-p",
+               "joint_sim_node:diagnostics_period:=0.01",
                "-p", "joint_sim_node:wait_for_subscribers:=1", domain=d)
     c = _Client(d)
     try:
-        assert wait_for(lambda: c.pub.get_subscription_count() > 0 and 0 in c.js, spin=c.spin, timeout=30)
+        assert wait_for(lambda: c.pub.get_subscription_count() > 0 and 0 in c.js, spin=c.spin,
+                        timeout=30)
         qa = c.js[0][0][:2]
         c.send(0, [(qa, [0.0, 0.0], [0.5, -0.5])] * 100)        # 100 periods, then nothing
         assert wait_for(lambda: any(lvl == 2 for lvl, _, _ in c.diag), spin=c.spin, timeout=30)
@@ -74,7 +80,8 @@ def test_underrun_goes_safe_within_the_hold_and_says_so(paper):
             if t <= 100_000_000:
                 assert eff[:2] == pytest.approx([0.5, -0.5]) or t == 0
             elif t > (100 + hold + 1) * 1_000_000:
-                assert eff[:2] == [0.0, 0.0] and vel[:2] == [0.0, 0.0]   # torque off, motors locked
+                # torque off, motors locked
+                assert eff[:2] == [0.0, 0.0] and vel[:2] == [0.0, 0.0]
         assert sim.p.poll() is None
     finally:
         c.close()
@@ -84,13 +91,16 @@ def test_underrun_goes_safe_within_the_hold_and_says_so(paper):
 def test_lockstep_stall_is_reported_then_resumes():
     d = domain_id()
     sim = node("joint_sim_node", "-p", "joint_sim_node:stall_timeout:=0.3", "-p",
-               "joint_sim_node:diagnostics_period:=0.001", "-p", "joint_sim_node:wait_for_subscribers:=1", domain=d)
+               "joint_sim_node:diagnostics_period:=0.001", "-p",
+               "joint_sim_node:wait_for_subscribers:=1", domain=d)
     c = _Client(d)
     try:
-        assert wait_for(lambda: c.pub.get_subscription_count() > 0 and 0 in c.js, spin=c.spin, timeout=30)
+        assert wait_for(lambda: c.pub.get_subscription_count() > 0 and 0 in c.js, spin=c.spin,
+                        timeout=30)
         qa = c.js[0][0][:2]
         c.send(0, [(qa, [0.0, 0.0], [0.0, 0.0])] * 10)
-        assert wait_for(lambda: any(lvl == 2 and "stalled" in m for lvl, m, _ in c.diag), spin=c.spin, timeout=30)
+        assert wait_for(lambda: any(lvl == 2 and "stalled" in m for lvl, m, _ in c.diag),
+                        spin=c.spin, timeout=30)
         assert max(c.js) == 10_000_000                    # it waits at t = 10 ms, as lockstep must
         n = len(c.diag)
         c.send(10, [(qa, [0.0, 0.0], [0.0, 0.0])] * 10)

@@ -51,7 +51,8 @@ def test_two_independent_readers_decode_everything(recording):
         assert summary.schemas[ch.schema_id].encoding == "ros2msg"
         pkg, _, name = summary.schemas[ch.schema_id].name.split("/")
         with open(os.path.join(_share(pkg), "msg", name + ".json")) as fh:
-            installed = json.load(fh)["type_hashes"][0]["hash_string"]   # rosidl's own hash of the type
+            # rosidl's own hash of the type
+            installed = json.load(fh)["type_hashes"][0]["hash_string"]
         assert ch.metadata["topic_type_hash"] == installed
     with AnyReader([Path(f)]) as r:                      # types from the embedded schemas only
         n_rb = {}
@@ -73,7 +74,8 @@ def test_two_independent_readers_decode_everything(recording):
             st = ros.header.stamp.sec * 10 ** 9 + ros.header.stamp.nanosec
             stamps.setdefault(channel.topic, set()).add(st)
     end = 2 * 10 ** 9
-    assert len([s for s in stamps["/joint_states"] if s <= end]) == run["joint_states_count"] == 2001
+    assert len([s for s in stamps["/joint_states"] if s
+                <= end]) == run["joint_states_count"] == 2001
     assert len([s for s in stamps["/fivebar/end_effector"] if s <= end]) == 2001
     assert len([s for s in stamps["/fivebar/joint_command"] if s < end]) == 2000
     assert n_mcap["/fivebar/plan"] == 1
@@ -90,17 +92,21 @@ def test_schemas_are_in_rosbag2_format(recording):
         return open(os.path.join(_share(pkg), "msg", name + ".msg")).read()
 
     sep = "\n" + "=" * 80 + "\n"
-    want = (msg("sensor_msgs", "JointState") + sep + "MSG: std_msgs/Header\n" + msg("std_msgs", "Header")
+    want = (msg("sensor_msgs", "JointState") + sep + "MSG: std_msgs/Header\n" + msg("std_msgs",
+                                                                                    "Header")
             + sep + "MSG: builtin_interfaces/Time\n" + msg("builtin_interfaces", "Time"))
     assert by_name["sensor_msgs/msg/JointState"] == want
-    assert by_name["rosgraph_msgs/msg/Clock"] == (msg("rosgraph_msgs", "Clock") + sep + "MSG: builtin_interfaces/Time\n"
+    assert by_name["rosgraph_msgs/msg/Clock"] == (msg("rosgraph_msgs",
+                                                      "Clock") + sep
+                                                  + "MSG: builtin_interfaces/Time\n"
                                                   + msg("builtin_interfaces", "Time"))
     pt = by_name["geometry_msgs/msg/PointStamped"]
     assert pt.startswith(msg("geometry_msgs", "PointStamped"))
     for dep in ("geometry_msgs/Point", "std_msgs/Header", "builtin_interfaces/Time"):
         assert pt.count(f"MSG: {dep}\n") == 1
     mk = by_name["visualization_msgs/msg/MarkerArray"]
-    assert mk.count("MSG: visualization_msgs/Marker\n") == 1 and mk.count("MSG: builtin_interfaces/Time\n") == 1
+    assert (mk.count("MSG: visualization_msgs/Marker\n") == 1
+            and mk.count("MSG: builtin_interfaces/Time\n") == 1)
 
 
 def test_analyze_agrees_with_the_offline_simulation(recording, paper, plans):
@@ -113,14 +119,15 @@ def test_analyze_agrees_with_the_offline_simulation(recording, paper, plans):
     assert a["ee_error_crossing"] == pytest.approx(s["ee_error_crossing"], rel=1e-6)
     assert a["peak_command"] == pytest.approx(s["peak_tau"], rel=1e-9)
     assert a["link_error_max"] == pytest.approx(s["link_error_max"], rel=1e-3)
-    assert (a["assembly_before"], a["assembly_after"]) == (s["assembly_before"], s["assembly_after"])
+    assert (a["assembly_before"], a["assembly_after"]) == (s["assembly_before"],
+                                                           s["assembly_after"])
     assert a["energy_balance_rel"] < 1e-4
 
 
 def test_analyze_cli_json_and_plots(recording, tmp_path):
     f, _ = recording
-    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(f), "--json", "--plot", str(tmp_path)],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(f), "--json", "--plot",
+                        str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["case"] == "D" and out["reached_goal"]
@@ -136,20 +143,23 @@ def test_playback_reproduces_messages_and_timing(recording):
     from fivebar_dynamics.ros_node import QOS_OBSERVE
     f, _ = recording
     with open(f, "rb") as fh:
-        rec = [(m.log_time, bytes(m.data)) for s, c, m in make_reader(fh).iter_messages(topics=["/fivebar/end_effector"])]
+        rec = [(m.log_time, bytes(m.data)) for s, c,
+               m in make_reader(fh).iter_messages(topics=["/fivebar/end_effector"])]
     d = domain_id()
     os.environ.update(env(d))
     rclpy.init()
     try:
         n = rclpy.create_node("play_test")
         got = []
-        n.create_subscription(PointStamped, "fivebar/end_effector", lambda b: got.append((time.monotonic(), bytes(b))),
+        n.create_subscription(PointStamped, "fivebar/end_effector",
+                              lambda b: got.append((time.monotonic(), bytes(b))),
                               QOS_OBSERVE, raw=True)
-        play = Proc([os.path.join(BIN, "fivebar"), "play", str(f), "--topics", "/fivebar/end_effector",
-                     "--rate", "1.0"], d)
+        play = Proc([os.path.join(BIN, "fivebar"), "play", str(f), "--topics",
+                     "/fivebar/end_effector", "--rate", "1.0"], d)
         assert wait_for(lambda: len(got) >= len(rec) or play.p.poll() is not None,
                         timeout=60, spin=lambda: rclpy.spin_once(n, timeout_sec=0.01))
-        wait_for(lambda: len(got) >= len(rec), timeout=2, spin=lambda: rclpy.spin_once(n, timeout_sec=0.01))
+        wait_for(lambda: len(got) >= len(rec), timeout=2,
+                 spin=lambda: rclpy.spin_once(n, timeout_sec=0.01))
         play.stop()
         n.destroy_node()
     finally:
@@ -171,7 +181,8 @@ def test_kill_9_then_recover_keeps_all_but_the_last_flush(tmp_path):
     d = domain_id()
     f = tmp_path / "killed.mcap"
     flush = 0.2
-    rec = Proc([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(f), "--flush-interval", str(flush),
+    rec = Proc([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(f),
+                "--flush-interval", str(flush),
                 "--topics", "/probe", "--ros-args", "-p", "use_sim_time:=false"], d)
     os.environ.update(env(d))
     rclpy.init()
@@ -194,13 +205,14 @@ def test_kill_9_then_recover_keeps_all_but_the_last_flush(tmp_path):
         n.destroy_node()
     finally:
         rclpy.try_shutdown()
-    r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(f), "-o", str(tmp_path / "ok.mcap")],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(f), "-o",
+                        str(tmp_path / "ok.mcap")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     with open(tmp_path / "ok.mcap", "rb") as fh:
-        msgs = [ros.data for s, c, m, ros in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        msgs = [ros.data for s, c, m, ros in reader.iter_decoded_messages()]
     assert msgs == [f"m{k}" for k in range(len(msgs))]       # a prefix, nothing torn or reordered
     before_last_flush = sum(1 for t in sent if t < t_kill - 2.5 * flush)
     assert len(msgs) >= before_last_flush > 100
@@ -216,16 +228,19 @@ def test_bad_files_and_paths(tmp_path):
         w = Writer(fh)
         w.start(profile="ros2")
         w.finish()
-    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(empty)], capture_output=True, text=True, timeout=60)
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(empty)], capture_output=True,
+                       text=True, timeout=60)
     assert r.returncode == 2 and "none of the suite's topics" in r.stderr
     d = domain_id()
-    for out, needle, status in ((tmp_path / "no" / "dir" / "x.mcap", "is not a writable directory", 2),
-                                ("/dev/full", "No space left", 1)):
-        p = subprocess.run([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(out), "--flush-interval",
-                            "0.1", "--ros-args", "-p", "use_sim_time:=false"], capture_output=True, text=True,
-                           timeout=30, env=env(d))
+    for out, needle, status in ((tmp_path / "no" / "dir" / "x.mcap", "is not a writable directory",
+                                 2), ("/dev/full", "No space left", 1)):
+        p = subprocess.run([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(out),
+                            "--flush-interval",
+                            "0.1", "--ros-args", "-p", "use_sim_time:=false"], capture_output=True,
+                           text=True, timeout=30, env=env(d))
         assert p.returncode == status and needle in p.stderr, (out, p.stderr[-1000:])
-    r = subprocess.run([os.path.join(BIN, "fivebar"), "record", "--output", str(tmp_path / "no" / "x.mcap")],
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "record", "--output",
+                        str(tmp_path / "no" / "x.mcap")],
                        capture_output=True, text=True, timeout=30, env=env(d))
     assert r.returncode == 2 and "is not a writable directory" in r.stderr
 
@@ -239,7 +254,8 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
     from fivebar_dynamics.ros_node import QOS_STREAM
     d = domain_id()
     bag = tmp_path / "bag"
-    rec = Proc([sys.executable, "-m", "fivebar_sim.recorder", "--bag-dir", str(bag), "--compression", "lz4",
+    rec = Proc([sys.executable, "-m", "fivebar_sim.recorder", "--bag-dir", str(bag),
+                "--compression", "lz4",
                 "--topics", "/probe", "--ros-args", "-p", "use_sim_time:=false"], d)
     os.environ.update(env(d))
     rclpy.init()
@@ -264,7 +280,8 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
     with Reader(bag) as r:
         assert r.message_count == 50
         assert [c.topic for c in r.connections] == ["/probe"]
-    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(bag)], capture_output=True, text=True, timeout=60)
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(bag)], capture_output=True,
+                       text=True, timeout=60)
     assert r.returncode == 2 and "none of the suite's topics" in r.stderr and "/probe" in r.stderr
 
 
@@ -282,11 +299,13 @@ def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
         rec, log = full / "run.mcap", tmp_path / "run.log"
         d = domain_id()
         with open(log, "w") as err:
-            p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--mode", "realtime",
+            p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--mode",
+                                  "realtime",
                                   "--record", str(rec), "--json", "--domain-id", str(d)],
                                  stdout=subprocess.PIPE, stderr=err, text=True, env=env(d))
             try:
-                assert wait_for(lambda: "first period at t = 0" in log.read_text() or p.poll() is not None, 60)
+                assert wait_for(lambda: "first period at t = 0" in log.read_text()
+                                or p.poll() is not None, 60)
                 assert p.poll() is None, log.read_text()[-3000:]
                 with open(full / "filler", "wb") as f:
                     try:
@@ -301,14 +320,15 @@ def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
                     p.kill()
         text = log.read_text()
         assert p.returncode == 1, text[-3000:]
-        assert "fivebar run: the recorder failed (status 1): the run goes on unrecorded" in text, text[-3000:]
+        assert ("fivebar run: the recorder failed (status 1): the run goes on unrecorded"
+                in text), text[-3000:]
         assert "No space left" in text
         s = json.loads(out)
         assert s["recorder_failed"] and s["reached_goal"] and s["ee_error_max"] <= 1e-6
         (full / "filler").unlink()
         out = tmp_path / "recovered.mcap"
-        r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(rec), "-o", str(out)],
-                           capture_output=True, text=True, timeout=60)
+        r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(rec), "-o",
+                            str(out)], capture_output=True, text=True, timeout=60)
         assert r.returncode == 0 and "recovered" in r.stdout, r.stderr
         assert int(r.stdout.split()[1]) > 0
     finally:
@@ -325,10 +345,12 @@ def test_recordings_pass_rosbag2s_rules(recording, tmp_path):
     f, _ = recording
     assert rosbag2_rules.mcap_file(f) == 9
     with open(f, "rb") as fh:
-        text = next(m for m in make_reader(fh).iter_metadata() if m.name == "rosbag2").metadata["serialized_metadata"]
+        text = next(m for m in make_reader(fh).iter_metadata() if m.name
+                    == "rosbag2").metadata["serialized_metadata"]
     ours = yaml.safe_load(text)
     profile = ours["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"][0]
-    assert profile["reliability"] == "reliable" and profile["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+    assert profile["reliability"] == "reliable" and profile["deadline"] == {"sec": 9223372036,
+                                                                            "nsec": 854775807}
     ts = get_typestore(Stores.ROS2_JAZZY)
     ref = tmp_path / "reference"
     with Writer(ref, version=9, storage_plugin=StoragePlugin.MCAP) as w:
@@ -339,8 +361,7 @@ def test_recordings_pass_rosbag2s_rules(recording, tmp_path):
     assert rosbag2_rules.metadata_yaml(ref / "metadata.yaml") == 9
     for bad in ({"rosbag2_bagfile_information": ours}, dict(ours, version=8),
                 dict(ours, topics_with_message_count=[{"message_count": 1, "topic_metadata": dict(
-                    ours["topics_with_message_count"][0]["topic_metadata"], offered_qos_profiles=yaml.safe_dump(
-                        [profile]))}])):
+                    ours["topics_with_message_count"][0]["topic_metadata"],
+                    offered_qos_profiles=yaml.safe_dump([profile]))}])):
         with pytest.raises(rosbag2_rules.Rosbag2Error):
             rosbag2_rules.bag_metadata(bad)
-

@@ -19,20 +19,21 @@ TOOLS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "ros2-tool
 
 if not os.path.exists(ROS2):
     pytestmark = [pytestmark, pytest.mark.skip(
-        reason=f"the ROS 2 command-line tools are not installed: {os.path.abspath(TOOLS)} is absent "
-               "(a full ROS 2 install has them natively)")]
+        reason=f"the ROS 2 command-line tools are not installed: {os.path.abspath(TOOLS)} is "
+               "absent (a full ROS 2 install has them natively)")]
 
 
 def ros2(d, verb, cmd, *args, timeout=60):
     """A ros2cli call without the daemon, waiting up to 3 s for discovery."""
-    return subprocess.run([ROS2, verb, cmd, "--spin-time", "3", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env(d))
+    return subprocess.run([ROS2, verb, cmd, "--spin-time", "3", *args], capture_output=True,
+                          text=True, timeout=timeout, env=env(d))
 
 
 @pytest.fixture
 def sim_node():
     d = domain_id()
-    sim = node("joint_sim_node", "-p", "joint_sim_node:mode:=realtime", "-p", "joint_sim_node:max_time:=0.0", domain=d)
+    sim = node("joint_sim_node", "-p", "joint_sim_node:mode:=realtime", "-p",
+               "joint_sim_node:max_time:=0.0", domain=d)
     assert wait_for(lambda: "/joint_sim_node" in ros2(d, "node", "list").stdout,
                     timeout=60)
     yield d, sim
@@ -47,9 +48,11 @@ def test_param_set_dynamic_takes_effect_read_only_refused(sim_node):
     r = ros2(d, "param", "get", "/joint_sim_node", "kp")
     assert "[5.0, 6.0]" in r.stdout, r.stdout
     r = ros2(d, "param", "set", "/joint_sim_node", "kp", "[-1.0, 0.0]")
-    assert "Set parameter successful" not in r.stdout and "kp" in (r.stdout + r.stderr), r.stdout + r.stderr
+    assert "Set parameter successful" not in r.stdout and "kp" in (r.stdout
+                                                                   + r.stderr), r.stdout + r.stderr
     r = ros2(d, "param", "set", "/joint_sim_node", "rate", "500.0")
-    assert "Set parameter successful" not in r.stdout and "read-only" in (r.stdout + r.stderr).lower()
+    assert "Set parameter successful" not in r.stdout and "read-only" in (r.stdout
+                                                                          + r.stderr).lower()
     r = ros2(d, "param", "set", "/joint_sim_node", "use_sim_time", "false")
     assert "Set parameter successful" not in r.stdout
     r = ros2(d, "param", "set", "/joint_sim_node", "torque_limit", "abc")
@@ -68,7 +71,8 @@ def test_param_describe_names_each_parameter(sim_node):
     blocks = out.split("Parameter name: ")[1:]
     by = {b.split("\n", 1)[0].strip(): b for b in blocks}
     assert set(by) == {"kp", "rate", "mode"}, out
-    assert "Type: double array" in by["kp"] and "N m/rad" in by["kp"] and "Read only" not in by["kp"]
+    assert ("Type: double array" in by["kp"] and "N m/rad" in by["kp"] and "Read only" not
+            in by["kp"])
     assert "valid: 2 finite numbers >= 0" in by["kp"]
     assert "Type: double" in by["rate"] and "Hz" in by["rate"] and "Read only: true" in by["rate"]
     assert "Min value: 0.0" in by["rate"] and "Max value: 20000.0" in by["rate"]
@@ -79,24 +83,28 @@ def test_ros2_run_finds_and_starts_each_node():
     """`ros2 pkg executables` lists what the set-up installed in <prefix>/lib/<package>, and
     `ros2 run` starts each node (a bad parameter, given the same way, stops it with status 2)."""
     d = domain_id()
-    r = subprocess.run([ROS2, "pkg", "executables"], capture_output=True, text=True, timeout=60, env=env(d))
+    r = subprocess.run([ROS2, "pkg", "executables"], capture_output=True, text=True, timeout=60,
+                       env=env(d))
     listed = set(r.stdout.split("\n"))
-    for line in ("fivebar_sim joint_sim_node", "fivebar_dynamics dynamics_node", "fivebar_planner planner_node"):
+    for line in ("fivebar_sim joint_sim_node", "fivebar_dynamics dynamics_node",
+                 "fivebar_planner planner_node"):
         assert line in listed, r.stdout
     cfg = os.path.join(os.path.dirname(__file__), "..", "config")
     for pkg, exe in (("fivebar_sim", "joint_sim_node"), ("fivebar_dynamics", "dynamics_node"),
                      ("fivebar_planner", "planner_node")):
-        p = subprocess.Popen([ROS2, "run", pkg, exe, "--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
+        p = subprocess.Popen([ROS2, "run", pkg, exe, "--ros-args", "--params-file",
+                              os.path.join(cfg, "fivebar.yaml"),
                               "--params-file", os.path.join(cfg, "suite.yaml")], env=env(d),
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             start_new_session=True)
         try:
             assert wait_for(lambda: f"/{exe}" in ros2(d, "node", "list").stdout, timeout=60)
         finally:
             os.killpg(p.pid, signal.SIGINT)          # Ctrl-C: to the whole process group
             out = p.communicate(timeout=30)[0]
         assert p.returncode == 0 and "Traceback" not in out, out[-2000:]
-    r = subprocess.run([ROS2, "run", "fivebar_sim", "joint_sim_node", "--ros-args", "-p", "rate:=-5.0"],
-                       capture_output=True, text=True, timeout=60, env=env(d))
+    r = subprocess.run([ROS2, "run", "fivebar_sim", "joint_sim_node", "--ros-args", "-p",
+                        "rate:=-5.0"], capture_output=True, text=True, timeout=60, env=env(d))
     assert r.returncode == 2 and "parameter 'rate'" in r.stdout + r.stderr
 
 
@@ -104,16 +112,17 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
     import rosbag2_rules
     d = domain_id()
     rec = tmp_path / "launch.mcap"
-    r = subprocess.run([ROS2, "launch", "fivebar_sim", "fivebar.launch.py", "case:=D", f"record:={rec}"],
-                       capture_output=True, text=True, timeout=240, env=env(d))
+    r = subprocess.run([ROS2, "launch", "fivebar_sim", "fivebar.launch.py", "case:=D",
+                        f"record:={rec}"], capture_output=True, text=True, timeout=240, env=env(d))
     out = r.stdout + r.stderr
     assert "goal reached; assembly left -> right" in out, out[-4000:]
     assert "watch ended with status 0" in out or "process has finished cleanly" in out, out[-3000:]
     assert rosbag2_rules.mcap_file(rec) == 9
-    a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"], capture_output=True, text=True,
-                       timeout=120)
+    a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"],
+                       capture_output=True, text=True, timeout=120)
     s = json.loads(a.stdout)
-    assert a.returncode == 0 and s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-5
+    assert (a.returncode == 0 and s["case"] == "D" and s["reached_goal"] and s["ee_error_max"]
+            <= 1e-5)
 
 
 def test_namespaced_run_really_runs_case_B():
@@ -128,7 +137,8 @@ def test_namespaced_run_really_runs_case_B():
 def test_ros2_topic_echo_of_every_topic():
     d = domain_id()
     procs = [node(exe, "-p", "joint_sim_node:mode:=realtime", "-p", "planner_node:duration:=60.0",
-                  "-p", "planner_node:crossing_times:=[30.0]", "-p", "planner_node:crossing_speeds:=[0.0333]",
+                  "-p", "planner_node:crossing_times:=[30.0]", "-p",
+                  "planner_node:crossing_speeds:=[0.0333]",
                   domain=d) for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
     topics = {"/clock": "rosgraph_msgs/msg/Clock", "/joint_states": "sensor_msgs/msg/JointState",
               "/fivebar/end_effector": "geometry_msgs/msg/PointStamped",
@@ -136,16 +146,20 @@ def test_ros2_topic_echo_of_every_topic():
               "/fivebar/setpoint": "trajectory_msgs/msg/JointTrajectory",
               "/fivebar/joint_command": "trajectory_msgs/msg/JointTrajectory",
               "/fivebar/feedforward": "trajectory_msgs/msg/JointTrajectory",
-              "/fivebar/plan": "std_msgs/msg/String", "/fivebar/planner_status": "std_msgs/msg/String",
+              "/fivebar/plan": "std_msgs/msg/String",
+              "/fivebar/planner_status": "std_msgs/msg/String",
               "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
     try:
-        assert wait_for(lambda: all(t in ros2(d, "topic", "list").stdout for t in topics), timeout=60)
+        assert wait_for(lambda: all(t in ros2(d, "topic", "list").stdout for t in topics),
+                        timeout=60)
         for topic, typ in topics.items():
             latched = topic in ("/fivebar/plan", "/fivebar/planner_status")
-            qos = ["--qos-durability", "transient_local", "--qos-reliability", "reliable"] if latched else []
-            r = subprocess.run([ROS2, "topic", "echo", "--once", "--no-daemon", *qos, topic, typ], capture_output=True,
-                               text=True, timeout=60, env=env(d))
-            assert r.returncode == 0 and r.stdout.rstrip().endswith("---"), (topic, r.stdout[-500:], r.stderr[-500:])
+            qos = ["--qos-durability", "transient_local", "--qos-reliability",
+                   "reliable"] if latched else []
+            r = subprocess.run([ROS2, "topic", "echo", "--once", "--no-daemon", *qos, topic, typ],
+                               capture_output=True, text=True, timeout=60, env=env(d))
+            assert r.returncode == 0 and r.stdout.rstrip().endswith("---"), (
+                topic, r.stdout[-500:], r.stderr[-500:])
     finally:
         for p in procs:
             p.stop()

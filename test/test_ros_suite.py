@@ -21,12 +21,14 @@ def _run(*args, status=0):
 
 @pytest.fixture(scope="module")
 def runs():
-    return {"three": _run("--case", "D", "--digest"), "three_again": _run("--case", "D", "--digest"),
+    return {"three": _run("--case", "D", "--digest"), "three_again": _run("--case", "D",
+                                                                          "--digest"),
             "composed": _run("--case", "D", "--composed", "--digest")}
 
 
 def _fine_peak(case):
-    """max abs(tau) of the plan's feedforward on a 10 us grid (the offline model, not the nodes)."""
+    """max abs(tau) of the plan's feedforward on a 10 us grid (the offline model, not the
+    nodes)."""
     from fivebar_dynamics.feedforward import feedforward
     from fivebar_dynamics.params import RobotParams
     from fivebar_planner.plan import build_plan, case_spec
@@ -75,14 +77,16 @@ def test_case_C_with_torque_limits_misses_the_goal():
 def test_bad_parameter_exits_nonzero_with_its_message(exe, arg, needle):
     d = domain_id()
     cfg = os.path.join(os.path.dirname(__file__), "..", "config")
-    r = subprocess.run([os.path.join(BIN, exe), "--ros-args", "--params-file", os.path.join(cfg, "fivebar.yaml"),
+    r = subprocess.run([os.path.join(BIN, exe), "--ros-args",
+                        "--params-file", os.path.join(cfg, "fivebar.yaml"),
                         "--params-file", os.path.join(cfg, "suite.yaml"), "-p", arg],
                        capture_output=True, text=True, timeout=60, env=env(d))
     out = r.stdout + r.stderr
     assert r.returncode == 2 and f"parameter '{needle}" in out and "Traceback" not in out
 
 
-def _window(stamp_ns, names, rows, period_ns=1_000_000, fields=("positions", "velocities", "effort")):
+def _window(stamp_ns, names, rows, period_ns=1_000_000, fields=("positions", "velocities",
+                                                                "effort")):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from fivebar_dynamics.ros_interface import set_stamp_ns
@@ -120,7 +124,8 @@ def test_garbage_commands_do_not_disturb_the_sim(paper):
         got = {}
         diag = {}
         n.create_subscription(PointStamped, "fivebar/end_effector",
-                              lambda m: got.__setitem__(stamp_to_ns(m.header.stamp), (m.point.x, m.point.y)),
+                              lambda m: got.__setitem__(stamp_to_ns(m.header.stamp), (m.point.x,
+                                                                                      m.point.y)),
                               QOS_STREAM)
         n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
             {kv.key: kv.value for st in m.status for kv in st.values}), QOS_STREAM)
@@ -167,7 +172,8 @@ def test_garbage_commands_do_not_disturb_the_sim(paper):
 
 def test_graph_introspection_and_topic_tools():
     d = domain_id()
-    procs = [node(exe, "-p", "joint_sim_node:max_time:=60.0", "-p", "joint_sim_node:mode:=realtime", domain=d)
+    procs = [node(exe, "-p", "joint_sim_node:max_time:=60.0", "-p",
+                  "joint_sim_node:mode:=realtime", domain=d)
              for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
 
     def echo(topic):
@@ -180,10 +186,12 @@ def test_graph_introspection_and_topic_tools():
                 return r
         return r
     try:
-        want = {"/clock": "[rosgraph_msgs/msg/Clock]", "/joint_states": "[sensor_msgs/msg/JointState]",
+        want = {"/clock": "[rosgraph_msgs/msg/Clock]",
+                "/joint_states": "[sensor_msgs/msg/JointState]",
                 "/fivebar/joint_command": "[trajectory_msgs/msg/JointTrajectory]",
                 "/fivebar/end_effector": "[geometry_msgs/msg/PointStamped]",
-                "/fivebar/setpoint": "[trajectory_msgs/msg/JointTrajectory]", "/fivebar/plan": "[std_msgs/msg/String]",
+                "/fivebar/setpoint": "[trajectory_msgs/msg/JointTrajectory]",
+                "/fivebar/plan": "[std_msgs/msg/String]",
                 "/fivebar/markers": "[visualization_msgs/msg/MarkerArray]",
                 "/fivebar/feedforward": "[trajectory_msgs/msg/JointTrajectory]",
                 "/fivebar/planner_status": "[std_msgs/msg/String]",
@@ -198,14 +206,17 @@ def test_graph_introspection_and_topic_tools():
         for k, v in want.items():
             assert found.get(k) == v, (k, found)
         r = echo("fivebar/plan")   # latched: a late joiner gets it
-        assert r.returncode == 0 and "fivebar.plan/1" in r.stdout and r.stdout.rstrip().endswith("---")
+        assert (r.returncode == 0 and "fivebar.plan/1" in r.stdout
+                and r.stdout.rstrip().endswith("---"))
         r = echo("/joint_states")
         assert "name:\n- motor_1\n- motor_2\n- joint_a" in r.stdout
         r = fivebar("topic", "hz", "/joint_states", "--count", "2", domain=d, timeout=60)
-        rates = [float(l.split(":")[1]) for l in r.stdout.splitlines() if l.startswith("average rate")]
+        rates = [float(line.split(":")[1]) for line in r.stdout.splitlines()
+                 if line.startswith("average rate")]
         assert rates and min(rates) > 500          # realtime at 1 kHz
         r = fivebar("topic", "hz", "/clock", "--count", "2", domain=d, timeout=60)
-        rates = [float(l.split(":")[1]) for l in r.stdout.splitlines() if l.startswith("average rate")]
+        rates = [float(line.split(":")[1]) for line in r.stdout.splitlines()
+                 if line.startswith("average rate")]
         assert rates and 50 < min(rates) < 150     # clock_rate 100 Hz of sim time
     finally:
         for p in procs:
@@ -223,11 +234,13 @@ def test_nodes_do_not_outlive_a_killed_run():
     import signal
     import time
     d = domain_id()
-    p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--domain-id", str(d)],
+    p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--domain-id",
+                          str(d)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env(d))
 
     def children():
-        out = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split()
+        out = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True,
+                             text=True).stdout.split()
         return [int(x) for x in out]
 
     assert wait_for(lambda: len(children()) == 3, timeout=30)
@@ -236,8 +249,8 @@ def test_nodes_do_not_outlive_a_killed_run():
     p.wait()
 
     def gone():
-        return all(not os.path.exists(f"/proc/{k}") or open(f"/proc/{k}/stat").read().split()[2] == "Z"
-                   for k in kids)
+        return all(not os.path.exists(f"/proc/{k}") or open(f"/proc/{k}/stat").read().split()[2]
+                   == "Z" for k in kids)
     assert wait_for(gone, timeout=20)
     time.sleep(0.2)
 

@@ -15,11 +15,14 @@ S = 1_000_000_000
 def test_a_single_jump_is_dropped_a_confirmed_one_taken():
     g = ClockGuard(S)
     assert g.offer(0) and g.offer(10_000_000) and g.offer(10_000_000)      # forward and repeated
-    assert not g.offer(5 * S)                                              # one tick 5 s ahead: held
-    assert g.offer(20_000_000) and g.now == 20_000_000 and g.rejected == 1  # not confirmed: dropped
+    # one tick 5 s ahead: held
+    assert not g.offer(5 * S)
+    # not confirmed: dropped
+    assert g.offer(20_000_000) and g.now == 20_000_000 and g.rejected == 1
     assert not g.offer(0)                                                  # back in time: held
     assert g.offer(0) and g.now == 0 and g.restarts == 1                   # confirmed: a restart
-    assert not g.offer(100 * S) and g.offer(100 * S + 10_000_000)          # a real jump, one tick late
+    # a real jump, one tick late
+    assert not g.offer(100 * S) and g.offer(100 * S + 10_000_000)
     assert g.now == 100 * S + 10_000_000 and g.rejected == 1
 
 
@@ -56,7 +59,8 @@ def test_the_published_plan_is_taken(doc):
 @pytest.mark.parametrize("path,value,needle", [
     (("spec", "duration"), -1, "spec.duration = -1 is out of range: must be > 0"),
     (("spec", "duration"), math.nan, "spec.duration = nan is not a finite number"),
-    (("spec", "duration"), 1e9, "spec.duration = 1000000000.0 is out of range: must be > 0 and <= 10000"),
+    (("spec", "duration"), 1e9,
+     "spec.duration = 1000000000.0 is out of range: must be > 0 and <= 10000"),
     (("rate",), 0.0, "rate = 0.0 is out of range"),
     (("t_start",), 0.0005, "not on the grid"),
     (("spec", "start"), [0.1], "spec.start = [0.1] is not a point"),

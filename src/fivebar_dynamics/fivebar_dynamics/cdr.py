@@ -123,8 +123,8 @@ class Reader:
 
 def encode_window(stamp_ns: int, frame_id: str, names, period_ns: int, positions, velocities=None,
                   effort=None, accelerations=None) -> bytes:
-    """trajectory_msgs/JointTrajectory: point i at stamp + i period, one row of each array per point
-    (None: an empty field)."""
+    """trajectory_msgs/JointTrajectory: point i at stamp + i period, one row of each array per
+    point (None: an empty field)."""
     w = Writer()
     w.header(stamp_ns, frame_id)
     w.strings(names)
@@ -176,7 +176,8 @@ def decode_joint_state(data):
     return stamp, names, r.doubles(), r.doubles(), r.doubles()
 
 
-def encode_point_stamped(stamp_ns: int, frame_id: str, x: float, y: float, z: float = 0.0) -> bytes:
+def encode_point_stamped(stamp_ns: int, frame_id: str, x: float, y: float,
+                         z: float = 0.0) -> bytes:
     w = Writer()
     w.header(stamp_ns, frame_id)
     w.raw_doubles((x, y, z))
@@ -210,4 +211,3 @@ def encode_diagnostics(stamp_ns: int, statuses) -> bytes:
             w.string(k)
             w.string(v)
     return w.bytes()
-

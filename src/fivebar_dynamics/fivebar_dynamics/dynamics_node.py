@@ -28,10 +28,10 @@ from .kinematics import KinematicsError
 from .params import ParameterError
 from .cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from .clock_guard import ClockGuard
-from .ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError, sec_to_ns, setpoint_jet,
-                            trajectory_from_document, window_points)
-from .ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects, Sources, declare_robot, guarded,
-                       main_for)
+from .ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError, sec_to_ns,
+                            setpoint_jet, trajectory_from_document, window_points)
+from .ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects, Sources,
+                       declare_robot, guarded, main_for)
 
 MATCH_TOL = 1e-9
 FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
@@ -46,27 +46,34 @@ class DynamicsNode(Node):
         self.rejects = Rejects(self)
         pr = self.params = Params(self, self._apply)
         self.p = declare_robot(pr)
-        self.rate = pr.declare("rate", 1000.0, "float", "control rate, Hz (the setpoints' grid)", lo=0.0,
-                               lo_open=True, hi=20000.0)
-        self.hold = pr.declare("hold", "zoh", "str", "zoh: period-mean torque; foh: torque at the period end",
+        self.rate = pr.declare("rate", 1000.0, "float", "control rate, Hz (the setpoints' grid)",
+                               lo=0.0, lo_open=True, hi=20000.0)
+        self.hold = pr.declare("hold", "zoh", "str",
+                               "zoh: period-mean torque; foh: torque at the period end",
                                choices=("zoh", "foh"))
-        self.model = pr.declare("model", "plan", "str", "feedforward model: the plan's, flexible or rigid",
+        self.model = pr.declare("model", "plan", "str",
+                                "feedforward model: the plan's, flexible or rigid",
                                 choices=("plan", "flexible", "rigid"))
         if self.model == "flexible" and self.p.rigid:
             raise ParameterError("parameter 'model' = 'flexible' needs a finite robot.k")
-        self.require_plan = pr.declare("require_plan", True, "bool", "serve setpoints only once a plan has "
+        self.require_plan = pr.declare("require_plan", True, "bool",
+                                       "serve setpoints only once a plan has "
                                        "arrived (false: from the setpoints' own jets)")
         self.diag_period_ns = sec_to_ns(pr.declare("diagnostics_period", 1.0, "float",
-                                                   "diagnostics period, s of sim time", lo=0.0, lo_open=True,
-                                                   dynamic=True))
+                                                   "diagnostics period, s of sim time", lo=0.0,
+                                                   lo_open=True, dynamic=True))
         self.publish_ff = pr.declare("publish_feedforward", True, "bool",
-                                     "publish fivebar/feedforward windows (when subscribed)", dynamic=True)
+                                     "publish fivebar/feedforward windows (when subscribed)",
+                                     dynamic=True)
         self.lead_max_ns = sec_to_ns(pr.declare(
-            "setpoint_lead_max", 2.0, "float", "setpoint windows starting further ahead of /clock are rejected, s "
+            "setpoint_lead_max", 2.0, "float",
+            "setpoint windows starting further ahead of /clock are rejected, s "
             "(at least the planner's horizon)", lo=0.0, lo_open=True, hi=3600.0, dynamic=True))
         self.clock = ClockGuard(sec_to_ns(pr.declare(
-            "clock_jump_max", 1.0, "float", "a /clock tick further than this from the last one (ahead, or back: a "
-            "restart) is taken only when the next tick confirms it, s", lo=0.0, lo_open=True, hi=3600.0)))
+            "clock_jump_max", 1.0, "float",
+            "a /clock tick further than this from the last one (ahead, or back: a "
+            "restart) is taken only when the next tick confirms it, s",
+            lo=0.0, lo_open=True, hi=3600.0)))
         self.period = 1.0 / self.rate
         self.period_ns = sec_to_ns(self.period)
         self.traj = None
@@ -92,13 +99,16 @@ class DynamicsNode(Node):
         self.create_subscription(String, "fivebar/plan", guarded(self, self.rejects, self.on_plan),
                                  QOS_LATCHED_READER)
         self.create_subscription(JointTrajectory, "fivebar/setpoint",
-                                 guarded(self, self.rejects, self.on_setpoints), QOS_STREAM, raw=True)
-        self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock), QOS_CLOCK, raw=True)
+                                 guarded(self, self.rejects, self.on_setpoints), QOS_STREAM,
+                                 raw=True)
+        self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock),
+                                 QOS_CLOCK, raw=True)
         self.sources = Sources(self)
         for topic in ("fivebar/setpoint", "fivebar/plan", "/clock"):
             self.sources.watch(topic)
         pr.arm()
-        self.get_logger().info(f"dynamics: {self.hold} commands at {self.rate:g} Hz, model {self.model}")
+        self.get_logger().info(f"dynamics: {self.hold} commands at {self.rate:g} Hz, model "
+                               f"{self.model}")
 
     def _apply(self, name, value):
         if name == "diagnostics_period":
@@ -131,18 +141,25 @@ class DynamicsNode(Node):
         if plan_id in self.candidates:
             if not (self.served["plan"] and self._finished()):
                 return
-            del self.candidates[plan_id]        # the current plan is done: judged again as a new plan
+            # the current plan is done: judged again as a new plan
+            del self.candidates[plan_id]
         if abs(rate - self.rate) > 1e-9 * self.rate:
-            self.rejects("plan", f"plan rate {rate:g} Hz differs from this node's rate {self.rate:g} Hz")
+            self.rejects("plan",
+                         f"plan rate {rate:g} Hz differs from this node's rate {self.rate:g} Hz")
             return
         if self.traj is not None and self.served["plan"] and not self._finished():
-            self.rejects("second plan", f"plan {plan_id} arrived while plan {self.plan_id} is running "
-                         f"(until t = {self.t_start_ns * 1e-9 + self.traj.T:g} s): not taken, unless the setpoints "
+            self.rejects("second plan",
+                         f"plan {plan_id} arrived while plan {self.plan_id} is running "
+                         f"(until t = {self.t_start_ns * 1e-9 + self.traj.T:g} s): not taken, "
+                         f"unless the setpoints "
                          "follow it and it agrees with all that was served")
             self.plans_refused += 1
         elif self.last_served is not None and sec_to_ns(t_start) <= self.last_served:
-            self.rejects("late plan", f"plan {plan_id} starts at t = {t_start:g} s, not after the commands already sent "
-                         f"(to t = {self.last_served * 1e-9:.6f} s): ignored (set the planner's t_start)")
+            self.rejects("late plan",
+                         f"plan {plan_id} starts at t = {t_start:g} s, not after the commands "
+                         f"already sent "
+                         f"(to t = {self.last_served * 1e-9:.6f} s): ignored (set the planner's "
+                         f"t_start)")
             self.plans_refused += 1
             return
         self.candidates[plan_id] = (traj, t_start)
@@ -159,9 +176,10 @@ class DynamicsNode(Node):
             self.rejects("plan", f"plan {plan_id} cannot be followed: {e}")
 
     def _agrees_so_far(self, plan_id, samples=2000):
-        """The candidate's path equals the current plan's over every instant served from the current
-        plan's table (sampled), so that the commands already sent are the candidate's too (e.g. both
-        hold the same start; what was off the plan came from the setpoints' own jets)."""
+        """The candidate's path equals the current plan's over every instant served from the
+        current plan's table (sampled), so that the commands already sent are the candidate's too
+        (e.g. both hold the same start; what was off the plan came from the setpoints' own
+        jets)."""
         if self.plan_span is None:
             return True
         k = np.unique(np.linspace(*self.plan_span, samples) // self.period_ns).astype(np.int64)
@@ -170,9 +188,11 @@ class DynamicsNode(Node):
         return bool(np.max(np.hypot(ours[:, 0] - x, ours[:, 1] - y)) <= MATCH_TOL)
 
     def _candidate_path(self, plan_id, stamps_ns):
-        """C (x, y arrays) of a candidate plan at the instants stamps_ns (held before and after it)."""
+        """C (x, y arrays) of a candidate plan at the instants stamps_ns (held before and after
+        it)."""
         traj, t_start = self.candidates[plan_id]
-        c = traj.c_jet(traj.plan_time((np.asarray(stamps_ns, dtype=np.int64) - sec_to_ns(t_start)) * 1e-9), 0)
+        c = traj.c_jet(traj.plan_time((np.asarray(stamps_ns,
+                                                  dtype=np.int64) - sec_to_ns(t_start)) * 1e-9), 0)
         return c[0][0], c[1][0]
 
     def _candidate_for(self, stamp_ns, values):
@@ -186,32 +206,37 @@ class DynamicsNode(Node):
 
     def _finished(self):
         """Commands for the whole of the current plan have been sent."""
-        return self.last_served is not None and self.last_served >= self.t_start_ns + sec_to_ns(self.traj.T)
+        return (self.last_served is not None and self.last_served >= self.t_start_ns
+                + sec_to_ns(self.traj.T))
 
     def _take_plan(self, traj, t_start, plan_id):
         rigid = self._rigid(traj)
         n = int(round(traj.T * self.rate))
         tk = np.arange(n + 1) * self.period
-        cmd = period_commands(lambda t: torque_along(self.p, traj, t, rigid), tk, self.period, self.hold)
+        cmd = period_commands(lambda t: torque_along(self.p, traj, t, rigid), tk, self.period,
+                              self.hold)
         ff = feedforward(self.p, traj, np.minimum(tk, traj.T), rigid=rigid)
         c = traj.c_jet(np.minimum(tk, traj.T), 0)
         self.traj = traj
         self.t_start_ns = sec_to_ns(t_start)
-        self.table = dict(cmd=cmd, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(), tau=ff.tau[0].T.copy(),
-                          q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(), W=ff.W[0].T.copy(), kappa2=ff.kappa2,
-                          C=np.column_stack([c[0][0], c[1][0]]), n=n)
+        self.table = dict(cmd=cmd, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(),
+                          tau=ff.tau[0].T.copy(),
+                          q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(), W=ff.W[0].T.copy(),
+                          kappa2=ff.kappa2, C=np.column_stack([c[0][0], c[1][0]]), n=n)
         self.plan_id = plan_id
         self.served["plan"] = 0
         self.plan_span = None
         self._served.clear()
-        flags = "; torques unbounded near a crossing whose condition is not met" if ff.unbounded.any() else ""
+        flags = ("; torques unbounded near a crossing whose condition is not met"
+                 if ff.unbounded.any() else "")
         finite = cmd[np.isfinite(cmd).all(axis=1)]
         self.get_logger().info(f"following plan {plan_id}: {n} periods, peak |tau| "
                                f"{np.max(np.abs(finite), initial=0.0):.4g} N m{flags}")
 
     def on_setpoints(self, data):
         cached = self._served.get(bytes(data)) if self.table is not None else None
-        if cached is not None:          # a window sent again (the drives waited): the same commands
+        # a window sent again (the drives waited): the same commands
+        if cached is not None:
             self.pub_cmd.publish(cached)
             return
         try:
@@ -220,7 +245,8 @@ class DynamicsNode(Node):
             self.rejects("setpoint", str(e))
             return
         if self.require_plan and self.table is None:
-            self.get_logger().info("setpoints arrive before the plan: waiting for fivebar/plan (require_plan)",
+            self.get_logger().info("setpoints arrive before the plan: waiting for fivebar/plan "
+                                   "(require_plan)",
                                    once=True)
             return
         t0 = int(stamps[0])
@@ -231,12 +257,14 @@ class DynamicsNode(Node):
             if self._plan_rows(stamps[:1], v["positions"][:1], quiet=True)[0] < 0:
                 match = self._candidate_for(t0, v["positions"][0])
                 if match is not None and self._agrees_so_far(match):
-                    self.get_logger().info(f"the setpoints follow plan {match}, not {self.plan_id}, and both agree "
+                    self.get_logger().info(f"the setpoints follow plan {match}, not "
+                                           f"{self.plan_id}, and both agree "
                                            "on all that was served: switching")
                     self._take(match)
         now = self.clock.now
         if now is not None and t0 > now + self.lead_max_ns:
-            self.rejects("setpoint from the future", f"window at {t0 * 1e-9:.6f} s, /clock {now * 1e-9:.6f} s, "
+            self.rejects("setpoint from the future",
+                         f"window at {t0 * 1e-9:.6f} s, /clock {now * 1e-9:.6f} s, "
                          f"setpoint_lead_max {self.lead_max_ns * 1e-9:g} s")
             return
         ref, tau, ff = self._serve(stamps, v["positions"])
@@ -268,11 +296,12 @@ class DynamicsNode(Node):
         rel = stamps - self.t_start_ns
         k = np.clip(rel // self.period_ns, 0, tb["n"])
         n = len(SETPOINT_CHANNELS) // 5
-        on = (rel % self.period_ns == 0) & (np.hypot(values[:, 0] - tb["C"][k, 0],
-                                                       values[:, n] - tb["C"][k, 1]) <= MATCH_TOL)
+        off_path = np.hypot(values[:, 0] - tb["C"][k, 0], values[:, n] - tb["C"][k, 1])
+        on = (rel % self.period_ns == 0) & (off_path <= MATCH_TOL)
         if not on.all() and not quiet:
             bad = int(stamps[np.argmin(on)])
-            self.rejects("setpoint off plan", f"setpoint at {bad * 1e-9:.6f} s is not on plan {self.plan_id}")
+            self.rejects("setpoint off plan",
+                         f"setpoint at {bad * 1e-9:.6f} s is not on plan {self.plan_id}")
         return np.where(on, k, -1)
 
     def _serve(self, stamps, values):
@@ -288,8 +317,10 @@ class DynamicsNode(Node):
         if on.any():
             k = rows[on]
             first, last = int(stamps[on][0]), int(stamps[on][-1])
-            self.plan_span = (first, last) if self.plan_span is None else (min(self.plan_span[0], first),
-                                                                          max(self.plan_span[1], last))
+            if self.plan_span is None:
+                self.plan_span = (first, last)
+            else:
+                self.plan_span = (min(self.plan_span[0], first), max(self.plan_span[1], last))
             ref[on] = np.hstack([tb["qa"][k], tb["qad"][k]])
             tau[on] = tb["cmd"][k]
             ffp[on] = np.hstack([tb["qa"][k], tb["q"][k]])
@@ -298,7 +329,8 @@ class DynamicsNode(Node):
             self.kappa2 = float(tb["kappa2"][k[-1]])
             self.served["plan"] += int(on.sum())
         for i in np.flatnonzero(~on):
-            qj, qaj, tauj, Wj, kappa2, _ = feedforward_jets(self.p, setpoint_jet(values[i]), self._rigid(None))
+            qj, qaj, tauj, Wj, kappa2, _ = feedforward_jets(self.p, setpoint_jet(values[i]),
+                                                            self._rigid(None))
             ref[i] = (qaj[0][0], qaj[1][0], qaj[0][1], qaj[1][1])
             tau[i] = (tauj[0][0], tauj[1][0])
             ffp[i] = (qaj[0][0], qaj[1][0], qj[0][0], qj[1][0])
@@ -309,9 +341,12 @@ class DynamicsNode(Node):
         for i in range(m):          # a crossing whose condition is not met: unbounded, not finite
             if not np.isfinite(tau[i]).all():
                 self.nonfinite += 1
-                self.get_logger().error(f"feedforward at {stamps[i] * 1e-9:.6f} s is not finite (a type 2 "
-                                        "crossing whose condition is not met): the last finite command is "
-                                        f"repeated [{self.nonfinite} so far]", throttle_duration_sec=1.0)
+                self.get_logger().error(f"feedforward at {stamps[i] * 1e-9:.6f} s is not finite "
+                                        f"(a type 2 "
+                                        "crossing whose condition is not met): the last finite "
+                                        "command is "
+                                        f"repeated [{self.nonfinite} so far]",
+                                        throttle_duration_sec=1.0)
                 tau[i] = self.last_finite
             if not np.isfinite(ref[i]).all():
                 ref[i] = self.last_ref
@@ -333,10 +368,16 @@ class DynamicsNode(Node):
         st.hardware_id = "fivebar"
         near = abs(self.kappa2) < KAPPA_WINDOW
         st.level = DiagnosticStatus.OK
-        st.message = "following the plan" if self.table is not None else "no plan: from setpoint jets"
-        vals = {"kappa2": f"{self.kappa2:.6g}", "near_type2": str(near), "plan_id": str(self.plan_id),
-                "served_from_plan": str(self.served["plan"]), "served_from_jet": str(self.served["jet"]),
-                "rejected": str(self.rejects.total), "clock_ticks_dropped": str(self.clock.rejected), "plans_refused": str(self.plans_refused), "non_finite_feedforward": str(self.nonfinite),
+        st.message = ("following the plan" if self.table is not None
+                      else "no plan: from setpoint jets")
+        vals = {"kappa2": f"{self.kappa2:.6g}", "near_type2": str(near),
+                "plan_id": str(self.plan_id),
+                "served_from_plan": str(self.served["plan"]),
+                "served_from_jet": str(self.served["jet"]),
+                "rejected": str(self.rejects.total),
+                "clock_ticks_dropped": str(self.clock.rejected),
+                "plans_refused": str(self.plans_refused),
+                "non_finite_feedforward": str(self.nonfinite),
                 "commands": str(self.commands), "peak_command_1": f"{self.peak[0]:.9g}",
                 "peak_command_2": f"{self.peak[1]:.9g}"}
         if self.traj is not None:
@@ -345,17 +386,21 @@ class DynamicsNode(Node):
                 vals[f"crossing_{i}_condition_met"] = str(cr.condition_met)
                 if not cr.condition_met:
                     st.level = DiagnosticStatus.WARN
-                    st.message = "a crossing of the plan does not meet t_s . W_p = 0: torques unbounded there"
+                    st.message = ("a crossing of the plan does not meet t_s . W_p = 0: torques "
+                                  "unbounded there")
         foreign = self.sources.report(vals)
         if foreign and st.level == DiagnosticStatus.OK:
             st.level, st.message = DiagnosticStatus.WARN, foreign
         if self.nonfinite:
             st.level = DiagnosticStatus.ERROR
-            st.message = f"{self.nonfinite} non-finite feedforward torque(s): last finite command repeated"
+            st.message = (f"{self.nonfinite} non-finite feedforward torque(s): last finite "
+                          f"command repeated")
         if near and self.table is None:
             st.level = DiagnosticStatus.WARN
-            st.message = "near a type 2 singularity without a plan: plain division, accuracy degraded"
-        self.pub_diag.publish(encode_diagnostics(t_ns, [(st.level, st.name, st.message, st.hardware_id, vals)]))
+            st.message = ("near a type 2 singularity without a plan: plain division, accuracy "
+                          "degraded")
+        self.pub_diag.publish(encode_diagnostics(t_ns, [(st.level, st.name, st.message,
+                                                         st.hardware_id, vals)]))
 
 
 def main(args=None):

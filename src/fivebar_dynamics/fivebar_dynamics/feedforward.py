@@ -77,11 +77,13 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool):
     if rigid:
         qa = (jet.scale(q[0], -p.n), jet.scale(q[1], -p.n))
         qdd = jet.vderiv(jet.vderiv(q))
-        tau = tuple(jet.add(jet.scale(qdd[i], -p.n * p.I_a), jet.scale(W[i], -1.0 / p.n)) for i in range(2))
+        tau = tuple(jet.add(jet.scale(qdd[i], -p.n * p.I_a), jet.scale(W[i], -1.0 / p.n))
+                    for i in range(2))
     else:
         qa = tuple(jet.sub(jet.scale(W[i], -p.n / p.k), jet.scale(q[i], p.n)) for i in range(2))
         qadd = jet.vderiv(jet.vderiv(qa))
-        tau = tuple(jet.sub(jet.scale(qadd[i], p.I_a), jet.scale(W[i], 1.0 / p.n)) for i in range(2))
+        tau = tuple(jet.sub(jet.scale(qadd[i], p.I_a), jet.scale(W[i],
+                                                                 1.0 / p.n)) for i in range(2))
     return qa, tau
 
 

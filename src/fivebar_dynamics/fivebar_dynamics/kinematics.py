@@ -59,12 +59,12 @@ def _circle_point(ox, oy, px, py, r_o, r_p, sigma, what):
         idx, bx, by = _first_bad(bad, px, py)
         dd = float(np.ravel(d)[idx]) if isinstance(d, np.ndarray) else d
         raise KinematicsError(what(idx, bx, by, dd, lo, hi))
-    l = (r_o * r_o - r_p * r_p + d2) / (2.0 * d)
-    h2 = r_o * r_o - l * l
+    along = (r_o * r_o - r_p * r_p + d2) / (2.0 * d)
+    h2 = r_o * r_o - along * along
     h = _sqrt(np.maximum(h2, 0.0) if isinstance(h2, np.ndarray) else max(h2, 0.0))
     ux = dx / d
     uy = dy / d
-    return ox + l * ux - sigma * h * uy, oy + l * uy + sigma * h * ux
+    return ox + along * ux - sigma * h * uy, oy + along * uy + sigma * h * ux
 
 
 def leg_point(p: RobotParams, leg: int, x, y):
@@ -106,7 +106,8 @@ class LegJets:
 
 def _angle_jet(v, length2):
     """Jet of atan2(v_y, v_x) for a vector of constant length: theta' = (v x v') / |v|^2."""
-    ang = np.arctan2(v[1][0], v[0][0]) if isinstance(v[0][0], np.ndarray) else math.atan2(v[1][0], v[0][0])
+    ang = np.arctan2(v[1][0], v[0][0]) if isinstance(v[0][0], np.ndarray) else math.atan2(v[1][0],
+                                                                                          v[0][0])
     if len(v[0]) == 1:
         return [ang]
     rate = jet.scale(jet.vcross(v, jet.vderiv(v)), 1.0 / length2)

@@ -136,7 +136,8 @@ class RobotParams:
                 _fail(name, v, f"must be one of {MODES}")
         L1, L2, L3, L4, a = self.L1, self.L2, self.L3, self.L4, self.a
         if 2 * a >= L1 + L2 + L3 + L4:
-            _fail("a", a, f"the legs cannot close: need 2a < L1+L2+L3+L4 = {L1 + L2 + L3 + L4:g} m")
+            _fail("a", a,
+                  f"the legs cannot close: need 2a < L1+L2+L3+L4 = {L1 + L2 + L3 + L4:g} m")
         if abs(L1 - L2) - (L3 + L4) >= 2 * a or abs(L4 - L3) - (L1 + L2) >= 2 * a:
             _fail("a", a, "the legs cannot close: the reachable annuli of A and E do not meet")
 
@@ -152,7 +153,7 @@ def _as_float(name, val):
         _fail(name, val, "must be a number")
 
 
-def split_link(m: float, r: float, L: float, I: float, i: int):
+def split_link(m: float, r: float, L: float, I: float, i: int):  # noqa: E741 (I: inertia)
     """Solve eq. (9) (with the centre-of-mass row corrected) for link i.
 
     Rows: mass, first moment about the first joint, inertia about the centre of mass.
@@ -166,7 +167,8 @@ def split_link(m: float, r: float, L: float, I: float, i: int):
     m2 = m - m1 - m3
     if m2 < 0:
         _fail(f"I{i}", I, f"the point-mass split of link {i} gives a negative mass at S{i} "
-              f"({m2:.6g} kg); need I{i} <= m{i} r{i} (1 - r{i}) L{i}^2 = {m * r * (1 - r) * L * L:.6g} kg m^2")
+              f"({m2:.6g} kg); need I{i} <= m{i} r{i} (1 - r{i}) L{i}^2 = "
+              f"{m * r * (1 - r) * L * L:.6g} kg m^2")
     return (m1, m2, m3)
 
 

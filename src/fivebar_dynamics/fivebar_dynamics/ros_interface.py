@@ -77,14 +77,17 @@ def window_points(data: bytes, names, fields, max_points):
     try:
         base, _, jn, offsets, cols = cdr.decode_window(data, max_points)
     except (cdr.CdrError, struct.error) as e:
-        raise MessageError(f"window does not decode as trajectory_msgs/JointTrajectory: {e}") from None
+        raise MessageError(f"window does not decode as trajectory_msgs/JointTrajectory: "
+                           f"{e}") from None
     if jn == list(names):
         order = None
     elif sorted(jn) == sorted(names) and len(jn) == len(names):
         order = [jn.index(n) for n in names]
     else:
-        raise MessageError(f"window joint_names {jn[:4]}{'...' if len(jn) > 4 else ''} must be exactly "
-                           f"{list(names)[:4]}{'...' if len(names) > 4 else ''} ({len(names)} names)")
+        raise MessageError(f"window joint_names {jn[:4]}{'...' if len(jn) > 4 else ''} must be "
+                           f"exactly "
+                           f"{list(names)[:4]}{'...' if len(names) > 4 else ''} ({len(names)} "
+                           f"names)")
     if not 0 < len(offsets) <= max_points:
         raise MessageError(f"window has {len(offsets)} points, need 1..{max_points}")
     off = np.array(offsets, dtype=np.int64)
@@ -95,7 +98,8 @@ def window_points(data: bytes, names, fields, max_points):
     for f in fields:
         col = cols[_FIELD[f]]
         if any(len(c) != m for c in col):
-            raise MessageError(f"window point {f} has {[len(c) for c in col if len(c) != m][0]} values, need {m}")
+            raise MessageError(f"window point {f} has {[len(c) for c in col if len(c) != m][0]} "
+                               f"values, need {m}")
         v = np.concatenate(col).reshape(len(col), m)
         if order is not None:
             v = v[:, order]
@@ -116,6 +120,10 @@ def setpoint_jet(values):
     return cx, cy
 
 
+def _list_or_none(v):
+    return None if v is None else list(v)
+
+
 def plan_document(plan, t_start: float, rate: float) -> dict:
     """The plan as published: what is executed, from when, and how it was solved."""
     doc = {
@@ -126,21 +134,22 @@ def plan_document(plan, t_start: float, rate: float) -> dict:
             "case": plan.spec.case, "start": list(plan.spec.start), "goal": list(plan.spec.goal),
             "duration": plan.T, "model": plan.spec.model,
             "impose_crossings": plan.spec.impose_crossings,
-            "crossing_times": None if plan.spec.crossing_times is None else list(plan.spec.crossing_times),
-            "crossing_speeds": None if plan.spec.crossing_speeds is None else list(plan.spec.crossing_speeds),
-        },
+            "crossing_times": _list_or_none(plan.spec.crossing_times),
+            "crossing_speeds": _list_or_none(plan.spec.crossing_speeds)},
         "robot": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
                   for k, v in plan.params.to_dict().items()},
         "chebyshev": [float(c) for c in plan.law.cheb],
     }
-    doc.update({k: v for k, v in plan.summary().items() if k not in ("case", "model", "duration",
-                                                                       "start", "goal")})
-    body = json.dumps({k: doc[k] for k in ("spec", "robot", "chebyshev", "t_start", "rate")}, sort_keys=True)
+    in_spec = ("case", "model", "duration", "start", "goal")
+    doc.update({k: v for k, v in plan.summary().items() if k not in in_spec})
+    body = json.dumps({k: doc[k] for k in ("spec", "robot", "chebyshev", "t_start", "rate")},
+                      sort_keys=True)
     doc["plan_id"] = hashlib.sha256(body.encode()).hexdigest()[:16]
     return doc
 
 
-MAX_PLAN_PERIODS = 10_000_000      # a plan's table is evaluated whole: bound the work before it starts
+# a plan's table is evaluated whole: bound the work before it starts
+MAX_PLAN_PERIODS = 10_000_000
 MAX_PLAN_DEGREE = 200
 
 
@@ -149,7 +158,8 @@ def _number(v, what, lo=None, hi=None, lo_open=False):
         raise MessageError(f"plan {what} = {v!r} is not a finite number")
     if (lo is not None and (v < lo or (lo_open and v == lo))) or (hi is not None and v > hi):
         rng = f"{'>' if lo_open else '>='} {lo:g}" if lo is not None else ""
-        rng += (" and " if rng and hi is not None else "") + (f"<= {hi:g}" if hi is not None else "")
+        rng += (" and " if rng and hi is not None else "") + (f"<= {hi:g}" if hi is not None
+                                                              else "")
         raise MessageError(f"plan {what} = {v!r} is out of range: must be {rng}")
     return float(v)
 
@@ -176,7 +186,8 @@ def trajectory_from_document(doc, p):
     coefficients and must go from s = 0 to s = 1; each crossing's condition is checked again with
     p. MessageError says what is wrong.
     """
-    from .trajectory import CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory, condition_residual
+    from .trajectory import (CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory,
+                             condition_residual)
 
     if not isinstance(doc, dict):
         raise MessageError("plan document is not a JSON object")
@@ -194,17 +205,20 @@ def trajectory_from_document(doc, p):
         T = _number(sp["duration"], "spec.duration", 0.0, MAX_PLAN_PERIODS / rate, lo_open=True)
         t_start = _number(doc["t_start"], "t_start", 0.0, 1e9)
         if abs(t_start * rate - round(t_start * rate)) > 1e-6:
-            raise MessageError(f"plan t_start = {t_start!r} is not on the grid of rate {rate:g} Hz")
+            raise MessageError(f"plan t_start = {t_start!r} is not on the grid of rate {rate:g} "
+                               f"Hz")
         start, goal = _point(sp["start"], "spec.start"), _point(sp["goal"], "spec.goal")
         if sp["model"] not in ("rigid", "flexible"):
             raise MessageError(f"plan spec.model = {sp['model']!r} is not rigid or flexible")
         coef = doc["chebyshev"]
         if not isinstance(coef, list) or not 1 <= len(coef) <= MAX_PLAN_DEGREE + 1:
-            raise MessageError(f"plan chebyshev is not a list of 1..{MAX_PLAN_DEGREE + 1} coefficients")
+            raise MessageError(f"plan chebyshev is not a list of 1..{MAX_PLAN_DEGREE + 1} "
+                               f"coefficients")
         law = ChebLaw(T, [_number(c, "chebyshev coefficient") for c in coef])
         s0, s1 = float(law.taylor(0.0, 0)[0]), float(law.taylor(T, 0)[0])
         if abs(s0) > 1e-9 or abs(s1 - 1.0) > 1e-9:
-            raise MessageError(f"plan law does not go from s = 0 to 1 (s(0) = {s0:.3g}, s(T) = {s1:.3g})")
+            raise MessageError(f"plan law does not go from s = 0 to 1 (s(0) = {s0:.3g}, s(T) = "
+                               f"{s1:.3g})")
         plan_id = doc["plan_id"]
         if not isinstance(plan_id, str) or not plan_id:
             raise MessageError("plan plan_id is not a string")
@@ -215,7 +229,8 @@ def trajectory_from_document(doc, p):
         for c in crossings:
             t_s = _number(c["t_s"], "crossing t_s", 0.0, T)
             _, rel, _ = condition_residual(p, traj, t_s)
-            traj.crossings.append(CrossingInfo(t_s, bool(c["imposed"]) and abs(rel) < CONDITION_TOL))
+            traj.crossings.append(CrossingInfo(t_s,
+                                               bool(c["imposed"]) and abs(rel) < CONDITION_TOL))
         return traj, t_start, rate, plan_id
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         if isinstance(e, MessageError):

@@ -18,7 +18,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from .params import ParameterError, RobotParams
 
 QOS_STREAM = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 QOS_LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -31,11 +32,13 @@ QOS_CLOCK = QOS_STREAM
 # the drives' per-period states: a reader (a recorder) may lag a fast lockstep loop by 20000
 # states (20 s of sim time at 1 kHz) before the oldest unread ones are overwritten
 QOS_STATES = QoSProfile(depth=20000, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 # observers that must see every sample (recorder, run monitor): a deep reader history, so that a
 # reader lagging by seconds of a fast lockstep run loses nothing
 QOS_OBSERVE = QoSProfile(depth=20000, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 
 
 def with_sim_time_default(argv):
@@ -48,7 +51,8 @@ _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETE
           "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
           "floats": ParameterType.PARAMETER_DOUBLE_ARRAY}
 _TYPE_NAMES = {ParameterType.PARAMETER_DOUBLE: "a double (write 1.0, not 1)",
-               ParameterType.PARAMETER_INTEGER: "an integer", ParameterType.PARAMETER_BOOL: "true or false",
+               ParameterType.PARAMETER_INTEGER: "an integer",
+               ParameterType.PARAMETER_BOOL: "true or false",
                ParameterType.PARAMETER_STRING: "a string",
                ParameterType.PARAMETER_DOUBLE_ARRAY: "a list of doubles"}
 
@@ -85,7 +89,8 @@ class Spec:
     def check(self, value):
         """The value in its Python type; ParameterError naming the parameter and the range."""
         def bad():
-            raise ParameterError(f"parameter '{self.name}' = {value!r} is invalid: must be {self.valid_text()}")
+            raise ParameterError(f"parameter '{self.name}' = {value!r} is invalid: must be "
+                                 f"{self.valid_text()}")
         if value is None:
             if self.optional:
                 return None
@@ -95,7 +100,8 @@ class Spec:
                 bad()
             return value
         if self.kind == "str":
-            if not isinstance(value, str) or (self.choices is not None and value not in self.choices):
+            if not isinstance(value,
+                              str) or (self.choices is not None and value not in self.choices):
                 bad()
             return value
         seq = isinstance(value, (list, tuple, array.array))
@@ -119,14 +125,15 @@ class Spec:
         return int(value) if self.kind == "int" else float(value)
 
     def descriptor(self) -> ParameterDescriptor:
-        d = ParameterDescriptor(name=self.name, type=_TYPES[self.kind], description=self.description,
-                                read_only=not self.dynamic)
+        d = ParameterDescriptor(name=self.name, type=_TYPES[self.kind],
+                                description=self.description, read_only=not self.dynamic)
         extra = []
         if self.kind in ("float", "floats") and self.lo is not None and self.hi is not None:
-            d.floating_point_range = [FloatingPointRange(from_value=float(self.lo), to_value=float(self.hi),
-                                                         step=0.0)]
+            d.floating_point_range = [FloatingPointRange(from_value=float(self.lo),
+                                                         to_value=float(self.hi), step=0.0)]
         elif self.kind == "int" and self.lo is not None and self.hi is not None:
-            d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi), step=1)]
+            d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi),
+                                            step=1)]
         if self.choices is not None or self.lo is not None or self.hi is not None:
             extra.append(f"valid: {self.valid_text()}")
         if self.optional:
@@ -153,15 +160,17 @@ class Params:
         from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
         try:
             init = default if default is not None else {
-                "float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER, "bool": Parameter.Type.BOOL,
-                "str": Parameter.Type.STRING, "floats": Parameter.Type.DOUBLE_ARRAY}[kind]
+                "float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
+                "bool": Parameter.Type.BOOL, "str": Parameter.Type.STRING,
+                "floats": Parameter.Type.DOUBLE_ARRAY}[kind]
             value = self.node.declare_parameter(name, init, spec.descriptor()).value
         except InvalidParameterTypeException as e:
             given = getattr(e, "parameter", None)
             raise ParameterError(f"parameter '{name}' has the wrong type{_given(given)}: must be "
                                  f"{_TYPE_NAMES[_TYPES[kind]]} ({spec.valid_text()})") from None
         except InvalidParameterValueException:
-            raise ParameterError(f"parameter '{name}' is invalid: must be {spec.valid_text()}") from None
+            raise ParameterError(f"parameter '{name}' is invalid: must be "
+                                 f"{spec.valid_text()}") from None
         v = spec.check(value)
         self.values[name] = v
         return v
@@ -178,14 +187,16 @@ class Params:
         for prm in params:
             if prm.name == "use_sim_time":
                 if prm.value != self.node.get_parameter("use_sim_time").value:
-                    return SetParametersResult(successful=False, reason="use_sim_time cannot change at run time "
+                    return SetParametersResult(successful=False,
+                                               reason="use_sim_time cannot change at run time "
                                                "(set it at start-up)")
                 continue
             spec = self.specs.get(prm.name)
             if spec is None:
                 continue
             if not spec.dynamic:
-                return SetParametersResult(successful=False, reason=f"parameter '{prm.name}' is read-only "
+                return SetParametersResult(successful=False,
+                                           reason=f"parameter '{prm.name}' is read-only "
                                            "(it cannot change at run time)")
             try:
                 accepted.append((prm.name, spec.check(prm.value)))
@@ -206,7 +217,8 @@ def _given(p):
 
 
 def declare_robot(params: Params) -> RobotParams:
-    """robot.* parameters (defaults: the paper's values, read-only); ParameterError names a bad one."""
+    """robot.* parameters (defaults: the paper's values, read-only); ParameterError names a bad
+    one."""
     vals = {}
     units = {"L": "m", "a": "m", "r": "fraction of the link length", "m": "kg", "I": "kg m^2"}
     for k, v in RobotParams().to_dict().items():
@@ -214,11 +226,14 @@ def declare_robot(params: Params) -> RobotParams:
             vals[k] = params.declare(f"robot.{k}", v, "str", f"working mode of leg {k[-1]}",
                                      choices=("left", "right"))
         elif k == "k":
-            vals[k] = params.declare("robot.k", float(v), "float", "joint stiffness, N m/rad (.inf: rigid joints)",
+            vals[k] = params.declare("robot.k", float(v), "float",
+                                     "joint stiffness, N m/rad (.inf: rigid joints)",
                                      lo=0.0, lo_open=True, allow_inf=True)
         else:
-            unit = {"I_a": "kg m^2 (motor and harmonic drive)", "n": "gear ratio"}.get(k, units.get(k[0], ""))
-            vals[k] = params.declare(f"robot.{k}", float(v), "float", f"{k}, {unit}", lo=0.0, lo_open=True)
+            unit = {"I_a": "kg m^2 (motor and harmonic "
+                    "drive)", "n": "gear ratio"}.get(k, units.get(k[0], ""))
+            vals[k] = params.declare(f"robot.{k}", float(v), "float", f"{k}, {unit}", lo=0.0,
+                                     lo_open=True)
     try:
         return RobotParams.from_dict(vals)
     except ParameterError as e:
@@ -239,7 +254,8 @@ class Rejects:
         now = time.monotonic()
         if now - self.logged.get(reason, -math.inf) >= 1.0:
             self.logged[reason] = now
-            self.node.get_logger().warning(f"rejected a message ({reason}): {detail} [{self.counts[reason]} so far]")
+            self.node.get_logger().warning(f"rejected a message ({reason}): {detail} "
+                                           f"[{self.counts[reason]} so far]")
 
     @property
     def total(self):
@@ -261,7 +277,8 @@ class Sources:
         return {t: self.node.count_publishers(fq) for t, (fq, _) in self.topics.items()}
 
     def report(self, vals: dict) -> str:
-        """Adds publishers_<topic> to vals; returns the warning text ('' when all is as expected)."""
+        """Adds publishers_<topic> to vals; returns the warning text ('' when all is as
+        expected)."""
         bad = []
         for t, n in self.counts().items():
             vals["publishers_" + t.strip("/").replace("/", "_")] = str(n)
@@ -292,7 +309,8 @@ def _on_signal(signum, frame):
 
 
 def spin(nodes, should_stop=None):
-    """Spin an EventsExecutor with a finite timeout until SIGINT/SIGTERM, shutdown or should_stop().
+    """Spin an EventsExecutor with a finite timeout until SIGINT/SIGTERM, shutdown or
+    should_stop().
 
     A node with a loop of its own (run(executor, keep_going), the simulated drives) drives the
     executor instead; keep_going() is false once a signal, a shutdown or should_stop() says so.
@@ -331,7 +349,8 @@ def main_for(factories, args=None, should_stop=None) -> int:
     try:
         rclpy.init(args=with_sim_time_default(sys.argv if args is None else args),
                    signal_handler_options=SignalHandlerOptions.NO)
-    except RuntimeError as e:          # rcl's RCLError: an argument or parameter file it cannot parse
+    # rcl's RCLError: an argument or parameter file it cannot parse
+    except RuntimeError as e:
         print(f"bad ROS arguments, exiting: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -31,7 +31,8 @@ class ChebLaw:
 
     def taylor(self, t, order: int):
         """Normalised Taylor coefficients [s, s', s''/2, ...] at t (float or array), Clenshaw."""
-        u = 2.0 * np.asarray(t, dtype=float) / self.T - 1.0 if isinstance(t, np.ndarray) else 2.0 * t / self.T - 1.0
+        t = np.asarray(t, dtype=float) if isinstance(t, np.ndarray) else t
+        u = 2.0 * t / self.T - 1.0
         g = 2.0 / self.T
         out = []
         for k in range(order + 1):
@@ -94,7 +95,8 @@ class LineTrajectory:
 
 
 def condition_residual(p, traj, t_s: float):
-    """t_s . W_p (N), the same relative to |W_p|, and the twist t_s, at instant t_s of a trajectory."""
+    """t_s . W_p (N), the same relative to |W_p|, and the twist t_s, at instant t_s of a
+    trajectory."""
     lj = leg_jets(p, traj.c_jet(float(t_s), 2))
     res, rel = crossing_residual(p, wrench_jets(p, lj))
     return float(res), float(rel), (-lj.R[1][0] / p.L2, lj.R[0][0] / p.L2)

@@ -116,7 +116,8 @@ def check_segment(p: RobotParams, start, goal, samples: int = SAMPLES):
         bad = (np.abs(k1) < TYPE1_MIN) | (np.sign(k1) != np.sign(k1[0]))
         if np.any(bad):
             i = int(np.flatnonzero(bad)[0])
-            raise PlanError(f"the segment {start} -> {goal} meets a type 1 singularity of leg {leg} "
+            raise PlanError(f"the segment {start} -> {goal} meets a type 1 singularity of leg "
+                            f"{leg} "
                             f"near s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
                             f"(kappa_1 = {k1[i]:.3g}, limit {TYPE1_MIN})")
     return s, type2_measure(p, x, y)
@@ -127,7 +128,8 @@ def find_crossings(p: RobotParams, start, goal):
     s, k2 = check_segment(p, start, goal)
 
     def f(si):
-        return type2_measure(p, start[0] + si * (goal[0] - start[0]), start[1] + si * (goal[1] - start[1]))
+        return type2_measure(p, start[0] + si * (goal[0] - start[0]),
+                             start[1] + si * (goal[1] - start[1]))
 
     roots = []
     for i in np.flatnonzero(np.sign(k2[:-1]) * np.sign(k2[1:]) <= 0):
@@ -155,7 +157,8 @@ def crossing_sddot(p: RobotParams, start, goal, s_star, sdot):
         r.append(w.N2[0])
     slope = r[1] - r[0]
     if slope == 0.0:
-        raise PlanError(f"at the crossing s* = {s_star:.12g} the wrench t_s . W_p does not depend on "
+        raise PlanError(f"at the crossing s* = {s_star:.12g} the wrench t_s . W_p does not depend "
+                        f"on "
                         "s'': the condition cannot be met by the law")
     return -r[0] / slope
 
@@ -184,7 +187,8 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
     if spec.impose_crossings:
         for i, (r, ts, sd) in enumerate(zip(roots, times, speeds)):
             if not (0.0 < ts < T) or not math.isfinite(sd) or sd <= 0:
-                raise PlanError(f"crossing {i + 1} (s* = {r:.6g}): need 0 < t_s = {ts} < {T} s and a "
+                raise PlanError(f"crossing {i + 1} (s* = {r:.6g}): need 0 < t_s = {ts} < {T} s "
+                                f"and a "
                                 f"finite speed s'(t_s) = {sd} > 0")
             sdd = crossing_sddot(p, start, goal, r, sd)
             conds += [(ts, 0, r), (ts, 1, sd), (ts, 2, sdd)]
@@ -197,15 +201,17 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
     if not spec.impose_crossings:
         for r in roots:
             ts = _first_time(law, r)
-            plan.crossings.append(Crossing(s_star=r, point=_pt(start, goal, r), t_s=ts, imposed=False,
-                                           speed=float(law.derivative(ts, 1)),
+            plan.crossings.append(Crossing(s_star=r, point=_pt(start, goal, r), t_s=ts,
+                                           imposed=False, speed=float(law.derivative(ts, 1)),
                                            sddot=None))
     _check_law(plan, roots)
     for c in plan.crossings:
         c.residual, c.residual_rel, c.t_s_vector = condition_residual(p, plan, c.t_s)
         if c.imposed and not c.condition_met:
-            raise PlanError(f"the crossing condition t_s . W_p = 0 at t_s = {c.t_s:.9g} s cannot be met at this "
-                            f"duration (relative residual {c.residual_rel:.3g}, tolerance {CONDITION_TOL:g})")
+            raise PlanError(f"the crossing condition t_s . W_p = 0 at t_s = {c.t_s:.9g} s cannot "
+                            f"be met at this "
+                            f"duration (relative residual {c.residual_rel:.3g}, tolerance "
+                            f"{CONDITION_TOL:g})")
     return plan
 
 
@@ -241,9 +247,11 @@ def _check_law(plan: Plan, roots):
         try:
             ext = find_crossings(plan.params, plan.point(lo), plan.point(hi))
         except PlanError as e:
-            raise PlanError(f"the law overshoots the segment to s in [{lo:.6g}, {hi:.6g}]: {e}") from None
+            raise PlanError(f"the law overshoots the segment to s in [{lo:.6g}, {hi:.6g}]: "
+                            f"{e}") from None
         if len(ext) != len(roots):
-            raise PlanError(f"the law overshoots the segment to s in [{lo:.6g}, {hi:.6g}] and meets "
+            raise PlanError(f"the law overshoots the segment to s in [{lo:.6g}, {hi:.6g}] and "
+                            f"meets "
                             "another type 2 singularity there")
     for c, r in zip(plan.crossings, roots):
         v = s - r
@@ -251,7 +259,8 @@ def _check_law(plan: Plan, roots):
         times = t[idx]
         others = times[np.abs(times - c.t_s) > 2 * law.T / SAMPLES]
         if c.imposed and len(others):
-            raise PlanError(f"the law passes the singularity s* = {r:.9g} again at t = {others[0]:.6g} s "
+            raise PlanError(f"the law passes the singularity s* = {r:.9g} again at t = "
+                            f"{others[0]:.6g} s "
                             f"where the crossing condition is not imposed")
 
 

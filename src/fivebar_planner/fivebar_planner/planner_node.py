@@ -24,29 +24,33 @@ from fivebar_dynamics.clock_guard import ClockGuard
 from fivebar_dynamics.kinematics import leg_jets
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
-from fivebar_dynamics.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, plan_document, sec_to_ns
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources, declare_robot,
-                                       guarded, main_for)
+from fivebar_dynamics.ros_interface import (FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER,
+                                            plan_document, sec_to_ns)
+from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects,
+                                       Sources, declare_robot, guarded, main_for)
 
 from .plan import CASES, PlanError, PlanSpec, build_plan, case_spec
 
-RESEND_MIN_S = 0.2     # a repeated /clock tick sends the horizon again at most this often (s of wall time)
+# a repeated /clock tick sends the horizon again at most this often (s of wall time)
+RESEND_MIN_S = 0.2
 
 
 def spec_from_parameters(pr: Params) -> PlanSpec:
     d = pr.declare
-    case = d("case", "D", "str", "the paper's case, or custom (then start, goal, duration, model, crossing_*)",
+    case = d("case", "D", "str",
+             "the paper's case, or custom (then start, goal, duration, model, crossing_*)",
              choices=tuple(CASES) + ("custom",))
     over = {}
     for name, desc in (("start", "C at the start, m"), ("goal", "C at the goal, m")):
         v = d(name, None, "floats", desc, length=2, optional=True)
         if v is not None:
             over[name] = v
-    v = d("duration", None, "float", "duration T of the motion, s", lo=0.0, lo_open=True, optional=True)
+    v = d("duration", None, "float", "duration T of the motion, s", lo=0.0, lo_open=True,
+          optional=True)
     if v is not None:
         over["duration"] = v
-    v = d("model", None, "str", "rigid or flexible joints in the law's conditions", choices=("rigid", "flexible"),
-          optional=True)
+    v = d("model", None, "str", "rigid or flexible joints in the law's conditions",
+          choices=("rigid", "flexible"), optional=True)
     if v:
         over["model"] = v
     impose = d("impose_crossings", True, "bool", "impose t_s . W_p = 0 at each type 2 crossing")
@@ -71,21 +75,27 @@ class PlannerNode(Node):
         pr = self.params = Params(self, self._apply)
         p = declare_robot(pr)
         spec = spec_from_parameters(pr)
-        self.rate = pr.declare("rate", 1000.0, "float", "setpoint grid = control rate, Hz", lo=0.0, lo_open=True,
-                               hi=20000.0)
-        self.t_start = pr.declare("t_start", 0.0, "float", "sim time at which the plan starts, s (on the grid)",
-                                  lo=0.0)
-        horizon = pr.declare("horizon", 1.0, "float", "setpoints are sent this far ahead of sim time, s "
-                             "(at most the drives' command_horizon_max)", lo=0.0, lo_open=True, hi=10.0)
-        jump = pr.declare("clock_jump_max", 1.0, "float", "a /clock tick further than this from the last one "
-                          "(ahead, or back: a restart) is taken only when the next tick confirms it, s",
+        self.rate = pr.declare("rate", 1000.0, "float", "setpoint grid = control rate, Hz", lo=0.0,
+                               lo_open=True, hi=20000.0)
+        self.t_start = pr.declare("t_start", 0.0, "float",
+                                  "sim time at which the plan starts, s (on the grid)", lo=0.0)
+        horizon = pr.declare("horizon", 1.0, "float",
+                             "setpoints are sent this far ahead of sim time, s "
+                             "(at most the drives' command_horizon_max)", lo=0.0, lo_open=True,
+                             hi=10.0)
+        jump = pr.declare("clock_jump_max", 1.0, "float",
+                          "a /clock tick further than this from the last one "
+                          "(ahead, or back: a restart) is taken only when the next tick confirms "
+                          "it, s",
                           lo=0.0, lo_open=True, hi=3600.0)
-        self.window = pr.declare("window", 20, "int", "control periods per setpoint message", lo=1, hi=10000)
+        self.window = pr.declare("window", 20, "int", "control periods per setpoint message", lo=1,
+                                 hi=10000)
         self.diag_period_ns = sec_to_ns(pr.declare("diagnostics_period", 1.0, "float",
-                                                   "diagnostics period, s of sim time", lo=0.0, lo_open=True,
-                                                   dynamic=True))
+                                                   "diagnostics period, s of sim time", lo=0.0,
+                                                   lo_open=True, dynamic=True))
         if abs(self.t_start * self.rate - round(self.t_start * self.rate)) > 1e-6:
-            raise ParameterError(f"parameter 't_start' = {self.t_start!r} is invalid: must be a multiple of "
+            raise ParameterError(f"parameter 't_start' = {self.t_start!r} is invalid: must be a "
+                                 f"multiple of "
                                  f"the period 1/rate = {1.0 / self.rate:g} s")
         try:
             self.plan = build_plan(spec, p)
@@ -107,7 +117,8 @@ class PlannerNode(Node):
         self.pub_plan.publish(String(data=json.dumps(doc)))
         self.pub_status = self.create_publisher(String, "fivebar/planner_status", QOS_LATCHED)
         self.pub_sp = self.create_publisher(JointTrajectory, "fivebar/setpoint", QOS_STREAM)
-        self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock), QOS_CLOCK, raw=True)
+        self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock),
+                                 QOS_CLOCK, raw=True)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
         self.sources = Sources(self)
         self.sources.watch("/clock")
@@ -115,12 +126,13 @@ class PlannerNode(Node):
         self.status = None
         self._set_status("waiting")
         pr.arm()
-        cr = ", ".join(f"t_s = {c.t_s:.6g} s ({'condition met' if c.condition_met else 'condition NOT met'})"
+        cr = ", ".join(f"t_s = {c.t_s:.6g} s "
+                       f"({'condition met' if c.condition_met else 'condition NOT met'})"
                        for c in self.plan.crossings) or "no crossing"
         self.get_logger().info(
             f"plan {self.plan_id}: case {spec.case}, {spec.model}, degree {self.plan.law.degree}, "
-            f"T = {self.plan.T:g} s from t = {self.t_start:g} s at {self.rate:g} Hz; {cr}; setpoints "
-            f"{self.horizon} periods ahead in windows of {self.window}")
+            f"T = {self.plan.T:g} s from t = {self.t_start:g} s at {self.rate:g} Hz; {cr}; "
+            f"setpoints {self.horizon} periods ahead in windows of {self.window}")
 
     def _apply(self, name, value):
         if name == "diagnostics_period":
@@ -140,11 +152,13 @@ class PlannerNode(Node):
     def _set_status(self, status):
         if status != self.status:
             self.status = status
-            self.pub_status.publish(String(data=json.dumps({"status": status, "plan_id": self.plan_id,
+            self.pub_status.publish(String(data=json.dumps({"status": status,
+                                                            "plan_id": self.plan_id,
                                                             "t_start": self.t_start,
                                                             "t_end": self.t_start + self.plan.T})))
             if status == "finished":
-                self.get_logger().info(f"plan {self.plan_id} finished at t = {self.t_start + self.plan.T:g} s")
+                self.get_logger().info(f"plan {self.plan_id} finished at t = "
+                                       f"{self.t_start + self.plan.T:g} s")
 
     def on_clock(self, data):
         try:
@@ -156,10 +170,12 @@ class PlannerNode(Node):
         restarts = self.clock.restarts
         taken = self.clock.offer(t_ns)
         if self.clock.rejected > dropped:
-            self.rejects("clock jump", "a /clock tick further than clock_jump_max from the last one was not "
+            self.rejects("clock jump",
+                         "a /clock tick further than clock_jump_max from the last one was not "
                          "confirmed by the next tick: dropped")
         if self.clock.restarts > restarts:
-            self.get_logger().warning(f"/clock went back to t = {t_ns * 1e-9:.6f} s (the drives restarted): "
+            self.get_logger().warning(f"/clock went back to t = {t_ns * 1e-9:.6f} s (the drives "
+                                      f"restarted): "
                                       "setpoints are sent again from there")
         if taken:
             self.tick(t_ns)
@@ -173,14 +189,17 @@ class PlannerNode(Node):
             self._diagnostics(self.clock.now)
 
     def _diagnostics(self, t_ns):
-        vals = {"plan_id": self.plan_id, "status": self.status, "sent_until": f"{self.sent * self.period_ns * 1e-9:.6f}",
-                "clock_ticks_dropped": str(self.clock.rejected), "clock_restarts": str(self.clock.restarts),
-                "rejected": str(self.rejects.total)}
+        vals = {"plan_id": self.plan_id, "status": self.status,
+                "sent_until": f"{self.sent * self.period_ns * 1e-9:.6f}",
+                "clock_ticks_dropped": str(self.clock.rejected),
+                "clock_restarts": str(self.clock.restarts), "rejected": str(self.rejects.total)}
         foreign = self.sources.report(vals)
-        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: planner", hardware_id="fivebar",
+        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: planner",
+                              hardware_id="fivebar",
                               level=DiagnosticStatus.WARN if foreign else DiagnosticStatus.OK,
                               message=foreign or f"plan {self.plan_id} {self.status}")
-        self.pub_diag.publish(encode_diagnostics(t_ns, [(st.level, st.name, st.message, st.hardware_id, vals)]))
+        self.pub_diag.publish(encode_diagnostics(t_ns, [(st.level, st.name, st.message,
+                                                         st.hardware_id, vals)]))
 
     def tick(self, t_ns):
         """Send the setpoints up to t_ns + horizon that are not sent yet; from t_ns again when the
@@ -199,14 +218,14 @@ class PlannerNode(Node):
             self._send(self.sent, self.window)
             self.sent += self.window
         rel = t_ns - self.t_start_ns
-        self._set_status("waiting" if rel < 0 else ("running" if rel < self.n_ticks * self.period_ns
-                                                    else "finished"))
+        self._set_status("waiting" if rel < 0 else ("running" if rel < self.n_ticks
+                                                    * self.period_ns else "finished"))
 
     def _send(self, k0, count):
         base = k0 - self.t_start_ns // self.period_ns
         idx = np.clip(np.arange(base, base + count), 0, self.n_ticks)
-        self.pub_sp.publish(encode_window(k0 * self.period_ns, FRAME, SETPOINT_CHANNELS, self.period_ns,
-                                          self.table[idx]))
+        self.pub_sp.publish(encode_window(k0 * self.period_ns, FRAME, SETPOINT_CHANNELS,
+                                          self.period_ns, self.table[idx]))
 
 
 def main(args=None):

@@ -64,7 +64,8 @@ class PolyLaw(ChebLaw):
         self.condition_number = float(np.linalg.cond(M))
         if not np.isfinite(self.condition_number) or self.condition_number > 1e13:
             raise LawError(f"the {n} conditions do not define a unique law of degree {n - 1} "
-                           f"(condition number {self.condition_number:.3g}): check for repeated or "
+                           f"(condition number {self.condition_number:.3g}): check for repeated "
+                           f"or "
                            "conflicting conditions")
         coef = np.linalg.solve(M, rhs)
         coef = coef + np.linalg.solve(M, rhs - M @ coef)
@@ -73,12 +74,15 @@ class PolyLaw(ChebLaw):
         self.residuals = np.array([self.derivative(c.t, c.order) - c.value for c in conds])
         # each residual relative to the size of its derivative over [0, T] (at least 1)
         grid = np.linspace(0.0, T, 201)
-        scale = [max(1.0, abs(c.value), float(np.max(np.abs(self.derivative(grid, c.order))))) for c in conds]
+        scale = [max(1.0, abs(c.value), float(np.max(np.abs(self.derivative(grid, c.order)))))
+                 for c in conds]
         self.relative_residuals = self.residuals / np.array(scale)
         worst = float(np.max(np.abs(self.relative_residuals)))
         if not worst <= RELATIVE_RESIDUAL_TOL:
-            raise LawError(f"the law misses its conditions by {worst:.3g} of the derivatives' size (tolerance "
-                           f"{RELATIVE_RESIDUAL_TOL:g}): T = {T:g} s cannot be met in floating point")
+            raise LawError(f"the law misses its conditions by {worst:.3g} of the derivatives' "
+                           f"size (tolerance "
+                           f"{RELATIVE_RESIDUAL_TOL:g}): T = {T:g} s cannot be met in floating "
+                           f"point")
 
     def monomial_seconds(self) -> np.ndarray:
         """Coefficients c_j of s(t) = sum c_j t^j with t in seconds (for display)."""

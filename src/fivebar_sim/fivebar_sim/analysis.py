@@ -7,7 +7,8 @@ from collections import defaultdict
 import numpy as np
 
 from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
-from fivebar_dynamics.ros_interface import robot_from_document, stamp_to_ns, trajectory_from_document, window_stamps
+from fivebar_dynamics.ros_interface import (robot_from_document, stamp_to_ns,
+                                            trajectory_from_document, window_stamps)
 
 from . import metrics
 
@@ -40,12 +41,15 @@ def load(path, progress=None):
             reader = make_reader(f)
             summary = reader.get_summary()
         except Exception as e:  # noqa: BLE001 - any reader failure is a bad file for the user
-            raise AnalysisError(f"{path} is not a readable MCAP file ({e}); for a killed recording try "
+            raise AnalysisError(f"{path} is not a readable MCAP file ({e}); for a killed "
+                                f"recording try "
                                 "`fivebar mcap recover`") from None
         topics = {c.topic: c for c in summary.channels.values()} if summary else {}
-        names = {n: _suffix(topics, n) for n in SUITE + ("fivebar/feedforward", "diagnostics", "clock")}
+        names = {n: _suffix(topics, n) for n in SUITE + ("fivebar/feedforward", "diagnostics",
+                                                         "clock")}
         if names["fivebar/end_effector"] is None and names["joint_states"] is None:
-            raise AnalysisError(f"{path} holds none of the suite's topics ({', '.join(SUITE)}); it has: "
+            raise AnalysisError(f"{path} holds none of the suite's topics ({', '.join(SUITE)}); "
+                                f"it has: "
                                 f"{', '.join(sorted(topics)) or 'no topics'}")
         stats = defaultdict(list)
         data = defaultdict(list)
@@ -59,13 +63,16 @@ def load(path, progress=None):
             if key is not None:
                 dec = decoders.get(channel.id)
                 if dec is None:
-                    dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                    dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding,
+                                                                     schema)
                 data[key].append(dec(message.data))
             n += 1
             if progress and n % 200_000 == 0:
                 progress(n)
-        counts = summary.statistics.channel_message_counts if summary and summary.statistics else {}
-        all_counts = {c.topic: counts.get(cid, 0) for cid, c in summary.channels.items()} if summary else {}
+        counts = (summary.statistics.channel_message_counts if summary and summary.statistics
+                  else {})
+        all_counts = {c.topic: counts.get(cid, 0) for cid,
+                      c in summary.channels.items()} if summary else {}
     return names, data, stats, all_counts
 
 
@@ -83,15 +90,18 @@ def topic_table(stats, all_counts):
 
 
 def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
-    """The run summary from decoded streams: ee/cmd {stamp_ns: (..)}; js {stamp_ns: (pos, vel, eff)}."""
+    """The run summary from decoded streams: ee/cmd {stamp_ns: (..)}; js {stamp_ns: (pos, vel,
+    eff)}."""
     out = {}
     if plan_doc is None:
         raise AnalysisError("the recording holds no fivebar/plan: nothing to compare with")
     p = robot_from_document(plan_doc)
     traj, t_start, rate, plan_id = trajectory_from_document(plan_doc, p)
-    out.update(robot=p.to_dict(), plan_id=plan_id, case=plan_doc["spec"]["case"], model=plan_doc["spec"]["model"],
+    out.update(robot=p.to_dict(), plan_id=plan_id, case=plan_doc["spec"]["case"],
+               model=plan_doc["spec"]["model"],
                degree=plan_doc["degree"], t_start=t_start, duration=traj.T,
-               crossings=[{"t_s": c.t_s + t_start, "condition_met": c.condition_met} for c in traj.crossings])
+               crossings=[{"t_s": c.t_s + t_start,
+                           "condition_met": c.condition_met} for c in traj.crossings])
     if not ee:
         raise AnalysisError("the recording holds no fivebar/end_effector messages")
     keys = sorted(ee)
@@ -99,8 +109,10 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     C_all = np.array([ee[k] for k in keys])
     during = metrics.plan_mask(t_all, t_start, traj.T)
     if not during.any():
-        raise AnalysisError(f"no fivebar/end_effector message within the plan (t = {t_start:.3f} .. "
-                            f"{t_start + traj.T:.3f} s; the samples span {t_all[0]:.3f} .. {t_all[-1]:.3f} s)")
+        raise AnalysisError(f"no fivebar/end_effector message within the plan (t = {t_start:.3f} "
+                            f".. "
+                            f"{t_start + traj.T:.3f} s; the samples span {t_all[0]:.3f} .. "
+                            f"{t_all[-1]:.3f} s)")
     t, C = t_all[during], C_all[during]
     c = traj.c_jet(traj.plan_time(t - t_start), 0)
     Cp = np.column_stack([c[0][0], c[1][0]])
@@ -176,10 +188,12 @@ def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
         pass
     both = [j for j, k in enumerate(jk) if k in ee]
     if not p.rigid and len(both) > 3:
-        out["energy_balance_rel"] = _energy_balance(p, tj[both], np.array([ee[jk[j]] for j in both]),
+        out["energy_balance_rel"] = _energy_balance(p, tj[both],
+                                                    np.array([ee[jk[j]] for j in both]),
                                                     pos[both], vel[both], eff[both])
         out["energy_note"] = ("from sampled states: link velocity by finite differences, work by "
-                              "the trapezoid rule (discretisation error of order the period squared)")
+                              "the trapezoid rule (discretisation error of order the period "
+                              "squared)")
     return out
 
 
@@ -189,10 +203,12 @@ def _energy_balance(p, t, C, pos, vel, eff) -> float:
     from fivebar_dynamics.kinematics import leg_jets
     vC = np.gradient(C, t, axis=0)
     lj = leg_jets(p, ([C[:, 0], vC[:, 0]], [C[:, 1], vC[:, 1]]))
-    T = link_kinetic_energy(p, (lj.P[0][1], lj.P[1][1]), (vC[:, 0], vC[:, 1]), (lj.Q[0][1], lj.Q[1][1]))
+    T = link_kinetic_energy(p, (lj.P[0][1], lj.P[1][1]), (vC[:, 0], vC[:, 1]), (lj.Q[0][1],
+                                                                                lj.Q[1][1]))
     Tm = 0.5 * p.I_a * (vel[:, 0] ** 2 + vel[:, 1] ** 2)
     Vs = p.spring_energy(pos[:, 2], pos[:, 0]) + p.spring_energy(pos[:, 3], pos[:, 1])
-    power = eff[1:, 0] * 0.5 * (vel[1:, 0] + vel[:-1, 0]) + eff[1:, 1] * 0.5 * (vel[1:, 1] + vel[:-1, 1])
+    power = (eff[1:, 0] * 0.5 * (vel[1:, 0] + vel[:-1, 0])
+             + eff[1:, 1] * 0.5 * (vel[1:, 1] + vel[:-1, 1]))
     W = np.concatenate([[0.0], np.cumsum(power * np.diff(t))])
     return metrics.energy_balance(T + Tm + Vs, W)
 
@@ -221,7 +237,8 @@ def analyze(path, progress=None) -> dict:
             plans.setdefault(str(doc["plan_id"]), doc)
         except (ValueError, TypeError, KeyError):
             continue
-    ee = {stamp_to_ns(m.header.stamp): (m.point.x, m.point.y) for m in data.get("fivebar/end_effector", [])}
+    ee = {stamp_to_ns(m.header.stamp): (m.point.x,
+                                        m.point.y) for m in data.get("fivebar/end_effector", [])}
     cmd = commands_of(data.get("fivebar/joint_command", []))
     js = {}
     for m in data.get("joint_states", []):
@@ -230,8 +247,8 @@ def analyze(path, progress=None) -> dict:
             ix = [order[n] for n in ("motor_1", "motor_2", "joint_a", "joint_e")]
         except KeyError:
             continue
-        js[stamp_to_ns(m.header.stamp)] = ([m.position[i] for i in ix], [m.velocity[i] for i in ix],
-                                           [m.effort[i] for i in ix])
+        js[stamp_to_ns(m.header.stamp)] = ([m.position[i] for i in ix],
+                                           [m.velocity[i] for i in ix], [m.effort[i] for i in ix])
     diag, followed = {}, None
     for m in data.get("diagnostics", []):
         for st in m.status:

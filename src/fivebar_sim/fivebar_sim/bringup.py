@@ -10,7 +10,8 @@ NODES = (("fivebar_sim", "joint_sim_node", "fivebar_sim.joint_sim_node"),
          ("fivebar_dynamics", "dynamics_node", "fivebar_dynamics.dynamics_node"),
          ("fivebar_planner", "planner_node", "fivebar_planner.planner_node"))
 # the recorder takes fivebar/end_effector (which the drives wait for) only once these are recorded
-RECORD_FIRST = ("clock", "joint_states", "fivebar/joint_command", "fivebar/setpoint", "fivebar/plan",
+RECORD_FIRST = ("clock", "joint_states", "fivebar/joint_command", "fivebar/setpoint",
+                "fivebar/plan",
                 "fivebar/feedforward", "fivebar/markers", "/diagnostics", "fivebar/planner_status")
 RECORD_LAST = "fivebar/end_effector"
 

@@ -129,8 +129,8 @@ class Drive:
                 return None
             held = self.last
             dt = self.missing * plant.period
-            ref = np.array([held.q_ref[0] + held.qd_ref[0] * dt, held.q_ref[1] + held.qd_ref[1] * dt,
-                            *held.qd_ref])
+            ref = np.array([held.q_ref[0] + held.qd_ref[0] * dt,
+                            held.q_ref[1] + held.qd_ref[1] * dt, *held.qd_ref])
             plant.step(held.tau_ff, ref, None)
             return None
         self.missing = 0
@@ -181,5 +181,6 @@ class LatenessStats:
         return self._lower_us(i)
 
     def summary(self) -> dict:
-        return {"periods": self.count, "p50_us": self.percentile_us(50), "p99_us": self.percentile_us(99),
+        return {"periods": self.count, "p50_us": self.percentile_us(50),
+                "p99_us": self.percentile_us(99),
                 "max_us": self.max_ns / 1000.0, "overruns": self.overruns}

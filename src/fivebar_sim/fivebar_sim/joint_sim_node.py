@@ -14,10 +14,9 @@ Modes. lockstep: period k is integrated as soon as its command is buffered, wait
 buffer is empty (the tick is re-published every retry_period of wall time while it waits), so a
 run is deterministic and as fast as the pipeline allows. realtime: period k starts at the
 absolute deadline t0 + k / rate on the monotonic clock (no drift; after a stall the loop catches
-up and counts overruns); it starts once start_buffer seconds of commands are buffered. A period without a
-command is an underrun: the last command is held for at most underrun_hold periods, then the
-drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault).
-"""
+up and counts overruns); it starts once start_buffer seconds of commands are buffered. A period
+without a command is an underrun: the last command is held for at most underrun_hold periods, then
+the drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault). """
 from __future__ import annotations
 
 import gc
@@ -38,19 +37,21 @@ from visualization_msgs.msg import Marker, MarkerArray
 from fivebar_dynamics import cdr
 from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
 from fivebar_dynamics.params import ParameterError
-from fivebar_dynamics.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns, set_stamp_ns,
-                                            window_points)
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources, declare_robot,
-                                       guarded, main_for)
+from fivebar_dynamics.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns,
+                                            set_stamp_ns, window_points)
+from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
+                                       declare_robot, guarded, main_for)
 
 from .drive import Command, Drive, LatenessStats
 from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError
 
 FIELDS = ("positions", "velocities", "effort")
-GUARD_NS = 400_000          # realtime: callbacks, markers, diagnostics, collections start only with
-                            # this much slack before the next period (at most half a period)
-UNMATCHED_TICK_S = 0.5      # the waiting tick's re-publication while the observers are not matched yet (s of
-                            # wall time): every re-published tick makes the planner send its horizon again
+# realtime: callbacks, markers, diagnostics, collections start only with this much slack before the
+# next period (at most half a period)
+GUARD_NS = 400_000
+# the waiting tick's re-publication while the observers are not matched yet (s of wall time): every
+# re-published tick makes the planner send its horizon again
+UNMATCHED_TICK_S = 0.5
 GC_EVERY = 200              # periods between two young-generation collections in realtime
 
 
@@ -62,48 +63,67 @@ def declare_parameters(pr: Params):
     """The drive's parameters (names, units, ranges; dynamic ones marked)."""
     d = pr.declare
     return dict(
-        mode=d("mode", "lockstep", "str", "lockstep: step as soon as the command is there; realtime: wall-clock "
+        mode=d("mode", "lockstep", "str",
+               "lockstep: step as soon as the command is there; realtime: wall-clock "
                "deadlines", choices=("lockstep", "realtime")),
-        rate=d("rate", 1000.0, "float", "servo and command rate, Hz", lo=0.0, lo_open=True, hi=20000.0),
-        state_rate=d("state_rate", 1000.0, "float", "joint_states and fivebar/end_effector, Hz of sim time "
+        rate=d("rate", 1000.0, "float", "servo and command rate, Hz", lo=0.0, lo_open=True,
+               hi=20000.0),
+        state_rate=d("state_rate", 1000.0, "float",
+                     "joint_states and fivebar/end_effector, Hz of sim time "
                      "(at most the rate)", lo=0.0, lo_open=True),
-        clock_rate=d("clock_rate", 100.0, "float", "/clock rate, Hz of sim time (also published whenever the "
+        clock_rate=d("clock_rate", 100.0, "float",
+                     "/clock rate, Hz of sim time (also published whenever the "
                      "drives wait; at most the rate)", lo=0.0, lo_open=True),
         substeps=d("substeps", 10, "int", "RK4 substeps per control period", lo=1, hi=1000),
         hold=d("hold", "zoh", "str", "feedforward torque over a period: zoh held, foh ramp to it",
                choices=HOLDS),
-        servo_update=d("servo_update", "stage", "str", "drive PD at every integrator stage or once per period",
+        servo_update=d("servo_update", "stage", "str",
+                       "drive PD at every integrator stage or once per period",
                        choices=SERVO_UPDATES),
-        kp=d("kp", [0.0, 0.0], "floats", "drive proportional gain per motor, N m/rad (0: feedforward only)",
+        kp=d("kp", [0.0, 0.0], "floats",
+             "drive proportional gain per motor, N m/rad (0: feedforward only)",
              lo=0.0, length=2, dynamic=True),
-        kd=d("kd", [0.0, 0.0], "floats", "drive derivative gain per motor, N m s/rad", lo=0.0, length=2,
-             dynamic=True),
-        torque_limit=d("torque_limit", 0.0, "float", "motor torque limit, N m (0: none)", lo=0.0, dynamic=True),
+        kd=d("kd", [0.0, 0.0], "floats", "drive derivative gain per motor, N m s/rad", lo=0.0,
+             length=2, dynamic=True),
+        torque_limit=d("torque_limit", 0.0, "float", "motor torque limit, N m (0: none)", lo=0.0,
+                       dynamic=True),
         c_motor=d("c_motor", 0.0, "float", "motor viscous friction, N m s/rad", lo=0.0),
         c_link=d("c_link", 0.0, "float", "link viscous friction, N m s/rad", lo=0.0),
-        initial_position=d("initial_position", [0.1, 0.345], "floats", "C at start (at rest, springs unloaded), m",
-                           length=2),
-        markers_rate=d("markers_rate", 30.0, "float", "linkage markers, Hz of sim time", lo=0.0, lo_open=True),
-        diagnostics_period=d("diagnostics_period", 1.0, "float", "diagnostics period, s of sim time", lo=0.0,
+        initial_position=d("initial_position", [0.1, 0.345], "floats",
+                           "C at start (at rest, springs unloaded), m", length=2),
+        markers_rate=d("markers_rate", 30.0, "float", "linkage markers, Hz of sim time", lo=0.0,
+                       lo_open=True),
+        diagnostics_period=d("diagnostics_period", 1.0, "float",
+                             "diagnostics period, s of sim time", lo=0.0,
                              lo_open=True, dynamic=True),
-        retry_period=d("retry_period", 0.05, "float", "re-publication of a waiting tick, s of wall time",
-                       lo=0.0, lo_open=True),
-        max_time=d("max_time", 0.0, "float", "stop stepping at this sim time, s (0: never)", lo=0.0),
-        wait_for_subscribers=d("wait_for_subscribers", 0, "int", "observers of fivebar/end_effector to wait for "
+        retry_period=d("retry_period", 0.05, "float",
+                       "re-publication of a waiting tick, s of wall time", lo=0.0, lo_open=True),
+        max_time=d("max_time", 0.0, "float", "stop stepping at this sim time, s (0: never)",
+                   lo=0.0),
+        wait_for_subscribers=d("wait_for_subscribers", 0, "int",
+                               "observers of fivebar/end_effector to wait for "
                                "before the first period", lo=0, hi=100),
-        start_settle=d("start_settle", 0.3, "float", "after those observers are matched, the first period waits this "
-                       "long (s of wall time; the tick is repeated, the commands re-sent)", lo=0.0, hi=60.0),
-        command_horizon_max=d("command_horizon_max", 2.0, "float", "commands accepted up to this far ahead, s",
+        start_settle=d("start_settle", 0.3, "float",
+                       "after those observers are matched, the first period waits this "
+                       "long (s of wall time; the tick is repeated, the commands re-sent)", lo=0.0,
+                       hi=60.0),
+        command_horizon_max=d("command_horizon_max", 2.0, "float",
+                              "commands accepted up to this far ahead, s",
                               lo=0.0, lo_open=True, hi=60.0),
-        underrun_hold=d("underrun_hold", 10, "int", "periods the last command is held without a new one before "
+        underrun_hold=d("underrun_hold", 10, "int",
+                        "periods the last command is held without a new one before "
                         "the safe stop", lo=0, hi=100000, dynamic=True),
-        start_buffer=d("start_buffer", 0.15, "float", "realtime: commands buffered before the clock starts, s "
-                       "(at least one period; below command_horizon_max)", lo=0.0, lo_open=True, hi=60.0),
-        stall_timeout=d("stall_timeout", 5.0, "float", "lockstep: waiting longer than this for a command is "
+        start_buffer=d("start_buffer", 0.15, "float",
+                       "realtime: commands buffered before the clock starts, s "
+                       "(at least one period; below command_horizon_max)", lo=0.0, lo_open=True,
+                       hi=60.0),
+        stall_timeout=d("stall_timeout", 5.0, "float",
+                        "lockstep: waiting longer than this for a command is "
                         "reported as a stall, s of wall time", lo=0.0, lo_open=True, dynamic=True),
-        realtime_priority=d("realtime_priority", 50, "int", "realtime: SCHED_FIFO priority of the servo loop, "
-                            "memory locked (0: normal scheduling); refused by the OS: a warning", lo=0, hi=99),
-    )
+        realtime_priority=d("realtime_priority", 50, "int",
+                            "realtime: SCHED_FIFO priority of the servo loop, "
+                            "memory locked (0: normal scheduling); refused by the OS: a warning",
+                            lo=0, hi=99), )
 
 
 class JointSimNode(Node):
@@ -116,26 +136,14 @@ class JointSimNode(Node):
         self.mode = c["mode"]
         self.rate = c["rate"]
         self.period_ns = sec_to_ns(1.0 / self.rate)
-        limit = c["torque_limit"]
-        self.plant = Plant(self.p, 1.0 / self.rate, c["substeps"], c["hold"], limit if limit > 0 else None,
-                           c["c_motor"], c["c_link"], c["kp"], c["kd"], c["servo_update"])
-        x0, y0 = c["initial_position"]
-        try:
-            self.plant.reset_at_rest(x0, y0)
-        except KinematicsError as e:
-            raise ParameterError(f"parameter 'initial_position' = {[x0, y0]}: {e}") from None
-        max_ahead = max(1, int(round(c["command_horizon_max"] * self.rate)))
-        self.start_periods = max(1, int(round(c["start_buffer"] * self.rate)))
-        if self.start_periods > max_ahead:
-            raise ParameterError(f"parameter 'start_buffer' = {c['start_buffer']!r} is invalid: must be <= "
-                                 f"command_horizon_max = {c['command_horizon_max']!r} s")
-        self.drive = Drive(self.plant, max_ahead, c["underrun_hold"])
+        self.plant, self.drive, self.start_periods = self._make_drives(c)
         self.clock_every = max(1, int(round(self.rate / c["clock_rate"])))
         self.state_every = max(1, int(round(self.rate / c["state_rate"])))
         self.markers_period_ns = sec_to_ns(1.0 / c["markers_rate"])
         self.diag_period_ns = sec_to_ns(c["diagnostics_period"])
         self.retry_s = c["retry_period"]
         self.max_time_ns = sec_to_ns(c["max_time"])
+        self.outputs = self.plant.joint_outputs()
         self.k = 0
         self.stopped = None
         self.stalls = 0
@@ -151,7 +159,6 @@ class JointSimNode(Node):
         self.t_pub = None
         self.next_markers = 0
         self.next_diag = 0
-        self.outputs = self.plant.joint_outputs()
         self.pending = []
         self._markers = None
         self._marker_points = None
@@ -165,15 +172,38 @@ class JointSimNode(Node):
         self.pub_mk = self.create_publisher(MarkerArray, "fivebar/markers", QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
         self.create_subscription(JointTrajectory, "fivebar/joint_command",
-                                 guarded(self, self.rejects, self.on_command), QOS_STREAM, raw=True)
+                                 guarded(self, self.rejects, self.on_command), QOS_STREAM,
+                                 raw=True)
         self.sources = Sources(self)
         self.sources.watch("fivebar/joint_command")
         self.sources.watch("/clock")
         self.params.arm()
+        limit = c["torque_limit"]
         self.get_logger().info(
-            f"harmonic drives: {self.mode} at {self.rate:g} Hz, {c['substeps']} RK4 substeps, {c['hold']}, "
-            f"servo kp {list(c['kp'])} kd {list(c['kd'])} ({c['servo_update']}), torque limit "
-            f"{limit if limit > 0 else 'none'}, C0 = ({x0}, {y0}) m")
+            f"harmonic drives: {self.mode} at {self.rate:g} Hz, {c['substeps']} RK4 substeps, "
+            f"{c['hold']}, servo kp {list(c['kp'])} kd {list(c['kd'])} ({c['servo_update']}), "
+            f"torque limit {limit if limit > 0 else 'none'}, "
+            f"C0 = ({c['initial_position'][0]}, {c['initial_position'][1]}) m")
+
+    def _make_drives(self, c):
+        """The plant at rest at initial_position, the drive (servo, command buffer) on it, and
+        the periods of commands the realtime loop waits for before it starts."""
+        limit = c["torque_limit"]
+        plant = Plant(self.p, 1.0 / self.rate, c["substeps"], c["hold"],
+                      limit if limit > 0 else None,
+                      c["c_motor"], c["c_link"], c["kp"], c["kd"], c["servo_update"])
+        x0, y0 = c["initial_position"]
+        try:
+            plant.reset_at_rest(x0, y0)
+        except KinematicsError as e:
+            raise ParameterError(f"parameter 'initial_position' = {[x0, y0]}: {e}") from None
+        max_ahead = max(1, int(round(c["command_horizon_max"] * self.rate)))
+        start_periods = max(1, int(round(c["start_buffer"] * self.rate)))
+        if start_periods > max_ahead:
+            raise ParameterError(f"parameter 'start_buffer' = {c['start_buffer']!r} is invalid: "
+                                 f"must be <= command_horizon_max = "
+                                 f"{c['command_horizon_max']!r} s")
+        return plant, Drive(plant, max_ahead, c["underrun_hold"]), start_periods
 
     def _apply(self, name, value):
         """A dynamic parameter set at run time takes effect from the next period."""
@@ -207,7 +237,8 @@ class JointSimNode(Node):
             if off:
                 self.rejects("command off the period grid", f"stamp {t * 1e-9:.9f} s")
                 continue
-            why = self.drive.buffer.insert(k, Command(tuple(q[i]), tuple(qd[i]), tuple(tau[i])), self.k)
+            why = self.drive.buffer.insert(k, Command(tuple(q[i]), tuple(qd[i]), tuple(tau[i])),
+                                           self.k)
             if why == "duplicate":
                 self.duplicates += 1
             elif why == "conflict":
@@ -215,7 +246,8 @@ class JointSimNode(Node):
             elif why is not None:
                 if why == "late":
                     self.late += 1
-                self.rejects(f"{why} command", f"stamp {t * 1e-9:.6f} s, now {self.t_ns * 1e-9:.6f} s")
+                self.rejects(f"{why} command",
+                             f"stamp {t * 1e-9:.6f} s, now {self.t_ns * 1e-9:.6f} s")
 
     # --- the loop -----------------------------------------------------------------------------
     def done(self):
@@ -232,7 +264,8 @@ class JointSimNode(Node):
             self._matched = time.monotonic()
             if need:
                 self.get_logger().info(f"{need} observer(s) matched")
-        if self._matched is not None and (not need or time.monotonic() - self._matched >= self.cfg["start_settle"]):
+        if self._matched is not None and (not need or time.monotonic() - self._matched
+                                          >= self.cfg["start_settle"]):
             self._ready = True
             if need:
                 self.publish_tick()             # the observers get the first state too
@@ -283,24 +316,28 @@ class JointSimNode(Node):
                 waiting_since = time.monotonic_ns()
             self._wait_tick(ex)
             waited = (time.monotonic_ns() - waiting_since) * 1e-9
-            if (self.wall_first is not None and not self.stalled and waited > self.cfg["stall_timeout"]
+            too_long = waited > self.cfg["stall_timeout"]
+            if (self.wall_first is not None and not self.stalled and too_long
                     and self.drive.buffer.peek(self.k) is None):
                 self.stalls += 1
-                self.stalled = (f"lockstep stalled: no command for t = {self.t_ns * 1e-9:.6f} s for "
+                self.stalled = (f"lockstep stalled: no command for t = {self.t_ns * 1e-9:.6f} s "
+                                f"for "
                                 f"{waited:.1f} s of wall time")
                 self.get_logger().error(self.stalled)
                 self.next_diag = self.t_ns
                 self.publish_tick()
 
     def _run_realtime(self, ex, keep_going):
-        while keep_going() and not (self.ready() and self.drive.buffer.ahead(0) >= self.start_periods):
+        while keep_going() and not (self.ready() and self.drive.buffer.ahead(0)
+                                    >= self.start_periods):
             self._wait_tick(ex)
         if not keep_going():
             return
         self._set_priority()
         t0 = time.monotonic_ns()
         self.wall_first = t0 * 1e-9
-        self.get_logger().info(f"first period at t = {self.t_ns * 1e-9:.6f} s: the servo clock runs "
+        self.get_logger().info(f"first period at t = {self.t_ns * 1e-9:.6f} s: the servo clock "
+                               f"runs "
                                f"({self.drive.buffer.ahead(self.k)} periods of commands buffered)")
         self.in_loop = True
         guard = min(GUARD_NS, self.period_ns // 2)
@@ -317,7 +354,8 @@ class JointSimNode(Node):
                 if now < deadline:
                     slack = deadline - now
                     if slack <= guard:
-                        time.sleep(slack * 1e-9)        # no callback may start this close to a period
+                        # no callback may start this close to a period
+                        time.sleep(slack * 1e-9)
                     elif self.pending:
                         self.pending.pop(0)()
                     elif self.k >= self.next_gc:
@@ -346,7 +384,8 @@ class JointSimNode(Node):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
             self.get_logger().info(f"servo loop on SCHED_FIFO priority {prio}")
         except (PermissionError, OSError, AttributeError) as e:
-            self.get_logger().warning(f"realtime_priority {prio} not granted ({e}): normal scheduling")
+            self.get_logger().warning(f"realtime_priority {prio} not granted ({e}): normal "
+                                      f"scheduling")
             return
         try:
             import ctypes
@@ -387,7 +426,8 @@ class JointSimNode(Node):
             return
         y = self.plant.y
         self.t_pub = time.monotonic()
-        if self.k % self.clock_every == 0 or (not self.in_loop and self.drive.buffer.peek(self.k) is None):
+        if self.k % self.clock_every == 0 or (not self.in_loop
+                                              and self.drive.buffer.peek(self.k) is None):
             self.pub_clock.publish(cdr.encode_clock(t_ns))
         if self.k % self.state_every:
             pass
@@ -395,7 +435,8 @@ class JointSimNode(Node):
             spring = self.plant.spring_torques(o)
             self.pub_js.publish(cdr.encode_joint_state(
                 t_ns, JOINTS,
-                (y[4], y[5], o["q1"], o["q2"], _wrap(o["psi1"] - o["q1"]), _wrap(o["psi2"] - o["q2"])),
+                (y[4], y[5], o["q1"], o["q2"], _wrap(o["psi1"] - o["q1"]),
+                 _wrap(o["psi2"] - o["q2"])),
                 (y[6], y[7], o["qd1"], o["qd2"], o["psid1"] - o["qd1"], o["psid2"] - o["qd2"]),
                 (self.plant.applied[0], self.plant.applied[1], spring[0], spring[1], 0.0, 0.0)))
         if self.k % self.state_every == 0:
@@ -465,19 +506,23 @@ class JointSimNode(Node):
         if self.foreign:
             return DiagnosticStatus.WARN, msg + f", {self.foreign}"
         if self.conflicts:
-            return DiagnosticStatus.WARN, msg + (f", {self.conflicts} conflicting command(s): two commands for the "
+            return DiagnosticStatus.WARN, msg + (f", {self.conflicts} conflicting command(s): two "
+                                                 f"commands for the "
                                                  "same period (a second source?)")
         if dr.underruns:
             return DiagnosticStatus.WARN, msg + f", {dr.underruns} command underrun(s)"
         if self.plant.saturated_periods:
-            return DiagnosticStatus.WARN, msg + f", torque saturated in {self.plant.saturated_periods} periods"
+            return (DiagnosticStatus.WARN,
+                    msg + f", torque saturated in {self.plant.saturated_periods} periods")
         return DiagnosticStatus.OK, msg
 
     def _waiting_for(self) -> str:
-        """What the first period still waits for (diagnostics; a run that never starts says why)."""
+        """What the first period still waits for (diagnostics; a run that never starts says
+        why)."""
         need = self.cfg["wait_for_subscribers"]
         if self._matched is None:
-            return f"observers: {self.pub_ee.get_subscription_count()} of {need} matched on fivebar/end_effector"
+            return (f"observers: {self.pub_ee.get_subscription_count()} of {need} matched on "
+                    f"fivebar/end_effector")
         if not self._ready:
             return "the start_settle after the observers matched"
         need_cmds = self.start_periods if self.mode == "realtime" else 1
@@ -485,26 +530,31 @@ class JointSimNode(Node):
 
     def diagnostics(self):
         o = self.outputs
-        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives", hardware_id="fivebar")
+        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives",
+                              hardware_id="fivebar")
         dr = self.drive
         vals = {}
         self.foreign = self.sources.report(vals)
         st.level, st.message = self.status()
-        vals.update({"mode": self.mode, "rate": f"{self.rate:g}", "sim_time": f"{self.t_ns * 1e-9:.6f}", "real_time_factor": f"{self.real_time_factor():.5f}",
-                "state": "stopped" if self.stopped else dr.state, "kappa2": f"{o['kappa2']:.6g}", "c_x": f"{self.plant.y[0]:.9f}", "c_y": f"{self.plant.y[1]:.9f}",
-                "assembly_mode": mode_of(o["kappa2"]),
-                "kappa1_min": f"{min(abs(o['kappa11']), abs(o['kappa12'])):.6g}",
-                "saturated_periods": str(self.plant.saturated_periods), "underruns": str(dr.underruns),
-                "late_commands": str(self.late), "duplicate_commands": str(self.duplicates),
-                "faults": str(dr.faults), "stalls": str(self.stalls), "buffered_periods": str(dr.buffer.ahead(self.k)),
-                "rejected": str(self.rejects.total), "conflicting_commands": str(self.conflicts)})
+        vals.update({
+            "mode": self.mode, "rate": f"{self.rate:g}", "sim_time": f"{self.t_ns * 1e-9:.6f}",
+            "real_time_factor": f"{self.real_time_factor():.5f}",
+            "state": "stopped" if self.stopped else dr.state, "kappa2": f"{o['kappa2']:.6g}",
+            "c_x": f"{self.plant.y[0]:.9f}", "c_y": f"{self.plant.y[1]:.9f}",
+            "assembly_mode": mode_of(o["kappa2"]),
+            "kappa1_min": f"{min(abs(o['kappa11']), abs(o['kappa12'])):.6g}",
+            "saturated_periods": str(self.plant.saturated_periods), "underruns": str(dr.underruns),
+            "late_commands": str(self.late), "duplicate_commands": str(self.duplicates),
+            "faults": str(dr.faults), "stalls": str(self.stalls),
+            "buffered_periods": str(dr.buffer.ahead(self.k)),
+            "rejected": str(self.rejects.total), "conflicting_commands": str(self.conflicts)})
         if self.k == 0 and self.wall_first is None:
             vals["waiting_for"] = self._waiting_for()
         for key, stats in (("period_lateness", self.lateness), ("wait", self.latency)):
             if stats.count:
                 vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})
-        self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(st.level, st.name, st.message, st.hardware_id,
-                                                                  vals)]))
+        self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(st.level, st.name, st.message,
+                                                                  st.hardware_id, vals)]))
 
     def close(self):
         self.diagnostics()          # the final counts, for whoever watches the run
@@ -513,8 +563,10 @@ class JointSimNode(Node):
         lat = self.lateness.summary() if self.lateness.count else None
         extra = (f"; period lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
                  f"{lat['max_us']:.0f} us, {lat['overruns']} overrun(s)" if lat else "")
-        self.get_logger().info(f"{self.k} periods in {self.wall_last - self.wall_first:.3f} s of wall time "
-                               f"({self.real_time_factor():.4f}x real time), {self.drive.underruns} underrun(s)"
+        self.get_logger().info(f"{self.k} periods in {self.wall_last - self.wall_first:.3f} s of "
+                               f"wall time "
+                               f"({self.real_time_factor():.4f}x real time), "
+                               f"{self.drive.underruns} underrun(s)"
                                f"{extra}")
 
 

@@ -77,7 +77,8 @@ def message_definition(type_name: str) -> str:
 HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
 RELIABILITY = ("system_default", "reliable", "best_effort", "unknown", "best_available")
 DURABILITY = ("system_default", "transient_local", "volatile", "unknown", "best_available")
-LIVELINESS = ("system_default", "automatic", "manual_by_node", "manual_by_topic", "unknown", "best_available")
+LIVELINESS = ("system_default", "automatic", "manual_by_node", "manual_by_topic", "unknown",
+              "best_available")
 INFINITE = {"sec": 9223372036, "nsec": 854775807}       # RMW_DURATION_INFINITE
 
 
@@ -96,11 +97,13 @@ def _name(names, value) -> str:
 def qos_profiles(profiles) -> list:
     """Offered QoS profiles in rosbag2's version-9 form: policy names, durations {sec, nsec}."""
     return [{"history": _name(HISTORY, q.history), "depth": int(q.depth),
-             "reliability": _name(RELIABILITY, q.reliability), "durability": _name(DURABILITY, q.durability),
+             "reliability": _name(RELIABILITY, q.reliability), "durability": _name(DURABILITY,
+                                                                                   q.durability),
              "deadline": _duration(q.deadline), "lifespan": _duration(q.lifespan),
              "liveliness": _name(LIVELINESS, q.liveliness),
              "liveliness_lease_duration": _duration(q.liveliness_lease_duration),
-             "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions)} for q in profiles]
+             "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions)} for q
+            in profiles]
 
 
 def qos_yaml(profiles) -> str:
@@ -159,7 +162,8 @@ def resolve_mcap(path) -> str:
 # Recovery of truncated files: walk the records, keep what is whole.
 
 MAGIC = b"\x89MCAP0\r\n"
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = (0x01, 0x02, 0x03, 0x04, 0x05,
+                                                                     0x06)
 OP_METADATA = 0x0C
 
 
@@ -209,7 +213,8 @@ def _chunk_records(body: bytes):
     data, o = _bytes(body, o, wide=True)
     if compression == "zstd":
         import zstandard
-        data = zstandard.ZstdDecompressor().decompress(data, max_output_size=struct.unpack_from("<Q", body, 16)[0])
+        size = struct.unpack_from("<Q", body, 16)[0]
+        data = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     elif compression == "lz4":
         import lz4.frame
         data = lz4.frame.decompress(data)
@@ -263,7 +268,8 @@ def recover(src: str, dst: str, compression: str = "zstd"):
                 torn_chunks += 1
         else:
             take(op, body)
-    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE}[compression]
     with open(dst, "wb") as f:
         w = Writer(f, compression=comp)
         w.start(profile=profile, library="fivebar mcap recover")

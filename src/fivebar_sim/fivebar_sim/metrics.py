@@ -24,11 +24,12 @@ def plan_mask(t, t_start, duration):
 
 def tracking(t, C, C_plan, goal, t_cross=None) -> dict:
     """End-effector error |C - C_plan| over the samples given (those of the plan), its value at the
-    last one and at the sample nearest the crossing time, and the distance to the goal at the end."""
+    last one and at the sample nearest the crossing time, and the distance to the goal at the
+    end."""
     e = np.hypot(*(np.asarray(C) - np.asarray(C_plan)).T)
     out = {"ee_error_max": float(e.max()), "ee_error_rms": float(np.sqrt(np.mean(e ** 2))),
-           "ee_error_end": float(e[-1]), "final_C": np.asarray(C)[-1].tolist(), "t_final": float(t[-1]),
-           "goal": list(goal)}
+           "ee_error_end": float(e[-1]), "final_C": np.asarray(C)[-1].tolist(),
+           "t_final": float(t[-1]), "goal": list(goal)}
     out["goal_distance"] = float(np.hypot(*(np.asarray(C)[-1] - np.asarray(goal, dtype=float))))
     out["reached_goal"] = bool(out["goal_distance"] < GOAL_TOLERANCE)
     if t_cross is not None:

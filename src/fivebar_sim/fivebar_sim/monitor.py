@@ -33,28 +33,35 @@ class Monitor(Node):
         self._raw = {"ee": [], "cmd": [], "js": []}
         self.ee, self.js_raw, self.cmd = {}, {}, {}          # decoded from _raw by decode()
         self._ee_max = -1
-        self.sim_diag = {}          # the drives' status up to the first report at or after the plan's end
-        self.sim_after = {}         # their last report after it (the run's teardown; external drives
-                                    # starved of commands once the run stops its nodes)
+        # the drives' status up to the first report at or after the plan's end
+        self.sim_diag = {}
+        # their last report after it (the run's teardown; external drives starved of commands once
+        # the run stops its nodes)
+        self.sim_after = {}
         self.dyn_diag = {}
         self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED_READER)
-        self.create_subscription(String, "fivebar/planner_status", self._status, QOS_LATCHED_READER)
+        self.create_subscription(String, "fivebar/planner_status", self._status,
+                                 QOS_LATCHED_READER)
         self._subs = []
         if commands:
             self._subs.append(self.create_subscription(JointTrajectory, "fivebar/joint_command",
-                                                       self._raw["cmd"].append, QOS_OBSERVE, raw=True))
+                                                       self._raw["cmd"].append, QOS_OBSERVE,
+                                                       raw=True))
         if digest:
-            self._subs.append(self.create_subscription(JointState, "joint_states", self._raw["js"].append,
+            self._subs.append(self.create_subscription(JointState, "joint_states",
+                                                       self._raw["js"].append,
                                                        QOS_OBSERVE, raw=True))
         self.armed = False
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
 
-    EXPECTED_PUBLISHERS = {"fivebar/plan": 1, "fivebar/setpoint": 1, "fivebar/joint_command": 1, "/clock": 1,
+    EXPECTED_PUBLISHERS = {"fivebar/plan": 1, "fivebar/setpoint": 1, "fivebar/joint_command": 1,
+                           "/clock": 1,
                            "joint_states": 1, "fivebar/end_effector": 1, "fivebar/feedforward": 1,
                            "fivebar/markers": 1, "fivebar/planner_status": 1, "/diagnostics": 3}
 
     def check_sources(self):
-        """Publishers on the suite's topics beyond the run's own (graph API): the most seen so far."""
+        """Publishers on the suite's topics beyond the run's own (graph API): the most seen so
+        far."""
         for topic, expected in self.EXPECTED_PUBLISHERS.items():
             n = self.count_publishers(self.resolve_topic_name(topic))
             if n > expected:
@@ -64,9 +71,10 @@ class Monitor(Node):
     def arm(self):
         """Subscribe to fivebar/end_effector, which the sim waits for, once the other streams are
         matched: then nothing of the run is missed."""
-        if not self.armed and self.plan_doc is not None and all(s.get_publisher_count() > 0 for s in self._subs):
-            self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append, QOS_OBSERVE,
-                                     raw=True)
+        if not self.armed and self.plan_doc is not None and all(s.get_publisher_count() > 0 for s
+                                                                in self._subs):
+            self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append,
+                                     QOS_OBSERVE, raw=True)
             self.armed = True
         return self.armed
 
@@ -85,8 +93,10 @@ class Monitor(Node):
 
     @property
     def plan_doc(self):
-        """The plan that ran: the one the dynamics node last reported following, else the first seen."""
-        return self.plans.get(self.followed[-1] if self.followed else None, self.plans.get(self.first_plan))
+        """The plan that ran: the one the dynamics node last reported following, else the first
+        seen."""
+        return self.plans.get(self.followed[-1] if self.followed else None,
+                              self.plans.get(self.first_plan))
 
     def _json(self, m, keys):
         try:
@@ -170,10 +180,12 @@ def summarize_run(mon: Monitor, recording=None) -> dict:
     out.pop("series", None)
     if mon.sim_after:
         out["sim_after_plan"] = {k: mon.sim_after.get(k) for k in
-                                 ("sim_time", "state", "level", "message", "underruns", "faults", "late_commands")}
+                                 ("sim_time", "state", "level", "message", "underruns", "faults",
+                                  "late_commands")}
     out["dynamics"] = mon.dyn_diag
     if "peak_command" not in out and "peak_command_1" in mon.dyn_diag:
-        out["peak_command"] = [float(mon.dyn_diag["peak_command_1"]), float(mon.dyn_diag["peak_command_2"])]
+        out["peak_command"] = [float(mon.dyn_diag["peak_command_1"]),
+                               float(mon.dyn_diag["peak_command_2"])]
         out["commands"] = int(mon.dyn_diag["commands"])
     end = mon.t_end_ns()
     keys = [k for k in sorted(mon.js_raw) if end is None or k <= end]
@@ -183,6 +195,7 @@ def summarize_run(mon: Monitor, recording=None) -> dict:
     if mon._raw["js"]:
         out["joint_states_digest"] = h.hexdigest()
         out["joint_states_count"] = len(keys)
-    out["received"] = {"fivebar/end_effector": len(mon._raw["ee"]), "fivebar/joint_command": len(mon._raw["cmd"]),
+    out["received"] = {"fivebar/end_effector": len(mon._raw["ee"]),
+                       "fivebar/joint_command": len(mon._raw["cmd"]),
                        "joint_states": len(mon._raw["js"])}
     return out

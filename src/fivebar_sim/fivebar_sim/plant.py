@@ -1,4 +1,5 @@
-"""The harmonic-drive plant: forward dynamics of the flexible-joint 5R through type 2 singularities.
+"""The harmonic-drive plant: forward dynamics of the flexible-joint 5R through type 2
+singularities.
 
 Coordinates. The link side is integrated in the task coordinates x = (x_C, y_C) and their rates,
 with the link angles from inverse kinematics in the working mode. The closed chain then holds
@@ -77,12 +78,12 @@ def _elbow(ox, Lp, Ld, sg, x, y):
     d = math.sqrt(d2)
     if not (d < Lp + Ld and d > abs(Lp - Ld)):
         return 0.0, 0.0, False
-    l = (Lp * Lp - Ld * Ld + d2) / (2.0 * d)
-    h2 = Lp * Lp - l * l
+    along = (Lp * Lp - Ld * Ld + d2) / (2.0 * d)
+    h2 = Lp * Lp - along * along
     h = math.sqrt(h2) if h2 > 0.0 else 0.0
     ux = dx / d
     uy = dy / d
-    return ox + l * ux - sg * h * uy, l * uy + sg * h * ux, True
+    return ox + along * ux - sg * h * uy, along * uy + sg * h * ux, True
 
 
 @njit(cache=True)
@@ -406,12 +407,15 @@ class Plant:
         if hold not in HOLDS:
             raise ValueError(f"hold = {hold!r} is invalid: must be one of {HOLDS}")
         if servo_update not in SERVO_UPDATES:
-            raise ValueError(f"servo_update = {servo_update!r} is invalid: must be one of {SERVO_UPDATES}")
+            raise ValueError(f"servo_update = {servo_update!r} is invalid: must be one of "
+                             f"{SERVO_UPDATES}")
         for name, v in (("c_motor", c_motor), ("c_link", c_link)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} = {v!r} is invalid: must be a finite number >= 0 (N m s/rad)")
+                raise ValueError(f"{name} = {v!r} is invalid: must be a finite number >= 0 (N m "
+                                 f"s/rad)")
         self.p = p
         self.prm = pack(p, c_motor, c_link)
+        self.torque_limit = self.kp = self.kd = None        # set (validated) just below
         self.set_torque_limit(torque_limit)
         self.servo_update = servo_update
         self.set_gains(kp, kd)
@@ -435,7 +439,8 @@ class Plant:
         """Load the compiled kernels now, not in the first control period (a real-time loop must
         not pay milliseconds of dispatch there)."""
         y = np.zeros(N_STATE)
-        fill_inputs(self._U, self.last_tau, self.last_tau, False, self._zero4, self._zero4, False, self.period)
+        fill_inputs(self._U, self.last_tau, self.last_tau, False, self._zero4, self._zero4, False,
+                    self.period)
         integrate(self.prm, y, self.h, 1, self._U, self._acc)
 
     def set_gains(self, kp, kd):
@@ -448,7 +453,8 @@ class Plant:
 
     def set_torque_limit(self, torque_limit: float | None):
         if torque_limit is not None and not (torque_limit > 0):
-            raise ValueError(f"torque_limit = {torque_limit!r} is invalid: must be > 0 N m or None")
+            raise ValueError(f"torque_limit = {torque_limit!r} is invalid: must be > 0 N m or "
+                             f"None")
         self.torque_limit = torque_limit
         self.prm[TLIM_] = torque_limit or 0.0
 
@@ -480,7 +486,8 @@ class Plant:
         self.set_state([x, y, 0.0, 0.0, -self.p.n * q1, -self.p.n * q2, 0.0, 0.0], t)
 
     def reset_from_joints(self, q1: float, q2: float, assembly: str, t: float = 0.0):
-        """Link angles (q_1, q_2) in an assembly mode ('left'/'right'), at rest, springs unloaded."""
+        """Link angles (q_1, q_2) in an assembly mode ('left'/'right'), at rest, springs
+        unloaded."""
         x, y = dk(self.p, q1, q2, assembly)
         self.reset_at_rest(x, y, t)
 
@@ -501,7 +508,8 @@ class Plant:
     def _sync_rigid(self):
         if self.p.rigid:
             o = self.joint_outputs()
-            self.y[4:8] = [-self.p.n * o["q1"], -self.p.n * o["q2"], -self.p.n * o["qd1"], -self.p.n * o["qd2"]]
+            self.y[4:8] = [-self.p.n * o["q1"], -self.p.n * o["q2"], -self.p.n * o["qd1"],
+                           -self.p.n * o["qd2"]]
 
     def joint_outputs(self, y=None) -> dict:
         st = outputs(self.prm, self.y if y is None else y, self._out)
@@ -524,7 +532,8 @@ class Plant:
     def _check_tau(tau, what="torque"):
         a = np.asarray(tau, dtype=float)
         if not np.isfinite(a).all():
-            raise ValueError(f"{what} {np.asarray(tau).tolist()} rejected: torques must be finite (N m)")
+            raise ValueError(f"{what} {np.asarray(tau).tolist()} rejected: torques must be finite "
+                             f"(N m)")
         return a
 
     def step(self, command, ref=None, ref_next=None):
@@ -537,7 +546,8 @@ class Plant:
         r = self._zero4 if ref is None else self._check_ref(ref)
         rn = self._zero4 if ref_next is None else self._check_ref(ref_next)
         U = self._U
-        fill_inputs(U, self.last_tau, cmd, self.hold == "foh", r, rn, ref_next is not None, self.period)
+        fill_inputs(U, self.last_tau, cmd, self.hold == "foh", r, rn, ref_next is not None,
+                    self.period)
         if self.servo_update == "period" and ref is not None and not self.braked:
             qa, wa = self._motor_state()
             U[:, 0:2] += self.kp * (r[:2] - qa) + self.kd * (r[2:] - wa)
@@ -547,13 +557,15 @@ class Plant:
     def _check_ref(self, ref):
         r = self._check_tau(ref, "reference")
         if r.shape != (4,):
-            raise ValueError(f"reference {ref!r} rejected: need [q_ref1, q_ref2, qd_ref1, qd_ref2]")
+            raise ValueError(f"reference {ref!r} rejected: need [q_ref1, q_ref2, qd_ref1, "
+                             f"qd_ref2]")
         return r
 
     def _motor_state(self):
         if self.p.rigid:
             o = self.joint_outputs()
-            return (-self.p.n * np.array([o["q1"], o["q2"]]), -self.p.n * np.array([o["qd1"], o["qd2"]]))
+            return (-self.p.n * np.array([o["q1"], o["q2"]]), -self.p.n * np.array([o["qd1"],
+                                                                                    o["qd2"]]))
         return self.y[4:6].copy(), self.y[6:8].copy()
 
     def step_function(self, torque_of_t):

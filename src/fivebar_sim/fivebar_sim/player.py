@@ -23,17 +23,23 @@ def _qos(meta: dict) -> QoSProfile:
     durable = reliable = True
     try:
         profiles = yaml.safe_load(meta.get("offered_qos_profiles", "")) or []
-        durable = all(q.get("durability") in ("transient_local", 1) for q in profiles) if profiles else False
-        reliable = all(q.get("reliability", 1) in ("reliable", 1) for q in profiles) if profiles else True
+        durable = all(q.get("durability") in ("transient_local",
+                                              1) for q in profiles) if profiles else False
+        reliable = all(q.get("reliability", 1) in ("reliable",
+                                                   1) for q in profiles) if profiles else True
     except (yaml.YAMLError, AttributeError, TypeError, ValueError):
         durable = False
-    return QoSProfile(depth=20000,          # a reader may lag 20 s of a 1 kHz stream without a loss
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+    # a reader may lag 20 s of a 1 kHz stream without a loss
+    return QoSProfile(depth=20000,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
+                      else DurabilityPolicy.VOLATILE,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT)
 
 
 class Player(Node):
-    def __init__(self, path, rate=1.0, topics=None, publish_clock=False, clock_rate=100.0, loop=False):
+    def __init__(self, path, rate=1.0, topics=None, publish_clock=False, clock_rate=100.0,
+                 loop=False):
         super().__init__("fivebar_player")
         from mcap.reader import make_reader
 
@@ -51,7 +57,8 @@ class Player(Node):
             schema = summary.schemas.get(ch.schema_id)
             cls = message_class(schema.name)
             self.pubs[cid] = self.create_publisher(cls, ch.topic, _qos(ch.metadata))
-        self.has_clock = any(ch.topic == "/clock" for cid, ch in summary.channels.items() if cid in self.pubs)
+        self.has_clock = any(ch.topic == "/clock" for cid,
+                             ch in summary.channels.items() if cid in self.pubs)
         self.clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=100)) \
             if publish_clock and not self.has_clock else None
         self.clock_period_ns = int(1e9 / clock_rate)
@@ -96,8 +103,8 @@ class Player(Node):
                         time.sleep(min(0.01, due - now))
                 if should_stop():
                     return self.sent
-                if self.clock_pub and (last_clock is None or message.log_time - last_clock >= self.clock_period_ns
-                                       or message.log_time < last_clock):
+                if self.clock_pub and (last_clock is None or message.log_time - last_clock
+                                       >= self.clock_period_ns or message.log_time < last_clock):
                     set_stamp_ns(clock.clock, message.log_time)
                     self.clock_pub.publish(clock)
                     last_clock = message.log_time

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fivebar_dynamics.kinematics import KinematicsError, joint_positions, type1_measures, type2_measure
+from fivebar_dynamics.kinematics import (KinematicsError, joint_positions, type1_measures,
+                                         type2_measure)
 
 
 def _plt():
@@ -118,7 +119,8 @@ def plot_simulation(p, plan, res, path):
     a.set_xlabel("t [s]")
     a.grid(alpha=0.3)
     s = res.summary
-    fig.suptitle(f"case {plan.spec.case}: {res.config.hold}, period {res.config.period * 1e3:g} ms, "
+    fig.suptitle(f"case {plan.spec.case}: {res.config.hold}, period {res.config.period * 1e3:g} "
+                 f"ms, "
                  f"assembly {s['assembly_before']} -> {s['assembly_after']}, max error "
                  f"{s.get('ee_error_max', float('nan')):.3g} m")
     fig.tight_layout()
@@ -127,43 +129,53 @@ def plot_simulation(p, plan, res, path):
 
 
 def plot_analysis(p, res, out_dir, title=""):
-    """The analysis figures of a recorded run; returns the files written."""
+    """The analysis figures of a recorded run (torques, path, error, linkage); returns the files
+    written."""
     import os
 
     plt = _plt()
     os.makedirs(out_dir, exist_ok=True)
     s = res["series"]
-    files = []
     cr = [c["t_s"] for c in res.get("crossings", [])]
-
-    def save(fig, name):
+    files = []
+    figures = ([("torques.png", _torques_figure)] if "tau" in s else []) + [
+        ("path.png", _path_figure), ("error.png", _error_figure), ("linkage.png", _linkage_figure)]
+    for name, draw in figures:
+        fig, ax = plt.subplots(figsize=(8, 4) if name in ("torques.png", "error.png") else (7, 6))
+        draw(ax, p, s, cr, title)
         path = os.path.join(out_dir, name)
         fig.tight_layout()
         fig.savefig(path, dpi=100)
         plt.close(fig)
         files.append(path)
+    return files
 
-    if "tau" in s:
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for i in range(2):
-            ax.plot(s["t_cmd"], s["tau"][:, i], label=f"actuator {i + 1}")
-        for t in cr:
-            ax.axvline(t, color="r", ls=":", lw=1)
-        big = np.max(np.abs(s["tau"]))
-        if big > 100:
-            ax.set_yscale("symlog", linthresh=10)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("commanded motor torque [N m]")
-        ax.set_title(f"{title} motor torques")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        save(fig, "torques.png")
-    fig, ax = plt.subplots(figsize=(7, 6))
+
+def _mark_crossings(ax, cr):
+    for t in cr:
+        ax.axvline(t, color="r", ls=":", lw=1)
+
+
+def _torques_figure(ax, p, s, cr, title):
+    for i in range(2):
+        ax.plot(s["t_cmd"], s["tau"][:, i], label=f"actuator {i + 1}")
+    _mark_crossings(ax, cr)
+    if np.max(np.abs(s["tau"])) > 100:
+        ax.set_yscale("symlog", linthresh=10)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("commanded motor torque [N m]")
+    ax.set_title(f"{title} motor torques")
+    ax.legend()
+    ax.grid(alpha=0.3)
+
+
+def _path_figure(ax, p, s, cr, title):
     C, Cp = s["C"], s["C_plan"]
     pad = 0.07
     xs = np.concatenate([C[:, 0], Cp[:, 0]])
     ys = np.concatenate([C[:, 1], Cp[:, 1]])
-    singular_loci(ax, p, (xs.min() - pad, xs.max() + pad), (ys.min() - pad, ys.max() + pad), n=200)
+    singular_loci(ax, p, (xs.min() - pad, xs.max() + pad), (ys.min() - pad, ys.max() + pad),
+                  n=200)
     ax.plot(Cp[:, 0], Cp[:, 1], "k-", lw=4, alpha=0.25, label="planned")
     ax.plot(C[:, 0], C[:, 1], "b-", lw=1, label="measured")
     ax.set_aspect("equal")
@@ -171,18 +183,19 @@ def plot_analysis(p, res, out_dir, title=""):
     ax.set_ylabel("y [m]")
     ax.set_title(f"{title} end-effector path")
     ax.legend(fontsize=8)
-    save(fig, "path.png")
-    fig, ax = plt.subplots(figsize=(8, 4))
+
+
+def _error_figure(ax, p, s, cr, title):
     ax.semilogy(s["t"], np.maximum(s["error"], 1e-16))
-    for t in cr:
-        ax.axvline(t, color="r", ls=":", lw=1)
+    _mark_crossings(ax, cr)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|C - C_plan| [m]")
     ax.set_title(f"{title} tracking error")
     ax.grid(alpha=0.3, which="both")
-    save(fig, "error.png")
-    fig, ax = plt.subplots(figsize=(7, 6))
-    t = s["t"]
+
+
+def _linkage_figure(ax, p, s, cr, title):
+    t, C, Cp = s["t"], s["C"], s["C_plan"]
     picks = [("start", 0), ("end", len(t) - 1)]
     if cr:
         picks.insert(1, ("crossing", int(np.argmin(np.abs(t - cr[0])))))
@@ -199,8 +212,6 @@ def plot_analysis(p, res, out_dir, title=""):
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(f"{title} initial, singular and final positions")
-    save(fig, "linkage.png")
-    return files
 
 
 def plot_table1(rows, path):

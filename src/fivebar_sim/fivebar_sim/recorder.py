@@ -42,10 +42,13 @@ def parse_args(argv):
     ap.add_argument("--topics", nargs="+", help="record only these topics")
     ap.add_argument("--regex", help="record only topics matching this regular expression")
     ap.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
-    ap.add_argument("--flush-interval", type=float, default=0.5, help="s of wall time (default 0.5)")
+    ap.add_argument("--flush-interval", type=float, default=0.5,
+                    help="s of wall time (default 0.5)")
     ap.add_argument("--chunk-size", type=int, default=1 << 20, help="bytes (default 1 MiB)")
-    ap.add_argument("--last", metavar="TOPIC", help="subscribe to this topic only once every topic of "
-                    "--first is recorded (a lockstep sim waiting for its subscribers then misses nothing)")
+    ap.add_argument("--last", metavar="TOPIC",
+                    help="subscribe to this topic only once every topic of "
+                    "--first is recorded (a lockstep sim waiting for its subscribers then misses "
+                    "nothing)")
     ap.add_argument("--first", nargs="+", default=[], metavar="TOPIC")
     return ap.parse_args(argv)
 
@@ -57,10 +60,13 @@ def check_output(opts):
     if opts.bag_dir and os.path.exists(target) and not os.path.isdir(target):
         raise RecorderError(f"--bag-dir {target} exists and is not a directory")
     if opts.output and os.path.isdir(target):
-        raise RecorderError(f"--output {target} is a directory (for a bag directory use --bag-dir)")
-    exists = os.path.isfile(target) if opts.output else (os.path.isdir(target) and bool(os.listdir(target)))
+        raise RecorderError(f"--output {target} is a directory (for a bag directory use "
+                            f"--bag-dir)")
+    exists = os.path.isfile(target) if opts.output else (os.path.isdir(target)
+                                                         and bool(os.listdir(target)))
     if exists and not opts.overwrite:
-        raise RecorderError(f"{target} already exists: not overwritten (give --overwrite to replace it)")
+        raise RecorderError(f"{target} already exists: not overwritten (give --overwrite to "
+                            f"replace it)")
     parent = os.path.dirname(os.path.abspath(target))
     if opts.output and not os.access(parent, os.W_OK):
         raise RecorderError(f"cannot write {target}: {parent} is not a writable directory")
@@ -77,7 +83,8 @@ class Recorder(Node):
             try:
                 os.makedirs(opts.bag_dir, exist_ok=True)
             except OSError as e:
-                raise RecorderError(f"cannot create the bag directory {opts.bag_dir}: {e.strerror}") from None
+                raise RecorderError(f"cannot create the bag directory {opts.bag_dir}: "
+                                    f"{e.strerror}") from None
             base = os.path.basename(os.path.normpath(opts.bag_dir))
             self.rel = f"{base}_0.mcap"
             self.path = os.path.join(opts.bag_dir, self.rel)
@@ -88,7 +95,8 @@ class Recorder(Node):
             self.f = open(self.path, "wb")
         except OSError as e:
             raise RecorderError(f"cannot open {self.path} for writing: {e.strerror}") from None
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}
         self.w = Writer(self.f, chunk_size=opts.chunk_size, compression=comp[opts.compression])
         self.regex = re.compile(opts.regex) if opts.regex else None
         self.wanted = set(self.resolve_topic_name(t) for t in opts.topics) if opts.topics else None
@@ -142,22 +150,28 @@ class Recorder(Node):
                 cls = message_class(tname)
                 if tname not in self.schemas:
                     definition = mcap_io.message_definition(tname)
-                    self.schemas[tname] = self.w.register_schema(tname, "ros2msg", definition.encode())
+                    self.schemas[tname] = self.w.register_schema(tname, "ros2msg",
+                                                                 definition.encode())
             except (ImportError, AttributeError, OSError, ValueError) as e:
                 self.get_logger().warning(f"not recording {topic} [{tname}]: {e}", once=True)
                 continue
             profiles = mcap_io.qos_profiles([i.qos_profile for i in infos])
             th = mcap_io.type_hash(infos)
             cid = self.w.register_channel(topic, "cdr", self.schemas[tname],
-                                          {"offered_qos_profiles": yaml.safe_dump(profiles, sort_keys=False),
+                                          {"offered_qos_profiles": yaml.safe_dump(profiles,
+                                                                                  sort_keys=False),
                                            "topic_type_hash": th})
             self.channels[topic] = (cid, tname, profiles, th)
-            durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i
+                          in infos)
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
             qos = QoSProfile(depth=QOS_OBSERVE.depth,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
-                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
-            self.subs.append(self.create_subscription(cls, topic, self._writer_for(topic, cid), qos, raw=True))
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
+                             else DurabilityPolicy.VOLATILE,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT)
+            self.subs.append(self.create_subscription(cls, topic, self._writer_for(topic, cid),
+                                                      qos, raw=True))
 
     def _writer_for(self, topic, cid):
         clock = self.get_clock()
@@ -185,9 +199,11 @@ class Recorder(Node):
             return
         start = self.first_ns or 0
         topics = {t: (tn, q, h) for t, (_, tn, q, h) in self.channels.items()}
-        meta = mcap_io.bag_metadata(self.rel, start, self.last_ns, topics, self.counts, self.opts.compression)
+        meta = mcap_io.bag_metadata(self.rel, start, self.last_ns, topics, self.counts,
+                                    self.opts.compression)
         try:
-            self.w.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(meta, sort_keys=False)})
+            text = yaml.safe_dump(meta, sort_keys=False)
+            self.w.add_metadata("rosbag2", {"serialized_metadata": text})
             self.w.finish()
             self.f.close()
             if self.opts.bag_dir:
@@ -200,8 +216,10 @@ class Recorder(Node):
         total = sum(self.counts.values())
         wall = time.monotonic() - self.wall0
         cpu = time.process_time() - self.cpu0
-        self.get_logger().info(f"wrote {total} messages on {len(self.channels)} topics to {self.path}; "
-                               f"recorder CPU {cpu:.3f} s over {wall:.3f} s ({100 * cpu / wall:.1f}% of one core)")
+        self.get_logger().info(f"wrote {total} messages on {len(self.channels)} topics to "
+                               f"{self.path}; "
+                               f"recorder CPU {cpu:.3f} s over {wall:.3f} s "
+                               f"({100 * cpu / wall:.1f}% of one core)")
 
 
 def main(argv=None):

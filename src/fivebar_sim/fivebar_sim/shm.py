@@ -128,7 +128,8 @@ def clean_stale() -> list:
                 segments = json.load(f)
         except (OSError, ValueError):
             segments = []
-        removed += remove_unused(s for s in segments if isinstance(s, str) and s.startswith(SHM + "/fastrtps_"))
+        removed += remove_unused(s for s in segments
+                                 if isinstance(s, str) and s.startswith(SHM + "/fastrtps_"))
         try:
             os.unlink(path)
         except OSError:

@@ -44,7 +44,8 @@ def csv_torque(path):
     names = data.dtype.names or ()
     for need in ("t", "tau1", "tau2"):
         if need not in names:
-            raise ValueError(f"torque CSV {path} needs columns t, tau1, tau2 (has {', '.join(names)})")
+            raise ValueError(f"torque CSV {path} needs columns t, tau1, tau2 (has "
+                             f"{', '.join(names)})")
     t = np.atleast_1d(data["t"])
     tau = np.column_stack([np.atleast_1d(data["tau1"]), np.atleast_1d(data["tau2"])])
     if len(t) < 2 or np.any(np.diff(t) <= 0) or not np.isfinite(tau).all():
@@ -153,7 +154,8 @@ def summarize(p, res: SimResult, plan) -> dict:
     s.update(metrics.assembly(res.column("kappa2")))
     if res.C_plan is not None:
         during = metrics.plan_mask(t, 0.0, plan.T)
-        s.update(metrics.tracking(t[during], y[during, :2], res.C_plan[during], plan.spec.goal, res.crossing_time))
+        s.update(metrics.tracking(t[during], y[during, :2], res.C_plan[during], plan.spec.goal,
+                                  res.crossing_time))
         s.update(metrics.assembly(res.column("kappa2")[during]))
         later = ~during & (t > plan.T)
         s.update(metrics.after_plan(t[later], y[later, :2], y[during, :2][-1]))

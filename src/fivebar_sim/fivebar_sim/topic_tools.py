@@ -77,7 +77,8 @@ def _types(node):
 
 
 def _resolve(node, ex, topic, wait):
-    """The topic's full name and type, waiting up to `wait` more seconds for it to be discovered."""
+    """The topic's full name and type, waiting up to `wait` more seconds for it to be
+    discovered."""
     name = topic if topic.startswith("/") else "/" + topic
     end = time.monotonic() + wait
     types = _types(node)
@@ -85,7 +86,8 @@ def _resolve(node, ex, topic, wait):
         ex.spin_once(timeout_sec=0.05)
         types = _types(node)
     if name not in types:
-        raise SystemExit(f"fivebar topic: topic {name} is not published (known: {', '.join(sorted(types)) or 'none'})")
+        raise SystemExit(f"fivebar topic: topic {name} is not published (known: "
+                         f"{', '.join(sorted(types)) or 'none'})")
     return name, types[name][0]
 
 
@@ -95,14 +97,19 @@ def _qos_for(node, ex, name, wait=3.0):
     end = time.monotonic() + wait
     known = (DurabilityPolicy.TRANSIENT_LOCAL, DurabilityPolicy.VOLATILE)
     infos = node.get_publishers_info_by_topic(name)
-    while (not infos or any(i.qos_profile.durability not in known for i in infos)) and time.monotonic() < end:
+    while (not infos or any(i.qos_profile.durability not in known for i
+                            in infos)) and time.monotonic() < end:
         ex.spin_once(timeout_sec=0.05)
         infos = node.get_publishers_info_by_topic(name)
-    durable = infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    reliable = infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    durable = infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i
+                            in infos)
+    reliable = infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i
+                             in infos)
     return QoSProfile(depth=100,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
+                      else DurabilityPolicy.VOLATILE,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT)
 
 
 def run(args) -> int:
@@ -153,6 +160,7 @@ def _report_hz(times):
     d = [b - a for a, b in zip(times, times[1:])]
     mean = sum(d) / len(d)
     std = math.sqrt(sum((x - mean) ** 2 for x in d) / len(d))
-    print(f"average rate: {1.0 / mean:.3f}\n\tmin: {min(d):.3f}s max: {max(d):.3f}s std dev: {std:.5f}s "
+    print(f"average rate: {1.0 / mean:.3f}\n\tmin: {min(d):.3f}s max: {max(d):.3f}s std dev: "
+          f"{std:.5f}s "
           f"window: {len(times)}", flush=True)
     sys.stdout.flush()

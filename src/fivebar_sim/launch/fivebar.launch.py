@@ -10,8 +10,8 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, ExecuteProcess, LogInfo, OpaqueFunction, \
-    RegisterEventHandler
+from launch.actions import (DeclareLaunchArgument, EmitEvent, ExecuteProcess, LogInfo,
+                            OpaqueFunction, RegisterEventHandler)
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -24,7 +24,8 @@ def _end_on_exit(action, only_failure):
     def on_exit(event, context):
         if only_failure and event.returncode == 0:
             return None
-        return [LogInfo(msg=f"{event.action.name} ended with status {event.returncode}: ending the launch"),
+        return [LogInfo(msg=f"{event.action.name} ended with status {event.returncode}: ending "
+                        f"the launch"),
                 EmitEvent(event=Shutdown(reason=f"{event.action.name} ended"))]
     return RegisterEventHandler(OnProcessExit(target_action=action, on_exit=on_exit))
 
@@ -42,11 +43,14 @@ def _actions(context):
     }
     out = []
     for package, executable, _ in bringup.NODES:
-        node = Node(package=package, executable=executable, name=executable, namespace=ns, output="screen",
-                    remappings=bringup.remaps(ns), parameters=files + [overrides.get(executable, {})])
+        node = Node(package=package, executable=executable, name=executable, namespace=ns,
+                    output="screen",
+                    remappings=bringup.remaps(ns), parameters=files + [overrides.get(executable,
+                                                                                     {})])
         out += [node, _end_on_exit(node, only_failure=False)]
     if record:
-        rec = ExecuteProcess(cmd=bringup.recorder_command(record, False, ns), name="recorder", output="screen")
+        rec = ExecuteProcess(cmd=bringup.recorder_command(record, False, ns), name="recorder",
+                             output="screen")
         out += [rec, _end_on_exit(rec, only_failure=True)]
     watch = ExecuteProcess(cmd=bringup.watch_command(ns, timeout), name="watch", output="screen")
     out += [watch, _end_on_exit(watch, only_failure=False)]
@@ -56,9 +60,11 @@ def _actions(context):
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("case", default_value="D", description="A1, A2, B, C or D"),
-        DeclareLaunchArgument("mode", default_value="lockstep", description="lockstep or realtime"),
+        DeclareLaunchArgument("mode", default_value="lockstep",
+                              description="lockstep or realtime"),
         DeclareLaunchArgument("namespace", default_value="", description="e.g. robot1"),
-        DeclareLaunchArgument("record", default_value="", description="record every topic to this .mcap file"),
+        DeclareLaunchArgument("record", default_value="",
+                              description="record every topic to this .mcap file"),
         DeclareLaunchArgument("timeout", default_value="300.0", description="wall-clock limit, s"),
         OpaqueFunction(function=_actions),
     ])

@@ -39,12 +39,15 @@ def register(sub):
                     help="zoh: the period's mean torque held; foh: ramp to the period-end torque")
     ap.add_argument("--exact", action="store_true",
                     help="evaluate the torque at every integrator stage instead of holding it")
-    ap.add_argument("--period", type=float, default=1e-3, help="control period in s (default 1 ms)")
-    ap.add_argument("--substeps", type=int, default=10, help="RK4 substeps per period (default 10)")
+    ap.add_argument("--period", type=float, default=1e-3,
+                    help="control period in s (default 1 ms)")
+    ap.add_argument("--substeps", type=int, default=10,
+                    help="RK4 substeps per period (default 10)")
     ap.add_argument("--torque-limit", type=float, help="saturation per motor, N m")
     ap.add_argument("--c-motor", type=float, default=0.0, help="motor viscous friction, N m s/rad")
     ap.add_argument("--c-link", type=float, default=0.0, help="link viscous friction, N m s/rad")
-    ap.add_argument("--sim-time", dest="sim_duration", type=float, help="simulated time, s (default: the plan duration T)")
+    ap.add_argument("--sim-time", dest="sim_duration", type=float,
+                    help="simulated time, s (default: the plan duration T)")
     ap.add_argument("--torque-csv", metavar="FILE", help="drive with this history (t, tau1, tau2)")
     ap.add_argument("--csv", metavar="FILE", help="write the simulated state per period")
     ap.add_argument("--plot", metavar="PNG")
@@ -67,7 +70,8 @@ def cmd_plan(args):
     print(f"case {rep['case']}: {rep['model']} model, C0 = {tuple(rep['start'])} -> Cf = "
           f"{tuple(rep['goal'])} m in T = {rep['duration']:g} s")
     print(f"degree {rep['degree']} ({len(rep['conditions'])} conditions), condition number "
-          f"{rep['condition_number']:.3g}, max residual {rep['max_relative_residual']:.2e} (relative to max |s^(k)|)")
+          f"{rep['condition_number']:.3g}, max residual {rep['max_relative_residual']:.2e} "
+          f"(relative to max |s^(k)|)")
     paper = rep["paper_coefficients"]
     print(f"{'j':>3} {'c_j (t in s)':>22} {'paper':>12}")
     for j, c in enumerate(rep["coefficients"]):
@@ -83,7 +87,8 @@ def cmd_plan(args):
         print(f"crossing {i}: t_s = {c['t_s']:.12g} s, s* = {c['s_star']:.15g}, C = "
               f"({c['point'][0]:.9g}, {c['point'][1]:.12g}) m, s' = {c['speed']:.9g}, s'' = {sdd}")
         state = "met" if c["condition_met"] else "NOT met: torques grow without bound there"
-        print(f"            t_s . W_p = {c['residual_N']:.3e} N (relative {c['residual_rel']:.2e}): "
+        print(f"            t_s . W_p = {c['residual_N']:.3e} N (relative "
+              f"{c['residual_rel']:.2e}): "
               f"condition {state}")
     return 0
 
@@ -96,7 +101,8 @@ def _instants(args, plan):
             raise UsageError(f"--rate {args.rate} is invalid: must be > 0 Hz")
         n = int(round(plan.T * args.rate))
         if n > MAX_INSTANTS:
-            raise UsageError(f"--rate {args.rate:g} gives {n} instants over T = {plan.T:g} s: at most "
+            raise UsageError(f"--rate {args.rate:g} gives {n} instants over T = {plan.T:g} s: at "
+                             f"most "
                              f"{MAX_INSTANTS} (rate <= {MAX_INSTANTS / plan.T:g} Hz)")
         return np.arange(n + 1) / args.rate
     if args.t:
@@ -133,7 +139,8 @@ def cmd_feedforward(args):
                    "tau": ff.tau[0].T, "unbounded": ff.unbounded})
         return 0
     if not args.csv or args.t:
-        rows = range(len(t)) if len(t) <= 40 else list(range(5)) + [None] + list(range(len(t) - 5, len(t)))
+        rows = range(len(t)) if len(t) <= 40 else list(range(5)) + [None] + list(range(len(t) - 5,
+                                                                                       len(t)))
         print(f"{'t [s]':>9} {'q1 [rad]':>11} {'q2 [rad]':>11} {'qa1 [rad]':>12} {'qa2 [rad]':>12}"
               f" {'tau1 [N m]':>12} {'tau2 [N m]':>12}")
         for i in rows:
@@ -141,14 +148,65 @@ def cmd_feedforward(args):
                 print(f"{'...':>9}")
                 continue
             flag = "  unbounded (crossing condition not met)" if ff.unbounded[i] else ""
-            print(f"{t[i]:9.4f} {ff.q[0, 0, i]:11.6f} {ff.q[0, 1, i]:11.6f} {ff.qa[0, 0, i]:12.5f} "
+            print(f"{t[i]:9.4f} {ff.q[0, 0, i]:11.6f} {ff.q[0, 1, i]:11.6f} "
+                  f"{ff.qa[0, 0, i]:12.5f} "
                   f"{ff.qa[0, 1, i]:12.5f} {ff.tau[0, 0, i]:12.6g} {ff.tau[0, 1, i]:12.6g}{flag}")
     finite = np.isfinite(ff.tau[0])
-    peak = [np.max(np.abs(ff.tau[0, i][finite[i]])) if finite[i].any() else np.nan for i in range(2)]
-    print(f"case {plan.spec.case}: {len(t)} instants, peak |tau| = {peak[0]:.6g}, {peak[1]:.6g} N m"
-          + ("; flagged unbounded near a crossing whose condition is not met" if ff.unbounded.any() else ""),
+    peak = [np.max(np.abs(ff.tau[0,
+                                 i][finite[i]])) if finite[i].any() else np.nan for i in range(2)]
+    print(f"case {plan.spec.case}: {len(t)} instants, peak |tau| = {peak[0]:.6g}, {peak[1]:.6g} N "
+          f"m"
+          + ("; flagged unbounded near a crossing whose condition is not met"
+             if ff.unbounded.any() else ""),
           file=sys.stderr if args.csv and not args.t else sys.stdout)
     return 0
+
+
+def _progress(who, every=2.0):
+    """A progress callback (k of n) printing to stderr at most every `every` s of wall time."""
+    started = time.monotonic()
+    shown = [started]
+
+    def progress(k, n):
+        now = time.monotonic()
+        if now - shown[0] >= every or (k == n and now - started >= every):
+            shown[0] = now
+            print(f"{who}: {k}/{n} periods ({100 * k // n}%), {now - started:.1f} s",
+                  file=sys.stderr, flush=True)
+    return progress
+
+
+def _write_simulation_csv(path, res):
+    from ..plant import OUT_NAMES
+    head = ["t", "x", "y", "xd", "yd", "qa1", "qa2", "qda1", "qda2", "work", "dissipated",
+            *OUT_NAMES, "tau1", "tau2"]
+    tau = np.vstack([res.tau, res.tau[-1:]])
+    np.savetxt(path, np.column_stack([res.t, res.y, res.out, tau]), delimiter=",",
+               header=",".join(head), comments="", fmt="%.12g")
+
+
+def _print_simulation(case, s):
+    print(f"case {case}: {s['periods']} periods of {s['period'] * 1e3:g} ms, "
+          f"{s['substeps']} RK4 substeps, torque {'at every stage' if s['exact'] else s['hold']}")
+    if "ee_error_max" in s:
+        cr = (f", at the crossing (t = {s['crossing_time']:.6g} s) {s['ee_error_crossing']:.3e} m"
+              if "ee_error_crossing" in s else "")
+        print(f"  end-effector error: max {s['ee_error_max']:.3e} m{cr}, at the end "
+              f"{s['ee_error_end']:.3e} m")
+        print(f"  link angle error max {s['link_error_max']:.3e} rad, motor angle error max "
+              f"{s['motor_error_max']:.3e} rad")
+        print(f"  final C = ({s['final_C'][0]:.6f}, {s['final_C'][1]:.6f}) m, goal "
+              f"{'reached' if s['reached_goal'] else 'NOT reached'} (distance "
+              f"{s['goal_distance']:.3e} m)")
+    print(f"  assembly mode {s['assembly_before']} -> {s['assembly_after']} "
+          f"({s['type2_crossings']} type 2 crossing(s))")
+    print(f"  peak applied |tau| = {s['peak_tau'][0]:.6g}, {s['peak_tau'][1]:.6g} N m")
+    if s["torque_limit"]:
+        print(f"  torque limit {s['torque_limit']:g} N m: saturated in {s['saturated_periods']} "
+              f"period(s), max demand {s['max_torque_demand']:.4g} N m")
+    print(f"  energy balance |E - E0 - (W_tau - D_friction)| / scale = "
+          f"{s['energy_balance_rel']:.2e} "
+          f"(work of the torques {s['work_J']:.6g} J)")
 
 
 def cmd_simulate(args):
@@ -171,18 +229,8 @@ def cmd_simulate(args):
         if cfg.duration is None:
             cfg.duration = t_end
 
-    started = time.monotonic()
-    shown = [started]
-
-    def progress(k, n):
-        now = time.monotonic()
-        if now - shown[0] >= 2.0 or (k == n and now - started >= 2.0):
-            shown[0] = now
-            print(f"simulate: {k}/{n} periods ({100 * k // n}%), {now - started:.1f} s",
-                  file=sys.stderr, flush=True)
-
     try:
-        res = simulate(p, plan, cfg, torque, progress if not args.json else None)
+        res = simulate(p, plan, cfg, torque, None if args.json else _progress("simulate"))
     except ValueError as e:
         raise UsageError(str(e)) from None
     except PlantError as e:
@@ -190,34 +238,12 @@ def cmd_simulate(args):
         return 1
     s = res.summary
     if args.csv:
-        from ..plant import OUT_NAMES
-        head = ["t", "x", "y", "xd", "yd", "qa1", "qa2", "qda1", "qda2", "work", "dissipated",
-                *OUT_NAMES, "tau1", "tau2"]
-        tau = np.vstack([res.tau, res.tau[-1:]])
-        np.savetxt(args.csv, np.column_stack([res.t, res.y, res.out, tau]), delimiter=",",
-                   header=",".join(head), comments="", fmt="%.12g")
+        _write_simulation_csv(args.csv, res)
     if args.plot:
         plot_simulation(p, plan, res, args.plot)
     status = 3 if s.get("reached_goal") is False else 0        # 3: the goal was not reached
     if args.json:
         dump_json({"case": plan.spec.case, **s})
         return status
-    print(f"case {plan.spec.case}: {s['periods']} periods of {s['period'] * 1e3:g} ms, "
-          f"{s['substeps']} RK4 substeps, torque {'at every stage' if s['exact'] else s['hold']}")
-    if "ee_error_max" in s:
-        cr = (f", at the crossing (t = {s['crossing_time']:.6g} s) {s['ee_error_crossing']:.3e} m"
-              if "ee_error_crossing" in s else "")
-        print(f"  end-effector error: max {s['ee_error_max']:.3e} m{cr}, at the end {s['ee_error_end']:.3e} m")
-        print(f"  link angle error max {s['link_error_max']:.3e} rad, motor angle error max "
-              f"{s['motor_error_max']:.3e} rad")
-        print(f"  final C = ({s['final_C'][0]:.6f}, {s['final_C'][1]:.6f}) m, goal "
-              f"{'reached' if s['reached_goal'] else 'NOT reached'} (distance {s['goal_distance']:.3e} m)")
-    print(f"  assembly mode {s['assembly_before']} -> {s['assembly_after']} "
-          f"({s['type2_crossings']} type 2 crossing(s))")
-    print(f"  peak applied |tau| = {s['peak_tau'][0]:.6g}, {s['peak_tau'][1]:.6g} N m")
-    if s["torque_limit"]:
-        print(f"  torque limit {s['torque_limit']:g} N m: saturated in {s['saturated_periods']} "
-              f"period(s), max demand {s['max_torque_demand']:.4g} N m")
-    print(f"  energy balance |E - E0 - (W_tau - D_friction)| / scale = {s['energy_balance_rel']:.2e} "
-          f"(work of the torques {s['work_J']:.6g} J)")
+    _print_simulation(plan.spec.case, s)
     return status

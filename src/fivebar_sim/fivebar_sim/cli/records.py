@@ -18,7 +18,8 @@ def register(sub):
     ap = sub.add_parser("analyze", help="summarise a recorded run (and plot it)")
     ap.add_argument("file", help="an .mcap file or a rosbag2 bag directory")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--plot", metavar="DIR", help="write torques.png, path.png, error.png, linkage.png")
+    ap.add_argument("--plot", metavar="DIR",
+                    help="write torques.png, path.png, error.png, linkage.png")
     ap.set_defaults(func=cmd_analyze)
 
     ap = sub.add_parser("play", help="republish a recording with its timing, like `ros2 bag play`")
@@ -26,9 +27,12 @@ def register(sub):
     ap.add_argument("--rate", type=float, default=1.0)
     ap.add_argument("--topics", nargs="+")
     ap.add_argument("--loop", action="store_true")
-    ap.add_argument("--clock", action="store_true", help="publish /clock from the recording's time")
-    ap.add_argument("--clock-rate", type=float, default=100.0, help="Hz of recording time (default 100)")
-    ap.add_argument("--wait", type=float, default=3.0, help="s to wait for subscribers (default 3)")
+    ap.add_argument("--clock", action="store_true",
+                    help="publish /clock from the recording's time")
+    ap.add_argument("--clock-rate", type=float, default=100.0,
+                    help="Hz of recording time (default 100)")
+    ap.add_argument("--wait", type=float, default=3.0,
+                    help="s to wait for subscribers (default 3)")
     ap.set_defaults(func=cmd_play)
 
     ap = sub.add_parser("mcap", help="MCAP file tools")
@@ -38,8 +42,10 @@ def register(sub):
     a.add_argument("-o", "--output", help="default: FILE with .recovered.mcap")
     a.set_defaults(func=cmd_recover)
 
-    ap = sub.add_parser("record", help="record the suite's topics (the recorder node, alone)", add_help=False)
-    ap.add_argument("args", nargs=argparse.REMAINDER, help="recorder options, e.g. --output run.mcap")
+    ap = sub.add_parser("record", help="record the suite's topics (the recorder node, alone)",
+                        add_help=False)
+    ap.add_argument("args", nargs=argparse.REMAINDER,
+                    help="recorder options, e.g. --output run.mcap")
     ap.set_defaults(func=cmd_record)
 
     ap = sub.add_parser("reproduce", help="the paper's Table 1 through the node suite, recorded")
@@ -55,7 +61,8 @@ def _analysis(path):
     started = time.monotonic()
 
     def progress(n):
-        print(f"analyze: {n} messages read, {time.monotonic() - started:.1f} s", file=sys.stderr, flush=True)
+        print(f"analyze: {n} messages read, {time.monotonic() - started:.1f} s", file=sys.stderr,
+              flush=True)
 
     try:
         return analyze(path, progress)
@@ -70,9 +77,11 @@ def cmd_analyze(args):
     if args.plot:
         from ..plots import plot_analysis
         from fivebar_dynamics.params import RobotParams
-        files = plot_analysis(RobotParams.from_dict(res["robot"]), res, args.plot, f"case {res['case']}:")
+        files = plot_analysis(RobotParams.from_dict(res["robot"]), res, args.plot,
+                              f"case {res['case']}:")
     res.pop("series")
-    status = 3 if res.get("reached_goal") is False else 0       # 3: the recorded run missed its goal
+    # 3: the recorded run missed its goal
+    status = 3 if res.get("reached_goal") is False else 0
     if args.json:
         dump_json(dict(res, plots=files))
         return status
@@ -82,19 +91,25 @@ def cmd_analyze(args):
         rate = f"{r['rate_hz']:.1f}" if r.get("rate_hz") else "-"
         gap = f"{r['max_gap_s']:.4f}" if "max_gap_s" in r else "-"
         print(f"  {r['topic']:34s} {r['count']:8d} {rate:>10s} {gap:>12s}")
-    cr = ", ".join(f"t_s = {c['t_s']:.6g} s ({'met' if c['condition_met'] else 'NOT met'})" for c in res["crossings"])
+    cr = ", ".join(f"t_s = {c['t_s']:.6g} s ({'met' if c['condition_met'] else 'NOT met'})" for c
+                   in res["crossings"])
     print(f"plan {res['plan_id']}: case {res['case']}, {res['model']}, degree {res['degree']}, "
           f"{cr or 'no crossing'}")
     if "peak_command" in res:
-        print(f"  peak |tau|: actuator 1 {res['peak_command'][0]:.5g} N m at t = {res['peak_command_time'][0]:.4f} s, "
-              f"actuator 2 {res['peak_command'][1]:.5g} N m at t = {res['peak_command_time'][1]:.4f} s")
+        print(f"  peak |tau|: actuator 1 {res['peak_command'][0]:.5g} N m at t = "
+              f"{res['peak_command_time'][0]:.4f} s, "
+              f"actuator 2 {res['peak_command'][1]:.5g} N m at t = "
+              f"{res['peak_command_time'][1]:.4f} s")
     crs = f", at the crossing {res['ee_error_crossing']:.3e}" if "ee_error_crossing" in res else ""
-    print(f"  end-effector error: max {res['ee_error_max']:.3e} m, rms {res['ee_error_rms']:.3e} m{crs}, "
+    print(f"  end-effector error: max {res['ee_error_max']:.3e} m, rms {res['ee_error_rms']:.3e} "
+          f"m{crs}, "
           f"final {res['ee_error_end']:.3e} m")
     if "link_error_max" in res:
         print(f"  link angle error max {res['link_error_max']:.3e} rad"
-              + (f", motor angle error max {res['motor_error_max']:.3e} rad" if "motor_error_max" in res else ""))
-    print(f"  assembly {res['assembly_before']} -> {res['assembly_after']} ({res['type2_crossings']} type 2 "
+              + (f", motor angle error max {res['motor_error_max']:.3e} rad" if "motor_error_max"
+                 in res else ""))
+    print(f"  assembly {res['assembly_before']} -> {res['assembly_after']} "
+          f"({res['type2_crossings']} type 2 "
           f"crossing(s)); goal {'reached' if res['reached_goal'] else 'NOT reached'} "
           f"(distance {res['goal_distance']:.3e} m)")
     print(f"  time near type 2 (|kappa_2| < 0.05): {res['time_near_type2_s']:.3f} s, near type 1: "
@@ -128,9 +143,11 @@ def cmd_play(args):
     try:
         from mcap.exceptions import McapError
         try:
-            player = Player(args.file, args.rate, args.topics, args.clock, args.clock_rate, args.loop)
+            player = Player(args.file, args.rate, args.topics, args.clock, args.clock_rate,
+                            args.loop)
         except (ValueError, OSError, McapError, KeyError) as e:
-            raise UsageError(f"{args.file} is not a readable MCAP recording ({e}); for a killed recording try "
+            raise UsageError(f"{args.file} is not a readable MCAP recording ({e}); for a killed "
+                             f"recording try "
                              "`fivebar mcap recover`") from None
         ex = rclpy.executors.SingleThreadedExecutor()
         ex.add_node(player)
@@ -201,10 +218,13 @@ def cmd_reproduce(args):
     table = []
     for i, case in enumerate(args.cases):
         rec = os.path.join(args.out, f"case_{case}.mcap")
-        print(f"reproduce: case {case} through the node suite, recorded to {rec}", file=sys.stderr, flush=True)
-        r = subprocess.run([exe, "run", "--case", case, "--record", rec, "--overwrite", "--torque-limit",
+        print(f"reproduce: case {case} through the node suite, recorded to {rec}", file=sys.stderr,
+              flush=True)
+        r = subprocess.run([exe, "run", "--case", case, "--record", rec, "--overwrite",
+                            "--torque-limit",
                             str(args.torque_limit), "--json"], capture_output=True, text=True)
-        if r.returncode not in (0, 3):           # 3: the goal not reached, which is case C's result
+        # 3: the goal not reached, which is case C's result
+        if r.returncode not in (0, 3):
             raise UsageError(f"case {case}: fivebar run failed:\n{r.stderr[-2000:]}")
         res = _analysis(rec)
         s = res["series"]
@@ -213,21 +233,26 @@ def cmd_reproduce(args):
         ratio = res.get("torque_ratio_near_crossing")
         crossing = res["crossings"][0]["t_s"] if res["crossings"] else None
         near_us = _model_torque_near_crossing(case)
-        bounded = crossing is None or (res["crossings"][0]["condition_met"] and near_us < 10 * max_abs(tau))
+        bounded = crossing is None or (res["crossings"][0]["condition_met"] and near_us < 10
+                                       * max_abs(tau))
         rows.append((case, t, tau, crossing, bounded))
         peak = np.max(np.abs(tau), axis=0)
-        table.append(dict(case=case, model=res["model"], degree=res["degree"], peak1=float(peak[0]),
+        table.append(dict(case=case, model=res["model"], degree=res["degree"],
+                          peak1=float(peak[0]),
                           peak2=float(peak[1]), ratio=ratio, near_us=near_us, bounded=bounded,
                           reached=res["reached_goal"], error=res["ee_error_max"]))
     fig = os.path.join(args.out, "table1.png")
     plot_table1(rows, fig)
     md = ["| case | model | degree | recorded peak tau_1 [N m] | recorded peak tau_2 [N m] | "
-          "max abs(tau) at t_s +- 1 us (model) [N m] | near the crossing | goal reached | max error abs(C - C_plan) [m] |",
+          "max abs(tau) at t_s +- 1 us (model) [N m] | near the crossing | goal reached | max "
+          "error abs(C - C_plan) [m] |",
           "|---|---|---|---|---|---|---|---|---|"]
     for r in table:
-        near = "no crossing" if math.isnan(r["near_us"]) else ("finite" if r["bounded"] else "grows without bound")
+        near = "no crossing" if math.isnan(r["near_us"]) else ("finite" if r["bounded"]
+                                                               else "grows without bound")
         nus = "-" if math.isnan(r["near_us"]) else f"{r['near_us']:.4g}"
-        md.append(f"| {r['case']} | {r['model']} | {r['degree']} | {r['peak1']:.4g} | {r['peak2']:.4g} | {nus} | "
+        md.append(f"| {r['case']} | {r['model']} | {r['degree']} | {r['peak1']:.4g} | "
+                  f"{r['peak2']:.4g} | {nus} | "
                   f"{near} | {'yes' if r['reached'] else 'no'} | {r['error']:.3g} |")
     text = "\n".join(md) + "\n"
     with open(os.path.join(args.out, "table1.md"), "w") as f:

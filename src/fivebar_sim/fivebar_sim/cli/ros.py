@@ -15,7 +15,6 @@ from ..bringup import NODES, observers, parameter_files, recorder_command
 from .common import UsageError, add_plan_args, dump_json, keep_stdout_for_json, spec_from_args
 
 
-
 def config_dir():
     """The installed config/ (share/fivebar_sim/config), else the source tree's."""
     try:
@@ -87,30 +86,39 @@ def default_domain():
 def register(sub):
     ap = sub.add_parser("run", help="run the node suite on a plan, stop when the plan is done")
     add_plan_args(ap)
-    ap.add_argument("--mode", choices=("lockstep", "realtime"), help="default: config/suite.yaml (lockstep)")
+    ap.add_argument("--mode", choices=("lockstep", "realtime"),
+                    help="default: config/suite.yaml (lockstep)")
     ap.add_argument("--composed", action="store_true", help="the three nodes in one process")
     ap.add_argument("--external-drives", action="store_true",
-                    help="start no joint_sim_node: the drives (hardware, or a sim on another host) are already "
+                    help="start no joint_sim_node: the drives (hardware, or a sim on another "
+                    "host) are already "
                     "running in the domain")
     ap.add_argument("--record", metavar="FILE.mcap", help="record every topic to this file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
     ap.add_argument("--hold", choices=("zoh", "foh"))
-    ap.add_argument("--rate", type=float, help="control rate, Hz (default: config/suite.yaml, 1000)")
+    ap.add_argument("--rate", type=float,
+                    help="control rate, Hz (default: config/suite.yaml, 1000)")
     ap.add_argument("--torque-limit", type=float, help="N m per motor, 0 = none")
     ap.add_argument("--kp", nargs=2, type=float, metavar=("KP1", "KP2"), help="drive PD, N m/rad")
-    ap.add_argument("--kd", nargs=2, type=float, metavar=("KD1", "KD2"), help="drive PD, N m s/rad")
+    ap.add_argument("--kd", nargs=2, type=float, metavar=("KD1", "KD2"),
+                    help="drive PD, N m s/rad")
     ap.add_argument("--params-file", action="append", default=[], metavar="YAML",
-                    help="more ROS parameter files (after config/fivebar.yaml and config/suite.yaml)")
-    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a free one of 100-232; given: "
+                    help="more ROS parameter files (after config/fivebar.yaml and "
+                    "config/suite.yaml)")
+    ap.add_argument("--domain-id", type=int,
+                    help="ROS_DOMAIN_ID (default: a free one of 100-232; given: "
                     "used as it is, e.g. to meet --external-drives)")
     ap.add_argument("--namespace", default="", help="run the machine under /NAMESPACE")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
     ap.add_argument("--digest", action="store_true",
-                    help="also take every joint state and report a SHA-256 of them (lockstep determinism)")
+                    help="also take every joint state and report a SHA-256 of them (lockstep "
+                    "determinism)")
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_run)
 
-    ap = sub.add_parser("watch", help="observe a running suite until its plan is done; exit status as `run`")
+    ap = sub.add_parser("watch",
+                        help="observe a running suite until its plan is done; exit status as "
+                        "`run`")
     ap.add_argument("--namespace", default="", help="the machine's namespace")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
     ap.add_argument("--json", action="store_true")
@@ -128,7 +136,8 @@ def register(sub):
     a.add_argument("--window", type=int, default=1000)
     for a in tsub.choices.values():
         a.add_argument("--wait", type=float, default=2.0, help="discovery wait, s")
-        a.add_argument("--count", type=int, help="stop after this many messages (echo) or reports (hz)")
+        a.add_argument("--count", type=int,
+                       help="stop after this many messages (echo) or reports (hz)")
     ap.set_defaults(func=cmd_topic)
 
 
@@ -138,7 +147,8 @@ def _overrides(args, spec, given_plan):
     sets = {"planner_node": {}, "dynamics_node": {}, "joint_sim_node": {}}
     if given_plan:
         pl = sets["planner_node"]
-        pl.update(case=spec.case, start=list(spec.start), goal=list(spec.goal), duration=float(spec.duration),
+        pl.update(case=spec.case, start=list(spec.start), goal=list(spec.goal),
+                  duration=float(spec.duration),
                   model=spec.model, impose_crossings=bool(spec.impose_crossings))
         for k in ("crossing_times", "crossing_speeds"):
             if getattr(spec, k) is not None:
@@ -187,7 +197,8 @@ NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 def _finite(name, v, lo, hi=math.inf, lo_open=False):
     if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
-        rng = f"{'>' if lo_open else '>='} {lo:g}" + (f" and <= {hi:g}" if math.isfinite(hi) else "")
+        rng = f"{'>' if lo_open else '>='} {lo:g}" + (f" and <= {hi:g}" if math.isfinite(hi)
+                                                      else "")
         raise UsageError(f"{name} {v!r} is invalid: must be a finite number {rng}")
 
 
@@ -204,14 +215,16 @@ def check_run_args(args):
     _finite("--timeout", args.timeout, 0.0, lo_open=True)
     ns = args.namespace.strip("/")
     if ns and not NAME.fullmatch(ns):
-        raise UsageError(f"--namespace {args.namespace!r} is invalid: ROS names are letters, digits and '_' "
+        raise UsageError(f"--namespace {args.namespace!r} is invalid: ROS names are letters, "
+                         f"digits and '_' "
                          "separated by '/', not starting with a digit")
     if args.record:
         from types import SimpleNamespace
 
         from ..recorder import RecorderError, check_output
         try:
-            check_output(SimpleNamespace(output=args.record, bag_dir=None, overwrite=args.overwrite))
+            check_output(SimpleNamespace(output=args.record, bag_dir=None,
+                                         overwrite=args.overwrite))
         except RecorderError as e:
             raise UsageError(f"--record: {e}") from None
     for f in args.params_file:
@@ -221,7 +234,8 @@ def check_run_args(args):
             raise UsageError(str(e)) from None
 
 
-TEARDOWN_S = 300.0      # beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
+# beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
+TEARDOWN_S = 300.0
 
 
 def _watchdog(timeout):
@@ -231,15 +245,28 @@ def _watchdog(timeout):
     faulthandler.dump_traceback_later(timeout + TEARDOWN_S, exit=True)
 
 
+def _run_commands(args, ros, ns):
+    """(name, argv) of each process of the run: the recorder first, then the nodes."""
+    if args.composed and args.external_drives:
+        raise UsageError("--composed and --external-drives exclude each other (the composed "
+                         "process holds the sim)")
+    if args.composed:
+        cmds = [("composed", [sys.executable, "-m", "fivebar_sim.composed", *ros])]
+    else:
+        cmds = [(name, [sys.executable, "-m", mod, *ros]) for _, name, mod in NODES
+                if not (args.external_drives and name == "joint_sim_node")]
+    if args.record:
+        cmds.insert(0, ("recorder", recorder_command(args.record, True, ns)))
+    return cmds
+
+
 def cmd_run(args):
     import tempfile
 
-    import rclpy
-
     from fivebar_planner.plan import PlanError
-    given_plan = bool(args.case or args.plan_file or any(getattr(args, k) is not None for k in
-                      ("start", "goal", "duration", "model", "crossing_times", "crossing_speeds"))
-                      or args.no_crossing_condition)
+    plan_keys = ("start", "goal", "duration", "model", "crossing_times", "crossing_speeds")
+    given_plan = bool(args.case or args.plan_file or args.no_crossing_condition
+                      or any(getattr(args, k) is not None for k in plan_keys))
     try:
         spec = spec_from_args(args)
     except (PlanError, ValueError, TypeError) as e:
@@ -250,121 +277,150 @@ def cmd_run(args):
     if not 0 <= domain <= 232:
         raise UsageError(f"--domain-id {domain} is invalid: must be 0..232")
     env = ros_env(domain)
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH",
-                                           "RMW_FASTRTPS_PUBLICATION_MODE")})
-    cfg = config_dir()
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                           "AMENT_PREFIX_PATH", "RMW_FASTRTPS_PUBLICATION_MODE")})
     tmp = tempfile.TemporaryDirectory(prefix="fivebar_run_")
     overrides_file = os.path.join(tmp.name, "command_line.yaml")
     write_overrides(overrides_file, _overrides(args, spec, given_plan))
-    ros = _node_args(args, cfg, overrides_file)
+    ros = _node_args(args, config_dir(), overrides_file)
     ns = args.namespace.strip("/")
     if ns:
         ros += ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
-    cmds = []
-    if args.composed and args.external_drives:
-        raise UsageError("--composed and --external-drives exclude each other (the composed process holds the sim)")
-    if args.composed:
-        cmds.append(("composed", [sys.executable, "-m", "fivebar_sim.composed", *ros]))
-    else:
-        for _, name, mod in NODES:
-            if not (args.external_drives and name == "joint_sim_node"):
-                cmds.append((name, [sys.executable, "-m", mod, *ros]))
-    if args.record:
-        rec = recorder_command(args.record, True, ns)
-        cmds.insert(0, ("recorder", rec))
-    log = sys.stderr
+    cmds = _run_commands(args, ros, ns)
     print(f"fivebar run: case {spec.case}, {args.mode or 'mode of the parameter files'}, "
           f"{'composed' if args.composed else 'three processes'}, "
-          f"ROS_DOMAIN_ID={domain}" + (f", namespace /{ns}" if ns else ""), file=log, flush=True)
+          f"ROS_DOMAIN_ID={domain}" + (f", namespace /{ns}" if ns else ""), file=sys.stderr,
+          flush=True)
     if args.json:
         keep_stdout_for_json()
-    from .. import shm
-    stale = shm.clean_stale()
-    if stale:
-        print(f"fivebar run: removed {len(stale)} shared-memory file(s) left by an earlier run", file=log)
-    segments = shm.RunSegments()
-    procs = []
-    rclpy.init(args=["fivebar_run"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
-    from .. import monitor as mon_mod
-    mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=args.digest, commands=args.digest)
-    interrupted = [False]
+    sup = RunSupervisor(args, cmds, env, domain, ns)
+    return sup.finish(sup.run())
 
-    def on_signal(signum, frame):
-        interrupted[0] = True
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    from rclpy.experimental import EventsExecutor
-    ex = EventsExecutor()
-    ex.add_node(mon)
-    t0 = time.monotonic()
-    code = 0
-    try:
-        for name, cmd in cmds:
-            procs.append((name, subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
-                                                 start_new_session=True, preexec_fn=_die_with_parent)))
-            if name == "recorder":
-                time.sleep(0.5)
-        state = {"started": None, "recorder_failed": None}
+class RunSupervisor:
+    """`fivebar run` once its input is checked: starts the processes (recorder first), watches
+    them and the run's observer until the plan is done or something fails, stops them, and sums
+    the run up with its exit status."""
 
-        def check():
-            """The run's own failures: the recorder, a node that ended."""
-            if state["recorder_failed"] is None and any(n == "recorder" and p.poll() is not None for n, p in procs):
-                state["recorder_failed"] = rc = next(p.returncode for n, p in procs if n == "recorder")
-                if state["started"] is None and not mon.started():
-                    print(f"fivebar run: the recorder failed (status {rc}) before the first period: nothing has "
-                          "moved, the run is not started", file=log)
-                    return 1
-                print(f"fivebar run: the recorder failed (status {rc}): the run goes on unrecorded; "
-                      f"`fivebar mcap recover {args.record}` salvages what was written", file=log)
-            dead = [(n, p.returncode) for n, p in procs if p.poll() is not None and n != "recorder"]
-            if dead and dead[0][1] == 2 and state["started"] is None:
-                print(f"fivebar run: {dead[0][0]} refused its parameters (its message is above)", file=log)
-                return 2
-            if dead:
-                print(f"fivebar run: {dead[0][0]} exited with status {dead[0][1]}", file=log)
+    WHO = "fivebar run"
+
+    def __init__(self, args, cmds, env, domain, ns):
+        self.args, self.cmds, self.env, self.domain, self.ns = args, cmds, env, domain, ns
+        self.log = sys.stderr
+        self.procs = []
+        self.started = None             # wall time of the first period the observer saw
+        self.recorder_failed = None     # its exit status
+        self.interrupted = False
+        self.t0 = time.monotonic()
+        self.wall = 0.0
+        self.mon = self.ex = None       # the run's observer and its executor (run())
+
+    def _say(self, text):
+        print(f"{self.WHO}: {text}", file=self.log)
+
+    def _status_of(self, name):
+        return next((p.returncode for n, p in self.procs if n == name), None)
+
+    def _ended(self, name):
+        return any(n == name and p.poll() is not None for n, p in self.procs)
+
+    def check(self):
+        """The run's own failures: the recorder (the run goes on unrecorded, unless no period was
+        seen yet), a node that ended (2 when it refused its parameters before the start)."""
+        if self.recorder_failed is None and self._ended("recorder"):
+            self.recorder_failed = rc = self._status_of("recorder")
+            if self.started is None and not self.mon.started():
+                self._say(f"the recorder failed (status {rc}) before the first period: nothing "
+                          "has moved, the run is not started")
                 return 1
-            if state["started"] is None and mon.started():
-                state["started"] = time.monotonic()
-            return None
+            self._say(f"the recorder failed (status {rc}): the run goes on unrecorded; "
+                      f"`fivebar mcap recover {self.args.record}` salvages what was written")
+        dead = [(n, p.returncode) for n, p in self.procs
+                if p.poll() is not None and n != "recorder"]
+        if dead and dead[0][1] == 2 and self.started is None:
+            self._say(f"{dead[0][0]} refused its parameters (its message is above)")
+            return 2
+        if dead:
+            self._say(f"{dead[0][0]} exited with status {dead[0][1]}")
+            return 1
+        if self.started is None and self.mon.started():
+            self.started = time.monotonic()
+        return None
 
-        code = observe(mon, ex, args.timeout, "fivebar run", log, lambda: interrupted[0], check,
-                       lambda: segments.note([os.getpid()] + [p.pid for _, p in procs if p.poll() is None]))
-        recorder_failed = state["recorder_failed"]
-        wall = time.monotonic() - (state["started"] or t0)
-        drain(mon, ex, code)
-    finally:
-        mon.check_sources()
-        stop_all(procs, spin=lambda: ex.spin_once(timeout_sec=0.02))
-        segments.finish()
-        for s, h in old.items():
-            signal.signal(s, h)
-    if code == 2:
-        _close(ex, mon)
-        print("fivebar run: exit status 2 (bad input)", file=log)
+    def run(self) -> int:
+        """Start, observe, drain and stop: the status of the run so far (observe())."""
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+
+        from .. import monitor as mon_mod
+        from .. import shm
+        stale = shm.clean_stale()
+        if stale:
+            self._say(f"removed {len(stale)} shared-memory file(s) left by an earlier run")
+        segments = shm.RunSegments()
+        ns = self.ns
+        remap = ["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []
+        rclpy.init(args=["fivebar_run"] + remap)
+        self.mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=self.args.digest,
+                                   commands=self.args.digest)
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.ex = EventsExecutor()
+        self.ex.add_node(self.mon)
+        code = 0
+        try:
+            for name, cmd in self.cmds:
+                p = subprocess.Popen(cmd, env=self.env, stdin=subprocess.DEVNULL,
+                                     start_new_session=True, preexec_fn=_die_with_parent)
+                self.procs.append((name, p))
+                if name == "recorder":
+                    time.sleep(0.5)
+            code = observe(self.mon, self.ex, self.args.timeout, self.WHO, self.log,
+                           lambda: self.interrupted, self.check,
+                           lambda: segments.note([os.getpid()] + self._alive_pids()))
+            self.wall = time.monotonic() - (self.started or self.t0)
+            drain(self.mon, self.ex, code)
+        finally:
+            self.mon.check_sources()
+            stop_all(self.procs, spin=lambda: self.ex.spin_once(timeout_sec=0.02))
+            segments.finish()
+            for s, h in old.items():
+                signal.signal(s, h)
         return code
-    rec_status = next((p.returncode for n, p in procs if n == "recorder"), 0)
-    if recorder_failed is None and rec_status not in (0, -signal.SIGINT):
-        recorder_failed = rec_status          # it failed on closing the file
-    recorded = args.record if args.record and recorder_failed is None and os.path.exists(args.record) else None
-    summary = mon_mod.summarize_run(mon, recorded)
-    summary["wall_time"] = wall
-    summary["sim_time"] = summary.get("t_last", 0.0)
-    rtf = summary.get("sim", {}).get("real_time_factor")
-    summary["real_time_factor"] = float(rtf) if rtf not in (None, "nan") else None
-    summary["mode"] = summary.get("sim", {}).get("mode", args.mode)
-    summary["composed"] = args.composed
-    summary["domain_id"] = domain
-    summary["exit_codes"] = {n: p.returncode for n, p in procs}
-    summary["cross_talk"] = cross_talk(mon, summary)
-    if args.record:
-        summary["record"] = args.record
-        summary["recorder_failed"] = recorder_failed is not None
-    _close(ex, mon)
-    _report(summary, args.json)
-    if recorder_failed is not None:
-        print(f"fivebar run: the recording {args.record} is incomplete (the recorder failed)", file=log)
-        code = code or 1
-    return run_status(code, summary, "fivebar run", log)
+
+    def _on_signal(self, signum, frame):
+        self.interrupted = True
+
+    def _alive_pids(self):
+        return [p.pid for _, p in self.procs if p.poll() is None]
+
+    def finish(self, code) -> int:
+        """Summary (from the recording when there is a complete one), report, exit status."""
+        from .. import monitor as mon_mod
+        args = self.args
+        if code == 2:
+            _close(self.ex, self.mon)
+            self._say("exit status 2 (bad input)")
+            return code
+        rec_status = self._status_of("recorder") or 0
+        if self.recorder_failed is None and rec_status not in (0, -signal.SIGINT):
+            self.recorder_failed = rec_status          # it failed on closing the file
+        complete = args.record and self.recorder_failed is None and os.path.exists(args.record)
+        summary = mon_mod.summarize_run(self.mon, args.record if complete else None)
+        sim = summary.get("sim", {})
+        rtf = sim.get("real_time_factor")
+        summary.update(wall_time=self.wall, sim_time=summary.get("t_last", 0.0),
+                       real_time_factor=float(rtf) if rtf not in (None, "nan") else None,
+                       mode=sim.get("mode", args.mode), composed=args.composed,
+                       domain_id=self.domain, exit_codes={n: p.returncode for n, p in self.procs})
+        summary["cross_talk"] = cross_talk(self.mon, summary)
+        if args.record:
+            summary.update(record=args.record, recorder_failed=self.recorder_failed is not None)
+        _close(self.ex, self.mon)
+        _report(summary, args.json)
+        if self.recorder_failed is not None:
+            self._say(f"the recording {args.record} is incomplete (the recorder failed)")
+            code = code or 1
+        return run_status(code, summary, self.WHO, self.log)
 
 
 def run_status(code, summary, who, log):
@@ -410,17 +466,19 @@ def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=No
         if time.monotonic() - t0 > timeout:
             why = mon.sim_diag.get("waiting_for")
             seen = (f"the drives wait for {why}" if why else
-                    f"drives at t = {mon.sim_diag['sim_time']} s" if "sim_time" in mon.sim_diag else
-                    "no diagnostics from the drives")
+                    f"drives at t = {mon.sim_diag['sim_time']} s" if "sim_time" in mon.sim_diag
+                    else "no diagnostics from the drives")
             plan = "plan seen" if mon.plan_doc is not None else "no plan seen"
             print(f"{who}: no end of plan after {timeout:g} s ({seen}; {plan})", file=log)
             return 1
 
 
 def drain(mon, ex, code):
-    """Take what is still in flight: 0.5 s, and up to 10 s more until the streams reach the plan's end."""
+    """Take what is still in flight: 0.5 s, and up to 10 s more until the streams reach the plan's
+    end."""
     end = time.monotonic() + 0.5
-    while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic() < end + 10):
+    while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic()
+                                     < end + 10):
         ex.spin_once(timeout_sec=0.05)
 
 
@@ -438,12 +496,14 @@ def cmd_watch(args):
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if args.json:
         keep_stdout_for_json()
-    rclpy.init(args=["fivebar_watch"] + (["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []))
+    rclpy.init(args=["fivebar_watch"] + (["--ros-args", "-r",
+                                          f"/clock:=/{ns}/clock"] if ns else []))
     mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "")
     ex = EventsExecutor()
     ex.add_node(mon)
     stop = []
-    old = {sg: signal.signal(sg, lambda *a: stop.append(1)) for sg in (signal.SIGINT, signal.SIGTERM)}
+    old = {sg: signal.signal(sg, lambda *a: stop.append(1)) for sg in (signal.SIGINT,
+                                                                       signal.SIGTERM)}
     try:
         code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr, lambda: bool(stop))
         drain(mon, ex, code)
@@ -519,13 +579,16 @@ def print_run(s):
     if "error" in s:
         print(f"run: {s['error']}")
         return
-    print(f"case {s['case']} (plan {s['plan_id']}, degree {s['degree']}): {s['samples']} end-effector samples, "
+    print(f"case {s['case']} (plan {s['plan_id']}, degree {s['degree']}): {s['samples']} "
+          f"end-effector samples, "
           f"t = {s['t_first']:.3f} .. {s['t_last']:.3f} s")
     cr = f", at the crossing {s['ee_error_crossing']:.3e} m" if "ee_error_crossing" in s else ""
-    print(f"  end-effector error: max {s['ee_error_max']:.3e} m, rms {s['ee_error_rms']:.3e} m{cr}, "
+    print(f"  end-effector error: max {s['ee_error_max']:.3e} m, rms {s['ee_error_rms']:.3e} "
+          f"m{cr}, "
           f"final {s['ee_error_end']:.3e} m")
     print(f"  final C = ({s['final_C'][0]:.6f}, {s['final_C'][1]:.6f}) m, goal "
-          f"{'reached' if s['reached_goal'] else 'NOT reached'}; assembly {s['assembly_before']} -> "
+          f"{'reached' if s['reached_goal'] else 'NOT reached'}; assembly {s['assembly_before']} "
+          f"-> "
           f"{s['assembly_after']} ({s['type2_crossings']} type 2 crossing(s))")
     if "peak_command" in s:
         print(f"  peak command |tau| = {s['peak_command'][0]:.5g}, {s['peak_command'][1]:.5g} N m "
