@@ -23,10 +23,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numba</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
-  <exec_depend>python3-mcap-ros2-support</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-lz4</exec_depend>
+  <!-- rosdep key (pip): brings mcap, which brings zstandard and lz4 (no rosdep keys of their own) -->
+  <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
