@@ -26,8 +26,7 @@ def test_simulate_case_D_json_and_files(tmp_path):
 
 
 def test_simulate_torque_csv_drives_the_plant(tmp_path):
-    """The feedforward written by `fivebar feedforward` drives the plant like --control
-    feedforward."""
+    """`fivebar feedforward`'s output drives the plant like --control feedforward."""
     ff = tmp_path / "ff.csv"
     assert fivebar("feedforward", "--case", "D", "--rate", "4000", "--csv",
                    str(ff)).returncode == 0

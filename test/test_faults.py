@@ -15,8 +15,7 @@ pytestmark = pytest.mark.timeout(300)
 
 
 class Injector:
-    """A foreign node in the run's domain; `fivebar run` is started beside it and its output
-    kept."""
+    """A foreign node in the run's domain; `fivebar run` started beside it, its output kept."""
 
     def __init__(self, d):
         import rclpy

@@ -41,8 +41,7 @@ def test_power_balance(paper, plans, case):
 
 
 def test_motor_equation_with_exact_derivatives(paper, plans):
-    """tau = I_a qdd_a + (k/n)(q_d + q_a/n), with qdd_a checked against finite differences of
-    q_a."""
+    """tau = I_a qdd_a + (k/n)(q_d + q_a/n); qdd_a against finite differences of q_a."""
     plan = plans["D"]
     t = np.array([0.3, 0.8, 1.0, 1.2, 1.7])
     ff = feedforward(paper, plan, t)

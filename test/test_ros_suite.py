@@ -27,8 +27,7 @@ def runs():
 
 
 def _fine_peak(case):
-    """max abs(tau) of the plan's feedforward on a 10 us grid (the offline model, not the
-    nodes)."""
+    """max abs(tau) of the plan's feedforward on a 10 us grid (offline model, not the nodes)."""
     from fivebar_dynamics.feedforward import feedforward
     from fivebar_dynamics.params import RobotParams
     from fivebar_planner.plan import build_plan, case_spec

@@ -188,8 +188,7 @@ class DynamicsNode(Node):
         return bool(np.max(np.hypot(ours[:, 0] - x, ours[:, 1] - y)) <= MATCH_TOL)
 
     def _candidate_path(self, plan_id, stamps_ns):
-        """C (x, y arrays) of a candidate plan at the instants stamps_ns (held before and after
-        it)."""
+        """C (x, y arrays) of a candidate plan at stamps_ns (held before and after it)."""
         traj, t_start = self.candidates[plan_id]
         c = traj.c_jet(traj.plan_time((np.asarray(stamps_ns,
                                                   dtype=np.int64) - sec_to_ns(t_start)) * 1e-9), 0)

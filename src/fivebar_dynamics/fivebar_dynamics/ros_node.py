@@ -217,8 +217,7 @@ def _given(p):
 
 
 def declare_robot(params: Params) -> RobotParams:
-    """robot.* parameters (defaults: the paper's values, read-only); ParameterError names a bad
-    one."""
+    """robot.* parameters (paper defaults, read-only); ParameterError names a bad one."""
     vals = {}
     units = {"L": "m", "a": "m", "r": "fraction of the link length", "m": "kg", "I": "kg m^2"}
     for k, v in RobotParams().to_dict().items():
@@ -277,8 +276,7 @@ class Sources:
         return {t: self.node.count_publishers(fq) for t, (fq, _) in self.topics.items()}
 
     def report(self, vals: dict) -> str:
-        """Adds publishers_<topic> to vals; returns the warning text ('' when all is as
-        expected)."""
+        """Adds publishers_<topic> to vals; returns the warning ('' when all is as expected)."""
         bad = []
         for t, n in self.counts().items():
             vals["publishers_" + t.strip("/").replace("/", "_")] = str(n)

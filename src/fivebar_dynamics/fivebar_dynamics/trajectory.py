@@ -95,8 +95,7 @@ class LineTrajectory:
 
 
 def condition_residual(p, traj, t_s: float):
-    """t_s . W_p (N), the same relative to |W_p|, and the twist t_s, at instant t_s of a
-    trajectory."""
+    """t_s . W_p (N), the same relative to |W_p|, and the twist t_s at instant t_s."""
     lj = leg_jets(p, traj.c_jet(float(t_s), 2))
     res, rel = crossing_residual(p, wrench_jets(p, lj))
     return float(res), float(rel), (-lj.R[1][0] / p.L2, lj.R[0][0] / p.L2)

@@ -90,8 +90,7 @@ def topic_table(stats, all_counts):
 
 
 def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
-    """The run summary from decoded streams: ee/cmd {stamp_ns: (..)}; js {stamp_ns: (pos, vel,
-    eff)}."""
+    """The run summary from decoded streams: ee/cmd {stamp_ns: ...}, js {stamp_ns: (p, v, e)}."""
     out = {}
     if plan_doc is None:
         raise AnalysisError("the recording holds no fivebar/plan: nothing to compare with")

@@ -517,8 +517,7 @@ class JointSimNode(Node):
         return DiagnosticStatus.OK, msg
 
     def _waiting_for(self) -> str:
-        """What the first period still waits for (diagnostics; a run that never starts says
-        why)."""
+        """What the first period still waits for (so that a run that never starts says why)."""
         need = self.cfg["wait_for_subscribers"]
         if self._matched is None:
             return (f"observers: {self.pub_ee.get_subscription_count()} of {need} matched on "

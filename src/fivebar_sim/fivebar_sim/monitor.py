@@ -60,8 +60,7 @@ class Monitor(Node):
                            "fivebar/markers": 1, "fivebar/planner_status": 1, "/diagnostics": 3}
 
     def check_sources(self):
-        """Publishers on the suite's topics beyond the run's own (graph API): the most seen so
-        far."""
+        """Publishers on the suite's topics beyond the run's own (graph API): the most seen."""
         for topic, expected in self.EXPECTED_PUBLISHERS.items():
             n = self.count_publishers(self.resolve_topic_name(topic))
             if n > expected:
@@ -93,8 +92,7 @@ class Monitor(Node):
 
     @property
     def plan_doc(self):
-        """The plan that ran: the one the dynamics node last reported following, else the first
-        seen."""
+        """The plan that ran: the last one the dynamics node followed, else the first seen."""
         return self.plans.get(self.followed[-1] if self.followed else None,
                               self.plans.get(self.first_plan))
 

@@ -486,8 +486,7 @@ class Plant:
         self.set_state([x, y, 0.0, 0.0, -self.p.n * q1, -self.p.n * q2, 0.0, 0.0], t)
 
     def reset_from_joints(self, q1: float, q2: float, assembly: str, t: float = 0.0):
-        """Link angles (q_1, q_2) in an assembly mode ('left'/'right'), at rest, springs
-        unloaded."""
+        """Link angles (q_1, q_2) in assembly mode 'left'/'right', at rest, springs unloaded."""
         x, y = dk(self.p, q1, q2, assembly)
         self.reset_at_rest(x, y, t)
 

@@ -129,8 +129,7 @@ def plot_simulation(p, plan, res, path):
 
 
 def plot_analysis(p, res, out_dir, title=""):
-    """The analysis figures of a recorded run (torques, path, error, linkage); returns the files
-    written."""
+    """The figures of a recorded run (torques, path, error, linkage); the files written."""
     import os
 
     plt = _plt()

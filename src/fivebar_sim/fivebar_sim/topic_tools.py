@@ -77,8 +77,7 @@ def _types(node):
 
 
 def _resolve(node, ex, topic, wait):
-    """The topic's full name and type, waiting up to `wait` more seconds for it to be
-    discovered."""
+    """The topic's full name and type, waiting up to `wait` s more for its discovery."""
     name = topic if topic.startswith("/") else "/" + topic
     end = time.monotonic() + wait
     types = _types(node)

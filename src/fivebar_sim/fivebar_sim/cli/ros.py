@@ -474,8 +474,7 @@ def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=No
 
 
 def drain(mon, ex, code):
-    """Take what is still in flight: 0.5 s, and up to 10 s more until the streams reach the plan's
-    end."""
+    """Take what is in flight: 0.5 s, and up to 10 s more until the streams reach the end."""
     end = time.monotonic() + 0.5
     while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic()
                                      < end + 10):
