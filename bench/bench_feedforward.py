@@ -69,8 +69,8 @@ def main():
     err_fd = np.max(np.abs(tau_fd - ff.tau[0])) / scale
     print(f"batch, case D, {a.n} instants:")
     print(f"  exact jets        {a.n / dt_ours:12,.0f} instants/s   (target >= 100,000)")
-    print(f"  finite diff.      {a.n / dt_fd:12,.0f} instants/s   ratio exact/FD = "
-          f"{dt_fd / dt_ours:.2f}x")
+    print(f"  finite diff.      {a.n / dt_fd:12,.0f} instants/s "
+          f"  ratio exact/FD = {dt_fd / dt_ours:.2f}x")
     print(f"  FD differs from exact by {err_fd:.2e} of the peak torque {scale:.3f} N m")
 
     ev = FeedforwardEvaluator(p, plan)
@@ -88,8 +88,7 @@ def main():
     exact = feedforward(p, plan, near).tau[0]
     fdn = fd_tau(p, plan, near)
     print(f"  at the crossing t_s = {ts_:g} s: exact tau1 = {exact[0, 1]:.9f} N m, FD tau1 = "
-          f"{fdn[0, 1]:.3e} N m"
-          f" (FD divides 0/0 there)")
+          f"{fdn[0, 1]:.3e} N m (FD divides 0/0 there)")
 
 
 if __name__ == "__main__":

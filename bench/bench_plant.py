@@ -66,8 +66,8 @@ def main():
           f"(target >= 20x)   max |C - C_plan| = {err_rk4:.3e} m")
     print(f"  solve_ivp DOP853 1e-10   {dt_ivp * 1e3:8.1f} ms   {sim / dt_ivp:8.1f}x real time"
           f"   max |C - C_plan| = {err_ivp:.3e} m   ({nfev} evaluations)")
-    print(f"  plant is {dt_ivp / best:.1f}x faster; the two trajectories differ by at most "
-          f"{diff:.2e} m")
+    print(f"  plant is {dt_ivp / best:.1f}x faster; the two "
+          f"trajectories differ by at most {diff:.2e} m")
 
 
 if __name__ == "__main__":

@@ -53,8 +53,8 @@ def fivebar(args, domain, timeout=900):
     r = subprocess.run([exe, "run", *args, "--json", "--domain-id", str(domain)],
                        capture_output=True, text=True, timeout=timeout, env=env)
     if r.returncode != 0:
-        raise SystemExit(f"fivebar run {' '.join(args)} failed ({r.returncode}): "
-                         f"{r.stderr[-2000:]}")
+        raise SystemExit(f"fivebar run {' '.join(args)} failed "
+                         f"({r.returncode}): {r.stderr[-2000:]}")
     return json.loads(r.stdout)
 
 
@@ -108,12 +108,11 @@ def main():
             print(f"{plan:4s} lockstep {rate} Hz, three processes + recorder: real time x "
                   f"{', '.join(f'{v:.2f}' for v in rtf)} (target >= 3 at 1 kHz); digest "
                   f"{'identical' if same else 'DIFFERS'} ({ls[0]['digest'][:12]}); max |C - "
-                  f"C_plan| "
-                  f"{ls[0]['err']:.3e} m", flush=True)
+                  f"C_plan| {ls[0]['err']:.3e} m", flush=True)
         for rate, composed in ((1000, False), (2000, False), (1000, True)):
             rows = [realtime_run(plan, rate, composed, domain, tmp) for _ in range(a.repeat)]
-            name = (f"realtime {rate} Hz, {'composed' if composed else 'three processes'} + "
-                    f"recorder")
+            name = (f"realtime {rate} Hz, "
+                    f"{'composed' if composed else 'three processes'} + recorder")
             print(f"{plan:4s} {name}:", flush=True)
             for r in rows:
                 ratio = r["p99"] / r["bare_p99"] if r["bare_p99"] > 0 else float("nan")
@@ -121,14 +120,13 @@ def main():
                 good = (r["underruns"] == 0 and r["late"] == 0 and abs(r["rtf"] - 1.0) <= 0.005
                         and ratio <= 1.5 and derr <= 1e-9 and r["goal"])
                 ok &= good
-                print(f"       underruns {r['underruns']}, late {r['late']}, real-time factor "
-                      f"{r['rtf']:.5f}; "
-                      f"lateness p50/p99/max {r['p50']:.0f}/{r['p99']:.0f}/{r['max']:.0f} us, "
-                      f"{r['overruns']} "
-                      f"overruns; bare loop "
-                      f"{r['bare_p50']:.0f}/{r['bare_p99']:.0f}/{r['bare_max']:.0f} us "
-                      f"(p99 ratio {ratio:.2f}); |err - lockstep| {derr:.1e} m; goal "
-                      f"{'reached' if r['goal'] else 'NOT reached'} "
+                print(f"       underruns {r['underruns']}, late {r['late']}, "
+                      f"real-time factor {r['rtf']:.5f}; lateness p50/p99/max "
+                      f"{r['p50']:.0f}/{r['p99']:.0f}/{r['max']:.0f} us, "
+                      f"{r['overruns']} overruns; bare loop "
+                      f"{r['bare_p50']:.0f}/{r['bare_p99']:.0f}/{r['bare_max']:.0f} "
+                      f"us (p99 ratio {ratio:.2f}); |err - lockstep| {derr:.1e} m; "
+                      f"goal {'reached' if r['goal'] else 'NOT reached'} "
                       f"{'' if good else '  <-- misses a target'}",
                       flush=True)
     print(f"bench_realtime: {'all targets met' if ok else 'some targets missed'} "

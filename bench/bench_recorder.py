@@ -87,12 +87,12 @@ def saturation(n, domain, tmp):
             w.add_message(cid, i * 1000000, data, i * 1000000, i)
         w.finish()
     base_s = time.perf_counter() - t0
-    print(f"saturation, {n} JointState messages ({len(data)} B each), publisher busy {pub_s:.3f} "
-          f"s:")
+    print(f"saturation, {n} JointState messages ({len(data)} "
+          f"B each), publisher busy {pub_s:.3f} s:")
     print(f"  recorder wrote {got} of {n} ({100 * got / n:.1f}%), {got / pub_s:,.0f} msg/s, "
           f"{size / pub_s / 1e6:.2f} MB/s of file")
-    print(f"  baseline mcap Writer alone: {n / base_s:,.0f} msg/s ({base_s / pub_s:.3f} of the "
-          f"publisher's time)")
+    print(f"  baseline mcap Writer alone: {n / base_s:,.0f} "
+          f"msg/s ({base_s / pub_s:.3f} of the publisher's time)")
     m_cpu = re.search(r"recorder CPU ([\d.]+) s over ([\d.]+) s", log)
     if m_cpu:
         print(f"  recorder CPU {m_cpu.group(1)} s over {m_cpu.group(2)} s of its life")
@@ -115,19 +115,19 @@ def suite(domain, tmp):
     from mcap.reader import make_reader
     with open(out, "rb") as f:
         n = make_reader(f).get_summary().statistics.message_count
-    print(f"suite rates (case D, 1 kHz lockstep, three processes): {n} messages, {size / 1e6:.2f} "
-          f"MB recorded")
-    print(f"  real-time factor without recording {res[False][0]:.2f}x, with recording "
-          f"{res[True][0]:.2f}x")
+    print(f"suite rates (case D, 1 kHz lockstep, three processes): "
+          f"{n} messages, {size / 1e6:.2f} MB recorded")
+    print(f"  real-time factor without recording "
+          f"{res[False][0]:.2f}x, with recording {res[True][0]:.2f}x")
     if m_cpu:
-        print(f"  recorder CPU {m_cpu.group(1)} s over {m_cpu.group(2)} s ({m_cpu.group(3)}% of "
-              f"one core)")
+        print(f"  recorder CPU {m_cpu.group(1)} s over "
+              f"{m_cpu.group(2)} s ({m_cpu.group(3)}% of one core)")
     from fivebar_sim.analysis import analyze
     t0 = time.perf_counter()
     analyze(out)
     dt = time.perf_counter() - t0
-    print(f"fivebar analyze: {dt:.2f} s for {n} messages = {dt / n * 1e6:.1f} s per million "
-          f"messages")
+    print(f"fivebar analyze: {dt:.2f} s for {n} messages "
+          f"= {dt / n * 1e6:.1f} s per million messages")
 
 
 def main():

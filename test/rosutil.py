@@ -40,9 +40,8 @@ def fivebar(*args, domain=None, timeout=240):
     except subprocess.TimeoutExpired as e:
         err = e.stderr.decode(errors="replace") if isinstance(e.stderr,
                                                               bytes) else (e.stderr or "")
-        raise AssertionError(f"fivebar {' '.join(args)} still running after {timeout} s; its "
-                             f"stderr:\n"
-                             f"{err[-4000:]}") from None
+        raise AssertionError(f"fivebar {' '.join(args)} still running after "
+                             f"{timeout} s; its stderr:\n{err[-4000:]}") from None
 
 
 class Proc:

@@ -231,8 +231,8 @@ def test_frozen_dynamics_node_trips_the_drives(injector, tmp_path):
                                   "--crossing-speeds", "0.2", "--mode", "realtime", during=during)
     _cont(frozen)
     assert status == 1, err[-3000:]
-    assert ("fivebar run: the drives report an error: fault: command underrun: no command for 11 "
-            "period(s)" in err)
+    assert ("fivebar run: the drives report an error: fault: "
+            "command underrun: no command for 11 period(s)" in err)
     t_stop = float(err.split("period(s) at t = ")[1].split(" s")[0])
     # the 1 s horizon, then the hold
     assert frozen["t"] * 1e-9 < t_stop < frozen["t"] * 1e-9 + 1.5

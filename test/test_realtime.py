@@ -39,8 +39,8 @@ class _Client:
         def on_diag(m):
             for st in m.status:
                 if "harmonic drives" in st.name:
-                    lvl = st.level if isinstance(st.level, int) else int.from_bytes(st.level,
-                                                                                    "little")
+                    lvl = (st.level if isinstance(st.level, int)
+                           else int.from_bytes(st.level, "little"))
                     self.diag.append((lvl, st.message, {kv.key: kv.value for kv in st.values}))
         self.n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS_STREAM)
 

@@ -92,8 +92,8 @@ def test_schemas_are_in_rosbag2_format(recording):
         return open(os.path.join(_share(pkg), "msg", name + ".msg")).read()
 
     sep = "\n" + "=" * 80 + "\n"
-    want = (msg("sensor_msgs", "JointState") + sep + "MSG: std_msgs/Header\n" + msg("std_msgs",
-                                                                                    "Header")
+    want = (msg("sensor_msgs", "JointState") + sep + "MSG: std_msgs/Header\n"
+            + msg("std_msgs", "Header")
             + sep + "MSG: builtin_interfaces/Time\n" + msg("builtin_interfaces", "Time"))
     assert by_name["sensor_msgs/msg/JointState"] == want
     assert by_name["rosgraph_msgs/msg/Clock"] == (msg("rosgraph_msgs",

@@ -21,8 +21,8 @@ def _run(*args, status=0):
 
 @pytest.fixture(scope="module")
 def runs():
-    return {"three": _run("--case", "D", "--digest"), "three_again": _run("--case", "D",
-                                                                          "--digest"),
+    return {"three": _run("--case", "D", "--digest"),
+            "three_again": _run("--case", "D", "--digest"),
             "composed": _run("--case", "D", "--composed", "--digest")}
 
 

@@ -42,9 +42,8 @@ def node_sections(path, doc):
         if (not isinstance(body, dict) or "ros__parameters" not in body
                 or not isinstance(body["ros__parameters"], (dict, type(None)))):
             raise ParameterError(f"section {str(pattern)!r} of {path} is not a node section with "
-                                 f"ros__parameters "
-                                 "(a ROS 2 parameter file: '/**:' or 'node_name:', then "
-                                 "'ros__parameters:')")
+                                 f"ros__parameters (a ROS 2 parameter file: '/**:' or "
+                                 f"'node_name:', then 'ros__parameters:')")
         yield str(pattern), _flatten(body["ros__parameters"] or {})
 
 
@@ -57,9 +56,8 @@ def load_robot_file(path) -> RobotParams:
         for k, v in flat.items():
             if k.startswith("robot."):
                 if k in vals and vals[k] != v:
-                    raise ParameterError(f"{path}: {k} is {vals[k]!r} in section {where[k]!r} but "
-                                         f"{v!r} "
-                                         f"in {name!r}")
+                    raise ParameterError(f"{path}: {k} is {vals[k]!r} in section "
+                                         f"{where[k]!r} but {v!r} in {name!r}")
                 vals[k], where[k] = v, name
     if not vals:
         raise ParameterError(f"{path} holds no robot.* parameter (expected e.g. "

@@ -107,8 +107,8 @@ class DynamicsNode(Node):
         for topic in ("fivebar/setpoint", "fivebar/plan", "/clock"):
             self.sources.watch(topic)
         pr.arm()
-        self.get_logger().info(f"dynamics: {self.hold} commands at {self.rate:g} Hz, model "
-                               f"{self.model}")
+        self.get_logger().info(f"dynamics: {self.hold} commands at "
+                               f"{self.rate:g} Hz, model {self.model}")
 
     def _apply(self, name, value):
         if name == "diagnostics_period":
@@ -151,15 +151,13 @@ class DynamicsNode(Node):
             self.rejects("second plan",
                          f"plan {plan_id} arrived while plan {self.plan_id} is running "
                          f"(until t = {self.t_start_ns * 1e-9 + self.traj.T:g} s): not taken, "
-                         f"unless the setpoints "
-                         "follow it and it agrees with all that was served")
+                         f"unless the setpoints follow it and it agrees with all that was served")
             self.plans_refused += 1
         elif self.last_served is not None and sec_to_ns(t_start) <= self.last_served:
             self.rejects("late plan",
-                         f"plan {plan_id} starts at t = {t_start:g} s, not after the commands "
-                         f"already sent "
-                         f"(to t = {self.last_served * 1e-9:.6f} s): ignored (set the planner's "
-                         f"t_start)")
+                         f"plan {plan_id} starts at t = {t_start:g} s, not after the "
+                         f"commands already sent (to t = {self.last_served * 1e-9:.6f} "
+                         f"s): ignored (set the planner's t_start)")
             self.plans_refused += 1
             return
         self.candidates[plan_id] = (traj, t_start)
@@ -244,8 +242,8 @@ class DynamicsNode(Node):
             self.rejects("setpoint", str(e))
             return
         if self.require_plan and self.table is None:
-            self.get_logger().info("setpoints arrive before the plan: waiting for fivebar/plan "
-                                   "(require_plan)",
+            self.get_logger().info("setpoints arrive before the plan: "
+                                   "waiting for fivebar/plan (require_plan)",
                                    once=True)
             return
         t0 = int(stamps[0])
@@ -340,10 +338,9 @@ class DynamicsNode(Node):
         for i in range(m):          # a crossing whose condition is not met: unbounded, not finite
             if not np.isfinite(tau[i]).all():
                 self.nonfinite += 1
-                self.get_logger().error(f"feedforward at {stamps[i] * 1e-9:.6f} s is not finite "
-                                        f"(a type 2 "
-                                        "crossing whose condition is not met): the last finite "
-                                        "command is "
+                self.get_logger().error(f"feedforward at {stamps[i] * 1e-9:.6f} s is "
+                                        f"not finite (a type 2 crossing whose condition "
+                                        f"is not met): the last finite command is "
                                         f"repeated [{self.nonfinite} so far]",
                                         throttle_duration_sec=1.0)
                 tau[i] = self.last_finite
@@ -385,19 +382,19 @@ class DynamicsNode(Node):
                 vals[f"crossing_{i}_condition_met"] = str(cr.condition_met)
                 if not cr.condition_met:
                     st.level = DiagnosticStatus.WARN
-                    st.message = ("a crossing of the plan does not meet t_s . W_p = 0: torques "
-                                  "unbounded there")
+                    st.message = ("a crossing of the plan does not meet "
+                                  "t_s . W_p = 0: torques unbounded there")
         foreign = self.sources.report(vals)
         if foreign and st.level == DiagnosticStatus.OK:
             st.level, st.message = DiagnosticStatus.WARN, foreign
         if self.nonfinite:
             st.level = DiagnosticStatus.ERROR
-            st.message = (f"{self.nonfinite} non-finite feedforward torque(s): last finite "
-                          f"command repeated")
+            st.message = (f"{self.nonfinite} non-finite feedforward "
+                          f"torque(s): last finite command repeated")
         if near and self.table is None:
             st.level = DiagnosticStatus.WARN
-            st.message = ("near a type 2 singularity without a plan: plain division, accuracy "
-                          "degraded")
+            st.message = ("near a type 2 singularity without a "
+                          "plan: plain division, accuracy degraded")
         self.pub_diag.publish(encode_diagnostics(t_ns, [(st.level, st.name, st.message,
                                                          st.hardware_id, vals)]))
 

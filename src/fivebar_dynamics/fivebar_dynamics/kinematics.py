@@ -174,8 +174,8 @@ def dk(p: RobotParams, q1, q2, assembly: str = "left"):
     sg = 1.0 if assembly == "left" else -1.0
 
     def what(idx, x_, y_, d, lo, hi):
-        return (f"link angles give |BD| = {d:.6g} m outside [{lo:.6g}, {hi:.6g}] m: legs 2 and 3 "
-                "cannot close the chain")
+        return (f"link angles give |BD| = {d:.6g} m outside [{lo:.6g}, "
+                f"{hi:.6g}] m: legs 2 and 3 cannot close the chain")
 
     return _circle_point(bx, by, ddx, ddy, p.L2, p.L3, sg, what)
 

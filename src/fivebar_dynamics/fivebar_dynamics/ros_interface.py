@@ -77,17 +77,16 @@ def window_points(data: bytes, names, fields, max_points):
     try:
         base, _, jn, offsets, cols = cdr.decode_window(data, max_points)
     except (cdr.CdrError, struct.error) as e:
-        raise MessageError(f"window does not decode as trajectory_msgs/JointTrajectory: "
-                           f"{e}") from None
+        raise MessageError(f"window does not decode as "
+                           f"trajectory_msgs/JointTrajectory: {e}") from None
     if jn == list(names):
         order = None
     elif sorted(jn) == sorted(names) and len(jn) == len(names):
         order = [jn.index(n) for n in names]
     else:
         raise MessageError(f"window joint_names {jn[:4]}{'...' if len(jn) > 4 else ''} must be "
-                           f"exactly "
-                           f"{list(names)[:4]}{'...' if len(names) > 4 else ''} ({len(names)} "
-                           f"names)")
+                           f"exactly {list(names)[:4]}{'...' if len(names) > 4 else ''} "
+                           f"({len(names)} names)")
     if not 0 < len(offsets) <= max_points:
         raise MessageError(f"window has {len(offsets)} points, need 1..{max_points}")
     off = np.array(offsets, dtype=np.int64)
@@ -98,8 +97,8 @@ def window_points(data: bytes, names, fields, max_points):
     for f in fields:
         col = cols[_FIELD[f]]
         if any(len(c) != m for c in col):
-            raise MessageError(f"window point {f} has {[len(c) for c in col if len(c) != m][0]} "
-                               f"values, need {m}")
+            raise MessageError(f"window point {f} has "
+                               f"{[len(c) for c in col if len(c) != m][0]} values, need {m}")
         v = np.concatenate(col).reshape(len(col), m)
         if order is not None:
             v = v[:, order]
@@ -205,20 +204,20 @@ def trajectory_from_document(doc, p):
         T = _number(sp["duration"], "spec.duration", 0.0, MAX_PLAN_PERIODS / rate, lo_open=True)
         t_start = _number(doc["t_start"], "t_start", 0.0, 1e9)
         if abs(t_start * rate - round(t_start * rate)) > 1e-6:
-            raise MessageError(f"plan t_start = {t_start!r} is not on the grid of rate {rate:g} "
-                               f"Hz")
+            raise MessageError(f"plan t_start = {t_start!r} is not "
+                               f"on the grid of rate {rate:g} Hz")
         start, goal = _point(sp["start"], "spec.start"), _point(sp["goal"], "spec.goal")
         if sp["model"] not in ("rigid", "flexible"):
             raise MessageError(f"plan spec.model = {sp['model']!r} is not rigid or flexible")
         coef = doc["chebyshev"]
         if not isinstance(coef, list) or not 1 <= len(coef) <= MAX_PLAN_DEGREE + 1:
-            raise MessageError(f"plan chebyshev is not a list of 1..{MAX_PLAN_DEGREE + 1} "
-                               f"coefficients")
+            raise MessageError(f"plan chebyshev is not a list of "
+                               f"1..{MAX_PLAN_DEGREE + 1} coefficients")
         law = ChebLaw(T, [_number(c, "chebyshev coefficient") for c in coef])
         s0, s1 = float(law.taylor(0.0, 0)[0]), float(law.taylor(T, 0)[0])
         if abs(s0) > 1e-9 or abs(s1 - 1.0) > 1e-9:
-            raise MessageError(f"plan law does not go from s = 0 to 1 (s(0) = {s0:.3g}, s(T) = "
-                               f"{s1:.3g})")
+            raise MessageError(f"plan law does not go from s = 0 to 1 "
+                               f"(s(0) = {s0:.3g}, s(T) = {s1:.3g})")
         plan_id = doc["plan_id"]
         if not isinstance(plan_id, str) or not plan_id:
             raise MessageError("plan plan_id is not a string")

@@ -89,8 +89,8 @@ class Spec:
     def check(self, value):
         """The value in its Python type; ParameterError naming the parameter and the range."""
         def bad():
-            raise ParameterError(f"parameter '{self.name}' = {value!r} is invalid: must be "
-                                 f"{self.valid_text()}")
+            raise ParameterError(f"parameter '{self.name}' = {value!r} is "
+                                 f"invalid: must be {self.valid_text()}")
         if value is None:
             if self.optional:
                 return None
@@ -188,8 +188,8 @@ class Params:
             if prm.name == "use_sim_time":
                 if prm.value != self.node.get_parameter("use_sim_time").value:
                     return SetParametersResult(successful=False,
-                                               reason="use_sim_time cannot change at run time "
-                                               "(set it at start-up)")
+                                               reason="use_sim_time cannot change at "
+                                               "run time (set it at start-up)")
                 continue
             spec = self.specs.get(prm.name)
             if spec is None:

@@ -117,8 +117,7 @@ def check_segment(p: RobotParams, start, goal, samples: int = SAMPLES):
         if np.any(bad):
             i = int(np.flatnonzero(bad)[0])
             raise PlanError(f"the segment {start} -> {goal} meets a type 1 singularity of leg "
-                            f"{leg} "
-                            f"near s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
+                            f"{leg} near s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
                             f"(kappa_1 = {k1[i]:.3g}, limit {TYPE1_MIN})")
     return s, type2_measure(p, x, y)
 
@@ -158,8 +157,7 @@ def crossing_sddot(p: RobotParams, start, goal, s_star, sdot):
     slope = r[1] - r[0]
     if slope == 0.0:
         raise PlanError(f"at the crossing s* = {s_star:.12g} the wrench t_s . W_p does not depend "
-                        f"on "
-                        "s'': the condition cannot be met by the law")
+                        f"on s'': the condition cannot be met by the law")
     return -r[0] / slope
 
 
@@ -188,8 +186,7 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
         for i, (r, ts, sd) in enumerate(zip(roots, times, speeds)):
             if not (0.0 < ts < T) or not math.isfinite(sd) or sd <= 0:
                 raise PlanError(f"crossing {i + 1} (s* = {r:.6g}): need 0 < t_s = {ts} < {T} s "
-                                f"and a "
-                                f"finite speed s'(t_s) = {sd} > 0")
+                                f"and a finite speed s'(t_s) = {sd} > 0")
             sdd = crossing_sddot(p, start, goal, r, sd)
             conds += [(ts, 0, r), (ts, 1, sd), (ts, 2, sdd)]
             crossings.append(Crossing(s_star=r, point=_pt(start, goal, r), t_s=ts, imposed=True,
@@ -209,9 +206,8 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
         c.residual, c.residual_rel, c.t_s_vector = condition_residual(p, plan, c.t_s)
         if c.imposed and not c.condition_met:
             raise PlanError(f"the crossing condition t_s . W_p = 0 at t_s = {c.t_s:.9g} s cannot "
-                            f"be met at this "
-                            f"duration (relative residual {c.residual_rel:.3g}, tolerance "
-                            f"{CONDITION_TOL:g})")
+                            f"be met at this duration (relative residual {c.residual_rel:.3g}, "
+                            f"tolerance {CONDITION_TOL:g})")
     return plan
 
 
@@ -247,12 +243,11 @@ def _check_law(plan: Plan, roots):
         try:
             ext = find_crossings(plan.params, plan.point(lo), plan.point(hi))
         except PlanError as e:
-            raise PlanError(f"the law overshoots the segment to s in [{lo:.6g}, {hi:.6g}]: "
-                            f"{e}") from None
+            raise PlanError(f"the law overshoots the segment to s in "
+                            f"[{lo:.6g}, {hi:.6g}]: {e}") from None
         if len(ext) != len(roots):
             raise PlanError(f"the law overshoots the segment to s in [{lo:.6g}, {hi:.6g}] and "
-                            f"meets "
-                            "another type 2 singularity there")
+                            f"meets another type 2 singularity there")
     for c, r in zip(plan.crossings, roots):
         v = s - r
         idx = np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) <= 0)
@@ -260,8 +255,7 @@ def _check_law(plan: Plan, roots):
         others = times[np.abs(times - c.t_s) > 2 * law.T / SAMPLES]
         if c.imposed and len(others):
             raise PlanError(f"the law passes the singularity s* = {r:.9g} again at t = "
-                            f"{others[0]:.6g} s "
-                            f"where the crossing condition is not imposed")
+                            f"{others[0]:.6g} s where the crossing condition is not imposed")
 
 
 CASES = {

@@ -84,9 +84,8 @@ class PlannerNode(Node):
                              "(at most the drives' command_horizon_max)", lo=0.0, lo_open=True,
                              hi=10.0)
         jump = pr.declare("clock_jump_max", 1.0, "float",
-                          "a /clock tick further than this from the last one "
-                          "(ahead, or back: a restart) is taken only when the next tick confirms "
-                          "it, s",
+                          "a /clock tick further than this from the last one (ahead, or back: a "
+                          "restart) is taken only when the next tick confirms it, s",
                           lo=0.0, lo_open=True, hi=3600.0)
         self.window = pr.declare("window", 20, "int", "control periods per setpoint message", lo=1,
                                  hi=10000)
@@ -95,8 +94,7 @@ class PlannerNode(Node):
                                                    lo_open=True, dynamic=True))
         if abs(self.t_start * self.rate - round(self.t_start * self.rate)) > 1e-6:
             raise ParameterError(f"parameter 't_start' = {self.t_start!r} is invalid: must be a "
-                                 f"multiple of "
-                                 f"the period 1/rate = {1.0 / self.rate:g} s")
+                                 f"multiple of the period 1/rate = {1.0 / self.rate:g} s")
         try:
             self.plan = build_plan(spec, p)
         except PlanError as e:
@@ -175,8 +173,7 @@ class PlannerNode(Node):
                          "confirmed by the next tick: dropped")
         if self.clock.restarts > restarts:
             self.get_logger().warning(f"/clock went back to t = {t_ns * 1e-9:.6f} s (the drives "
-                                      f"restarted): "
-                                      "setpoints are sent again from there")
+                                      f"restarted): setpoints are sent again from there")
         if taken:
             self.tick(t_ns)
             if t_ns >= self.next_diag or t_ns < self.next_diag - self.diag_period_ns:

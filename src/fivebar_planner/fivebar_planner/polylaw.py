@@ -43,8 +43,8 @@ class PolyLaw(ChebLaw):
             raise LawError("at least one boundary condition is needed")
         for c in conds:
             if not (0.0 <= c.t <= T) or not math.isfinite(c.value) or c.order < 0:
-                raise LawError(f"condition {c} is invalid: need 0 <= t <= T = {T} s, order >= 0, "
-                               "finite value")
+                raise LawError(f"condition {c} is invalid: need 0 <= t "
+                               f"<= T = {T} s, order >= 0, finite value")
         T = float(T)
         self.conditions = tuple(conds)
         n = len(conds)
@@ -65,8 +65,7 @@ class PolyLaw(ChebLaw):
         if not np.isfinite(self.condition_number) or self.condition_number > 1e13:
             raise LawError(f"the {n} conditions do not define a unique law of degree {n - 1} "
                            f"(condition number {self.condition_number:.3g}): check for repeated "
-                           f"or "
-                           "conflicting conditions")
+                           f"or conflicting conditions")
         coef = np.linalg.solve(M, rhs)
         coef = coef + np.linalg.solve(M, rhs - M @ coef)
         super().__init__(T, coef)
@@ -79,10 +78,9 @@ class PolyLaw(ChebLaw):
         self.relative_residuals = self.residuals / np.array(scale)
         worst = float(np.max(np.abs(self.relative_residuals)))
         if not worst <= RELATIVE_RESIDUAL_TOL:
-            raise LawError(f"the law misses its conditions by {worst:.3g} of the derivatives' "
-                           f"size (tolerance "
-                           f"{RELATIVE_RESIDUAL_TOL:g}): T = {T:g} s cannot be met in floating "
-                           f"point")
+            raise LawError(f"the law misses its conditions by {worst:.3g} of the "
+                           f"derivatives' size (tolerance {RELATIVE_RESIDUAL_TOL:g}): "
+                           f"T = {T:g} s cannot be met in floating point")
 
     def monomial_seconds(self) -> np.ndarray:
         """Coefficients c_j of s(t) = sum c_j t^j with t in seconds (for display)."""

@@ -42,15 +42,13 @@ def load(path, progress=None):
             summary = reader.get_summary()
         except Exception as e:  # noqa: BLE001 - any reader failure is a bad file for the user
             raise AnalysisError(f"{path} is not a readable MCAP file ({e}); for a killed "
-                                f"recording try "
-                                "`fivebar mcap recover`") from None
+                                f"recording try `fivebar mcap recover`") from None
         topics = {c.topic: c for c in summary.channels.values()} if summary else {}
         names = {n: _suffix(topics, n) for n in SUITE + ("fivebar/feedforward", "diagnostics",
                                                          "clock")}
         if names["fivebar/end_effector"] is None and names["joint_states"] is None:
             raise AnalysisError(f"{path} holds none of the suite's topics ({', '.join(SUITE)}); "
-                                f"it has: "
-                                f"{', '.join(sorted(topics)) or 'no topics'}")
+                                f"it has: {', '.join(sorted(topics)) or 'no topics'}")
         stats = defaultdict(list)
         data = defaultdict(list)
         want = {v: k for k, v in names.items() if v}
@@ -108,10 +106,9 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     C_all = np.array([ee[k] for k in keys])
     during = metrics.plan_mask(t_all, t_start, traj.T)
     if not during.any():
-        raise AnalysisError(f"no fivebar/end_effector message within the plan (t = {t_start:.3f} "
-                            f".. "
-                            f"{t_start + traj.T:.3f} s; the samples span {t_all[0]:.3f} .. "
-                            f"{t_all[-1]:.3f} s)")
+        raise AnalysisError(f"no fivebar/end_effector message within the plan (t "
+                            f"= {t_start:.3f} .. {t_start + traj.T:.3f} s; the "
+                            f"samples span {t_all[0]:.3f} .. {t_all[-1]:.3f} s)")
     t, C = t_all[during], C_all[during]
     c = traj.c_jet(traj.plan_time(t - t_start), 0)
     Cp = np.column_stack([c[0][0], c[1][0]])
@@ -190,9 +187,9 @@ def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
         out["energy_balance_rel"] = _energy_balance(p, tj[both],
                                                     np.array([ee[jk[j]] for j in both]),
                                                     pos[both], vel[both], eff[both])
-        out["energy_note"] = ("from sampled states: link velocity by finite differences, work by "
-                              "the trapezoid rule (discretisation error of order the period "
-                              "squared)")
+        out["energy_note"] = ("from sampled states: link velocity by finite "
+                              "differences, work by the trapezoid rule "
+                              "(discretisation error of order the period squared)")
     return out
 
 

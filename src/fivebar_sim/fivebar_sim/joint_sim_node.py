@@ -64,13 +64,13 @@ def declare_parameters(pr: Params):
     d = pr.declare
     return dict(
         mode=d("mode", "lockstep", "str",
-               "lockstep: step as soon as the command is there; realtime: wall-clock "
-               "deadlines", choices=("lockstep", "realtime")),
+               "lockstep: step as soon as the command is there; realtime: "
+               "wall-clock deadlines", choices=("lockstep", "realtime")),
         rate=d("rate", 1000.0, "float", "servo and command rate, Hz", lo=0.0, lo_open=True,
                hi=20000.0),
         state_rate=d("state_rate", 1000.0, "float",
-                     "joint_states and fivebar/end_effector, Hz of sim time "
-                     "(at most the rate)", lo=0.0, lo_open=True),
+                     "joint_states and fivebar/end_effector, Hz of sim "
+                     "time (at most the rate)", lo=0.0, lo_open=True),
         clock_rate=d("clock_rate", 100.0, "float",
                      "/clock rate, Hz of sim time (also published whenever the "
                      "drives wait; at most the rate)", lo=0.0, lo_open=True),
@@ -101,8 +101,8 @@ def declare_parameters(pr: Params):
         max_time=d("max_time", 0.0, "float", "stop stepping at this sim time, s (0: never)",
                    lo=0.0),
         wait_for_subscribers=d("wait_for_subscribers", 0, "int",
-                               "observers of fivebar/end_effector to wait for "
-                               "before the first period", lo=0, hi=100),
+                               "observers of fivebar/end_effector to wait "
+                               "for before the first period", lo=0, hi=100),
         start_settle=d("start_settle", 0.3, "float",
                        "after those observers are matched, the first period waits this "
                        "long (s of wall time; the tick is repeated, the commands re-sent)", lo=0.0,
@@ -111,8 +111,8 @@ def declare_parameters(pr: Params):
                               "commands accepted up to this far ahead, s",
                               lo=0.0, lo_open=True, hi=60.0),
         underrun_hold=d("underrun_hold", 10, "int",
-                        "periods the last command is held without a new one before "
-                        "the safe stop", lo=0, hi=100000, dynamic=True),
+                        "periods the last command is held without a new one "
+                        "before the safe stop", lo=0, hi=100000, dynamic=True),
         start_buffer=d("start_buffer", 0.15, "float",
                        "realtime: commands buffered before the clock starts, s "
                        "(at least one period; below command_horizon_max)", lo=0.0, lo_open=True,
@@ -321,8 +321,7 @@ class JointSimNode(Node):
                     and self.drive.buffer.peek(self.k) is None):
                 self.stalls += 1
                 self.stalled = (f"lockstep stalled: no command for t = {self.t_ns * 1e-9:.6f} s "
-                                f"for "
-                                f"{waited:.1f} s of wall time")
+                                f"for {waited:.1f} s of wall time")
                 self.get_logger().error(self.stalled)
                 self.next_diag = self.t_ns
                 self.publish_tick()
@@ -336,9 +335,9 @@ class JointSimNode(Node):
         self._set_priority()
         t0 = time.monotonic_ns()
         self.wall_first = t0 * 1e-9
-        self.get_logger().info(f"first period at t = {self.t_ns * 1e-9:.6f} s: the servo clock "
-                               f"runs "
-                               f"({self.drive.buffer.ahead(self.k)} periods of commands buffered)")
+        self.get_logger().info(f"first period at t = {self.t_ns * 1e-9:.6f} s: the "
+                               f"servo clock runs ({self.drive.buffer.ahead(self.k)} "
+                               f"periods of commands buffered)")
         self.in_loop = True
         guard = min(GUARD_NS, self.period_ns // 2)
         gc.disable()                # collections run in the slack of a period, never inside one
@@ -384,8 +383,8 @@ class JointSimNode(Node):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
             self.get_logger().info(f"servo loop on SCHED_FIFO priority {prio}")
         except (PermissionError, OSError, AttributeError) as e:
-            self.get_logger().warning(f"realtime_priority {prio} not granted ({e}): normal "
-                                      f"scheduling")
+            self.get_logger().warning(f"realtime_priority {prio} not "
+                                      f"granted ({e}): normal scheduling")
             return
         try:
             import ctypes
@@ -506,9 +505,9 @@ class JointSimNode(Node):
         if self.foreign:
             return DiagnosticStatus.WARN, msg + f", {self.foreign}"
         if self.conflicts:
-            return DiagnosticStatus.WARN, msg + (f", {self.conflicts} conflicting command(s): two "
-                                                 f"commands for the "
-                                                 "same period (a second source?)")
+            return DiagnosticStatus.WARN, msg + (f", {self.conflicts} conflicting "
+                                                 f"command(s): two commands for the "
+                                                 f"same period (a second source?)")
         if dr.underruns:
             return DiagnosticStatus.WARN, msg + f", {dr.underruns} command underrun(s)"
         if self.plant.saturated_periods:
@@ -520,8 +519,8 @@ class JointSimNode(Node):
         """What the first period still waits for (so that a run that never starts says why)."""
         need = self.cfg["wait_for_subscribers"]
         if self._matched is None:
-            return (f"observers: {self.pub_ee.get_subscription_count()} of {need} matched on "
-                    f"fivebar/end_effector")
+            return (f"observers: {self.pub_ee.get_subscription_count()} "
+                    f"of {need} matched on fivebar/end_effector")
         if not self._ready:
             return "the start_settle after the observers matched"
         need_cmds = self.start_periods if self.mode == "realtime" else 1
@@ -563,10 +562,8 @@ class JointSimNode(Node):
         extra = (f"; period lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
                  f"{lat['max_us']:.0f} us, {lat['overruns']} overrun(s)" if lat else "")
         self.get_logger().info(f"{self.k} periods in {self.wall_last - self.wall_first:.3f} s of "
-                               f"wall time "
-                               f"({self.real_time_factor():.4f}x real time), "
-                               f"{self.drive.underruns} underrun(s)"
-                               f"{extra}")
+                               f"wall time ({self.real_time_factor():.4f}x real time), "
+                               f"{self.drive.underruns} underrun(s){extra}")
 
 
 def main(args=None):

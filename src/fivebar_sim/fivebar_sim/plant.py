@@ -407,12 +407,12 @@ class Plant:
         if hold not in HOLDS:
             raise ValueError(f"hold = {hold!r} is invalid: must be one of {HOLDS}")
         if servo_update not in SERVO_UPDATES:
-            raise ValueError(f"servo_update = {servo_update!r} is invalid: must be one of "
-                             f"{SERVO_UPDATES}")
+            raise ValueError(f"servo_update = {servo_update!r} is "
+                             f"invalid: must be one of {SERVO_UPDATES}")
         for name, v in (("c_motor", c_motor), ("c_link", c_link)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} = {v!r} is invalid: must be a finite number >= 0 (N m "
-                                 f"s/rad)")
+                raise ValueError(f"{name} = {v!r} is invalid: must be "
+                                 f"a finite number >= 0 (N m s/rad)")
         self.p = p
         self.prm = pack(p, c_motor, c_link)
         self.torque_limit = self.kp = self.kd = None        # set (validated) just below
@@ -453,8 +453,8 @@ class Plant:
 
     def set_torque_limit(self, torque_limit: float | None):
         if torque_limit is not None and not (torque_limit > 0):
-            raise ValueError(f"torque_limit = {torque_limit!r} is invalid: must be > 0 N m or "
-                             f"None")
+            raise ValueError(f"torque_limit = {torque_limit!r} is "
+                             f"invalid: must be > 0 N m or None")
         self.torque_limit = torque_limit
         self.prm[TLIM_] = torque_limit or 0.0
 
@@ -531,8 +531,8 @@ class Plant:
     def _check_tau(tau, what="torque"):
         a = np.asarray(tau, dtype=float)
         if not np.isfinite(a).all():
-            raise ValueError(f"{what} {np.asarray(tau).tolist()} rejected: torques must be finite "
-                             f"(N m)")
+            raise ValueError(f"{what} {np.asarray(tau).tolist()} "
+                             f"rejected: torques must be finite (N m)")
         return a
 
     def step(self, command, ref=None, ref_next=None):
@@ -556,8 +556,8 @@ class Plant:
     def _check_ref(self, ref):
         r = self._check_tau(ref, "reference")
         if r.shape != (4,):
-            raise ValueError(f"reference {ref!r} rejected: need [q_ref1, q_ref2, qd_ref1, "
-                             f"qd_ref2]")
+            raise ValueError(f"reference {ref!r} rejected: need "
+                             f"[q_ref1, q_ref2, qd_ref1, qd_ref2]")
         return r
 
     def _motor_state(self):

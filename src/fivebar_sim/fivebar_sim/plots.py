@@ -120,8 +120,7 @@ def plot_simulation(p, plan, res, path):
     a.grid(alpha=0.3)
     s = res.summary
     fig.suptitle(f"case {plan.spec.case}: {res.config.hold}, period {res.config.period * 1e3:g} "
-                 f"ms, "
-                 f"assembly {s['assembly_before']} -> {s['assembly_after']}, max error "
+                 f"ms, assembly {s['assembly_before']} -> {s['assembly_after']}, max error "
                  f"{s.get('ee_error_max', float('nan')):.3g} m")
     fig.tight_layout()
     fig.savefig(path, dpi=100)

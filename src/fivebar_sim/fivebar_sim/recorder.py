@@ -46,9 +46,8 @@ def parse_args(argv):
                     help="s of wall time (default 0.5)")
     ap.add_argument("--chunk-size", type=int, default=1 << 20, help="bytes (default 1 MiB)")
     ap.add_argument("--last", metavar="TOPIC",
-                    help="subscribe to this topic only once every topic of "
-                    "--first is recorded (a lockstep sim waiting for its subscribers then misses "
-                    "nothing)")
+                    help="subscribe to this topic only once every topic of --first is recorded (a "
+                    "lockstep sim waiting for its subscribers then misses nothing)")
     ap.add_argument("--first", nargs="+", default=[], metavar="TOPIC")
     return ap.parse_args(argv)
 
@@ -60,13 +59,13 @@ def check_output(opts):
     if opts.bag_dir and os.path.exists(target) and not os.path.isdir(target):
         raise RecorderError(f"--bag-dir {target} exists and is not a directory")
     if opts.output and os.path.isdir(target):
-        raise RecorderError(f"--output {target} is a directory (for a bag directory use "
-                            f"--bag-dir)")
+        raise RecorderError(f"--output {target} is a directory "
+                            f"(for a bag directory use --bag-dir)")
     exists = os.path.isfile(target) if opts.output else (os.path.isdir(target)
                                                          and bool(os.listdir(target)))
     if exists and not opts.overwrite:
-        raise RecorderError(f"{target} already exists: not overwritten (give --overwrite to "
-                            f"replace it)")
+        raise RecorderError(f"{target} already exists: not overwritten "
+                            f"(give --overwrite to replace it)")
     parent = os.path.dirname(os.path.abspath(target))
     if opts.output and not os.access(parent, os.W_OK):
         raise RecorderError(f"cannot write {target}: {parent} is not a writable directory")
@@ -83,8 +82,8 @@ class Recorder(Node):
             try:
                 os.makedirs(opts.bag_dir, exist_ok=True)
             except OSError as e:
-                raise RecorderError(f"cannot create the bag directory {opts.bag_dir}: "
-                                    f"{e.strerror}") from None
+                raise RecorderError(f"cannot create the bag directory "
+                                    f"{opts.bag_dir}: {e.strerror}") from None
             base = os.path.basename(os.path.normpath(opts.bag_dir))
             self.rel = f"{base}_0.mcap"
             self.path = os.path.join(opts.bag_dir, self.rel)
@@ -217,8 +216,7 @@ class Recorder(Node):
         wall = time.monotonic() - self.wall0
         cpu = time.process_time() - self.cpu0
         self.get_logger().info(f"wrote {total} messages on {len(self.channels)} topics to "
-                               f"{self.path}; "
-                               f"recorder CPU {cpu:.3f} s over {wall:.3f} s "
+                               f"{self.path}; recorder CPU {cpu:.3f} s over {wall:.3f} s "
                                f"({100 * cpu / wall:.1f}% of one core)")
 
 

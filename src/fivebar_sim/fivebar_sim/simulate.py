@@ -44,8 +44,8 @@ def csv_torque(path):
     names = data.dtype.names or ()
     for need in ("t", "tau1", "tau2"):
         if need not in names:
-            raise ValueError(f"torque CSV {path} needs columns t, tau1, tau2 (has "
-                             f"{', '.join(names)})")
+            raise ValueError(f"torque CSV {path} needs columns t, "
+                             f"tau1, tau2 (has {', '.join(names)})")
     t = np.atleast_1d(data["t"])
     tau = np.column_stack([np.atleast_1d(data["tau1"]), np.atleast_1d(data["tau2"])])
     if len(t) < 2 or np.any(np.diff(t) <= 0) or not np.isfinite(tau).all():

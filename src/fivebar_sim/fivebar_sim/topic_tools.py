@@ -160,6 +160,5 @@ def _report_hz(times):
     mean = sum(d) / len(d)
     std = math.sqrt(sum((x - mean) ** 2 for x in d) / len(d))
     print(f"average rate: {1.0 / mean:.3f}\n\tmin: {min(d):.3f}s max: {max(d):.3f}s std dev: "
-          f"{std:.5f}s "
-          f"window: {len(times)}", flush=True)
+          f"{std:.5f}s window: {len(times)}", flush=True)
     sys.stdout.flush()

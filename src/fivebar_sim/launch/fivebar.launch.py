@@ -24,8 +24,8 @@ def _end_on_exit(action, only_failure):
     def on_exit(event, context):
         if only_failure and event.returncode == 0:
             return None
-        return [LogInfo(msg=f"{event.action.name} ended with status {event.returncode}: ending "
-                        f"the launch"),
+        return [LogInfo(msg=f"{event.action.name} ended with status "
+                        f"{event.returncode}: ending the launch"),
                 EmitEvent(event=Shutdown(reason=f"{event.action.name} ended"))]
     return RegisterEventHandler(OnProcessExit(target_action=action, on_exit=on_exit))
 

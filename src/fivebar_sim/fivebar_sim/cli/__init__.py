@@ -18,9 +18,9 @@ EXPECTED = (UsageError, ParameterError, PlanError, LawError, KinematicsError)
 
 def build_parser():
     ap = argparse.ArgumentParser(prog="fivebar",
-                                 description="Planning, feedforward and simulation "
-                                 "of a flexible-joint 5R parallel manipulator through type 2 "
-                                 "singularities.")
+                                 description="Planning, feedforward and simulation of "
+                                 "a flexible-joint 5R parallel manipulator "
+                                 "through type 2 singularities.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     offline.register(sub)
     ros.register(sub)

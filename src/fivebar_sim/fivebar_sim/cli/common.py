@@ -78,8 +78,8 @@ def _plan_value(key, v):
         return tuple(float(c) for c in v)
     if key in ("crossing_times", "crossing_speeds"):
         if not isinstance(v, (list, tuple)) or not all(_is_number(c) for c in v):
-            raise UsageError(f"{key} = {v!r} is invalid: must be a list of finite numbers, one "
-                             f"per crossing")
+            raise UsageError(f"{key} = {v!r} is invalid: must be a list "
+                             f"of finite numbers, one per crossing")
         return tuple(float(c) for c in v)
     if key == "duration":
         if not _is_number(v) or v <= 0:
@@ -100,8 +100,8 @@ def spec_from_args(args) -> PlanSpec:
         doc = read_yaml_mapping(args.plan_file, "--plan-file", UsageError)
         for k in doc:
             if k not in PLAN_KEYS + ("case",):
-                raise UsageError(f"--plan-file: unknown key {k!r}; valid keys: "
-                                 f"{', '.join(PLAN_KEYS)}")
+                raise UsageError(f"--plan-file: unknown key {k!r}; "
+                                 f"valid keys: {', '.join(PLAN_KEYS)}")
         custom.update(doc)
     for name in ("start", "goal", "duration", "model", "crossing_times", "crossing_speeds"):
         v = getattr(args, name, None)

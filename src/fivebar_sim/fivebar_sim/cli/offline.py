@@ -88,8 +88,7 @@ def cmd_plan(args):
               f"({c['point'][0]:.9g}, {c['point'][1]:.12g}) m, s' = {c['speed']:.9g}, s'' = {sdd}")
         state = "met" if c["condition_met"] else "NOT met: torques grow without bound there"
         print(f"            t_s . W_p = {c['residual_N']:.3e} N (relative "
-              f"{c['residual_rel']:.2e}): "
-              f"condition {state}")
+              f"{c['residual_rel']:.2e}): condition {state}")
     return 0
 
 
@@ -102,8 +101,7 @@ def _instants(args, plan):
         n = int(round(plan.T * args.rate))
         if n > MAX_INSTANTS:
             raise UsageError(f"--rate {args.rate:g} gives {n} instants over T = {plan.T:g} s: at "
-                             f"most "
-                             f"{MAX_INSTANTS} (rate <= {MAX_INSTANTS / plan.T:g} Hz)")
+                             f"most {MAX_INSTANTS} (rate <= {MAX_INSTANTS / plan.T:g} Hz)")
         return np.arange(n + 1) / args.rate
     if args.t:
         t = np.array(args.t, dtype=float)
@@ -149,13 +147,13 @@ def cmd_feedforward(args):
                 continue
             flag = "  unbounded (crossing condition not met)" if ff.unbounded[i] else ""
             print(f"{t[i]:9.4f} {ff.q[0, 0, i]:11.6f} {ff.q[0, 1, i]:11.6f} "
-                  f"{ff.qa[0, 0, i]:12.5f} "
-                  f"{ff.qa[0, 1, i]:12.5f} {ff.tau[0, 0, i]:12.6g} {ff.tau[0, 1, i]:12.6g}{flag}")
+                  f"{ff.qa[0, 0, i]:12.5f} {ff.qa[0, 1, i]:12.5f} "
+                  f"{ff.tau[0, 0, i]:12.6g} {ff.tau[0, 1, i]:12.6g}{flag}")
     finite = np.isfinite(ff.tau[0])
     peak = [np.max(np.abs(ff.tau[0,
                                  i][finite[i]])) if finite[i].any() else np.nan for i in range(2)]
-    print(f"case {plan.spec.case}: {len(t)} instants, peak |tau| = {peak[0]:.6g}, {peak[1]:.6g} N "
-          f"m"
+    print(f"case {plan.spec.case}: {len(t)} instants, "
+          f"peak |tau| = {peak[0]:.6g}, {peak[1]:.6g} N m"
           + ("; flagged unbounded near a crossing whose condition is not met"
              if ff.unbounded.any() else ""),
           file=sys.stderr if args.csv and not args.t else sys.stdout)
@@ -205,8 +203,7 @@ def _print_simulation(case, s):
         print(f"  torque limit {s['torque_limit']:g} N m: saturated in {s['saturated_periods']} "
               f"period(s), max demand {s['max_torque_demand']:.4g} N m")
     print(f"  energy balance |E - E0 - (W_tau - D_friction)| / scale = "
-          f"{s['energy_balance_rel']:.2e} "
-          f"(work of the torques {s['work_J']:.6g} J)")
+          f"{s['energy_balance_rel']:.2e} (work of the torques {s['work_J']:.6g} J)")
 
 
 def cmd_simulate(args):

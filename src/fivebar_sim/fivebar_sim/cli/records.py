@@ -93,17 +93,15 @@ def cmd_analyze(args):
         print(f"  {r['topic']:34s} {r['count']:8d} {rate:>10s} {gap:>12s}")
     cr = ", ".join(f"t_s = {c['t_s']:.6g} s ({'met' if c['condition_met'] else 'NOT met'})" for c
                    in res["crossings"])
-    print(f"plan {res['plan_id']}: case {res['case']}, {res['model']}, degree {res['degree']}, "
-          f"{cr or 'no crossing'}")
+    print(f"plan {res['plan_id']}: case {res['case']}, {res['model']}, "
+          f"degree {res['degree']}, {cr or 'no crossing'}")
     if "peak_command" in res:
         print(f"  peak |tau|: actuator 1 {res['peak_command'][0]:.5g} N m at t = "
-              f"{res['peak_command_time'][0]:.4f} s, "
-              f"actuator 2 {res['peak_command'][1]:.5g} N m at t = "
-              f"{res['peak_command_time'][1]:.4f} s")
+              f"{res['peak_command_time'][0]:.4f} s, actuator 2 {res['peak_command'][1]:.5g} N m "
+              f"at t = {res['peak_command_time'][1]:.4f} s")
     crs = f", at the crossing {res['ee_error_crossing']:.3e}" if "ee_error_crossing" in res else ""
     print(f"  end-effector error: max {res['ee_error_max']:.3e} m, rms {res['ee_error_rms']:.3e} "
-          f"m{crs}, "
-          f"final {res['ee_error_end']:.3e} m")
+          f"m{crs}, final {res['ee_error_end']:.3e} m")
     if "link_error_max" in res:
         print(f"  link angle error max {res['link_error_max']:.3e} rad"
               + (f", motor angle error max {res['motor_error_max']:.3e} rad" if "motor_error_max"
@@ -147,8 +145,7 @@ def cmd_play(args):
                             args.loop)
         except (ValueError, OSError, McapError, KeyError) as e:
             raise UsageError(f"{args.file} is not a readable MCAP recording ({e}); for a killed "
-                             f"recording try "
-                             "`fivebar mcap recover`") from None
+                             f"recording try `fivebar mcap recover`") from None
         ex = rclpy.executors.SingleThreadedExecutor()
         ex.add_node(player)
         player.wait_for_subscribers(args.wait, spin=lambda t: ex.spin_once(timeout_sec=t))

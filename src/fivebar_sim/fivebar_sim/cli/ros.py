@@ -91,8 +91,7 @@ def register(sub):
     ap.add_argument("--composed", action="store_true", help="the three nodes in one process")
     ap.add_argument("--external-drives", action="store_true",
                     help="start no joint_sim_node: the drives (hardware, or a sim on another "
-                    "host) are already "
-                    "running in the domain")
+                    "host) are already running in the domain")
     ap.add_argument("--record", metavar="FILE.mcap", help="record every topic to this file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
     ap.add_argument("--hold", choices=("zoh", "foh"))
@@ -103,22 +102,22 @@ def register(sub):
     ap.add_argument("--kd", nargs=2, type=float, metavar=("KD1", "KD2"),
                     help="drive PD, N m s/rad")
     ap.add_argument("--params-file", action="append", default=[], metavar="YAML",
-                    help="more ROS parameter files (after config/fivebar.yaml and "
-                    "config/suite.yaml)")
+                    help="more ROS parameter files (after "
+                    "config/fivebar.yaml and config/suite.yaml)")
     ap.add_argument("--domain-id", type=int,
                     help="ROS_DOMAIN_ID (default: a free one of 100-232; given: "
                     "used as it is, e.g. to meet --external-drives)")
     ap.add_argument("--namespace", default="", help="run the machine under /NAMESPACE")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
     ap.add_argument("--digest", action="store_true",
-                    help="also take every joint state and report a SHA-256 of them (lockstep "
-                    "determinism)")
+                    help="also take every joint state and report a "
+                    "SHA-256 of them (lockstep determinism)")
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_run)
 
     ap = sub.add_parser("watch",
-                        help="observe a running suite until its plan is done; exit status as "
-                        "`run`")
+                        help="observe a running suite until its "
+                        "plan is done; exit status as `run`")
     ap.add_argument("--namespace", default="", help="the machine's namespace")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
     ap.add_argument("--json", action="store_true")
@@ -216,8 +215,7 @@ def check_run_args(args):
     ns = args.namespace.strip("/")
     if ns and not NAME.fullmatch(ns):
         raise UsageError(f"--namespace {args.namespace!r} is invalid: ROS names are letters, "
-                         f"digits and '_' "
-                         "separated by '/', not starting with a digit")
+                         f"digits and '_' separated by '/', not starting with a digit")
     if args.record:
         from types import SimpleNamespace
 
@@ -248,8 +246,8 @@ def _watchdog(timeout):
 def _run_commands(args, ros, ns):
     """(name, argv) of each process of the run: the recorder first, then the nodes."""
     if args.composed and args.external_drives:
-        raise UsageError("--composed and --external-drives exclude each other (the composed "
-                         "process holds the sim)")
+        raise UsageError("--composed and --external-drives exclude each "
+                         "other (the composed process holds the sim)")
     if args.composed:
         cmds = [("composed", [sys.executable, "-m", "fivebar_sim.composed", *ros])]
     else:
@@ -579,16 +577,13 @@ def print_run(s):
         print(f"run: {s['error']}")
         return
     print(f"case {s['case']} (plan {s['plan_id']}, degree {s['degree']}): {s['samples']} "
-          f"end-effector samples, "
-          f"t = {s['t_first']:.3f} .. {s['t_last']:.3f} s")
+          f"end-effector samples, t = {s['t_first']:.3f} .. {s['t_last']:.3f} s")
     cr = f", at the crossing {s['ee_error_crossing']:.3e} m" if "ee_error_crossing" in s else ""
     print(f"  end-effector error: max {s['ee_error_max']:.3e} m, rms {s['ee_error_rms']:.3e} "
-          f"m{cr}, "
-          f"final {s['ee_error_end']:.3e} m")
+          f"m{cr}, final {s['ee_error_end']:.3e} m")
     print(f"  final C = ({s['final_C'][0]:.6f}, {s['final_C'][1]:.6f}) m, goal "
           f"{'reached' if s['reached_goal'] else 'NOT reached'}; assembly {s['assembly_before']} "
-          f"-> "
-          f"{s['assembly_after']} ({s['type2_crossings']} type 2 crossing(s))")
+          f"-> {s['assembly_after']} ({s['type2_crossings']} type 2 crossing(s))")
     if "peak_command" in s:
         print(f"  peak command |tau| = {s['peak_command'][0]:.5g}, {s['peak_command'][1]:.5g} N m "
               f"({s['commands']} commands)")
