@@ -203,12 +203,11 @@ class PlannerNode(Node):
         tick goes back (the drives restarted) or repeats (the drives wait, something may have been
         lost; at most every RESEND_MIN_S of wall time, so that a long wait is no flood)."""
         k_now = -(-t_ns // self.period_ns)
-        again = self.last_tick is not None and t_ns == self.last_tick
-        if again and time.monotonic() - self.last_resend >= RESEND_MIN_S:
+        resend = (self.last_tick is not None and t_ns == self.last_tick
+                  and time.monotonic() - self.last_resend >= RESEND_MIN_S)
+        if resend:
             self.last_resend = time.monotonic()
-        elif again:
-            again = False
-        if self.last_tick is None or t_ns < self.last_tick or again or self.sent < k_now:
+        if self.last_tick is None or t_ns < self.last_tick or resend or self.sent < k_now:
             self.sent = k_now
         self.last_tick = t_ns
         while self.sent < k_now + self.horizon:

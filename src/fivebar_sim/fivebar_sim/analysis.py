@@ -123,7 +123,7 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     out.update(metrics.tracking(t, C, Cp, plan_doc["spec"]["goal"], ts))
     out.update(metrics.assembly(k2), time_near_type2_s=metrics.time_near(t, k2),
                time_near_type1_s=metrics.time_near(t, k1))
-    later = t_all > t[-1]
+    later = metrics.after_mask(t_all, t_start, traj.T)
     out.update(metrics.after_plan(t_all[later], C_all[later], C[-1]))
     if traj.crossings:
         out["crossing_condition_met"] = traj.crossings[0].condition_met
@@ -163,7 +163,8 @@ def _command_metrics(cmd, traj, t_start, series) -> dict:
 def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
     """From joint states within the plan: peak applied torque, saturated periods, link and motor
     errors against the feedforward's, and the energy balance (flexible joints)."""
-    jk = [k for k in sorted(js) if metrics.plan_mask(k * 1e-9, t_start, traj.T)]
+    keys = np.array(sorted(js), dtype=np.int64)
+    jk = keys[metrics.plan_mask(keys * 1e-9, t_start, traj.T)].tolist()
     if not jk:
         return {}
     pos, vel, eff = (np.array([js[k][i] for k in jk], dtype=float) for i in range(3))

@@ -16,7 +16,8 @@ run is deterministic and as fast as the pipeline allows. realtime: period k star
 absolute deadline t0 + k / rate on the monotonic clock (no drift; after a stall the loop catches
 up and counts overruns); it starts once start_buffer seconds of commands are buffered. A period
 without a command is an underrun: the last command is held for at most underrun_hold periods, then
-the drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault). """
+the drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault).
+"""
 from __future__ import annotations
 
 import gc

@@ -22,6 +22,11 @@ def plan_mask(t, t_start, duration):
     return (t >= t_start - STAMP_TOLERANCE) & (t <= t_start + duration + STAMP_TOLERANCE)
 
 
+def after_mask(t, t_start, duration):
+    """Samples after the plan (the drives hold the goal until the run stops them)."""
+    return np.asarray(t, dtype=float) > t_start + duration + STAMP_TOLERANCE
+
+
 def tracking(t, C, C_plan, goal, t_cross=None) -> dict:
     """End-effector error |C - C_plan| over the samples given (those of the plan), its value at the
     last one and at the sample nearest the crossing time, and the distance to the goal at the

@@ -32,7 +32,6 @@ class Monitor(Node):
         self.status = None
         self._raw = {"ee": [], "cmd": [], "js": []}
         self.ee, self.js_raw, self.cmd = {}, {}, {}          # decoded from _raw by decode()
-        self._ee_max = -1
         # the drives' status up to the first report at or after the plan's end
         self.sim_diag = {}
         # their last report after it (the run's teardown; external drives starved of commands once

@@ -144,20 +144,21 @@ def summarize(p, res: SimResult, plan) -> dict:
         "duration": float(t[-1]), "periods": len(t) - 1, "period": res.config.period,
         "substeps": res.config.substeps, "hold": res.config.hold, "exact": res.config.exact,
         "peak_tau": np.max(np.abs(_applied(res)), axis=0).tolist(),
-        "final_C": y[-1, :2].tolist(),
         "energy_balance_rel": metrics.energy_balance(E, y[:, 8] - y[:, 9]),
         "work_J": float(y[-1, 8]),
         "saturated_periods": res.saturated_periods,
         "max_torque_demand": res.max_demand,
         "torque_limit": res.config.torque_limit,
     }
-    s.update(metrics.assembly(res.column("kappa2")))
-    if res.C_plan is not None:
+    kappa2 = res.column("kappa2")
+    if res.C_plan is None:
+        s.update(metrics.assembly(kappa2), final_C=y[-1, :2].tolist())
+    else:
         during = metrics.plan_mask(t, 0.0, plan.T)
         s.update(metrics.tracking(t[during], y[during, :2], res.C_plan[during], plan.spec.goal,
                                   res.crossing_time))
-        s.update(metrics.assembly(res.column("kappa2")[during]))
-        later = ~during & (t > plan.T)
+        s.update(metrics.assembly(kappa2[during]))
+        later = metrics.after_mask(t, 0.0, plan.T)
         s.update(metrics.after_plan(t[later], y[later, :2], y[during, :2][-1]))
         q = np.column_stack([res.column("q1"), res.column("q2")])
         s["link_error_max"] = float(np.max(np.abs(q - res.q_plan)[during]))

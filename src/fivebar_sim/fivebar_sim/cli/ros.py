@@ -167,8 +167,6 @@ def _overrides(args, spec, given_plan):
         sim["kp"] = [float(v) for v in args.kp]
     if args.kd:
         sim["kd"] = [float(v) for v in args.kd]
-    # observers of the end effector the first period waits for: the recorder, and the run's monitor
-    # when it takes the streams itself (no recording, or a digest of the joint states)
     sim["wait_for_subscribers"] = observers(bool(args.record))
     return sets
 
