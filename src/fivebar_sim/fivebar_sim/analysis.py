@@ -138,17 +138,18 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
 
 
 def _command_metrics(cmd, traj, t_start, series) -> dict:
-    """Peak commands within the plan and their times; the peak near the crossing against the peak
-    elsewhere in the plan. `commands` counts every command received."""
+    """Peak commands within the plan and their times (series t_cmd, tau: the plan's commands, as
+    the other series); the peak near the crossing against the peak elsewhere in the plan.
+    `commands` counts every command received."""
     ck = sorted(cmd)
     tc_all = np.array(ck) * 1e-9
     tau_all = np.array([cmd[k][:2] for k in ck], dtype=float)
-    series.update(t_cmd=tc_all, tau=tau_all)
     during = metrics.plan_mask(tc_all, t_start, traj.T)
     out = {"commands": len(ck)}
     if not during.any():
         return out
     tc, tau = tc_all[during], tau_all[during]
+    series.update(t_cmd=tc, tau=tau)
     peak_i = np.argmax(np.abs(tau), axis=0)
     out["peak_command"] = np.max(np.abs(tau), axis=0).tolist()
     out["peak_command_time"] = [float(tc[j]) for j in peak_i]

@@ -224,9 +224,7 @@ def cmd_reproduce(args):
         if r.returncode not in (0, 3):
             raise UsageError(f"case {case}: fivebar run failed:\n{r.stderr[-2000:]}")
         res = _analysis(rec)
-        s = res["series"]
-        in_plan = (s["t_cmd"] >= res["t_start"]) & (s["t_cmd"] <= res["t_start"] + res["duration"])
-        t, tau = s["t_cmd"][in_plan], s["tau"][in_plan]
+        t, tau = res["series"]["t_cmd"], res["series"]["tau"]      # the plan's commands
         ratio = res.get("torque_ratio_near_crossing")
         crossing = res["crossings"][0]["t_s"] if res["crossings"] else None
         near_us = _model_torque_near_crossing(case)

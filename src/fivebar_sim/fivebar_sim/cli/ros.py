@@ -584,7 +584,7 @@ def print_run(s):
           f"-> {s['assembly_after']} ({s['type2_crossings']} type 2 crossing(s))")
     if "peak_command" in s:
         print(f"  peak command |tau| = {s['peak_command'][0]:.5g}, {s['peak_command'][1]:.5g} N m "
-              f"({s['commands']} commands)")
+              f"(over the plan; {s['commands']} commands received)")
     sim = s.get("sim", {})
     lat = (f"; clock -> command latency median {float(sim['latency_median_us']):.0f} us, p99 "
            f"{float(sim['latency_p99_us']):.0f} us" if "latency_median_us" in sim else "")
