@@ -5,41 +5,50 @@ layout run --repeat times through `fivebar run --record`:
   realtime, three processes + recorder at 1 kHz and 2 kHz, composed + recorder at 1 kHz:
     underruns, late commands, real-time factor, period lateness p50/p99/max and overruns, beside
     the lateness of a bare Python loop sleeping to the same absolute deadlines during the same run
-    (the host's noise floor: a process of its own, at the servo loop's SCHED_FIFO priority), max
+    (the host's noise floor: a process of its own, at the servo loop's SCHED_FIFO priority, its
+    lateness taken over the same wall-clock interval as the servo loop's plan), max
     abs(C - C_plan) against lockstep's;
   lockstep, three processes + recorder: real-time factor and the joint-state digest.
 
-    .venv/bin/python bench/bench_realtime.py [--repeat 3] [--plans D,60s] [--quick]
+    .venv/bin/python bench/bench_realtime.py [--repeat 3] [--plans D,60s]
 """
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
 import time
 
+import numpy as np
+
 PLANS = {"D": ["--case", "D"],
          "60s": ["--duration", "60", "--crossing-times", "30", "--crossing-speeds",
                  str(1.0 / 30.0)]}
+DURATION = {"D": 2.0, "60s": 60.0}
 BARE = r"""
-import os, sys, time
+import os, signal, sys, time
 import numpy as np
-period = int(sys.argv[1]); dur = float(sys.argv[2]); prio = int(sys.argv[3])
+period = int(sys.argv[1]); prio = int(sys.argv[2]); out = sys.argv[3]
+stop = []
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
 if prio > 0:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-n = int(dur * 1e9 / period)
-t0 = time.monotonic_ns() + period
+n = int(300e9 / period)
+wall = np.empty(n, dtype=np.int64)
 late = np.empty(n, dtype=np.int64)
-for k in range(n):
+t0 = time.monotonic_ns() + period
+k = 0
+while k < n and not stop:
     dl = t0 + k * period
     now = time.monotonic_ns()
     if now < dl:
         time.sleep((dl - now) * 1e-9)
     late[k] = time.monotonic_ns() - dl
-a = late / 1e3
-p50, p99 = np.percentile(a, 50), np.percentile(a, 99)
-print(f"{p50:.1f} {p99:.1f} {a.max():.1f} {int((late >= period).sum())}")
+    wall[k] = time.time_ns()
+    k += 1
+np.savez(out, wall=wall[:k], late=late[:k])
 """
 
 
@@ -47,7 +56,7 @@ print(f"{p50:.1f} {p99:.1f} {a.max():.1f} {int((late >= period).sum())}")
 PRIORITY = 50
 
 
-def fivebar(args, domain, timeout=900):
+def fivebar(args, domain, timeout=900, log=None):
     exe = os.path.join(os.path.dirname(sys.executable), "fivebar")
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     r = subprocess.run([exe, "run", *args, "--json", "--domain-id", str(domain)],
@@ -55,27 +64,50 @@ def fivebar(args, domain, timeout=900):
     if r.returncode != 0:
         raise SystemExit(f"fivebar run {' '.join(args)} failed "
                          f"({r.returncode}): {r.stderr[-2000:]}")
+    if log is not None:
+        log.append(r.stderr)
     return json.loads(r.stdout)
 
 
+def servo_window(log, duration):
+    """Wall-clock interval of the servo loop's plan: from the drives' 'first period' log line."""
+    m = re.search(r"\[(\d+\.\d+)\] \[[^]]*joint_sim_node\]: first period at", log)
+    if m is None:
+        raise SystemExit("no 'first period' line in the run's log")
+    t = float(m.group(1))
+    return t, t + duration
+
+
 def realtime_run(plan, rate, composed, domain, tmp):
-    """One realtime run with a bare deadline loop beside it for the run's duration."""
-    dur = 62.0 if plan == "60s" else 4.0
-    bare = subprocess.Popen([sys.executable, "-c", BARE, str(int(round(1e9 / rate))), str(dur),
-                             str(PRIORITY)], stdout=subprocess.PIPE, text=True)
+    """One realtime run with a bare deadline loop beside it; the loop's lateness is taken over the
+    same wall-clock interval as the servo loop's plan."""
+    out = os.path.join(tmp, "bare.npz")
+    bare = subprocess.Popen([sys.executable, "-c", BARE, str(int(round(1e9 / rate))),
+                             str(PRIORITY), out])
     args = PLANS[plan] + ["--mode", "realtime", "--rate", str(rate), "--record",
                           os.path.join(tmp, "rt.mcap"), "--overwrite"]
-    s = fivebar(args + (["--composed"] if composed else []), domain)
-    b = [float(v) for v in bare.communicate()[0].split()]
+    log = []
+    try:
+        s = fivebar(args + (["--composed"] if composed else []), domain, log=log)
+    finally:
+        bare.terminate()
+        bare.wait(timeout=30)
     os.remove(os.path.join(tmp, "rt.mcap"))
+    t0, t1 = servo_window(log[0], DURATION[plan])
+    with np.load(out) as z:
+        wall, late = z["wall"] * 1e-9, z["late"] * 1e-3
+    sel = late[(wall >= t0) & (wall <= t1)]
+    if sel.size < 0.9 * DURATION[plan] * rate:
+        raise SystemExit(f"the bare loop covered {sel.size} periods of the servo's "
+                         f"{DURATION[plan] * rate:.0f}")
     d = s["sim"]
     return {"underruns": int(d["underruns"]), "late": int(d["late_commands"]),
             "rtf": float(d["real_time_factor"]),
             "p50": float(d["period_lateness_p50_us"]), "p99": float(d["period_lateness_p99_us"]),
             "max": float(d["period_lateness_max_us"]),
             "overruns": int(d["period_lateness_overruns"]),
-            "bare_p50": b[0], "bare_p99": b[1], "bare_max": b[2], "err": s["ee_error_max"],
-            "goal": s["reached_goal"]}
+            "bare_p50": float(np.percentile(sel, 50)), "bare_p99": float(np.percentile(sel, 99)),
+            "bare_max": float(sel.max()), "err": s["ee_error_max"], "goal": s["reached_goal"]}
 
 
 def lockstep_run(plan, rate, domain, tmp):
