@@ -29,7 +29,7 @@ def env(domain):
 PUBLISHER = r'''
 import sys, time, rclpy
 from sensor_msgs.msg import JointState
-from fivebar_dynamics.ros_node import QOS_STREAM
+from fivebar_common.ros_node import QOS_STREAM
 n_msgs = int(sys.argv[1])
 rclpy.init()
 node = rclpy.create_node("bench_pub")
@@ -52,7 +52,7 @@ rclpy.try_shutdown()
 
 def saturation(n, domain, tmp):
     out = os.path.join(tmp, "sat.mcap")
-    rec = subprocess.Popen([sys.executable, "-m", "fivebar_sim.recorder", "--output", out,
+    rec = subprocess.Popen([sys.executable, "-m", "fivebar_bringup.recorder", "--output", out,
                             "--topics", "joint_states",
                             "--ros-args", "-p", "use_sim_time:=false"], env=env(domain),
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -122,7 +122,7 @@ def suite(domain, tmp):
     if m_cpu:
         print(f"  recorder CPU {m_cpu.group(1)} s over "
               f"{m_cpu.group(2)} s ({m_cpu.group(3)}% of one core)")
-    from fivebar_sim.analysis import analyze
+    from fivebar_bringup.analysis import analyze
     t0 = time.perf_counter()
     analyze(out)
     dt = time.perf_counter() - t0

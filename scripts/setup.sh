@@ -35,17 +35,20 @@ if [ -f "$tools/install.sh" ]; then
 else
   echo "setup: $tools is absent: the tests that use ros2cli and ros2 launch will be skipped"
 fi
-echo "setup: installing fivebar_dynamics, fivebar_planner, fivebar_sim into .venv"
+echo "setup: installing the five fivebar packages into .venv"
 .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
-  --force-reinstall ./src/fivebar_dynamics ./src/fivebar_planner ./src/fivebar_sim
+  --force-reinstall ./src/fivebar_common ./src/fivebar_dynamics ./src/fivebar_planner \
+  ./src/fivebar_sim ./src/fivebar_bringup
 rm -rf src/*/build src/*/*.egg-info
 # ros2 run finds executables in <prefix>/lib/<package>/ (what colcon installs): give each console
 # script of the packages a copy there (same venv interpreter)
 .venv/bin/python - <<'PY'
 import importlib.metadata as md, os, shutil, sys
-for pkg in ("fivebar_dynamics", "fivebar_planner", "fivebar_sim"):
+for pkg in ("fivebar_common", "fivebar_dynamics", "fivebar_planner", "fivebar_sim",
+            "fivebar_bringup"):
     dest = os.path.join(sys.prefix, "lib", pkg)
-    os.makedirs(dest, exist_ok=True)
+    shutil.rmtree(dest, ignore_errors=True)
     for ep in md.distribution(pkg).entry_points.select(group="console_scripts"):
+        os.makedirs(dest, exist_ok=True)
         shutil.copy2(os.path.join(sys.prefix, "bin", ep.name), os.path.join(dest, ep.name))
 PY

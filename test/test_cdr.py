@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from fivebar_dynamics import cdr
+from fivebar_common import cdr
 
 
 def _traj(rng, names, n, fields):

@@ -29,8 +29,8 @@ class Injector:
         self.own = set()
         from rosgraph_msgs.msg import Clock
 
-        from fivebar_dynamics.ros_interface import stamp_to_ns
-        from fivebar_dynamics.ros_node import QOS_STREAM
+        from fivebar_common.ros_interface import stamp_to_ns
+        from fivebar_common.ros_node import QOS_STREAM
 
         def on_clock(m):
             t = stamp_to_ns(m.clock)
@@ -39,7 +39,7 @@ class Injector:
         self.n.create_subscription(Clock, "/clock", on_clock, QOS_STREAM)
 
     def publisher(self, msg_type, topic, qos=None):
-        from fivebar_dynamics.ros_node import QOS_STREAM
+        from fivebar_common.ros_node import QOS_STREAM
         return self.n.create_publisher(msg_type, topic, qos or QOS_STREAM)
 
     def run(self, tmp_path, *args, every=0.05, action=None, during=None):
@@ -80,8 +80,8 @@ def injector():
 def _setpoint_window(stamp_ns, rows=20):
     import numpy as np
 
-    from fivebar_dynamics.cdr import encode_window
-    from fivebar_dynamics.ros_interface import FRAME, SETPOINT_CHANNELS
+    from fivebar_common.cdr import encode_window
+    from fivebar_common.ros_interface import FRAME, SETPOINT_CHANNELS
     values = np.zeros((rows, len(SETPOINT_CHANNELS)))
     return encode_window(stamp_ns, FRAME, SETPOINT_CHANNELS, 1_000_000, values)
 
@@ -93,7 +93,7 @@ def test_future_stamps_and_clock_jumps_move_no_node_for_good(injector, tmp_path)
     from rosgraph_msgs.msg import Clock
     from trajectory_msgs.msg import JointTrajectory
 
-    from fivebar_dynamics.cdr import encode_clock
+    from fivebar_common.cdr import encode_clock
     clock = injector.publisher(Clock, "/clock")
     sp = injector.publisher(JointTrajectory, "fivebar/setpoint")
     sent = []
@@ -123,8 +123,8 @@ def test_bad_and_second_plans_are_refused(injector, tmp_path):
     from std_msgs.msg import String
 
     from fivebar_dynamics.params import RobotParams
-    from fivebar_dynamics.ros_interface import plan_document
-    from fivebar_dynamics.ros_node import QOS_LATCHED
+    from fivebar_dynamics.plan_document import plan_document
+    from fivebar_common.ros_node import QOS_LATCHED
     from fivebar_planner.plan import build_plan, case_spec
     pub = injector.publisher(String, "fivebar/plan", QOS_LATCHED)
     pub.publish(String(data="{not json"))
@@ -158,7 +158,7 @@ def test_a_second_command_source_is_detected(injector, tmp_path):
     conflicting commands and warn, and the run ends with status 4 instead of 0."""
     from trajectory_msgs.msg import JointTrajectory
 
-    from fivebar_dynamics.cdr import encode_window
+    from fivebar_common.cdr import encode_window
     pub = injector.publisher(JointTrajectory, "fivebar/joint_command")
     import numpy as np
 
@@ -187,7 +187,7 @@ def test_two_runs_in_one_domain_both_fail(tmp_path):
 
 
 def test_a_run_picks_a_free_domain():
-    from fivebar_sim.cli.ros import DOMAINS, default_domain, domain_in_use
+    from fivebar_bringup.cli.ros import DOMAINS, default_domain, domain_in_use
     busy = DOMAINS[os.getpid() % len(DOMAINS)]            # where default_domain() starts looking
     p = node("planner_node", domain=busy)
     try:
@@ -272,7 +272,7 @@ def test_restarted_nodes_recover_in_lockstep():
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
 
-    from fivebar_dynamics.ros_node import QOS_STREAM
+    from fivebar_common.ros_node import QOS_STREAM
     d = domain_id()
     sim_args = ("-p", "joint_sim_node:max_time:=62.0", "-p",
                 "joint_sim_node:diagnostics_period:=0.1",
@@ -337,7 +337,7 @@ def test_restarted_nodes_recover_in_lockstep():
 def test_a_killed_run_leaves_no_shared_memory_behind():
     """SIGKILL of `fivebar run` leaves the Fast DDS segment of its own participant in /dev/shm;
     the next run removes it (only participant segments that no process holds)."""
-    from fivebar_sim import shm
+    from fivebar_bringup import shm
     d = domain_id()
     p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--duration", "20",
                           "--crossing-times",
@@ -380,7 +380,7 @@ def test_ten_minutes_of_sim_time_keep_memory_flat():
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from fivebar_dynamics.ros_node import QOS_STREAM
+    from fivebar_common.ros_node import QOS_STREAM
     d = domain_id()
     procs = {"sim": node("joint_sim_node", "-p", "joint_sim_node:max_time:=600.0", domain=d),
              "dyn": node("dynamics_node", domain=d), "plan": node("planner_node", domain=d)}

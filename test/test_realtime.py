@@ -20,8 +20,8 @@ class _Client:
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
 
-        from fivebar_dynamics.ros_interface import stamp_to_ns
-        from fivebar_dynamics.ros_node import QOS_STREAM
+        from fivebar_common.ros_interface import stamp_to_ns
+        from fivebar_common.ros_node import QOS_STREAM
         os.environ.update(env(d))
         rclpy.init()
         self.rclpy = rclpy

@@ -27,7 +27,7 @@ def recording(tmp_path_factory):
 
 
 def _share(pkg):
-    from fivebar_sim.mcap_io import share_dir
+    from fivebar_bringup.mcap_io import share_dir
     return share_dir(pkg)
 
 
@@ -62,7 +62,7 @@ def test_two_independent_readers_decode_everything(recording):
     assert n_rb == n_mcap
     # what the suite published over the plan: one state per tick 0..T, a command for every period
     # (in windows: trajectory points at header.stamp + time_from_start)
-    from fivebar_dynamics.ros_interface import window_stamps
+    from fivebar_common.ros_interface import window_stamps
     with open(f, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         stamps = {}
@@ -110,7 +110,7 @@ def test_schemas_are_in_rosbag2_format(recording):
 
 
 def test_analyze_agrees_with_the_offline_simulation(recording, paper, plans):
-    from fivebar_sim.analysis import analyze
+    from fivebar_bringup.analysis import analyze
     from fivebar_sim.simulate import SimConfig, simulate
     f, _ = recording
     a = analyze(f)
@@ -140,7 +140,7 @@ def test_playback_reproduces_messages_and_timing(recording):
     from geometry_msgs.msg import PointStamped
     from mcap.reader import make_reader
 
-    from fivebar_dynamics.ros_node import QOS_OBSERVE
+    from fivebar_common.ros_node import QOS_OBSERVE
     f, _ = recording
     with open(f, "rb") as fh:
         rec = [(m.log_time, bytes(m.data)) for s, c,
@@ -177,11 +177,11 @@ def test_kill_9_then_recover_keeps_all_but_the_last_flush(tmp_path):
     import rclpy
     from std_msgs.msg import String
 
-    from fivebar_dynamics.ros_node import QOS_STREAM
+    from fivebar_common.ros_node import QOS_STREAM
     d = domain_id()
     f = tmp_path / "killed.mcap"
     flush = 0.2
-    rec = Proc([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(f),
+    rec = Proc([sys.executable, "-m", "fivebar_bringup.recorder", "--output", str(f),
                 "--flush-interval", str(flush),
                 "--topics", "/probe", "--ros-args", "-p", "use_sim_time:=false"], d)
     os.environ.update(env(d))
@@ -234,7 +234,7 @@ def test_bad_files_and_paths(tmp_path):
     d = domain_id()
     for out, needle, status in ((tmp_path / "no" / "dir" / "x.mcap", "is not a writable directory",
                                  2), ("/dev/full", "No space left", 1)):
-        p = subprocess.run([sys.executable, "-m", "fivebar_sim.recorder", "--output", str(out),
+        p = subprocess.run([sys.executable, "-m", "fivebar_bringup.recorder", "--output", str(out),
                             "--flush-interval",
                             "0.1", "--ros-args", "-p", "use_sim_time:=false"], capture_output=True,
                            text=True, timeout=30, env=env(d))
@@ -251,10 +251,10 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
     from rosbags.rosbag2 import Reader
     from std_msgs.msg import String
 
-    from fivebar_dynamics.ros_node import QOS_STREAM
+    from fivebar_common.ros_node import QOS_STREAM
     d = domain_id()
     bag = tmp_path / "bag"
-    rec = Proc([sys.executable, "-m", "fivebar_sim.recorder", "--bag-dir", str(bag),
+    rec = Proc([sys.executable, "-m", "fivebar_bringup.recorder", "--bag-dir", str(bag),
                 "--compression", "lz4",
                 "--topics", "/probe", "--ros-args", "-p", "use_sim_time:=false"], d)
     os.environ.update(env(d))

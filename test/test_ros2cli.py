@@ -87,8 +87,10 @@ def test_ros2_run_finds_and_starts_each_node():
                        env=env(d))
     listed = set(r.stdout.split("\n"))
     for line in ("fivebar_sim joint_sim_node", "fivebar_dynamics dynamics_node",
-                 "fivebar_planner planner_node"):
+                 "fivebar_planner planner_node", "fivebar_bringup fivebar",
+                 "fivebar_bringup recorder"):
         assert line in listed, r.stdout
+    assert not any(line.startswith("fivebar_common ") for line in listed), r.stdout
     cfg = os.path.join(os.path.dirname(__file__), "..", "config")
     for pkg, exe in (("fivebar_sim", "joint_sim_node"), ("fivebar_dynamics", "dynamics_node"),
                      ("fivebar_planner", "planner_node")):
@@ -112,7 +114,7 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
     import rosbag2_rules
     d = domain_id()
     rec = tmp_path / "launch.mcap"
-    r = subprocess.run([ROS2, "launch", "fivebar_sim", "fivebar.launch.py", "case:=D",
+    r = subprocess.run([ROS2, "launch", "fivebar_bringup", "fivebar.launch.py", "case:=D",
                         f"record:={rec}"], capture_output=True, text=True, timeout=240, env=env(d))
     out = r.stdout + r.stderr
     assert "goal reached; assembly left -> right" in out, out[-4000:]

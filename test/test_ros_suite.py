@@ -88,7 +88,7 @@ def _window(stamp_ns, names, rows, period_ns=1_000_000, fields=("positions", "ve
                                                                 "effort")):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from fivebar_dynamics.ros_interface import set_stamp_ns
+    from fivebar_common.ros_interface import set_stamp_ns
     m = JointTrajectory()
     set_stamp_ns(m.header.stamp, stamp_ns)
     m.joint_names = list(names)
@@ -109,8 +109,8 @@ def test_garbage_commands_do_not_disturb_the_sim(paper):
     from geometry_msgs.msg import PointStamped
     from trajectory_msgs.msg import JointTrajectory
 
-    from fivebar_dynamics.ros_interface import stamp_to_ns
-    from fivebar_dynamics.ros_node import QOS_STREAM
+    from fivebar_common.ros_interface import stamp_to_ns
+    from fivebar_common.ros_node import QOS_STREAM
     from fivebar_sim.plant import Plant
 
     d = domain_id()

@@ -4,9 +4,10 @@ import math
 
 import pytest
 
-from fivebar_dynamics.clock_guard import ClockGuard
+from fivebar_common.clock_guard import ClockGuard
 from fivebar_dynamics.params import RobotParams
-from fivebar_dynamics.ros_interface import MessageError, plan_document, trajectory_from_document
+from fivebar_common.ros_interface import MessageError
+from fivebar_dynamics.plan_document import plan_document, trajectory_from_document
 from fivebar_planner.plan import build_plan, case_spec
 
 S = 1_000_000_000

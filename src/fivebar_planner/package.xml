@@ -3,11 +3,12 @@
 <package format="3">
   <name>fivebar_planner</name>
   <version>0.1.0</version>
-  <description>Polynomial motion laws through type 2 singularities of the 5R and the planner node.</description>
+  <description>Polynomial motion laws of the 5R with type 2 crossing conditions, the paper's cases, and the planner node.</description>
   <maintainer email="dev@fivebar.invalid">fivebar developers</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>rclpy</exec_depend>
+  <exec_depend>fivebar_common</exec_depend>
   <exec_depend>fivebar_dynamics</exec_depend>
+  <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
@@ -16,6 +17,7 @@
   <exec_depend>python3-scipy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-flake8</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -3,15 +3,12 @@
 <package format="3">
   <name>fivebar_sim</name>
   <version>0.1.0</version>
-  <description>Simulated harmonic-drive joints of the 5R (plant and joint node), the fivebar command line, recorder, player and analysis.</description>
+  <description>Simulated harmonic-drive joints of the 5R: the plant, the drive's servo loop and command buffer, the joint node, and the offline simulation.</description>
   <maintainer email="dev@fivebar.invalid">fivebar developers</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>rclpy</exec_depend>
+  <exec_depend>fivebar_common</exec_depend>
   <exec_depend>fivebar_dynamics</exec_depend>
-  <exec_depend>fivebar_planner</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -20,13 +17,10 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numba</exec_depend>
-  <!-- rosdep key (pip): brings mcap, which brings zstandard and lz4 (no rosdep keys of their own) -->
-  <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-flake8</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

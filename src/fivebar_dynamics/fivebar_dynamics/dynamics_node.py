@@ -23,15 +23,18 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
+from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
+from fivebar_common.clock_guard import ClockGuard
+from fivebar_common.ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError,
+                                          sec_to_ns, setpoint_jet, window_points)
+from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects,
+                                     Sources, guarded, main_for)
+
 from .feedforward import KAPPA_WINDOW, feedforward, feedforward_jets, period_commands, torque_along
 from .kinematics import KinematicsError
 from .params import ParameterError
-from .cdr import CdrError, decode_clock, encode_diagnostics, encode_window
-from .clock_guard import ClockGuard
-from .ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError, sec_to_ns,
-                            setpoint_jet, trajectory_from_document, window_points)
-from .ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects, Sources,
-                       declare_robot, guarded, main_for)
+from .plan_document import trajectory_from_document
+from .robot_parameters import declare_robot
 
 MATCH_TOL = 1e-9
 FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")

@@ -18,11 +18,9 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from fivebar_common.errors import ParameterError  # noqa: F401 - re-exported
+
 MODES = ("left", "right")
-
-
-class ParameterError(ValueError):
-    """A parameter is outside its valid range; the message names it, its value and the range."""
 
 
 def _fail(name, value, valid):

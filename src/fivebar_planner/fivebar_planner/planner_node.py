@@ -19,15 +19,16 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
+from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
+from fivebar_common.clock_guard import ClockGuard
+from fivebar_common.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, sec_to_ns
+from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources,
+                                     guarded, main_for)
 from fivebar_dynamics import jet
-from fivebar_dynamics.clock_guard import ClockGuard
 from fivebar_dynamics.kinematics import leg_jets
 from fivebar_dynamics.params import ParameterError
-from fivebar_dynamics.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
-from fivebar_dynamics.ros_interface import (FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER,
-                                            plan_document, sec_to_ns)
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects,
-                                       Sources, declare_robot, guarded, main_for)
+from fivebar_dynamics.plan_document import plan_document
+from fivebar_dynamics.robot_parameters import declare_robot
 
 from .plan import CASES, PlanError, PlanSpec, build_plan, case_spec
 

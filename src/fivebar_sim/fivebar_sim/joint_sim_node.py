@@ -35,13 +35,14 @@ from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
-from fivebar_dynamics import cdr
+from fivebar_common import cdr
+from fivebar_common.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns,
+                                          set_stamp_ns, window_points)
+from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
+                                     guarded, main_for)
 from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
 from fivebar_dynamics.params import ParameterError
-from fivebar_dynamics.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns,
-                                            set_stamp_ns, window_points)
-from fivebar_dynamics.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
-                                       declare_robot, guarded, main_for)
+from fivebar_dynamics.robot_parameters import declare_robot
 
 from .drive import Command, Drive, LatenessStats
 from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError

@@ -14,7 +14,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from fivebar_dynamics.ros_interface import set_stamp_ns
+from fivebar_common.ros_interface import set_stamp_ns
 
 from .topic_tools import message_class
 

@@ -175,7 +175,7 @@ def _progress(who, every=2.0):
 
 
 def _write_simulation_csv(path, res):
-    from ..plant import OUT_NAMES
+    from fivebar_sim.plant import OUT_NAMES
     head = ["t", "x", "y", "xd", "yd", "qa1", "qa2", "qda1", "qda2", "work", "dissipated",
             *OUT_NAMES, "tau1", "tau2"]
     tau = np.vstack([res.tau, res.tau[-1:]])
@@ -207,9 +207,9 @@ def _print_simulation(case, s):
 
 
 def cmd_simulate(args):
-    from ..plant import PlantError
+    from fivebar_sim.plant import PlantError
     from ..plots import plot_simulation
-    from ..simulate import SimConfig, csv_torque, simulate
+    from fivebar_sim.simulate import SimConfig, csv_torque, simulate
 
     writable(args.csv, "--csv")
     writable(args.plot, "--plot")

@@ -1,5 +1,5 @@
 """The node set of a run and how it is started: one definition for `fivebar run` and for
-`ros2 launch fivebar_sim fivebar.launch.py` (no rclpy here)."""
+`ros2 launch fivebar_bringup fivebar.launch.py` (no rclpy here)."""
 from __future__ import annotations
 
 import os
@@ -34,8 +34,8 @@ def observers(record: bool) -> int:
 
 def recorder_command(output: str, overwrite: bool, namespace: str) -> list:
     ns = namespace.strip("/")
-    cmd = [sys.executable, "-m", "fivebar_sim.recorder", "--output", output, "--last", RECORD_LAST,
-           "--first", *RECORD_FIRST]
+    cmd = [sys.executable, "-m", "fivebar_bringup.recorder", "--output", output,
+           "--last", RECORD_LAST, "--first", *RECORD_FIRST]
     if overwrite:
         cmd.append("--overwrite")
     cmd += ["--ros-args", "-p", "use_sim_time:=true"]
@@ -45,5 +45,5 @@ def recorder_command(output: str, overwrite: bool, namespace: str) -> list:
 
 
 def watch_command(namespace: str, timeout: float) -> list:
-    return [sys.executable, "-m", "fivebar_sim.cli", "watch", "--namespace", namespace.strip("/"),
-            "--timeout", str(timeout)]
+    return [sys.executable, "-m", "fivebar_bringup.cli", "watch",
+            "--namespace", namespace.strip("/"), "--timeout", str(timeout)]

@@ -16,16 +16,16 @@ from .common import UsageError, add_plan_args, dump_json, keep_stdout_for_json, 
 
 
 def config_dir():
-    """The installed config/ (share/fivebar_sim/config), else the source tree's."""
+    """The installed config/ (share/fivebar_bringup/config), else the package source's."""
     try:
         from ament_index_python.packages import get_package_share_directory
-        d = os.path.join(get_package_share_directory("fivebar_sim"), "config")
+        d = os.path.join(get_package_share_directory("fivebar_bringup"), "config")
         if os.path.isfile(os.path.join(d, "suite.yaml")):
             return d
     except Exception:  # noqa: BLE001 - no ament index: fall back to the checkout
         pass
     here = os.path.dirname(os.path.abspath(__file__))
-    return os.path.normpath(os.path.join(here, "..", "..", "..", "..", "config"))
+    return os.path.normpath(os.path.join(here, "..", "..", "config"))
 
 
 def ros_env(domain_id):
@@ -247,7 +247,7 @@ def _run_commands(args, ros, ns):
         raise UsageError("--composed and --external-drives exclude each "
                          "other (the composed process holds the sim)")
     if args.composed:
-        cmds = [("composed", [sys.executable, "-m", "fivebar_sim.composed", *ros])]
+        cmds = [("composed", [sys.executable, "-m", "fivebar_bringup.composed", *ros])]
     else:
         cmds = [(name, [sys.executable, "-m", mod, *ros]) for _, name, mod in NODES
                 if not (args.external_drives and name == "joint_sim_node")]

@@ -11,11 +11,11 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from std_msgs.msg import String
 
-from fivebar_dynamics import cdr
-from fivebar_dynamics.ros_interface import stamp_to_ns
+from fivebar_common import cdr
+from fivebar_common.ros_interface import stamp_to_ns
 
 from .analysis import commands_of
-from fivebar_dynamics.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM
+from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM
 
 
 class Monitor(Node):

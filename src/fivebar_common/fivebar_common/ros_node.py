@@ -15,7 +15,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .params import ParameterError, RobotParams
+from .errors import ParameterError
 
 QOS_STREAM = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,
@@ -214,29 +214,6 @@ def _given(p):
         return f" ({p.value!r})" if p is not None else ""
     except Exception:  # noqa: BLE001 - only for the message
         return ""
-
-
-def declare_robot(params: Params) -> RobotParams:
-    """robot.* parameters (paper defaults, read-only); ParameterError names a bad one."""
-    vals = {}
-    units = {"L": "m", "a": "m", "r": "fraction of the link length", "m": "kg", "I": "kg m^2"}
-    for k, v in RobotParams().to_dict().items():
-        if k in ("mode_1", "mode_2"):
-            vals[k] = params.declare(f"robot.{k}", v, "str", f"working mode of leg {k[-1]}",
-                                     choices=("left", "right"))
-        elif k == "k":
-            vals[k] = params.declare("robot.k", float(v), "float",
-                                     "joint stiffness, N m/rad (.inf: rigid joints)",
-                                     lo=0.0, lo_open=True, allow_inf=True)
-        else:
-            unit = {"I_a": "kg m^2 (motor and harmonic "
-                    "drive)", "n": "gear ratio"}.get(k, units.get(k[0], ""))
-            vals[k] = params.declare(f"robot.{k}", float(v), "float", f"{k}, {unit}", lo=0.0,
-                                     lo_open=True)
-    try:
-        return RobotParams.from_dict(vals)
-    except ParameterError as e:
-        raise ParameterError(str(e).replace("parameter '", "parameter 'robot.", 1)) from None
 
 
 class Rejects:

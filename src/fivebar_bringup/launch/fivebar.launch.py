@@ -1,10 +1,10 @@
-"""ros2 launch fivebar_sim fivebar.launch.py [case:=D] [mode:=lockstep] [namespace:=robot1]
+"""ros2 launch fivebar_bringup fivebar.launch.py [case:=D] [mode:=lockstep] [namespace:=robot1]
     [record:=run.mcap] [timeout:=300.0]
 
-The machine's nodes (fivebar_sim.bringup.NODES, as `fivebar run` starts them) with
-config/fivebar.yaml and config/suite.yaml (share/fivebar_sim/config), the recorder when record is
-given, and `fivebar watch`, which ends the launch when the plan is done (or the drives fail), with
-the run's summary. A node or the recorder that fails ends it too.
+The machine's nodes (fivebar_bringup.bringup.NODES, as `fivebar run` starts them) with
+config/fivebar.yaml and config/suite.yaml (share/fivebar_bringup/config), the recorder when
+record is given, and `fivebar watch`, which ends the launch when the plan is done (or the drives
+fail), with the run's summary. A node or the recorder that fails ends it too.
 """
 import os
 
@@ -17,7 +17,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from fivebar_sim import bringup
+from fivebar_bringup import bringup
 
 
 def _end_on_exit(action, only_failure):
@@ -31,7 +31,7 @@ def _end_on_exit(action, only_failure):
 
 
 def _actions(context):
-    cfg = os.path.join(get_package_share_directory("fivebar_sim"), "config")
+    cfg = os.path.join(get_package_share_directory("fivebar_bringup"), "config")
     files = bringup.parameter_files(cfg)
     ns = LaunchConfiguration("namespace").perform(context).strip("/")
     record = LaunchConfiguration("record").perform(context)

@@ -6,11 +6,10 @@ from collections import defaultdict
 
 import numpy as np
 
+from fivebar_common.ros_interface import stamp_to_ns, window_stamps
 from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
-from fivebar_dynamics.ros_interface import (robot_from_document, stamp_to_ns,
-                                            trajectory_from_document, window_stamps)
-
-from . import metrics
+from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
+from fivebar_sim import metrics
 
 SUITE = ("fivebar/end_effector", "joint_states", "fivebar/joint_command", "fivebar/plan")
 

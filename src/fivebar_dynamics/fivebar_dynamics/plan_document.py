@@ -1,122 +1,16 @@
-"""The suite's ROS interface in standard message types: names, encodings, checks.
-
-No rclpy here: these functions fill and read message objects, so they are testable offline.
-
-Windows. Setpoints and commands are streamed ahead of time as trajectory_msgs/JointTrajectory
-windows: header.stamp = the instant (sim time) of the first point, points[i].time_from_start =
-the offset of point i from it, one point per control period; frame_id = 'base'.
-
-Setpoint window (`fivebar/setpoint`): joint_names = SETPOINT_CHANNELS and each point's
-`positions` holds their values at its instant: C and its derivatives 1..4 (m, m/s, ... m/s^4),
-the actuated link setpoints q_1, q_2 (joint_a, joint_e) with derivatives 1..4 (rad, rad/s, ...),
-and the path parameter s with derivatives 1..4.
-
-Command window (`fivebar/joint_command`): joint_names = motor_1, motor_2; for the control period
-that starts at each point's instant: positions = the motor reference q_ref (rad), velocities =
-its rate (rad/s), effort = the feedforward torque tau_ff (N m).
-
-Plan (`fivebar/plan`, std_msgs/String, transient local): a JSON document, see plan_document().
-"""
+"""The plan as a JSON document (`fivebar/plan`, std_msgs/String, transient local): what is
+executed, from when, and how it was solved; written by the planner, read back into the model's
+trajectory by the dynamics node and the analysis. No rclpy here."""
 from __future__ import annotations
 
 import hashlib
 import json
 import math
-import struct
 
-import numpy as np
+from fivebar_common.ros_interface import MessageError
 
-from . import cdr
-
-
-MOTORS = ("motor_1", "motor_2")
-JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e", "joint_b", "joint_d")
-DERIV_SUFFIX = ("", "_d1", "_d2", "_d3", "_d4")
-SETPOINT_ORDER = 4
-SETPOINT_CHANNELS = tuple(
-    [f"c_x{d}" for d in DERIV_SUFFIX] + [f"c_y{d}" for d in DERIV_SUFFIX]
-    + [f"joint_a{d}" for d in DERIV_SUFFIX] + [f"joint_e{d}" for d in DERIV_SUFFIX]
-    + [f"s{d}" for d in DERIV_SUFFIX])
-FRAME = "base"
-
-
-class MessageError(ValueError):
-    """A message that does not follow the interface; the text says what is wrong."""
-
-
-def stamp_to_ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def set_stamp_ns(stamp, ns: int):
-    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
-
-
-def sec_to_ns(t: float) -> int:
-    return int(round(t * 1e9))
-
-
-def _stamp_of(pt_time, base_ns):
-    return base_ns + int(pt_time.sec) * 1_000_000_000 + int(pt_time.nanosec)
-
-
-def window_stamps(msg):
-    """Absolute instants (ns) of a window's points, without checks (recordings, monitors)."""
-    base = stamp_to_ns(msg.header.stamp)
-    return [_stamp_of(pt.time_from_start, base) for pt in msg.points]
-
-
-_FIELD = {"positions": 0, "velocities": 1, "accelerations": 2, "effort": 3}
-
-
-def window_points(data: bytes, names, fields, max_points):
-    """(stamps_ns, {field: array (points, len(names))}) of a serialized JointTrajectory window, the
-    joint values reordered to `names`; MessageError if it does not decode, the names are not
-    exactly `names` (any order), a field has the wrong length, a value is not finite, or the window
-    is empty, longer than max_points or not increasing in time."""
-    try:
-        base, _, jn, offsets, cols = cdr.decode_window(data, max_points)
-    except (cdr.CdrError, struct.error) as e:
-        raise MessageError(f"window does not decode as "
-                           f"trajectory_msgs/JointTrajectory: {e}") from None
-    if jn == list(names):
-        order = None
-    elif sorted(jn) == sorted(names) and len(jn) == len(names):
-        order = [jn.index(n) for n in names]
-    else:
-        raise MessageError(f"window joint_names {jn[:4]}{'...' if len(jn) > 4 else ''} must be "
-                           f"exactly {list(names)[:4]}{'...' if len(names) > 4 else ''} "
-                           f"({len(names)} names)")
-    if not 0 < len(offsets) <= max_points:
-        raise MessageError(f"window has {len(offsets)} points, need 1..{max_points}")
-    off = np.array(offsets, dtype=np.int64)
-    if off[0] < 0 or np.any(np.diff(off) <= 0):
-        raise MessageError("window points must have time_from_start >= 0, strictly increasing")
-    m = len(names)
-    out = {}
-    for f in fields:
-        col = cols[_FIELD[f]]
-        if any(len(c) != m for c in col):
-            raise MessageError(f"window point {f} has "
-                               f"{[len(c) for c in col if len(c) != m][0]} values, need {m}")
-        v = np.concatenate(col).reshape(len(col), m)
-        if order is not None:
-            v = v[:, order]
-        if not np.isfinite(v).all():
-            raise MessageError(f"window point {f} has values that are not finite")
-        out[f] = v
-    return base + off, out
-
-
-_INV_FACT = [1.0 / math.factorial(j) for j in range(len(DERIV_SUFFIX))]
-
-
-def setpoint_jet(values):
-    """C jet (Taylor coefficient lists) from the channel values of one setpoint."""
-    n = len(DERIV_SUFFIX)
-    cx = [values[j] * _INV_FACT[j] for j in range(n)]
-    cy = [values[n + j] * _INV_FACT[j] for j in range(n)]
-    return cx, cy
+from .params import RobotParams
+from .trajectory import CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory, condition_residual
 
 
 def _list_or_none(v):
@@ -171,7 +65,6 @@ def _point(v, what):
 
 def robot_from_document(doc: dict):
     """The RobotParams a plan document was made for (its k = inf travels as "inf" in JSON)."""
-    from .params import RobotParams
     if not isinstance(doc.get("robot"), dict):
         raise MessageError("plan robot is not a mapping")
     return RobotParams(**{k: (math.inf if v == "inf" else v) for k, v in doc["robot"].items()})
@@ -185,9 +78,6 @@ def trajectory_from_document(doc, p):
     coefficients and must go from s = 0 to s = 1; each crossing's condition is checked again with
     p. MessageError says what is wrong.
     """
-    from .trajectory import (CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory,
-                             condition_residual)
-
     if not isinstance(doc, dict):
         raise MessageError("plan document is not a JSON object")
     try:

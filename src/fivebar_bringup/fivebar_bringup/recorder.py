@@ -1,7 +1,7 @@
 """fivebar recorder: the suite's topics to MCAP, as rosbag2 (Jazzy) writes them.
 
-    python -m fivebar_sim.recorder --output run.mcap [--topics T ...] [--regex R] [--bag-dir DIR]
-        [--compression zstd|lz4|none] [--flush-interval 0.5] [--ros-args ...]
+    python -m fivebar_bringup.recorder --output run.mcap [--topics T ...] [--regex R]
+        [--bag-dir DIR] [--compression zstd|lz4|none] [--flush-interval 0.5] [--ros-args ...]
 
 Topics are discovered as they appear (every 0.25 s) and taken raw (the CDR as published); log
 time is the recorder's clock (sim time under use_sim_time). The open chunk is written out every
@@ -23,7 +23,7 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from fivebar_dynamics.ros_node import QOS_OBSERVE, main_for
+from fivebar_common.ros_node import QOS_OBSERVE, main_for
 
 from . import mcap_io
 from .topic_tools import message_class
