@@ -2,7 +2,8 @@
 takes effect on a dynamic parameter and is refused on a read-only one without killing the node,
 `ros2 param describe` names the parameter, its type, range and description; `ros2 run` of each
 node from the README set-up; `ros2 launch` of case D, recorded, ends by itself; `ros2 topic echo`
-of every topic; a namespaced `fivebar run --case B` runs B."""
+of every topic; a namespaced `fivebar run --case B` runs B; the nodes of a `fivebar run` are
+listed and their parameters read."""
 import json
 import os
 import signal
@@ -165,3 +166,34 @@ def test_ros2_topic_echo_of_every_topic():
     finally:
         for p in procs:
             p.stop()
+
+
+def test_ros2cli_sees_the_nodes_of_fivebar_run():
+    """The graph of a `fivebar run` (its own ROS_DOMAIN_ID, as it prints) as ros2cli lists it:
+    the four nodes, the suite's topics, a parameter read back; the run then ends cleanly on
+    Ctrl-C."""
+    from rosutil import Proc
+    d = domain_id()
+    run = Proc([os.path.join(BIN, "fivebar"), "run", "--duration", "60", "--crossing-times",
+                "30", "--crossing-speeds", "0.0333", "--mode", "realtime", "--kp", "5", "5",
+                "--domain-id", str(d)], d)
+    try:
+        want = ("/joint_sim_node", "/dynamics_node", "/planner_node", "/fivebar_run_monitor")
+        assert wait_for(lambda: all(n in ros2(d, "node", "list").stdout.split() for n in want),
+                        timeout=60)
+        topics = ros2(d, "topic", "list").stdout.split()
+        assert {"/clock", "/joint_states", "/fivebar/joint_command", "/fivebar/setpoint",
+                "/fivebar/plan", "/diagnostics"} <= set(topics), topics
+        got = []
+
+        def param_get():
+            # without the daemon each call discovers the graph anew: it may miss the node once
+            r = subprocess.run([ROS2, "param", "get", "--no-daemon", "/joint_sim_node", "kp"],
+                               capture_output=True, text=True, timeout=60, env=env(d))
+            got.append(r.stdout + r.stderr)
+            return "Node not found" not in got[-1]
+        assert wait_for(param_get, timeout=60, step=0.5)
+        assert got[-1].strip() == "Double values are: [5.0, 5.0]", got
+    finally:
+        out = run.stop(timeout=30)
+    assert "Traceback" not in out, out[-3000:]
