@@ -91,3 +91,45 @@ def test_diagnostics_layout_is_rclpys():
 def test_garbage_is_a_cdr_error(data):
     with pytest.raises(cdr.CdrError):
         cdr.decode_window(data)
+
+
+def test_window_points_of_unequal_layouts_decode_point_by_point(rng):
+    """A window whose points do not share one layout (a point with more values, an empty field)
+    decodes as rclpy wrote it, and window_points names the bad point's field."""
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from fivebar_common.ros_interface import MessageError, window_points
+    m = JointTrajectory()
+    m.joint_names = ["motor_1", "motor_2"]
+    rows = [rng.normal(size=2).tolist() for _ in range(6)]
+    for i, row in enumerate(rows):
+        pt = JointTrajectoryPoint(positions=row + ([7.0] if i == 4 else []),
+                                  velocities=row if i != 2 else [])
+        pt.time_from_start.sec, pt.time_from_start.nanosec = i, 5
+        m.points.append(pt)
+    _, _, _, off, f = cdr.decode_window(serialize_message(m))
+    assert off == [i * 1_000_000_000 + 5 for i in range(6)]
+    assert [list(p) for p in f[0]] == [row + ([7.0] if i == 4 else [])
+                                       for i, row in enumerate(rows)]
+    assert [len(v) for v in f[1]] == [2, 2, 0, 2, 2, 2]
+    with pytest.raises(MessageError, match="positions has 3 values, need 2"):
+        window_points(serialize_message(m), ("motor_1", "motor_2"), ("positions",), 10)
+
+
+@pytest.mark.parametrize("n", [2, 3, 50])
+def test_window_of_one_layout_decodes_as_rclpy_wrote_it(rng, n):
+    """The one-pass decoding of equal points (negative seconds included) against rclpy."""
+    m, arrays = _traj(rng, ("a", "b", "c"), n, ("positions", "effort"))
+    for i, pt in enumerate(m.points):
+        pt.time_from_start.sec, pt.time_from_start.nanosec = i - 2, 999_999_999 - i
+    data = serialize_message(m)
+    _, _, _, off, f = cdr.decode_window(data)
+    assert off == [(i - 2) * 1_000_000_000 + 999_999_999 - i for i in range(n)]
+    assert np.array_equal(np.asarray(f[0]), arrays["positions"])
+    assert np.array_equal(np.asarray(f[3]), arrays["effort"])
+    assert len(f[1]) == n and all(len(v) == 0 for v in f[1])
+    ours = cdr.encode_window(0, "base", ("a", "b", "c"), 1_000_000, arrays["positions"],
+                             effort=arrays["effort"])
+    assert np.array_equal(np.asarray(cdr.decode_window(ours)[4][3]), arrays["effort"])
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_window(ours[:-4])

@@ -26,8 +26,8 @@ if not os.path.exists(ROS2):
 
 def ros2(d, verb, cmd, *args, timeout=60):
     """A ros2cli call without the daemon, waiting up to 3 s for discovery."""
-    return subprocess.run([ROS2, verb, cmd, "--spin-time", "3", *args], capture_output=True,
-                          text=True, timeout=timeout, env=env(d))
+    return subprocess.run([ROS2, verb, cmd, "--no-daemon", "--spin-time", "3", *args],
+                          capture_output=True, text=True, timeout=timeout, env=env(d))
 
 
 @pytest.fixture

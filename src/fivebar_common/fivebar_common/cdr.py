@@ -140,7 +140,8 @@ def encode_window(stamp_ns: int, frame_id: str, names, period_ns: int, positions
 
 def decode_window(data, limit_points=1_000_000):
     """(stamp_ns, frame_id, names, offsets_ns, [positions, velocities, accelerations, effort]) of a
-    JointTrajectory; each field a list of per-point arrays."""
+    JointTrajectory. Each field is an array (points, values) when every point has the first one's
+    layout (the streamed windows: decoded in one pass), else a list of per-point arrays."""
     r = Reader(data)
     stamp = r.time()
     frame = r.string()
@@ -150,11 +151,55 @@ def decode_window(data, limit_points=1_000_000):
         raise CdrError(f"{n} points: too many")
     fields = [[], [], [], []]
     offsets = []
-    for _ in range(n):
+    for i in range(n):
         for f in fields:
             f.append(r.doubles())
         offsets.append(r.time())
+        if i == 0 and n >= 3:
+            # the first point's padding depends on where it starts; the others share one layout
+            at = r.o
+            rest = _regular_points(r, n - 1)
+            if rest is not None and all(len(f[0]) == a.shape[1] for f, a in zip(fields, rest[1])):
+                return (stamp, frame, names, offsets + rest[0],
+                        [np.vstack((f[0][None, :], a)) for f, a in zip(fields, rest[1])])
+            r.o = at
     return stamp, frame, names, offsets, fields
+
+
+def _regular_points(r, n):
+    """(offsets_ns, fields) of n points that all share the first point's layout, read as one
+    array of fixed-size records; None (the reader where it was) when they do not."""
+    o0 = r.o
+    counts, starts = [], []
+    try:
+        for _ in range(4):
+            lpos = r.o + (-(r.o - 4)) % 4
+            c = r.u32()
+            r.o = lpos
+            r.doubles()
+            counts.append(c)
+            starts.append((lpos - o0, r.o - 8 * c - o0))
+        tpos = r.o + (-(r.o - 4)) % 4 - o0
+        r.time()
+    except CdrError:
+        r.o = o0
+        return None
+    size = r.o - o0
+    r.o = o0
+    if size % 8 or o0 + n * size > len(r.m):
+        return None
+    rec = np.frombuffer(r.m, dtype=np.uint8, count=n * size, offset=o0).reshape(n, size)
+    for lpos, _ in starts:
+        if not (rec[:, lpos:lpos + 4] == rec[0, lpos:lpos + 4]).all():
+            return None
+    fields = []
+    for c, (_, dpos) in zip(counts, starts):
+        block = np.ascontiguousarray(rec[:, dpos:dpos + 8 * c])
+        fields.append(block.view("<f8").reshape(n, c))
+    t = np.ascontiguousarray(rec[:, tpos:tpos + 8]).view("<u4").reshape(n, 2).astype(np.int64)
+    sec = np.where(t[:, 0] >= 1 << 31, t[:, 0] - (1 << 32), t[:, 0])
+    r.o = o0 + n * size
+    return (sec * 1_000_000_000 + t[:, 1]).tolist(), fields
 
 
 def encode_joint_state(stamp_ns: int, names, position, velocity, effort) -> bytes:

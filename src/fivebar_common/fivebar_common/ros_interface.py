@@ -95,10 +95,15 @@ def window_points(data: bytes, names, fields, max_points):
     out = {}
     for f in fields:
         col = cols[_FIELD[f]]
-        if any(len(c) != m for c in col):
+        if isinstance(col, np.ndarray):
+            if col.shape[1] != m:
+                raise MessageError(f"window point {f} has {col.shape[1]} values, need {m}")
+            v = col
+        elif any(len(c) != m for c in col):
             raise MessageError(f"window point {f} has "
                                f"{[len(c) for c in col if len(c) != m][0]} values, need {m}")
-        v = np.concatenate(col).reshape(len(col), m)
+        else:
+            v = np.concatenate(col).reshape(len(col), m)
         if order is not None:
             v = v[:, order]
         if not np.isfinite(v).all():
