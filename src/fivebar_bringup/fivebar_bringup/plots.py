@@ -77,6 +77,35 @@ def plot_feedforward(plan, ff, path):
     plt.close(fig)
 
 
+def plot_optimum(path, p, plan, baseline, torque_limit=None):
+    """Motor torques over time of an optimised law and of the paper's law, with s(t)."""
+    from fivebar_dynamics.feedforward import torque_along
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for pl, name, ls in ((plan, "optimised", "-"), (baseline, "paper's law", "--")):
+        t = np.linspace(0.0, pl.T, max(2, int(pl.T * 2000) + 1))
+        tau = torque_along(p, pl, t)
+        for i in range(2):
+            ax[0].plot(t, tau[:, i], ls=ls, label=f"{name}, actuator {i + 1} "
+                       f"(T = {pl.T:.4g} s, peak {np.max(np.abs(tau)):.4g} N m)")
+        ax[1].plot(t, pl.law(t), ls=ls, label=f"{name}, degree {pl.law.degree}")
+        for c in pl.crossings:
+            for a in ax:
+                a.axvline(c.t_s, color="r", ls=":", lw=1)
+    if torque_limit:
+        for v in (-torque_limit, torque_limit):
+            ax[0].axhline(v, color="k", lw=0.8)
+    ax[0].set_ylabel("motor torque tau [N m]")
+    ax[1].set_ylabel("path parameter s")
+    ax[1].set_xlabel("t [s] (red: type 2 crossings)")
+    for a in ax:
+        a.legend(loc="best", fontsize=8)
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_simulation(p, plan, res, path):
     plt = _plt()
     fig, ax = plt.subplots(2, 2, figsize=(12, 8))

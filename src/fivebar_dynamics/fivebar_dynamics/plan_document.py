@@ -33,6 +33,9 @@ def plan_document(plan, t_start: float, rate: float) -> dict:
                   for k, v in plan.params.to_dict().items()},
         "chebyshev": [float(c) for c in plan.law.cheb],
     }
+    extra = getattr(plan.spec, "crossing_derivatives", None)
+    if extra:
+        doc["spec"]["crossing_derivatives"] = [[float(v) for v in e] for e in extra]
     in_spec = ("case", "model", "duration", "start", "goal")
     doc.update({k: v for k, v in plan.summary().items() if k not in in_spec})
     body = json.dumps({k: doc[k] for k in ("spec", "robot", "chebyshev", "t_start", "rate")},

@@ -12,6 +12,7 @@ Models: 'rigid' ends rest-to-rest to acceleration (degree 5, +3 per crossing);
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -37,7 +38,10 @@ class PlanError(ValueError):
 @dataclass(frozen=True)
 class PlanSpec:
     """What to plan. crossing_times / crossing_speeds: one per type 2 crossing, or None for the
-    defaults t_s = s* T and s'(t_s) = 2 / T (the paper's 1 s and 1 for T = 2 s)."""
+    defaults t_s = s* T and s'(t_s) = 2 / T (the paper's 1 s and 1 for T = 2 s).
+    crossing_derivatives: per crossing, the values of s^(3), s^(4), ... at t_s (1/s^3, ...):
+    extra conditions that raise the law's degree by as many (None: the minimum-degree law); the
+    free parameters of the law optimisation."""
 
     start: tuple = (0.1, 0.345)
     goal: tuple = (-0.1, 0.145)
@@ -47,6 +51,7 @@ class PlanSpec:
     crossing_times: tuple | None = None
     crossing_speeds: tuple | None = None
     case: str = "custom"
+    crossing_derivatives: tuple | None = None
 
 
 @dataclass
@@ -181,6 +186,15 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
         conds.append((float(T), k, 1.0 if k == 0 else 0.0))
     times = _per_crossing("crossing_times", spec.crossing_times, roots, [r * T for r in roots])
     speeds = _per_crossing("crossing_speeds", spec.crossing_speeds, roots, [2.0 / T] * len(roots))
+    extra = None
+    if spec.crossing_derivatives is not None:
+        need = len(roots) if spec.impose_crossings else 0
+        extra = _split_derivatives(spec.crossing_derivatives, need)
+        if len(extra) != need:
+            raise PlanError(f"crossing_derivatives has {len(extra)} list(s): need one per "
+                            f"imposed type 2 crossing ({need})")
+        if not all(math.isfinite(v) for e in extra for v in e):
+            raise PlanError(f"crossing_derivatives {extra} must be finite numbers")
     crossings = []
     if spec.impose_crossings:
         for i, (r, ts, sd) in enumerate(zip(roots, times, speeds)):
@@ -189,11 +203,14 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
                                 f"and a finite speed s'(t_s) = {sd} > 0")
             sdd = crossing_sddot(p, start, goal, r, sd)
             conds += [(ts, 0, r), (ts, 1, sd), (ts, 2, sdd)]
+            conds += [(ts, 3 + j, v) for j, v in enumerate(extra[i] if extra else ())]
             crossings.append(Crossing(s_star=r, point=_pt(start, goal, r), t_s=ts, imposed=True,
                                       speed=sd, sddot=sdd))
         if len(set(times)) != len(times):
             raise PlanError(f"crossing_times {times} must be distinct")
     law = PolyLaw(T, conds)
+    if extra is not None:
+        spec = dataclasses.replace(spec, crossing_derivatives=tuple(extra))
     plan = Plan(spec=spec, params=p, law=law, crossings=crossings)
     if not spec.impose_crossings:
         for r in roots:
@@ -209,6 +226,22 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
                             f"be met at this duration (relative residual {c.residual_rel:.3g}, "
                             f"tolerance {CONDITION_TOL:g})")
     return plan
+
+
+def _split_derivatives(v, crossings):
+    """Per-crossing lists of a crossing_derivatives value: a list per crossing, or one flat list
+    of as many values for every crossing, one crossing after the other (a ROS parameter)."""
+    v = list(v)
+    if v and all(isinstance(e, (int, float)) for e in v):
+        if crossings == 0 or len(v) % crossings:
+            raise PlanError(f"crossing_derivatives has {len(v)} value(s): need the same number "
+                            f"for each of the {crossings} imposed type 2 crossing(s)")
+        m = len(v) // crossings
+        v = [v[i * m:(i + 1) * m] for i in range(crossings)]
+    try:
+        return [tuple(float(c) for c in e) for e in v]
+    except (TypeError, ValueError):
+        raise PlanError(f"crossing_derivatives {v!r} must be lists of numbers") from None
 
 
 def _pt(start, goal, s):

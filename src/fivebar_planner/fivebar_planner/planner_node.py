@@ -60,6 +60,11 @@ def spec_from_parameters(pr: Params) -> PlanSpec:
         v = d(name, None, "floats", desc, optional=True)
         if v:
             over[name] = v
+    v = d("crossing_derivatives", None, "floats",
+          "s^(3), s^(4), ... at each crossing's t_s, 1/s^3, 1/s^4, ... (the same number for "
+          "every crossing, one crossing after the other: an optimised law)", optional=True)
+    if v:
+        over["crossing_derivatives"] = v
     if case == "custom":
         kw = dict(case="custom", impose_crossings=impose)
         kw.update(over)

@@ -16,7 +16,7 @@ class UsageError(ValueError):
 
 
 PLAN_KEYS = ("start", "goal", "duration", "model", "impose_crossings", "crossing_times",
-             "crossing_speeds")
+             "crossing_speeds", "crossing_derivatives")
 
 
 def add_robot_args(ap):
@@ -70,8 +70,14 @@ def _is_number(v):
 
 def _plan_value(key, v):
     """A plan file's or option's value in the type PlanSpec takes; UsageError naming the key."""
-    if v is None and key in ("crossing_times", "crossing_speeds"):
+    if v is None and key in ("crossing_times", "crossing_speeds", "crossing_derivatives"):
         return None
+    if key == "crossing_derivatives":
+        if not isinstance(v, (list, tuple)) or not all(
+                isinstance(e, (list, tuple)) and all(_is_number(c) for c in e) for e in v):
+            raise UsageError(f"crossing_derivatives = {v!r} is invalid: must be one list per "
+                             f"crossing of s^(3), s^(4), ... at t_s (finite numbers)")
+        return tuple(tuple(float(c) for c in e) for e in v)
     if key in ("start", "goal"):
         if not isinstance(v, (list, tuple)) or len(v) != 2 or not all(_is_number(c) for c in v):
             raise UsageError(f"{key} = {v!r} is invalid: must be two finite numbers [x, y] (m)")

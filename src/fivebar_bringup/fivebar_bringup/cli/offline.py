@@ -15,10 +15,21 @@ from .common import UsageError, add_plan_args, add_robot_args, dump_json, plan_f
 
 
 def register(sub):
-    ap = sub.add_parser("plan", help="solve a motion law and show it")
+    ap = sub.add_parser("plan", help="solve a motion law and show it (or optimise it)")
     add_plan_args(ap)
     add_robot_args(ap)
     ap.add_argument("--json", action="store_true")
+    g = ap.add_argument_group("optimisation", "every boundary and crossing condition kept; "
+                              "free: t_s, s'(t_s) and --free-derivatives at each crossing")
+    g.add_argument("--minimize", choices=("peak-torque", "time"),
+                   help="peak-torque: lowest peak |tau| at the plan's T; time: shortest T with "
+                        "|tau_i| <= --torque-limit (beside the paper's law time-scaled to it)")
+    g.add_argument("--torque-limit", type=float, metavar="TAU", help="N m, for --minimize time")
+    g.add_argument("--free-derivatives", type=int, default=2, metavar="N",
+                   help="s^(3) .. s^(2+N) at each t_s are free (default 2; 0: minimum degree)")
+    g.add_argument("--write-plan", metavar="YAML", help="the optimum as a plan file "
+                   "(fivebar run --plan-file)")
+    g.add_argument("--plot", metavar="PNG", help="torques of the optimum and the paper's law")
     ap.set_defaults(func=cmd_plan)
 
     ap = sub.add_parser("feedforward", help="motor angles and torques along a plan")
@@ -62,6 +73,11 @@ def plan_report(plan) -> dict:
 
 
 def cmd_plan(args):
+    if args.minimize:
+        return cmd_optimize(args)
+    for opt in ("torque_limit", "write_plan", "plot"):
+        if getattr(args, opt) is not None:
+            raise UsageError(f"--{opt.replace('_', '-')} needs --minimize")
     p, plan = plan_from_args(args)
     rep = plan_report(plan)
     if args.json:
@@ -89,6 +105,85 @@ def cmd_plan(args):
         state = "met" if c["condition_met"] else "NOT met: torques grow without bound there"
         print(f"            t_s . W_p = {c['residual_N']:.3e} N (relative "
               f"{c['residual_rel']:.2e}): condition {state}")
+    return 0
+
+
+def _plan_file(spec) -> dict:
+    return {"start": list(spec.start), "goal": list(spec.goal), "duration": float(spec.duration),
+            "model": spec.model, "crossing_times": [float(v) for v in spec.crossing_times],
+            "crossing_speeds": [float(v) for v in spec.crossing_speeds],
+            "crossing_derivatives": [[float(v) for v in e]
+                                     for e in (spec.crossing_derivatives or ())] or None}
+
+
+def cmd_optimize(args):
+    import yaml
+
+    from fivebar_planner import optimize as op
+
+    if not 0 <= args.free_derivatives <= 8:
+        raise UsageError(f"--free-derivatives {args.free_derivatives} is invalid: must be 0..8")
+    if args.minimize == "time" and args.torque_limit is None:
+        raise UsageError("--minimize time needs --torque-limit TAU (N m)")
+    if args.minimize == "peak-torque" and args.torque_limit is not None:
+        raise UsageError("--torque-limit is for --minimize time")
+    if args.write_plan:
+        writable(args.write_plan, "--write-plan")
+    if args.plot:
+        writable(args.plot, "--plot")
+    p, paper = plan_from_args(args)
+    t0 = time.monotonic()
+
+    def progress(T, peak):
+        print(f"  T = {T:.6f} s: optimised peak |tau| {peak:.6g} N m "
+              f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    if args.minimize == "peak-torque":
+        opt = op.minimize_peak(paper.spec, p, args.free_derivatives)
+        base_T, base_plan = paper.T, paper
+        base_peak = op.checked_peak(paper, p)[0]
+    else:
+        T, opt, (base_T, base_plan, base_peak) = op.minimize_time(
+            paper.spec, p, args.torque_limit, args.free_derivatives, progress=progress)
+    plan = opt.plan
+    rep = {"minimize": args.minimize, "torque_limit": args.torque_limit,
+           "free_derivatives": args.free_derivatives, "duration": plan.T,
+           "peak_torque": opt.checked_peak, "t_peak": opt.t_peak,
+           "degree": plan.law.degree, "evaluations": opt.evaluations,
+           "max_relative_residual": float(np.max(np.abs(plan.law.relative_residuals))),
+           "crossings": [{"t_s": c.t_s, "speed": c.speed, "sddot": c.sddot,
+                          "residual_rel": c.residual_rel, "condition_met": c.condition_met}
+                         for c in plan.crossings],
+           "baseline": {"duration": base_T, "peak_torque": base_peak,
+                        "degree": base_plan.law.degree},
+           "plan": _plan_file(opt.spec), "seconds": time.monotonic() - t0}
+    if args.write_plan:
+        with open(args.write_plan, "w") as f:
+            yaml.safe_dump(rep["plan"], f, sort_keys=False)
+    if args.plot:
+        from ..plots import plot_optimum
+        plot_optimum(args.plot, p, plan, base_plan, args.torque_limit)
+    if args.json:
+        dump_json(rep)
+        return 0
+    what = ("lowest peak |tau|" if args.minimize == "peak-torque"
+            else f"shortest T with |tau_i| <= {args.torque_limit:g} N m")
+    print(f"{what}: T = {plan.T:.6g} s, peak |tau| = {opt.checked_peak:.6g} N m at "
+          f"t = {opt.t_peak:.6g} s (10 kHz grid, refined), degree {plan.law.degree}, "
+          f"{opt.evaluations} evaluations, {rep['seconds']:.0f} s")
+    for i, c in enumerate(plan.crossings, 1):
+        print(f"  crossing {i}: t_s = {c.t_s:.9g} s, s' = {c.speed:.9g} 1/s, s'' = "
+              f"{c.sddot:.9g} 1/s^2, t_s . W_p relative residual {c.residual_rel:.2e} "
+              f"({'met' if c.condition_met else 'NOT met'})")
+    print(f"  law residuals <= {rep['max_relative_residual']:.2e} (relative)")
+    print(f"paper's law{' time-scaled' if args.minimize == 'time' else ''}: T = {base_T:.6g} s, "
+          f"peak |tau| = {base_peak:.6g} N m, degree {base_plan.law.degree}")
+    if args.minimize == "time":
+        print(f"T is {100 * (1 - plan.T / base_T):.1f} % shorter than the paper's law's")
+    else:
+        print(f"peak |tau| is {100 * (1 - opt.checked_peak / base_peak):.1f} % lower")
+    if args.write_plan:
+        print(f"plan file: {args.write_plan} (fivebar run --plan-file {args.write_plan})")
     return 0
 
 

@@ -1,0 +1,112 @@
+"""Law optimisation (fivebar_planner.optimize) against the model: every condition of the
+optimised laws, the time-scaled baseline against its closed form, the optimum against a coarse
+grid, the torque limit on a fine grid, and an optimised plan through the node suite."""
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from fivebar_dynamics.feedforward import torque_along
+from fivebar_dynamics.params import RobotParams
+from fivebar_dynamics.trajectory import condition_residual
+from fivebar_planner import optimize as op
+from fivebar_planner.plan import build_plan, case_spec
+
+P = RobotParams()
+PAPER_PEAK = 7.445  # N m: case D, the paper's law (tested in test_planner)
+
+
+@pytest.fixture(scope="module")
+def peak_optimum():
+    return op.minimize_peak(case_spec("D"), P, extra=2)
+
+
+def _fine_peak(plan, rate=20000.0):
+    t = np.linspace(0.0, plan.T, int(plan.T * rate) + 1)
+    return float(np.max(np.abs(torque_along(P, plan, t))))
+
+
+def test_optimised_law_keeps_every_condition(peak_optimum):
+    plan = peak_optimum.plan
+    law, T = plan.law, plan.T
+    assert law.degree == 14
+    for k in range(5):
+        assert abs(law.derivative(0.0, k)) <= 1e-9
+        assert abs(law.derivative(T, k) - (1.0 if k == 0 else 0.0)) <= 1e-9
+    (c,) = plan.crossings
+    assert abs(law.derivative(c.t_s, 0) - c.s_star) <= 1e-12
+    assert abs(law.derivative(c.t_s, 1) - c.speed) <= 1e-9 * abs(c.speed)
+    # the crossing condition, evaluated again from the model: t_s . W_p = 0
+    _, rel, _ = condition_residual(P, plan, c.t_s)
+    assert abs(rel) <= 1e-9
+    assert np.max(np.abs(law.relative_residuals)) <= 1e-9
+
+
+def test_peak_torque_at_T_2s_is_15_percent_below_the_papers(peak_optimum):
+    fine = _fine_peak(peak_optimum.plan)
+    assert fine <= peak_optimum.checked_peak + 1e-9
+    assert peak_optimum.checked_peak >= fine - 1e-6
+    assert peak_optimum.checked_peak <= 0.85 * PAPER_PEAK
+    paper = build_plan(case_spec("D"), P)
+    assert _fine_peak(paper) == pytest.approx(PAPER_PEAK, abs=1e-3)
+
+
+def test_optimum_is_no_worse_than_the_coarse_grid(peak_optimum):
+    base = case_spec("D")
+    grid = []
+    for a in (0.4, 0.5, 0.6):
+        for b in (0.6, 1.0, 1.4):
+            spec = dataclasses.replace(base, crossing_times=(a * 2.0,),
+                                       crossing_speeds=(b * 2.0 / 2.0,))
+            grid.append(op.peak_torque(build_plan(spec, P), P))
+    assert peak_optimum.peak <= min(grid) + 1e-12
+
+
+def test_time_scaled_baseline_is_the_papers_law_scaled():
+    """s_T(t) = s_2(2 t / T): the minimum-degree law with t_s = T / 2 and s'(t_s) = 2 / T is
+    the paper's law (T = 2 s) time-scaled, and its crossing condition still holds; the
+    baseline is the shortest such T within the torque limit."""
+    s2 = build_plan(case_spec("D"), P).law
+    for T in (1.5, 2.5, 3.7):
+        pl = op.time_scaled(case_spec("D"), P, T)
+        assert pl.crossings[0].t_s == pytest.approx(T / 2.0, abs=1e-12)
+        t = np.linspace(0.0, T, 777)
+        assert np.max(np.abs(pl.law(t) - s2(t * 2.0 / T))) <= 1e-12
+        for k in (1, 2, 3, 4):
+            assert np.max(np.abs(pl.law.derivative(t, k)
+                                 - s2.derivative(t * 2.0 / T, k) * (2.0 / T) ** k)) <= 1e-9
+        assert pl.crossings[0].condition_met
+    T, plan, peak = op.baseline_time(case_spec("D"), P, 5.0)
+    assert peak <= 5.0
+    shorter = op.time_scaled(case_spec("D"), P, T * (1 - 1e-3))
+    assert _fine_peak(shorter) > 5.0
+
+
+def test_minimize_time_under_a_torque_limit():
+    T, opt, (Tb, _, peak_b) = op.minimize_time(case_spec("D"), P, 5.0, extra=2, rel=1e-2)
+    assert peak_b <= 5.0 and T <= 0.9 * Tb
+    assert opt.plan.T == T and opt.checked_peak <= 5.0
+    assert _fine_peak(opt.plan) <= 5.0
+    assert opt.plan.crossings[0].condition_met
+    assert np.max(np.abs(opt.plan.law.relative_residuals)) <= 1e-9
+
+
+def test_optimised_plan_file_runs_through_the_suite(tmp_path):
+    """`fivebar plan --minimize peak-torque --write-plan` then `fivebar run --plan-file`: the
+    suite follows the optimised law (lockstep), crosses as planned, tracks within 10 um and its
+    commands peak at the optimum's torque."""
+    from rosutil import fivebar
+    f = tmp_path / "opt.yaml"
+    r = fivebar("plan", "--case", "D", "--minimize", "peak-torque", "--write-plan", str(f),
+                "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads(r.stdout)
+    assert rep["peak_torque"] <= 0.85 * PAPER_PEAK and rep["degree"] == 14
+    r = fivebar("run", "--plan-file", str(f), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout)
+    assert s["degree"] == 14 and s["crossing_condition_met"] and s["reached_goal"]
+    assert (s["assembly_before"], s["assembly_after"]) == ("left", "right")
+    assert s["ee_error_max"] <= 10e-6
+    assert max(s["peak_command"]) == pytest.approx(rep["peak_torque"], rel=1e-3)
