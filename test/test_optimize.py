@@ -1,7 +1,6 @@
 """Law optimisation (fivebar_planner.optimize) against the model: every condition of the
 optimised laws, the time-scaled baseline against its closed form, the optimum against a coarse
 grid, the torque limit on a fine grid, and an optimised plan through the node suite."""
-import dataclasses
 import json
 
 import numpy as np
@@ -53,14 +52,16 @@ def test_peak_torque_at_T_2s_is_15_percent_below_the_papers(peak_optimum):
 
 
 def test_optimum_is_no_worse_than_the_coarse_grid(peak_optimum):
+    """Every point of the coarse grid over (t_s, s'(t_s)), and the paper's own (t_s = 1 s,
+    s' = 1), solved and evaluated on their own: none beats the optimum."""
     base = case_spec("D")
-    grid = []
-    for a in (0.4, 0.5, 0.6):
-        for b in (0.6, 1.0, 1.4):
-            spec = dataclasses.replace(base, crossing_times=(a * 2.0,),
-                                       crossing_speeds=(b * 2.0 / 2.0,))
-            grid.append(op.peak_torque(build_plan(spec, P), P))
-    assert peak_optimum.peak <= min(grid) + 1e-12
+    specs = list(op.grid_specs(base, P))
+    assert len(specs) == 25
+    ts = sorted({s.crossing_times[0] for s in specs})
+    assert ts[0] == pytest.approx(2.0 * (0.500255156 - 0.1), abs=1e-6) and len(ts) == 5
+    peaks = [_fine_peak(build_plan(s, P), rate=2000.0) for s in specs]
+    peaks.append(_fine_peak(build_plan(base, P), rate=2000.0))
+    assert peak_optimum.peak <= min(peaks) + 1e-12
 
 
 def test_time_scaled_baseline_is_the_papers_law_scaled():

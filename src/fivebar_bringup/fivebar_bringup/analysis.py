@@ -125,7 +125,7 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     later = metrics.after_mask(t_all, t_start, traj.T)
     out.update(metrics.after_plan(t_all[later], C_all[later], C[-1]))
     if traj.crossings:
-        out["crossing_condition_met"] = traj.crossings[0].condition_met
+        out["crossing_condition_met"] = all(c.condition_met for c in traj.crossings)
     out["series"] = {"t": t, "C": C, "C_plan": Cp, "error": np.hypot(*(C - Cp).T), "kappa2": k2}
     if cmd:
         out.update(_command_metrics(cmd, traj, t_start, out["series"]))

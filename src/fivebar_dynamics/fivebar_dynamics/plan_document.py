@@ -10,7 +10,8 @@ import math
 from fivebar_common.ros_interface import MessageError
 
 from .params import RobotParams
-from .trajectory import CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory, condition_residual
+from .trajectory import (CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory, PathTrajectory,
+                         WaypointPath, condition_residual)
 
 
 def _list_or_none(v):
@@ -33,6 +34,8 @@ def plan_document(plan, t_start: float, rate: float) -> dict:
                   for k, v in plan.params.to_dict().items()},
         "chebyshev": [float(c) for c in plan.law.cheb],
     }
+    if getattr(plan.spec, "waypoints", None):
+        doc["spec"]["waypoints"] = [[float(v) for v in w] for w in plan.spec.waypoints]
     extra = getattr(plan.spec, "crossing_derivatives", None)
     if extra:
         doc["spec"]["crossing_derivatives"] = [[float(v) for v in e] for e in extra]
@@ -47,6 +50,7 @@ def plan_document(plan, t_start: float, rate: float) -> dict:
 # a plan's table is evaluated whole: bound the work before it starts
 MAX_PLAN_PERIODS = 10_000_000
 MAX_PLAN_DEGREE = 200
+MAX_WAYPOINTS = 20
 
 
 def _number(v, what, lo=None, hi=None, lo_open=False):
@@ -114,7 +118,19 @@ def trajectory_from_document(doc, p):
         plan_id = doc["plan_id"]
         if not isinstance(plan_id, str) or not plan_id:
             raise MessageError("plan plan_id is not a string")
-        traj = LineTrajectory(start, goal, law, sp["model"] == "rigid")
+        wps = sp.get("waypoints")
+        if wps is None:
+            traj = LineTrajectory(start, goal, law, sp["model"] == "rigid")
+        else:
+            if not isinstance(wps, list) or not 1 <= len(wps) <= MAX_WAYPOINTS:
+                raise MessageError(f"plan spec.waypoints is not a list of "
+                                   f"1..{MAX_WAYPOINTS} points")
+            pts = [start] + [_point(w, "spec.waypoints") for w in wps] + [goal]
+            try:
+                path = WaypointPath(pts)
+            except ValueError as e:
+                raise MessageError(f"plan spec.waypoints: {e}") from None
+            traj = PathTrajectory(path, law, sp["model"] == "rigid")
         crossings = doc.get("crossings", [])
         if not isinstance(crossings, list):
             raise MessageError("plan crossings is not a list")

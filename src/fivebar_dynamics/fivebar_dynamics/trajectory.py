@@ -1,4 +1,5 @@
-"""Trajectories the feedforward follows: a Chebyshev law s(t) on a straight segment C0 -> Cf.
+"""Trajectories the feedforward follows: a Chebyshev law s(t) on a path C(s), s in [0, 1]: the
+straight segment C0 -> Cf or a smooth curve through waypoints.
 
 The planner solves the law (fivebar_planner); this module only evaluates it, so that the
 dynamics node can follow a published plan without the planner.
@@ -62,12 +63,82 @@ class CrossingInfo:
     condition_met: bool
 
 
-class LineTrajectory:
-    """C(t) = C0 + s(t) (Cf - C0)."""
+class LinePath:
+    """The straight segment C(s) = C0 + s (Cf - C0), s in [0, 1]."""
 
-    def __init__(self, start, goal, law: ChebLaw, rigid: bool, crossings=()):
+    def __init__(self, start, goal):
         self.start = (float(start[0]), float(start[1]))
         self.goal = (float(goal[0]), float(goal[1]))
+
+    def point(self, s):
+        (x0, y0), (xf, yf) = self.start, self.goal
+        return x0 + s * (xf - x0), y0 + s * (yf - y0)
+
+    def jet(self, s):
+        """Jet of C from the normalised Taylor coefficients s = [s, s', s''/2, ...]."""
+        (x0, y0), (xf, yf) = self.start, self.goal
+        dx, dy = xf - x0, yf - y0
+        return ([x0 + s[0] * dx] + [c * dx for c in s[1:]],
+                [y0 + s[0] * dy] + [c * dy for c in s[1:]])
+
+
+class WaypointPath:
+    """The polynomial curve through C0, the waypoints and Cf: per coordinate the polynomial of
+    least degree in s with C(s_i) = P_i at chord-length knots s_i (s_0 = 0, s_n = 1). Smooth to
+    every order, so its jets compose exactly with the law's (the crossing series needs order
+    24)."""
+
+    def __init__(self, points):
+        pts = np.array([[float(v) for v in q] for q in points])
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
+            raise ValueError("a waypoint path needs the start, at least one waypoint, the goal")
+        chords = np.hypot(*np.diff(pts, axis=0).T)
+        if np.any(chords <= 0):
+            raise ValueError("consecutive waypoints must differ")
+        self.points = [(float(q[0]), float(q[1])) for q in pts]
+        self.knots = np.concatenate(([0.0], np.cumsum(chords) / chords.sum()))
+        V = np.vander(self.knots, len(pts), increasing=True)
+        self.coef = [np.linalg.solve(V, pts[:, i]) for i in range(2)]
+        # normalised Taylor coefficients of each coordinate's derivatives, as polynomials in s
+        self._d = []
+        for c in self.coef:
+            ders, cur = [], c
+            for k in range(len(c)):
+                ders.append(cur / math.factorial(k))
+                cur = np.polynomial.polynomial.polyder(cur)
+            self._d.append(ders)
+        self.start, self.goal = self.points[0], self.points[-1]
+
+    def point(self, s):
+        pv = np.polynomial.polynomial.polyval
+        return pv(s, self.coef[0]), pv(s, self.coef[1])
+
+    def jet(self, s):
+        """Jet of C(s(t)) from s's normalised Taylor coefficients: the Taylor series of the
+        polynomial at s_0 composed with delta = s - s_0 (truncated products)."""
+        pv = np.polynomial.polynomial.polyval
+        order = len(s) - 1
+        zero = 0.0 * s[0]
+        delta = [zero] + list(s[1:])
+        powers = [[1.0 + zero] + [zero] * order]
+        for _ in range(1, len(self.coef[0])):
+            prev = powers[-1]
+            powers.append([sum(prev[i] * delta[m - i] for i in range(m + 1))
+                           for m in range(order + 1)])
+        out = []
+        for ders in self._d:
+            taylor = [pv(s[0], d) for d in ders]
+            out.append([sum(taylor[k] * powers[k][m] for k in range(len(taylor)))
+                        for m in range(order + 1)])
+        return out[0], out[1]
+
+
+class PathTrajectory:
+    """C(t) = path(s(t)): a path in s in [0, 1] (LinePath, WaypointPath) and a law s(t)."""
+
+    def __init__(self, path, law: ChebLaw, rigid: bool, crossings=()):
+        self.path = path
+        self.start, self.goal = path.start, path.goal
         self.law = law
         self.rigid = rigid
         self.crossings = list(crossings)
@@ -83,15 +154,17 @@ class LineTrajectory:
 
     def c_jet(self, t, order: int):
         """Jet of C at t (float or array): ([x, x', x''/2, ...], [y, ...])."""
-        s = self.law.taylor(t, order)
-        (x0, y0), (xf, yf) = self.start, self.goal
-        dx, dy = xf - x0, yf - y0
-        return ([x0 + s[0] * dx] + [c * dx for c in s[1:]],
-                [y0 + s[0] * dy] + [c * dy for c in s[1:]])
+        return self.path.jet(self.law.taylor(t, order))
 
     def point(self, s):
-        (x0, y0), (xf, yf) = self.start, self.goal
-        return x0 + s * (xf - x0), y0 + s * (yf - y0)
+        return self.path.point(s)
+
+
+class LineTrajectory(PathTrajectory):
+    """C(t) = C0 + s(t) (Cf - C0)."""
+
+    def __init__(self, start, goal, law: ChebLaw, rigid: bool, crossings=()):
+        super().__init__(LinePath(start, goal), law, rigid, crossings)
 
 
 def condition_residual(p, traj, t_s: float):

@@ -26,13 +26,14 @@ from scipy.optimize import minimize, minimize_scalar
 from fivebar_dynamics.feedforward import torque_along
 from fivebar_dynamics.params import RobotParams
 
-from .plan import PlanError, PlanSpec, build_plan, find_crossings
+from .plan import PlanError, PlanSpec, build_plan, find_crossings, path_of
 from .polylaw import LawError
 
 SEARCH_RATE = 2000.0            # Hz: the grid of the objective while searching
 CHECK_RATE = 10000.0            # Hz: the grid of a final check, refined around its maxima
-# the coarse grid the search starts from: t_s / T and s'(t_s) T / 2 of each crossing
-GRID_TS = (0.4, 0.45, 0.5, 0.55, 0.6)
+# the coarse grid the search starts from: every crossing at t_s = (s* + d) T and
+# s'(t_s) = b 2 / T, for each d and b
+GRID_TS_OFFSET = (-0.1, -0.05, 0.0, 0.05, 0.1)
 GRID_SPEED = (0.6, 0.8, 1.0, 1.2, 1.4)
 INFEASIBLE = 1e9                # objective of parameters that give no valid law
 
@@ -92,6 +93,16 @@ def _spec(base: PlanSpec, roots, T: float, x, extra: int) -> PlanSpec:
                                crossing_derivatives=tuple(derivs) if extra else None)
 
 
+def grid_specs(base: PlanSpec, p: RobotParams, T: float | None = None):
+    """The coarse grid's minimum-degree specs: each crossing at t_s = (s* + d) T with
+    s'(t_s) = 2 b / T, d in GRID_TS_OFFSET, b in GRID_SPEED."""
+    T = float(base.duration if T is None else T)
+    roots = find_crossings(p, path_of(base))
+    for d in GRID_TS_OFFSET:
+        for b in GRID_SPEED:
+            yield _spec(base, roots, T, np.array([v for r in roots for v in (r + d, b)]), 0)
+
+
 def _x_of(plan, extra: int):
     """Free parameters that reproduce a plan's law exactly (its own derivatives at t_s)."""
     T = plan.T
@@ -103,10 +114,12 @@ def _x_of(plan, extra: int):
 
 
 def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | None = None,
-                  x0=None, max_evaluations: int = 600) -> Optimum:
-    """The lowest peak |tau| at duration T (default base.duration) over the free parameters."""
+                  x0=None, max_evaluations: int = 800, restarts: int = 1) -> Optimum:
+    """The lowest peak |tau| at duration T (default base.duration) over the free parameters:
+    Nelder-Mead from x0 (default: the best point of the coarse grid), restarted `restarts`
+    times from its result with a fresh simplex (each run at most max_evaluations)."""
     T = float(base.duration if T is None else T)
-    roots = find_crossings(p, base.start, base.goal)
+    roots = find_crossings(p, path_of(base))
     if not roots or not base.impose_crossings:
         raise PlanError("the law optimisation needs a path with imposed type 2 crossings")
     count = [0]
@@ -120,25 +133,25 @@ def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | Non
 
     if x0 is None:
         best = None
-        for a in GRID_TS:
-            for b in GRID_SPEED:
-                spec = _spec(base, roots, T, np.array([a, b] * len(roots)), 0)
-                try:
-                    plan = build_plan(spec, p)
-                except (PlanError, LawError, ValueError):
-                    continue
-                count[0] += 1
-                f = peak_torque(plan, p)
-                if best is None or f < best[0]:
-                    best = (f, plan)
+        for spec in grid_specs(base, p, T):
+            try:
+                plan = build_plan(spec, p)
+            except (PlanError, LawError, ValueError):
+                continue
+            count[0] += 1
+            f = peak_torque(plan, p)
+            if best is None or f < best[0]:
+                best = (f, plan)
         if best is None:
             raise PlanError(f"no law on the coarse grid is valid at T = {T:g} s")
         x0 = _x_of(best[1], extra)
-    scale = np.maximum(np.abs(x0), 0.05)
-    r = minimize(lambda z: objective(z * scale), x0 / scale, method="Nelder-Mead",
-                 options={"maxfev": max_evaluations, "xatol": 1e-5, "fatol": 1e-6,
-                          "adaptive": True})
-    x = r.x * scale
+    x = np.asarray(x0, dtype=float)
+    for _ in range(1 + restarts):
+        scale = np.maximum(np.abs(x), 0.05)
+        r = minimize(lambda z: objective(z * scale), x / scale, method="Nelder-Mead",
+                     options={"maxfev": max_evaluations, "xatol": 1e-5, "fatol": 1e-6,
+                              "adaptive": True})
+        x = r.x * scale
     spec = _spec(base, roots, T, x, extra)
     plan = build_plan(spec, p)
     peak, t_peak = checked_peak(plan, p)
@@ -196,7 +209,8 @@ def minimize_time(base: PlanSpec, p: RobotParams, tau_max: float, extra: int = 2
     warm = [None]
 
     def feasible(T):
-        opt = minimize_peak(base, p, extra, T, x0=warm[0])
+        opt = minimize_peak(base, p, extra, T, x0=warm[0], restarts=0 if warm[0] is not None
+                            else 1)
         if progress:
             progress(T, opt.checked_peak)
         if opt.checked_peak <= tau_max:

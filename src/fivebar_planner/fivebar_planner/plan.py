@@ -1,6 +1,7 @@
-"""Straight-line plans C0 -> Cf with polynomial laws, through type 2 singularities.
+"""Plans C0 -> Cf with polynomial laws, through type 2 singularities.
 
-Path: C(s) = C0 + s (Cf - C0), s in [0, 1]. Before planning the whole segment is checked:
+Path: C(s) = C0 + s (Cf - C0), s in [0, 1], or the polynomial curve through waypoints
+(WaypointPath). Before planning the whole path is checked:
 reachable in the working mode and free of type 1 singularities. Every type 2 crossing
 (root of kappa_2(s), see fivebar_dynamics.kinematics) is found to 1e-12 in s. At a crossing
 where the condition is imposed the law gets s(t_s) = s*, s'(t_s) = the chosen speed and the
@@ -22,7 +23,8 @@ from scipy.optimize import brentq
 from fivebar_dynamics.dynamics import wrench_jets
 from fivebar_dynamics.kinematics import KinematicsError, leg_jets, type1_measures, type2_measure
 from fivebar_dynamics.params import RobotParams
-from fivebar_dynamics.trajectory import CONDITION_TOL, LineTrajectory, condition_residual
+from fivebar_dynamics.trajectory import (CONDITION_TOL, LinePath, PathTrajectory, WaypointPath,
+                                         condition_residual)
 
 from .polylaw import PolyLaw
 
@@ -41,7 +43,9 @@ class PlanSpec:
     defaults t_s = s* T and s'(t_s) = 2 / T (the paper's 1 s and 1 for T = 2 s).
     crossing_derivatives: per crossing, the values of s^(3), s^(4), ... at t_s (1/s^3, ...):
     extra conditions that raise the law's degree by as many (None: the minimum-degree law); the
-    free parameters of the law optimisation."""
+    free parameters of the law optimisation.
+    waypoints: points (m) between start and goal: the path is then the polynomial curve through
+    them (fivebar_dynamics.trajectory.WaypointPath) instead of the segment."""
 
     start: tuple = (0.1, 0.345)
     goal: tuple = (-0.1, 0.145)
@@ -52,6 +56,7 @@ class PlanSpec:
     crossing_speeds: tuple | None = None
     case: str = "custom"
     crossing_derivatives: tuple | None = None
+    waypoints: tuple | None = None
 
 
 @dataclass
@@ -73,11 +78,12 @@ class Crossing:
         return self.imposed and abs(self.residual_rel) < CONDITION_TOL
 
 
-class Plan(LineTrajectory):
-    """A solved plan: the spec, the robot, the law and its crossings."""
+class Plan(PathTrajectory):
+    """A solved plan: the spec, the robot, the path, the law and its crossings."""
 
-    def __init__(self, spec: PlanSpec, params: RobotParams, law: PolyLaw, crossings=()):
-        super().__init__(spec.start, spec.goal, law, spec.model == "rigid", crossings)
+    def __init__(self, spec: PlanSpec, params: RobotParams, law: PolyLaw, crossings=(),
+                 path=None):
+        super().__init__(path or path_of(spec), law, spec.model == "rigid", crossings)
         self.spec = spec
         self.params = params
 
@@ -108,32 +114,54 @@ def _check_point(name, v):
     return (float(v[0]), float(v[1]))
 
 
-def check_segment(p: RobotParams, start, goal, samples: int = SAMPLES):
-    """Sampled kappa_2(s) along the segment; raises PlanError at the first bad point."""
-    s = np.linspace(0.0, 1.0, samples)
-    x = start[0] + s * (goal[0] - start[0])
-    y = start[1] + s * (goal[1] - start[1])
+def path_of(spec) -> LinePath | WaypointPath:
+    """The path of a spec: the segment start -> goal, or the curve through its waypoints."""
+    start = _check_point("start", spec.start)
+    goal = _check_point("goal", spec.goal)
+    if not spec.waypoints:
+        if start == goal:
+            raise PlanError("start and goal are the same point: nothing to plan")
+        return LinePath(start, goal)
+    pts = [start] + [_check_point(f"waypoint {i + 1}", w)
+                     for i, w in enumerate(spec.waypoints)] + [goal]
+    try:
+        return WaypointPath(pts)
+    except ValueError as e:
+        raise PlanError(f"waypoints {list(spec.waypoints)}: {e}") from None
+
+
+def _describe(path) -> str:
+    if isinstance(path, LinePath):
+        return f"the segment {path.start} -> {path.goal}"
+    return f"the path through {[tuple(round(v, 6) for v in q) for q in path.points]}"
+
+
+def check_segment(p: RobotParams, path, s_lo: float = 0.0, s_hi: float = 1.0,
+                  samples: int = SAMPLES):
+    """Sampled (s, kappa_2(s)) along the path over [s_lo, s_hi]; PlanError at the first bad
+    point (out of reach, or a type 1 singularity)."""
+    s = np.linspace(s_lo, s_hi, samples)
+    x, y = path.point(s)
     try:
         k11, k12 = type1_measures(p, x, y)
     except KinematicsError as e:
-        raise PlanError(f"the segment {start} -> {goal} leaves the workspace: {e}") from None
+        raise PlanError(f"{_describe(path)} leaves the workspace: {e}") from None
     for leg, k1 in ((1, k11), (2, k12)):
         bad = (np.abs(k1) < TYPE1_MIN) | (np.sign(k1) != np.sign(k1[0]))
         if np.any(bad):
             i = int(np.flatnonzero(bad)[0])
-            raise PlanError(f"the segment {start} -> {goal} meets a type 1 singularity of leg "
+            raise PlanError(f"{_describe(path)} meets a type 1 singularity of leg "
                             f"{leg} near s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
                             f"(kappa_1 = {k1[i]:.3g}, limit {TYPE1_MIN})")
     return s, type2_measure(p, x, y)
 
 
-def find_crossings(p: RobotParams, start, goal):
-    """s* of every sign change of kappa_2 along the segment, each to 1e-12 or better."""
-    s, k2 = check_segment(p, start, goal)
+def find_crossings(p: RobotParams, path, s_lo: float = 0.0, s_hi: float = 1.0):
+    """s* of every sign change of kappa_2 along the path, each to 1e-12 or better."""
+    s, k2 = check_segment(p, path, s_lo, s_hi)
 
     def f(si):
-        return type2_measure(p, start[0] + si * (goal[0] - start[0]),
-                             start[1] + si * (goal[1] - start[1]))
+        return type2_measure(p, *path.point(si))
 
     roots = []
     for i in np.flatnonzero(np.sign(k2[:-1]) * np.sign(k2[1:]) <= 0):
@@ -146,18 +174,12 @@ def find_crossings(p: RobotParams, start, goal):
     return roots
 
 
-def _crossing_jet(p, start, goal, s_star, sdot, sddot):
-    """Jet of C in time at a crossing for given s', s'' (order 2)."""
-    dx, dy = goal[0] - start[0], goal[1] - start[1]
-    x, y = start[0] + s_star * dx, start[1] + s_star * dy
-    return ([x, sdot * dx, 0.5 * sddot * dx], [y, sdot * dy, 0.5 * sddot * dy])
-
-
-def crossing_sddot(p: RobotParams, start, goal, s_star, sdot):
+def crossing_sddot(p: RobotParams, path, s_star, sdot):
     """s''(t_s) with t_s . W_p = 0 at the crossing: W_p is affine in s'' at fixed s*, s'."""
     r = []
     for sdd in (0.0, 1.0):
-        w = wrench_jets(p, leg_jets(p, _crossing_jet(p, start, goal, s_star, sdot, sdd)))
+        c = path.jet([s_star, sdot, 0.5 * sdd])
+        w = wrench_jets(p, leg_jets(p, c))
         r.append(w.N2[0])
     slope = r[1] - r[0]
     if slope == 0.0:
@@ -169,16 +191,13 @@ def crossing_sddot(p: RobotParams, start, goal, s_star, sdot):
 def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
     """Solve the law of a PlanSpec, with the crossing conditions where imposed."""
     p = p or RobotParams()
-    start = _check_point("start", spec.start)
-    goal = _check_point("goal", spec.goal)
-    if start == goal:
-        raise PlanError("start and goal are the same point: nothing to plan")
+    path = path_of(spec)
     T = spec.duration
     if not (isinstance(T, (int, float)) and math.isfinite(T) and T > 0):
         raise PlanError(f"duration = {T!r} is invalid: must be a finite number > 0 (s)")
     if spec.model not in MODELS:
         raise PlanError(f"model = {spec.model!r} is invalid: must be one of {MODELS}")
-    roots = find_crossings(p, start, goal)
+    roots = find_crossings(p, path)
     end_order = 2 if spec.model == "rigid" else 4
     conds = []
     for k in range(end_order + 1):
@@ -201,21 +220,21 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
             if not (0.0 < ts < T) or not math.isfinite(sd) or sd <= 0:
                 raise PlanError(f"crossing {i + 1} (s* = {r:.6g}): need 0 < t_s = {ts} < {T} s "
                                 f"and a finite speed s'(t_s) = {sd} > 0")
-            sdd = crossing_sddot(p, start, goal, r, sd)
+            sdd = crossing_sddot(p, path, r, sd)
             conds += [(ts, 0, r), (ts, 1, sd), (ts, 2, sdd)]
             conds += [(ts, 3 + j, v) for j, v in enumerate(extra[i] if extra else ())]
-            crossings.append(Crossing(s_star=r, point=_pt(start, goal, r), t_s=ts, imposed=True,
+            crossings.append(Crossing(s_star=r, point=_pt(path, r), t_s=ts, imposed=True,
                                       speed=sd, sddot=sdd))
         if len(set(times)) != len(times):
             raise PlanError(f"crossing_times {times} must be distinct")
     law = PolyLaw(T, conds)
     if extra is not None:
         spec = dataclasses.replace(spec, crossing_derivatives=tuple(extra))
-    plan = Plan(spec=spec, params=p, law=law, crossings=crossings)
+    plan = Plan(spec=spec, params=p, law=law, crossings=crossings, path=path)
     if not spec.impose_crossings:
         for r in roots:
             ts = _first_time(law, r)
-            plan.crossings.append(Crossing(s_star=r, point=_pt(start, goal, r), t_s=ts,
+            plan.crossings.append(Crossing(s_star=r, point=_pt(path, r), t_s=ts,
                                            imposed=False, speed=float(law.derivative(ts, 1)),
                                            sddot=None))
     _check_law(plan, roots)
@@ -244,8 +263,9 @@ def _split_derivatives(v, crossings):
         raise PlanError(f"crossing_derivatives {v!r} must be lists of numbers") from None
 
 
-def _pt(start, goal, s):
-    return (start[0] + s * (goal[0] - start[0]), start[1] + s * (goal[1] - start[1]))
+def _pt(path, s):
+    x, y = path.point(s)
+    return (float(x), float(y))
 
 
 def _per_crossing(name, given, roots, default):
@@ -274,7 +294,7 @@ def _check_law(plan: Plan, roots):
     lo, hi = min(float(s.min()), 0.0), max(float(s.max()), 1.0)
     if lo < 0.0 or hi > 1.0:
         try:
-            ext = find_crossings(plan.params, plan.point(lo), plan.point(hi))
+            ext = find_crossings(plan.params, plan.path, lo, hi)
         except PlanError as e:
             raise PlanError(f"the law overshoots the segment to s in "
                             f"[{lo:.6g}, {hi:.6g}]: {e}") from None

@@ -65,6 +65,14 @@ def spec_from_parameters(pr: Params) -> PlanSpec:
           "every crossing, one crossing after the other: an optimised law)", optional=True)
     if v:
         over["crossing_derivatives"] = v
+    v = d("waypoints", None, "floats",
+          "points between start and goal, x1, y1, x2, y2, ... in m: the path is then the "
+          "polynomial curve through them", optional=True)
+    if v:
+        if len(v) % 2:
+            raise ParameterError(f"parameter 'waypoints' = {list(v)} is invalid: must be pairs "
+                                 f"x, y (an even number of values)")
+        over["waypoints"] = tuple((v[i], v[i + 1]) for i in range(0, len(v), 2))
     if case == "custom":
         kw = dict(case="custom", impose_crossings=impose)
         kw.update(over)

@@ -16,7 +16,7 @@ class UsageError(ValueError):
 
 
 PLAN_KEYS = ("start", "goal", "duration", "model", "impose_crossings", "crossing_times",
-             "crossing_speeds", "crossing_derivatives")
+             "crossing_speeds", "crossing_derivatives", "waypoints")
 
 
 def add_robot_args(ap):
@@ -70,8 +70,16 @@ def _is_number(v):
 
 def _plan_value(key, v):
     """A plan file's or option's value in the type PlanSpec takes; UsageError naming the key."""
-    if v is None and key in ("crossing_times", "crossing_speeds", "crossing_derivatives"):
+    if v is None and key in ("crossing_times", "crossing_speeds", "crossing_derivatives",
+                             "waypoints"):
         return None
+    if key == "waypoints":
+        if not isinstance(v, (list, tuple)) or not v or not all(
+                isinstance(w, (list, tuple)) and len(w) == 2 and all(_is_number(c) for c in w)
+                for w in v):
+            raise UsageError(f"waypoints = {v!r} is invalid: must be a list of points [x, y] "
+                             f"(m) between start and goal")
+        return tuple(tuple(float(c) for c in w) for w in v)
     if key == "crossing_derivatives":
         if not isinstance(v, (list, tuple)) or not all(
                 isinstance(e, (list, tuple)) and all(_is_number(c) for c in e) for e in v):

@@ -113,7 +113,8 @@ def _plan_file(spec) -> dict:
             "model": spec.model, "crossing_times": [float(v) for v in spec.crossing_times],
             "crossing_speeds": [float(v) for v in spec.crossing_speeds],
             "crossing_derivatives": [[float(v) for v in e]
-                                     for e in (spec.crossing_derivatives or ())] or None}
+                                     for e in (spec.crossing_derivatives or ())] or None,
+            "waypoints": [[float(v) for v in w] for w in (spec.waypoints or ())] or None}
 
 
 def cmd_optimize(args):
@@ -176,7 +177,8 @@ def cmd_optimize(args):
               f"{c.sddot:.9g} 1/s^2, t_s . W_p relative residual {c.residual_rel:.2e} "
               f"({'met' if c.condition_met else 'NOT met'})")
     print(f"  law residuals <= {rep['max_relative_residual']:.2e} (relative)")
-    print(f"paper's law{' time-scaled' if args.minimize == 'time' else ''}: T = {base_T:.6g} s, "
+    print(f"minimum-degree law (the paper's){' time-scaled' if args.minimize == 'time' else ''}"
+          f": T = {base_T:.6g} s, "
           f"peak |tau| = {base_peak:.6g} N m, degree {base_plan.law.degree}")
     if args.minimize == "time":
         print(f"T is {100 * (1 - plan.T / base_T):.1f} % shorter than the paper's law's")

@@ -152,6 +152,8 @@ def _overrides(args, spec, given_plan):
         for k in ("crossing_times", "crossing_speeds"):
             if getattr(spec, k) is not None:
                 pl[k] = [float(v) for v in getattr(spec, k)]
+        if spec.waypoints:
+            pl["waypoints"] = [float(v) for w in spec.waypoints for v in w]
         if spec.crossing_derivatives:
             pl["crossing_derivatives"] = [float(v) for e in spec.crossing_derivatives for v in e]
         sets["joint_sim_node"]["initial_position"] = [float(v) for v in spec.start]
