@@ -205,6 +205,10 @@ def _path_figure(ax, p, s, cr, title):
                   n=200)
     ax.plot(Cp[:, 0], Cp[:, 1], "k-", lw=4, alpha=0.25, label="planned")
     ax.plot(C[:, 0], C[:, 1], "b-", lw=1, label="measured")
+    if cr:
+        i = [int(np.argmin(np.abs(s["t"] - tc))) for tc in cr]
+        ax.plot(Cp[i, 0], Cp[i, 1], "o", mfc="none", mec="r", ms=9,
+                label="planned type 2 crossings")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
