@@ -78,10 +78,25 @@ def plot_feedforward(plan, ff, path):
 
 
 def plot_optimum(path, p, plan, baseline, torque_limit=None):
-    """Motor torques over time of an optimised law and of the paper's law, with s(t)."""
+    """Motor torques over time of an optimised law and of the paper's law, s(t), and the path
+    with the singular loci and its crossing points."""
     from fivebar_dynamics.feedforward import torque_along
     plt = _plt()
-    fig, ax = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    fig = plt.figure(figsize=(13, 7))
+    ax = [fig.add_subplot(2, 2, 1)]
+    ax.append(fig.add_subplot(2, 2, 3, sharex=ax[0]))
+    ax_path = fig.add_subplot(1, 2, 2)
+    s = np.linspace(0.0, 1.0, 400)
+    x, y = plan.point(s)
+    singular_loci(ax_path, p, (x.min() - 0.07, x.max() + 0.07), (y.min() - 0.07, y.max() + 0.07),
+                  n=200)
+    ax_path.plot(x, y, "k-", lw=2, label="path")
+    ax_path.plot([c.point[0] for c in plan.crossings], [c.point[1] for c in plan.crossings], "o",
+                 mfc="none", mec="r", ms=9, label="type 2 crossings")
+    ax_path.set_aspect("equal")
+    ax_path.set_xlabel("x [m]")
+    ax_path.set_ylabel("y [m]")
+    ax_path.legend(fontsize=8)
     for pl, name, ls in ((plan, "optimised", "-"), (baseline, "paper's law", "--")):
         t = np.linspace(0.0, pl.T, max(2, int(pl.T * 2000) + 1))
         tau = torque_along(p, pl, t)
