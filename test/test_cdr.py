@@ -133,3 +133,31 @@ def test_window_of_one_layout_decodes_as_rclpy_wrote_it(rng, n):
     assert np.array_equal(np.asarray(cdr.decode_window(ours)[4][3]), arrays["effort"])
     with pytest.raises(cdr.CdrError):
         cdr.decode_window(ours[:-4])
+
+
+def test_marker_array_layout_is_rclpys(rng):
+    """The linkage markers as the drives encode them read back by rclpy as the same message
+    built field by field (every other Marker field empty or zero)."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA, Header
+    from visualization_msgs.msg import Marker, MarkerArray
+    pts = rng.normal(size=(5, 3))
+    specs = [dict(stamp_ns=3_250_000_000, frame_id="base", ns="fivebar", id=i, type=t,
+                  action=Marker.ADD, pose=(0.1, -0.2, 0.3, 0.0, 0.0, 0.6, 0.8),
+                  scale=(0.012, 0.5 * i, 0.25), color=(0.2, 0.4, 0.9 - 0.1 * i, 1.0),
+                  points=pts[:n]) for i, (t, n) in enumerate(
+                      ((Marker.LINE_STRIP, 5), (Marker.SPHERE_LIST, 3), (Marker.LINE_LIST, 0)))]
+    want = MarkerArray()
+    for s in specs:
+        m = Marker(header=Header(stamp=Time(sec=3, nanosec=250_000_000), frame_id="base"),
+                   ns="fivebar", id=s["id"], type=s["type"], action=s["action"])
+        (m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.x,
+         m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w) = s["pose"]
+        m.scale.x, m.scale.y, m.scale.z = s["scale"]
+        m.color = ColorRGBA(r=s["color"][0], g=s["color"][1], b=s["color"][2], a=s["color"][3])
+        m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in s["points"]]
+        want.markers.append(m)
+    # both through the same float32 colour fields: rclpy's serializer rounds them as ours does
+    assert (deserialize_message(cdr.encode_marker_array(specs), MarkerArray)
+            == deserialize_message(serialize_message(want), MarkerArray))

@@ -60,6 +60,11 @@ class Writer:
             self._align(8)
             self.b += a.tobytes()
 
+    def floats(self, a):
+        """float32 values in place (a fixed-size field), each aligned to 4."""
+        self._align(4)
+        self.b += np.ascontiguousarray(a, dtype="<f4").tobytes()
+
     def raw_doubles(self, a):
         self._align(8)
         self.b += np.ascontiguousarray(a, dtype="<f8").tobytes()
@@ -255,4 +260,45 @@ def encode_diagnostics(stamp_ns: int, statuses) -> bytes:
         for k, v in values.items():
             w.string(k)
             w.string(v)
+    return w.bytes()
+
+
+def _marker(w, m):
+    """visualization_msgs/Marker (Jazzy) from a dict: header stamp_ns and frame_id, ns, id, type,
+    action, pose (7 doubles: position, orientation x y z w), scale (3), color (4 floats), points
+    (n x 3); every other field empty or zero."""
+    w.header(m["stamp_ns"], m["frame_id"])
+    w.string(m["ns"])
+    w.i32(m["id"])
+    w.i32(m["type"])
+    w.i32(m["action"])
+    w.raw_doubles(m["pose"])
+    w.raw_doubles(m["scale"])
+    w.floats(m["color"])
+    w.time(0)                           # lifetime: 0 = forever
+    w.b += b"\x00"                      # frame_locked
+    pts = np.ascontiguousarray(m["points"], dtype="<f8").reshape(-1, 3)
+    w.u32(len(pts))
+    if len(pts):
+        w._align(8)
+        w.b += pts.tobytes()
+    w.u32(0)                            # colors
+    w.string("")                        # texture_resource
+    w.header(0, "")                     # texture: sensor_msgs/CompressedImage header,
+    w.string("")                        # format,
+    w.u32(0)                            # data
+    w.u32(0)                            # uv_coordinates
+    w.string("")                        # text
+    w.string("")                        # mesh_resource
+    w.string("")                        # mesh_file: filename,
+    w.u32(0)                            # data
+    w.b += b"\x00"                      # mesh_use_embedded_materials
+
+
+def encode_marker_array(markers) -> bytes:
+    """visualization_msgs/MarkerArray of marker dicts (see _marker)."""
+    w = Writer()
+    w.u32(len(markers))
+    for m in markers:
+        _marker(w, m)
     return w.bytes()

@@ -6,6 +6,7 @@ import gc
 import math
 import signal
 import sys
+import time
 
 import rclpy
 from dataclasses import dataclass
@@ -225,7 +226,6 @@ class Rejects:
         self.logged = {}
 
     def __call__(self, reason: str, detail: str = ""):
-        import time
         self.counts[reason] = self.counts.get(reason, 0) + 1
         now = time.monotonic()
         if now - self.logged.get(reason, -math.inf) >= 1.0:
@@ -242,15 +242,27 @@ class Sources:
     """The publishers a node sees on the topics it consumes (graph API). More than expected means
     a second source: another run in the same domain, or a foreign node."""
 
+    REFRESH_S = 1.0
+
     def __init__(self, node):
         self.node = node
         self.topics = {}
+        self._counts = None
+        self._at = 0.0
 
     def watch(self, topic: str, expected: int = 1):
         self.topics[topic] = (self.node.resolve_topic_name(topic), expected)
+        self._counts = None
 
     def counts(self) -> dict:
-        return {t: self.node.count_publishers(fq) for t, (fq, _) in self.topics.items()}
+        """Publishers per watched topic: graph queries, at most once per REFRESH_S of wall time
+        (a periodic caller in a servo loop must not pay them every time)."""
+        now = time.monotonic()
+        if self._counts is None or now - self._at >= self.REFRESH_S:
+            self._counts = {t: self.node.count_publishers(fq)
+                            for t, (fq, _) in self.topics.items()}
+            self._at = now
+        return self._counts
 
     def report(self, vals: dict) -> str:
         """Adds publishers_<topic> to vals; returns the warning ('' when all is as expected)."""

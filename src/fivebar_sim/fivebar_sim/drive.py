@@ -173,14 +173,15 @@ class LatenessStats:
         if late_ns >= period_ns:
             self.overruns += 1
 
-    def percentile_us(self, q: float) -> float:
+    def percentile_us(self, q: float, cum=None) -> float:
         if not self.count:
             return math.nan
-        c = np.cumsum(self.hist)
+        c = np.cumsum(self.hist) if cum is None else cum
         i = int(np.searchsorted(c, math.ceil(q / 100.0 * self.count)))
         return self._lower_us(i)
 
     def summary(self) -> dict:
-        return {"periods": self.count, "p50_us": self.percentile_us(50),
-                "p99_us": self.percentile_us(99),
+        c = np.cumsum(self.hist) if self.count else None
+        return {"periods": self.count, "p50_us": self.percentile_us(50, c),
+                "p99_us": self.percentile_us(99, c),
                 "max_us": self.max_ns / 1000.0, "overruns": self.overruns}

@@ -26,18 +26,18 @@ import os
 import sys
 import time
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import Point, PointStamped
+from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_common import cdr
 from fivebar_common.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns,
-                                          set_stamp_ns, window_points)
+                                          window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for)
 from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
@@ -55,6 +55,10 @@ GUARD_NS = 400_000
 # re-published tick makes the planner send its horizon again
 UNMATCHED_TICK_S = 0.5
 GC_EVERY = 200              # periods between two young-generation collections in realtime
+# realtime: an extra (markers, diagnostics) starts when the slack holds its measured duration plus
+# this margin; after TASK_MAX_WAIT periods of waiting it starts at the start of a slack anyway
+TASK_MARGIN_NS = 50_000
+TASK_MAX_WAIT = 100
 
 
 def _wrap(a):
@@ -161,9 +165,8 @@ class JointSimNode(Node):
         self.t_pub = None
         self.next_markers = 0
         self.next_diag = 0
-        self.pending = []
-        self._markers = None
-        self._marker_points = None
+        self.pending = []          # (extra, period it was queued in)
+        self.task_cost = {}        # measured duration of each extra, ns
         self.in_loop = False
         self.next_gc = 0
         self._ready = False
@@ -354,11 +357,12 @@ class JointSimNode(Node):
                 now = time.monotonic_ns()
                 if now < deadline:
                     slack = deadline - now
-                    if slack <= guard:
+                    task = self._fitting_task(slack, guard) if self.pending else None
+                    if task is not None:
+                        self._run_task(task)
+                    elif slack <= guard:
                         # no callback may start this close to a period
                         time.sleep(slack * 1e-9)
-                    elif self.pending:
-                        self.pending.pop(0)()
                     elif self.k >= self.next_gc:
                         self.next_gc = self.k + GC_EVERY
                         gc.collect(0 if (self.k // GC_EVERY) % 10 else 1)
@@ -367,13 +371,38 @@ class JointSimNode(Node):
                     continue
                 late = now - deadline
                 self.lateness.add(late, self.period_ns)
-                self.pending.clear()        # no slack was left for the last tick's extras
                 self.step_period()
                 if late >= self.period_ns and self.k % 8 == 0:
                     ex.spin_once(timeout_sec=0.0)        # catching up: commands keep coming in
         finally:
             gc.enable()
             self.in_loop = False
+
+    def _fitting_task(self, slack, guard):
+        """The first pending extra (markers, diagnostics) that fits in the slack by its measured
+        duration (an unmeasured one needs the guard), or that has waited TASK_MAX_WAIT periods
+        (then it is taken at the start of a slack and may make one period late)."""
+        for task in self.pending:
+            fn, since = task
+            cost = self.task_cost.get(fn.__name__)
+            if (slack >= (guard if cost is None else cost + TASK_MARGIN_NS)
+                    or (self.k - since >= TASK_MAX_WAIT and slack >= guard)):
+                return task
+        return None
+
+    def _run_task(self, task):
+        self.pending.remove(task)
+        fn = task[0]
+        start = time.monotonic_ns()
+        fn()
+        took = time.monotonic_ns() - start
+        # a decaying maximum: a rare slow run is remembered for a while, then forgotten
+        self.task_cost[fn.__name__] = max(took, int(0.98 * self.task_cost.get(fn.__name__, 0)))
+
+    def _queue(self, fn):
+        """An extra for the slack of the coming periods (once: a newer tick's replaces it)."""
+        if all(f != fn for f, _ in self.pending):
+            self.pending.append((fn, self.k))
 
     def _set_priority(self):
         """The servo loop as real-time code runs: SCHED_FIFO for this thread (the DDS threads keep
@@ -444,50 +473,36 @@ class JointSimNode(Node):
             self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))
         if t_ns >= self.next_markers:
             self.next_markers = t_ns + self.markers_period_ns
-            self.pending.append(self._publish_markers)
+            self._queue(self._publish_markers)
         if t_ns >= self.next_diag:
             self.next_diag = t_ns + self.diag_period_ns
-            self.pending.append(self.diagnostics)
+            self._queue(self.diagnostics)
         if not self.in_loop:
             self.run_pending()
 
     def run_pending(self):
         """Markers and diagnostics of the current tick (in realtime: in the period's slack)."""
         while self.pending:
-            self.pending.pop(0)()
+            self.pending.pop(0)[0]()
 
     def _publish_markers(self):
         self.pub_mk.publish(self.markers(self.t_ns))
 
-    def markers(self, t_ns):
-        """The linkage as markers (one MarkerArray, its points and stamps updated in place)."""
-        A, B, C, D, E = joint_positions(self.p, float(self.plant.y[0]), float(self.plant.y[1]))
-        if self._markers is None:
-            pts = [Point() for _ in range(5)]
-            bars = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns="fivebar", id=0)
-            bars.points = pts
-            bars.scale.x = 0.012
-            bars.color = ColorRGBA(r=0.2, g=0.4, b=0.9, a=1.0)
-            joints = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns="fivebar", id=1)
-            joints.points = pts
-            joints.scale.x = joints.scale.y = joints.scale.z = 0.025
-            base = Marker(type=Marker.LINE_LIST, action=Marker.ADD, ns="fivebar", id=2)
-            base.points = [pts[0], pts[4]]
-            base.scale.x = 0.006
-            base.color = ColorRGBA(r=0.4, g=0.4, b=0.4, a=1.0)
-            for m in (bars, joints, base):
-                m.header.frame_id = FRAME
-                m.pose.orientation.w = 1.0
-            self._markers = MarkerArray(markers=[bars, joints, base])
-            self._marker_points = pts
-        for pt, v in zip(self._marker_points, (A, B, C, D, E)):
-            pt.x, pt.y = float(v[0]), float(v[1])
+    def markers(self, t_ns) -> bytes:
+        """The linkage as a visualization_msgs/MarkerArray (CDR): the bars A-B-C-D-E (line strip),
+        the joints (spheres, red near a type 2 singularity) and the base A-E."""
+        pts = np.zeros((5, 3))
+        pts[:, :2] = joint_positions(self.p, float(self.plant.y[0]), float(self.plant.y[1]))
         near = abs(self.outputs["kappa2"]) < 0.05
-        bars, joints, base = self._markers.markers
-        joints.color = ColorRGBA(r=1.0, g=0.3 if near else 0.8, b=0.1, a=1.0)
-        for m in self._markers.markers:
-            set_stamp_ns(m.header.stamp, t_ns)
-        return self._markers
+        common = dict(stamp_ns=t_ns, frame_id=FRAME, ns="fivebar", action=Marker.ADD,
+                      pose=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+        return cdr.encode_marker_array([
+            dict(common, id=0, type=Marker.LINE_STRIP, scale=(0.012, 0.0, 0.0),
+                 color=(0.2, 0.4, 0.9, 1.0), points=pts),
+            dict(common, id=1, type=Marker.SPHERE_LIST, scale=(0.025, 0.025, 0.025),
+                 color=(1.0, 0.3 if near else 0.8, 0.1, 1.0), points=pts),
+            dict(common, id=2, type=Marker.LINE_LIST, scale=(0.006, 0.0, 0.0),
+                 color=(0.4, 0.4, 0.4, 1.0), points=pts[[0, 4]])])
 
     def real_time_factor(self):
         if self.wall_first is None or self.wall_last is None or self.wall_last <= self.wall_first:
