@@ -218,6 +218,41 @@ def test_kill_9_then_recover_keeps_all_but_the_last_flush(tmp_path):
     assert len(msgs) >= before_last_flush > 100
 
 
+def test_a_stopped_recorder_takes_what_is_queued(tmp_path):
+    """A burst of 20000 messages, the recorder stopped (SIGINT) the moment the last is published:
+    the file holds all of them in order (the recorder drains its readers before it closes)."""
+    import rclpy
+    from std_msgs.msg import String
+
+    from fivebar_common.ros_node import QOS_OBSERVE
+    d = domain_id()
+    f = tmp_path / "burst.mcap"
+    rec = Proc([sys.executable, "-m", "fivebar_bringup.recorder", "--output", str(f),
+                "--topics", "/burst", "--ros-args", "-p", "use_sim_time:=false"], d)
+    os.environ.update(env(d))
+    rclpy.init()
+    n_msgs = 20000
+    try:
+        n = rclpy.create_node("burst_test")
+        pub = n.create_publisher(String, "burst", QOS_OBSERVE)
+        assert wait_for(lambda: pub.get_subscription_count() > 0, timeout=30,
+                        spin=lambda: rclpy.spin_once(n, timeout_sec=0.02))
+        time.sleep(0.5)
+        for i in range(n_msgs):
+            pub.publish(String(data=f"m{i}"))
+        out = rec.stop(timeout=30)
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    assert rec.p.returncode == 0, out[-2000:]
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(f, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        msgs = [ros.data for s, c, m, ros in reader.iter_decoded_messages()]
+    assert msgs == [f"m{k}" for k in range(n_msgs)]
+
+
 def test_bad_files_and_paths(tmp_path):
     r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(tmp_path / "none.mcap")],
                        capture_output=True, text=True, timeout=60)

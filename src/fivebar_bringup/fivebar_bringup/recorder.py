@@ -192,6 +192,20 @@ class Recorder(Node):
     def flush(self):
         self._guard(self.w.flush)
 
+    def drain(self, ex, quiet_s=0.3, max_s=3.0):
+        """On stop: take the messages still queued in the readers (a recorder that lags a fast
+        run by some thousand messages would lose them), until none came for quiet_s, at most
+        max_s."""
+        end = time.monotonic() + max_s
+        seen, since = sum(self.counts.values()), time.monotonic()
+        while time.monotonic() < end and not self.failed:
+            ex.spin_once(timeout_sec=0.05)
+            n = sum(self.counts.values())
+            if n != seen:
+                seen, since = n, time.monotonic()
+            elif time.monotonic() - since >= quiet_s:
+                break
+
     def close(self):
         if self.failed:
             self.f.close()

@@ -301,7 +301,8 @@ def spin(nodes, should_stop=None):
 
     A node with a loop of its own (run(executor, keep_going), the simulated drives) drives the
     executor instead; keep_going() is false once a signal, a shutdown or should_stop() says so.
-    The signals only set a flag (no exception inside a callback).
+    The signals only set a flag (no exception inside a callback). Once stopped, a node with a
+    drain(executor) method (the recorder) is given the executor to take what is still in flight.
     """
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
@@ -324,6 +325,12 @@ def spin(nodes, should_stop=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        for n in nodes:
+            if hasattr(n, "drain") and rclpy.ok():
+                try:
+                    n.drain(ex)
+                except (KeyboardInterrupt, ExternalShutdownException):
+                    pass
         _WAKE.remove(stop)
         for n in nodes:
             ex.remove_node(n)
