@@ -6,8 +6,9 @@
 Topics are discovered as they appear (every 0.25 s) and taken raw (the CDR as published); log
 time is the recorder's clock (sim time under use_sim_time). The open chunk is written out every
 flush interval, so a killed recorder loses at most that much (`fivebar mcap recover` rebuilds the
-index of such a file). SIGINT or SIGTERM finish the file cleanly. A write error (disk full, bad
-path) ends the recorder with a message and exit status 1, never a truncated "success".
+index of such a file). SIGINT or SIGTERM finish the file cleanly, after taking the messages still
+queued in its readers. A write error (disk full, bad path) ends the recorder with a message and
+exit status 1, never a truncated "success".
 """
 from __future__ import annotations
 
