@@ -147,9 +147,13 @@ def test_bad_and_second_plans_are_refused(injector, tmp_path):
     assert (s["case"] == "D" and s["reached_goal"] and s["ee_error_max"] <= 1e-4 and s["duration"]
             == 6.0)
     assert all(rc in (0, -2) for rc in s["exit_codes"].values())
-    assert "plan spec.duration = -1 is out of range: must be > 0" in err
-    assert f"rejected a message (second plan): plan {other['plan_id']} arrived while plan" in err
-    assert f"plan {other['plan_id']} starts at t = 0 s, not after the commands already sent" in err
+    # on a failure, the run's lines about plans (not an elided repr of all its stderr)
+    about_plans = "\n".join(ln for ln in err.splitlines() if "plan" in ln)[-4000:]
+    assert "plan spec.duration = -1 is out of range: must be > 0" in err, about_plans
+    assert (f"rejected a message (second plan): plan {other['plan_id']} arrived while plan"
+            in err), about_plans
+    assert (f"plan {other['plan_id']} starts at t = 0 s, not after the commands already sent"
+            in err), about_plans
     assert int(s["dynamics"]["plans_refused"]) >= 2
 
 
