@@ -134,7 +134,8 @@ def test_bad_and_second_plans_are_refused(injector, tmp_path):
     negative["plan_id"] = "negative"
 
     def act(t):
-        if t > 3.0:
+        # once the plan runs (sim time, not wall time: a loaded host starts the run later)
+        if injector.clock_ns > 500_000_000:
             pub.publish(String(data=json.dumps(negative)))
             pub.publish(String(data=json.dumps(other)))
     status, s, err = injector.run(tmp_path, "--case", "D", "--duration", "6", "--crossing-times",
