@@ -1,7 +1,7 @@
 """Law optimisation under the exact feedforward (no rclpy).
 
-The free parameters of a straight-line plan: per type 2 crossing its instant t_s, its speed
-s'(t_s) and the values of s^(3), s^(4), ... at t_s (`extra` of them, PlanSpec
+The free parameters of a plan (on its segment or waypoint path): per type 2 crossing its instant
+t_s, its speed s'(t_s) and the values of s^(3), s^(4), ... at t_s (`extra` of them, PlanSpec
 crossing_derivatives). Every boundary condition and every crossing condition (the s''(t_s) that
 makes t_s . W_p = 0) is kept exactly by build_plan for any choice of them; the objective is the
 peak motor torque of the flexible-joint feedforward (fivebar_dynamics.feedforward) over a grid.
@@ -12,8 +12,8 @@ peak motor torque of the flexible-joint feedforward (fivebar_dynamics.feedforwar
 - minimize_time: the shortest T whose optimised law keeps |tau_i| <= tau_max for both motors
   over the whole motion (bisection on T; the check of each candidate is on a 10 kHz grid refined
   around its maxima).
-- baseline_time: the same limit for the paper's law, time-scaled (the minimum-degree law with
-  t_s = s* T and s'(t_s) = 2 / T: s_T(t) = s_T0(t T0 / T)).
+- baseline_time: the same limit for the given spec's own law (the paper's), time-scaled:
+  s_T(t) = s_T0(t T0 / T).
 """
 from __future__ import annotations
 
@@ -155,7 +155,8 @@ def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | Non
     spec = _spec(base, roots, T, x, extra)
     plan = build_plan(spec, p)
     peak, t_peak = checked_peak(plan, p)
-    return Optimum(spec, plan, peak_torque(plan, p), peak, t_peak, count[0])
+    # r.fun: the search-grid peak at x, as the objective computed it
+    return Optimum(spec, plan, float(r.fun), peak, t_peak, count[0])
 
 
 def _bisect(feasible, lo: float, hi: float, rel: float):
@@ -169,11 +170,11 @@ def _bisect(feasible, lo: float, hi: float, rel: float):
     return hi
 
 
-def time_scaled(base: PlanSpec, p: RobotParams, T: float):
+def time_scaled(base: PlanSpec, p: RobotParams, T: float, plan0=None):
     """The plan of `base`'s law time-scaled to duration T: s_T(t) = s_T0(t T0 / T), i.e. each
     t_s scaled by T / T0 and s^(k)(t_s) by (T0 / T)^k (the crossing condition holds again: at
-    fixed s*, W_p scales with (T0 / T)^2 as a whole)."""
-    plan0 = build_plan(base, p)
+    fixed s*, W_p scales with (T0 / T)^2 as a whole). plan0: base already solved."""
+    plan0 = build_plan(base, p) if plan0 is None else plan0
     g = plan0.T / T
     return build_plan(dataclasses.replace(
         base, duration=float(T), crossing_times=tuple(c.t_s / g for c in plan0.crossings),
@@ -185,8 +186,10 @@ def time_scaled(base: PlanSpec, p: RobotParams, T: float):
 
 def baseline_time(base: PlanSpec, p: RobotParams, tau_max: float, rel: float = 1e-4):
     """(T, plan, checked peak) of base's law (the paper's) time-scaled to |tau| <= tau_max."""
+    plan0 = build_plan(base, p)
+
     def plan_at(T):
-        return time_scaled(base, p, T)
+        return time_scaled(base, p, T, plan0)
 
     hi = float(base.duration)
     while checked_peak(plan_at(hi), p, SEARCH_RATE)[0] > tau_max:

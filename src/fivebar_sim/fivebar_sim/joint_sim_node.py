@@ -400,7 +400,8 @@ class JointSimNode(Node):
         self.task_cost[fn.__name__] = max(took, int(0.98 * self.task_cost.get(fn.__name__, 0)))
 
     def _queue(self, fn):
-        """An extra for the slack of the coming periods (once: a newer tick's replaces it)."""
+        """An extra for the slack of the coming periods, queued once: one already waiting serves
+        the newer tick too (it reads the state when it runs)."""
         if all(f != fn for f, _ in self.pending):
             self.pending.append((fn, self.k))
 
