@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 
 from fivebar_dynamics.params import RobotParams
 from fivebar_planner.plan import build_plan, case_spec
-from fivebar_sim.plant import Plant, rhs
+from fivebar_sim.plant import N_INPUT, Plant, rhs
 from fivebar_sim.simulate import period_commands, plan_torque
 
 
@@ -48,10 +48,11 @@ def main():
     nfev = 0
     t0 = time.perf_counter()
     for k in range(n):
-        tau = cmds[k]
+        u = np.zeros(N_INPUT)
+        u[:2] = cmds[k]
 
-        def f(_t, yy, tau=tau):
-            rhs(plant.prm, yy, tau[0], tau[1], dy)
+        def f(_t, yy, u=u):
+            rhs(plant.prm, yy, u, dy, np.empty(3))
             return dy.copy()
         sol = solve_ivp(f, (t[k], t[k + 1]), y, method="DOP853", rtol=1e-10, atol=1e-12)
         nfev += sol.nfev

@@ -6,7 +6,7 @@ import pytest
 
 from fivebar_dynamics.feedforward import feedforward
 from fivebar_dynamics.kinematics import KinematicsError, leg_jets
-from fivebar_sim.plant import Plant, PlantError, integrate, pack, rhs
+from fivebar_sim.plant import N_INPUT, N_STATE, Plant, PlantError, integrate, pack, rhs
 from fivebar_sim.simulate import SimConfig, simulate
 
 
@@ -88,12 +88,14 @@ def test_rhs_inverts_the_core_inverse_dynamics(paper, plans):
     """The plant's accelerations for the feedforward state and torque are the plan's."""
     plan = plans["D"]
     prm = pack(paper)
-    dy = np.empty(10)
+    dy = np.empty(N_STATE)
     for t in (0.3, 0.9, 1.0, 1.0005, 1.4):
         ff = feedforward(paper, plan, [t])
         c = plan.c_jet(t, 2)
-        y = np.array([c[0][0], c[1][0], c[0][1], c[1][1], *ff.qa[0, :, 0], *ff.qa[1, :, 0], 0, 0])
-        u = np.array([ff.tau[0, 0, 0], ff.tau[0, 1, 0], 0, 0, 0, 0])
+        y = np.zeros(N_STATE)
+        y[:8] = [c[0][0], c[1][0], c[0][1], c[1][1], *ff.qa[0, :, 0], *ff.qa[1, :, 0]]
+        u = np.zeros(N_INPUT)
+        u[:2] = ff.tau[0, :, 0]
         assert rhs(prm, y, u, dy, np.empty(3)) == 0
         assert dy[2:4] == pytest.approx([2 * c[0][2], 2 * c[1][2]], rel=1e-9, abs=1e-9)
         assert dy[6:8] == pytest.approx(ff.qa[2, :, 0], rel=1e-9, abs=1e-9)
@@ -120,13 +122,15 @@ def test_rigid_plant_against_the_rigid_model(paper, plans):
     s = simulate(rigid, plans["B"], SimConfig(exact=True)).summary
     assert s["ee_error_max"] <= 1e-9 and s["assembly_after"] == "right"
     prm = pack(rigid)
-    dy = np.empty(10)
+    dy = np.empty(N_STATE)
     plan = plans["B"]
     for t in (0.4, 1.0, 1.3):
         ff = feedforward(rigid, plan, [t])
         c = plan.c_jet(t, 2)
-        y = np.array([c[0][0], c[1][0], c[0][1], c[1][1], 0, 0, 0, 0, 0, 0])
-        u = np.array([ff.tau[0, 0, 0], ff.tau[0, 1, 0], 0, 0, 0, 0])
+        y = np.zeros(N_STATE)
+        y[:4] = [c[0][0], c[1][0], c[0][1], c[1][1]]
+        u = np.zeros(N_INPUT)
+        u[:2] = ff.tau[0, :, 0]
         assert rhs(prm, y, u, dy, np.empty(3)) == 0
         assert dy[2:4] == pytest.approx([2 * c[0][2], 2 * c[1][2]], rel=1e-9, abs=1e-9)
 
@@ -169,9 +173,9 @@ def test_bad_plant_parameters(paper, kw, needle):
 
 def test_integrate_reports_status_and_keeps_last_good_state(paper):
     prm = pack(paper)
-    y = np.zeros(10)
+    y = np.zeros(N_STATE)
     y[:2] = (0.0, 0.6)                 # out of reach
-    st, i = integrate(prm, y, 1e-4, 3, np.zeros((7, 6)), np.empty(4))
+    st, i = integrate(prm, y, 1e-4, 3, np.zeros((7, N_INPUT)), np.empty(4))
     assert st == 3 and i == 0 and y[1] == 0.6
 
 

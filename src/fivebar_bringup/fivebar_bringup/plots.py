@@ -282,3 +282,52 @@ def plot_table1(rows, path):
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_robustness(results, names, rows, summary, sensitivity, out_dir):
+    """The study's plots: error_distribution.png (per controller, the distribution of the max
+    tracking error and of the distance to the goal) and sensitivity.png (Spearman rho of each
+    drawn parameter with the error, per controller). Returns the paths."""
+    import os
+    plt = _plt()
+    os.makedirs(out_dir, exist_ok=True)
+    ctrl = list(summary)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for c in ctrl:
+        for ax, key in zip(axes, ("error_max", "goal_distance")):
+            v = np.sort([r[c][key] for r in results])
+            v = np.where(np.isfinite(v), v, np.nan)
+            ax.step(v * 1e3, np.arange(1, len(v) + 1) / len(v), where="post",
+                    label=f"{c} (max {np.nanmax(v) * 1e3:.3g} mm)")
+    axes[0].axvline(0.3, color="k", ls="--", lw=0.8)
+    axes[0].axvline(0.1, color="k", ls=":", lw=0.8)
+    axes[1].axvline(0.1, color="k", ls="--", lw=0.8)
+    axes[0].set_xlabel("max tracking error |C - C_plan| (mm)")
+    axes[1].set_xlabel("distance to the goal at T (mm)")
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_ylabel("fraction of samples")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"robustness: {len(results)} plants, each controller on the same samples")
+    fig.tight_layout()
+    p1 = os.path.join(out_dir, "error_distribution.png")
+    fig.savefig(p1, dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    width = 0.8 / max(1, len(ctrl))
+    x = np.arange(len(names))
+    for j, c in enumerate(ctrl):
+        rho = dict(sensitivity[c])
+        ax.bar(x + j * width, [rho[n] for n in names], width, label=c)
+    ax.set_xticks(x + 0.4 - width / 2, names, rotation=45, ha="right")
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_ylabel("Spearman rho with the max tracking error")
+    ax.set_title("which plant parameters matter (kinematic phases: cos of the phase)")
+    ax.legend(fontsize=8)
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    p2 = os.path.join(out_dir, "sensitivity.png")
+    fig.savefig(p2, dpi=110)
+    plt.close(fig)
+    return [p1, p2]

@@ -11,9 +11,12 @@ Setpoint window (`fivebar/setpoint`): joint_names = SETPOINT_CHANNELS and each p
 the actuated link setpoints q_1, q_2 (joint_a, joint_e) with derivatives 1..4 (rad, rad/s, ...),
 and the path parameter s with derivatives 1..4.
 
-Command window (`fivebar/joint_command`): joint_names = motor_1, motor_2; for the control period
-that starts at each point's instant: positions = the motor reference q_ref (rad), velocities =
-its rate (rad/s), effort = the feedforward torque tau_ff (N m).
+Command window (`fivebar/joint_command`): joint_names = motor_1, motor_2 (and joint_a, joint_e:
+COMMAND_JOINTS); for the control period that starts at each point's instant: positions = the
+motor reference q_ref (rad), velocities = its rate (rad/s), effort = the feedforward torque tau_ff
+(N m); for joint_a, joint_e the link reference q_d (rad), its rate, and the link torque W the
+plan needs (N m) - what a drive with an output encoder uses (the link law). Drives accept
+windows with the motors alone.
 
 Plan (`fivebar/plan`, std_msgs/String, transient local): a JSON document, see
 fivebar_dynamics.plan_document.
@@ -29,6 +32,7 @@ from . import cdr
 
 
 MOTORS = ("motor_1", "motor_2")
+COMMAND_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
 JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e", "joint_b", "joint_d")
 DERIV_SUFFIX = ("", "_d1", "_d2", "_d3", "_d4")
 SETPOINT_ORDER = 4

@@ -5,6 +5,7 @@ import math
 
 import yaml
 
+from .harmonic_drive import DriveParams
 from .params import ParameterError, RobotParams
 
 
@@ -79,3 +80,30 @@ def robot_from_flat(flat: dict, prefix: str = "robot.") -> RobotParams:
 
 def load_robot(path=None) -> RobotParams:
     return RobotParams() if path is None else load_robot_file(path)
+
+
+def drive_from_flat(flat: dict, prefix: str = "drive.") -> DriveParams | None:
+    """DriveParams from flat parameters named `drive.<name>` (None when there is none)."""
+    vals = {k[len(prefix):]: v for k, v in flat.items() if k.startswith(prefix)}
+    if not vals:
+        return None
+    for k, v in vals.items():
+        if isinstance(v, list):
+            vals[k] = tuple(v)
+    return DriveParams.from_dict(vals)
+
+
+def load_parameter_file(path) -> tuple:
+    """(RobotParams or None, DriveParams or None) of a parameter file's robot.* and drive.*
+    parameters, from any of its node sections (they must agree)."""
+    doc = read_yaml_mapping(path, "parameter file")
+    vals, where = {}, {}
+    for name, flat in node_sections(path, doc):
+        for k, v in flat.items():
+            if k.startswith(("robot.", "drive.")):
+                if k in vals and vals[k] != v:
+                    raise ParameterError(f"{path}: {k} is {vals[k]!r} in section "
+                                         f"{where[k]!r} but {v!r} in {name!r}")
+                vals[k], where[k] = v, name
+    has_robot = any(k.startswith("robot.") for k in vals)
+    return (robot_from_flat(vals) if has_robot else None), drive_from_flat(vals)

@@ -25,16 +25,16 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from fivebar_common.clock_guard import ClockGuard
-from fivebar_common.ros_interface import (FRAME, MOTORS, SETPOINT_CHANNELS, MessageError,
+from fivebar_common.ros_interface import (COMMAND_JOINTS, FRAME, SETPOINT_CHANNELS, MessageError,
                                           sec_to_ns, setpoint_jet, window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects,
                                      Sources, guarded, main_for)
 
-from .feedforward import KAPPA_WINDOW, feedforward, feedforward_jets, period_commands, torque_along
+from .feedforward import KAPPA_WINDOW, command_table, feedforward_jets
 from .kinematics import KinematicsError
 from .params import ParameterError
 from .plan_document import trajectory_from_document
-from .robot_parameters import declare_robot
+from .robot_parameters import declare_drive, declare_robot
 
 MATCH_TOL = 1e-9
 FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
@@ -49,6 +49,7 @@ class DynamicsNode(Node):
         self.rejects = Rejects(self)
         pr = self.params = Params(self, self._apply)
         self.p = declare_robot(pr)
+        self.drive_params = declare_drive(pr)
         self.rate = pr.declare("rate", 1000.0, "float", "control rate, Hz (the setpoints' grid)",
                                lo=0.0, lo_open=True, hi=20000.0)
         self.hold = pr.declare("hold", "zoh", "str",
@@ -84,7 +85,7 @@ class DynamicsNode(Node):
         self.plan_id = None
         self.t_start_ns = 0
         self.last_finite = np.zeros(2)
-        self.last_ref = np.zeros(4)
+        self.last_ref = np.zeros(8)
         self.peak = np.zeros(2)
         self.commands = 0
         self.nonfinite = 0
@@ -211,24 +212,17 @@ class DynamicsNode(Node):
 
     def _take_plan(self, traj, t_start, plan_id):
         rigid = self._rigid(traj)
-        n = int(round(traj.T * self.rate))
-        tk = np.arange(n + 1) * self.period
-        cmd = period_commands(lambda t: torque_along(self.p, traj, t, rigid), tk, self.period,
-                              self.hold)
-        ff = feedforward(self.p, traj, np.minimum(tk, traj.T), rigid=rigid)
-        c = traj.c_jet(np.minimum(tk, traj.T), 0)
+        drive = None if rigid else self.drive_params
+        self.table = tb = command_table(self.p, traj, self.period, self.hold, rigid, drive)
+        cmd, n = tb["cmd"], tb["n"]
         self.traj = traj
         self.t_start_ns = sec_to_ns(t_start)
-        self.table = dict(cmd=cmd, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(),
-                          tau=ff.tau[0].T.copy(),
-                          q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(), W=ff.W[0].T.copy(),
-                          kappa2=ff.kappa2, C=np.column_stack([c[0][0], c[1][0]]), n=n)
         self.plan_id = plan_id
         self.served["plan"] = 0
         self.plan_span = None
         self._served.clear()
         flags = ("; torques unbounded near a crossing whose condition is not met"
-                 if ff.unbounded.any() else "")
+                 if tb["unbounded"].any() else "")
         finite = cmd[np.isfinite(cmd).all(axis=1)]
         self.get_logger().info(f"following plan {plan_id}: {n} periods, peak |tau| "
                                f"{np.max(np.abs(finite), initial=0.0):.4g} N m{flags}")
@@ -268,7 +262,9 @@ class DynamicsNode(Node):
                          f"setpoint_lead_max {self.lead_max_ns * 1e-9:g} s")
             return
         ref, tau, ff = self._serve(stamps, v["positions"])
-        cmd = encode_window(t0, FRAME, MOTORS, self.period_ns, ref[:, :2], ref[:, 2:], tau)
+        cmd = encode_window(t0, FRAME, COMMAND_JOINTS, self.period_ns,
+                            np.hstack([ref[:, :2], ref[:, 4:6]]),
+                            np.hstack([ref[:, 2:4], ref[:, 6:]]), np.hstack([tau, ff[2][:, 2:]]))
         self.pub_cmd.publish(cmd)
         if self.table is not None:
             self._served[bytes(data)] = cmd
@@ -305,11 +301,12 @@ class DynamicsNode(Node):
         return np.where(on, k, -1)
 
     def _serve(self, stamps, values):
-        """Per setpoint: motor reference [q_a1, q_a2, qd_a1, qd_a2], the period's torque command,
-        and the feedforward columns (positions, velocities, effort of FF_JOINTS)."""
+        """Per setpoint: the drive reference [q_a1, q_a2, qd_a1, qd_a2, q_d1, q_d2, qd_d1, qd_d2],
+        the period's torque command, and the feedforward columns (positions, velocities, effort
+        of FF_JOINTS)."""
         rows = self._plan_rows(stamps, values)
         m = len(stamps)
-        ref = np.empty((m, 4))
+        ref = np.empty((m, 8))
         tau = np.empty((m, 2))
         ffp, ffv, ffe = np.empty((m, 4)), np.empty((m, 4)), np.empty((m, 4))
         tb = self.table
@@ -321,7 +318,7 @@ class DynamicsNode(Node):
                 self.plan_span = (first, last)
             else:
                 self.plan_span = (min(self.plan_span[0], first), max(self.plan_span[1], last))
-            ref[on] = np.hstack([tb["qa"][k], tb["qad"][k]])
+            ref[on] = np.hstack([tb["qa"][k], tb["qad"][k], tb["q"][k], tb["qd"][k]])
             tau[on] = tb["cmd"][k]
             ffp[on] = np.hstack([tb["qa"][k], tb["q"][k]])
             ffv[on] = np.hstack([tb["qad"][k], tb["qd"][k]])
@@ -329,9 +326,12 @@ class DynamicsNode(Node):
             self.kappa2 = float(tb["kappa2"][k[-1]])
             self.served["plan"] += int(on.sum())
         for i in np.flatnonzero(~on):
+            rigid = self._rigid(None)
             qj, qaj, tauj, Wj, kappa2, _ = feedforward_jets(self.p, setpoint_jet(values[i]),
-                                                            self._rigid(None))
-            ref[i] = (qaj[0][0], qaj[1][0], qaj[0][1], qaj[1][1])
+                                                            rigid, None,
+                                                            None if rigid else self.drive_params)
+            ref[i] = (qaj[0][0], qaj[1][0], qaj[0][1], qaj[1][1], qj[0][0], qj[1][0], qj[0][1],
+                      qj[1][1])
             tau[i] = (tauj[0][0], tauj[1][0])
             ffp[i] = (qaj[0][0], qaj[1][0], qj[0][0], qj[1][0])
             ffv[i] = (qaj[0][1], qaj[1][1], qj[0][1], qj[1][1])

@@ -24,7 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import harmonic_drive as hd
 from . import jet
+from .harmonic_drive import DriveParams
 from .dynamics import bar_ratios, bar_ratios_limit, link_torque, wrench_jets
 from .kinematics import leg_jets
 from .params import RobotParams
@@ -72,22 +74,42 @@ class CrossingSeries:
         return tuple(jet.shift(nu, h)[: order + 1] for nu in self.nu)
 
 
-def torques_from_link(p: RobotParams, q, W, rigid: bool):
-    """q_a and tau jets from the q_d jets and the link torque jets W (pairs of jets)."""
+def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | None = None):
+    """q_a and tau jets from the q_d jets and the link torque jets W (pairs of jets).
+
+    With a drive model (harmonic_drive) the spring is its torque-deflection curve T and the motor
+    has its friction tau_f: q_a = -n (q_d + T^-1(W)), tau = I_a qdd_a - W/n + tau_f(qd_a), exact
+    through the jets; the hysteresis and kinematic error of `drive` are not invertible and are
+    ignored (feedback is for them)."""
     if rigid:
         qa = (jet.scale(q[0], -p.n), jet.scale(q[1], -p.n))
         qdd = jet.vderiv(jet.vderiv(q))
         tau = tuple(jet.add(jet.scale(qdd[i], -p.n * p.I_a), jet.scale(W[i], -1.0 / p.n))
                     for i in range(2))
-    else:
+    elif drive is None or drive.linear:
         qa = tuple(jet.sub(jet.scale(W[i], -p.n / p.k), jet.scale(q[i], p.n)) for i in range(2))
         qadd = jet.vderiv(jet.vderiv(qa))
         tau = tuple(jet.sub(jet.scale(qadd[i], p.I_a), jet.scale(W[i],
                                                                  1.0 / p.n)) for i in range(2))
+    else:
+        drive = drive.model_part()
+        qa, tau = [], []
+        for i in range(2):
+            delta = jet.compose(hd.inverse_derivatives(drive.curve(p.k, i), W[i][0]), W[i])
+            qa_i = jet.scale(jet.add(q[i], delta), -p.n)
+            qad = jet.deriv(qa_i)
+            qadd = jet.deriv(qad)
+            order = max(0, len(qadd) - 1)
+            fric = jet.compose(hd.friction_derivatives(drive, i, qad[0], min(order, 3)), qad)
+            tau_i = jet.add(jet.sub(jet.scale(qadd, p.I_a), jet.scale(W[i], 1.0 / p.n)), fric)
+            qa.append(qa_i)
+            tau.append(tau_i)
+        qa, tau = tuple(qa), tuple(tau)
     return qa, tau
 
 
-def feedforward_jets(p: RobotParams, c, rigid: bool | None = None, nu_fn=None):
+def feedforward_jets(p: RobotParams, c, rigid: bool | None = None, nu_fn=None,
+                     drive: DriveParams | None = None):
     """Core for one jet of C (floats or arrays): (q, qa, tau, W, kappa2, wrench jets) as jets.
 
     nu_fn(w) may supply the bar ratios (the crossing limit); by default plain division.
@@ -104,15 +126,17 @@ def feedforward_jets(p: RobotParams, c, rigid: bool | None = None, nu_fn=None):
             nu = bar_ratios(w)
     W = link_torque(w, nu)
     q = (lj.q1, lj.q2)
-    qa, tau = torques_from_link(p, q, W, rigid)
+    qa, tau = torques_from_link(p, q, W, rigid, drive)
     return q, qa, tau, W, w.Dn[0] / (p.L2 * p.L3), w
 
 
 def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = None,
-                kappa_window: float = KAPPA_WINDOW) -> Feedforward:
+                kappa_window: float = KAPPA_WINDOW,
+                drive: DriveParams | None = None) -> Feedforward:
     """Feedforward along a trajectory (anything with c_jet(t, order) and crossings) at times t.
 
-    rigid defaults to the trajectory's model when it has one, else to k = inf in p.
+    rigid defaults to the trajectory's model when it has one, else to k = inf in p; drive: the
+    harmonic drives the feedforward knows (None: the paper's linear springs).
     """
     if rigid is None:
         rigid = getattr(traj, "rigid", p.rigid)
@@ -140,7 +164,7 @@ def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = No
                 nu[i][j][near] = series[i][j]
     W = link_torque(w, (nu[0], nu[1]))
     q = (lj.q1, lj.q2)
-    qa, tau = torques_from_link(p, q, W, rigid)
+    qa, tau = torques_from_link(p, q, W, rigid, drive)
     return Feedforward(t=t, q=_stack(q), qa=_stack(qa), tau=_stack(tau), W=_stack(W),
                        kappa2=kappa2, unbounded=unbounded, rigid=rigid)
 
@@ -148,9 +172,10 @@ def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = No
 GL3 = ((0.5 - 15 ** 0.5 / 10, 5 / 18), (0.5, 8 / 18), (0.5 + 15 ** 0.5 / 10, 5 / 18))
 
 
-def torque_along(p: RobotParams, traj, t, rigid: bool | None = None):
+def torque_along(p: RobotParams, traj, t, rigid: bool | None = None,
+                 drive: DriveParams | None = None):
     """Feedforward torques (N, 2) at times t, held at rest outside the trajectory's [0, T]."""
-    return feedforward(p, traj, traj.plan_time(t), rigid=rigid).tau[0].T
+    return feedforward(p, traj, traj.plan_time(t), rigid=rigid, drive=drive).tau[0].T
 
 
 def period_commands(torque_of_t, t_k, period: float, hold: str):
@@ -168,6 +193,22 @@ def period_commands(torque_of_t, t_k, period: float, hold: str):
     return acc
 
 
+def command_table(p: RobotParams, traj, period: float, hold: str, rigid=None,
+                  drive: DriveParams | None = None) -> dict:
+    """What the dynamics node sends per period k = 0..n (n = T / period; later periods use row
+    n, at rest at the goal): cmd (torque), qa, qad (motor reference), q, qd (link reference) at
+    t_k, and tau, W, kappa2, C of the feedforward there."""
+    n = int(round(traj.T / period))
+    tk = np.arange(n + 1) * period
+    cmd = period_commands(lambda t: torque_along(p, traj, t, rigid, drive), tk, period, hold)
+    ff = feedforward(p, traj, np.minimum(tk, traj.T), rigid=rigid, drive=drive)
+    c = traj.c_jet(np.minimum(tk, traj.T), 0)
+    return dict(cmd=cmd, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(), tau=ff.tau[0].T.copy(),
+                q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(), W=ff.W[0].T.copy(),
+                kappa2=ff.kappa2, C=np.column_stack([c[0][0], c[1][0]]), n=n,
+                unbounded=ff.unbounded)
+
+
 class FeedforwardEvaluator:
     """Single-instant feedforward along one trajectory, with the crossing series cached.
 
@@ -175,8 +216,9 @@ class FeedforwardEvaluator:
     """
 
     def __init__(self, p: RobotParams, traj, rigid: bool | None = None,
-                 kappa_window: float = KAPPA_WINDOW):
+                 kappa_window: float = KAPPA_WINDOW, drive: DriveParams | None = None):
         self.p = p
+        self.drive = drive
         self.traj = traj
         self.rigid = getattr(traj, "rigid", p.rigid) if rigid is None else rigid
         self.kappa_window = kappa_window
@@ -197,7 +239,7 @@ class FeedforwardEvaluator:
                         return s.at(t - s.t_s, self.order - 2)
             return None
 
-        return feedforward_jets(self.p, c, self.rigid, nu_fn)
+        return feedforward_jets(self.p, c, self.rigid, nu_fn, self.drive)
 
     def __call__(self, t: float):
         q, qa, tau, W, kappa2, _ = self.jets(t)

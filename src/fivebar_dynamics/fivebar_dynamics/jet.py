@@ -149,3 +149,17 @@ def vcross(u, v):
 
 def vderiv(u):
     return (deriv(u[0]), deriv(u[1]))
+
+
+def compose(derivs, u):
+    """Jet of f(u) from the derivatives [f(u_0), f'(u_0), ...] at u's value (Faa di Bruno by
+    powers of u - u_0); the result has the orders of u, at most len(derivs) - 1."""
+    n = min(len(u), len(derivs))
+    du = [0.0 * u[0]] + list(u[1:n])
+    out = [derivs[0] + 0.0 * u[0]] + [0.0 * u[0]] * (n - 1)
+    power = const(1.0 + 0.0 * u[0], n - 1)
+    for j in range(1, n):
+        power = mul(power, du)
+        c = derivs[j] / math.factorial(j)
+        out = [o + c * pw for o, pw in zip(out, power)]
+    return out

@@ -23,9 +23,15 @@ class Command:
     q_ref: tuple
     qd_ref: tuple
     tau_ff: tuple
+    q_link: tuple | None = None       # link reference q_d, qd_d (rad, rad/s), for the link law
+    qd_link: tuple | None = None
 
     def ref(self):
-        return np.array((self.q_ref[0], self.q_ref[1], self.qd_ref[0], self.qd_ref[1]))
+        """[q_a1, q_a2, qd_a1, qd_a2] (+ [q_d1, q_d2, qd_d1, qd_d2] with a link reference)."""
+        r = (self.q_ref[0], self.q_ref[1], self.qd_ref[0], self.qd_ref[1])
+        if self.q_link is not None:
+            r += (self.q_link[0], self.q_link[1], self.qd_link[0], self.qd_link[1])
+        return np.array(r)
 
 
 class CommandBuffer:
@@ -129,13 +135,18 @@ class Drive:
                 return None
             held = self.last
             dt = self.missing * plant.period
-            ref = np.array([held.q_ref[0] + held.qd_ref[0] * dt,
-                            held.q_ref[1] + held.qd_ref[1] * dt, *held.qd_ref])
+            r = held.ref()
+            ref = np.concatenate([r[:2] + r[2:4] * dt, r[2:4]] + ([r[4:6] + r[6:] * dt, r[6:]]
+                                                                  if len(r) == 8 else []))
             plant.step(held.tau_ff, ref, None)
             return None
         self.missing = 0
         nxt = self.buffer.peek(k + 1)
-        plant.step(cmd.tau_ff, cmd.ref(), None if nxt is None else nxt.ref())
+        r1 = None if nxt is None else nxt.ref()
+        r0 = cmd.ref()
+        if r1 is not None and len(r1) != len(r0):
+            r1 = r1[:4] if len(r0) == 4 else None
+        plant.step(cmd.tau_ff, r0, r1)
         self.last = cmd
         return cmd
 

@@ -36,13 +36,14 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import (FRAME, JOINTS, MOTORS, MessageError, sec_to_ns,
+from fivebar_common.ros_interface import (COMMAND_JOINTS, FRAME, JOINTS, MOTORS, MessageError,
+                                          sec_to_ns,
                                           window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for)
 from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
 from fivebar_dynamics.params import ParameterError
-from fivebar_dynamics.robot_parameters import declare_robot
+from fivebar_dynamics.robot_parameters import declare_drive, declare_robot
 
 from .drive import Command, Drive, LatenessStats
 from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError
@@ -91,6 +92,12 @@ def declare_parameters(pr: Params):
              lo=0.0, length=2, dynamic=True),
         kd=d("kd", [0.0, 0.0], "floats", "drive derivative gain per motor, N m s/rad", lo=0.0,
              length=2, dynamic=True),
+        kp_link=d("kp_link", [0.0, 0.0], "floats",
+                  "link law: gain on the link error in motor coordinates, -n (q_d,ref - q_d), "
+                  "N m/rad (0: off; needs link references in the commands)", lo=0.0, length=2,
+                  dynamic=True),
+        kd_link=d("kd_link", [0.0, 0.0], "floats", "link law: gain on the link rate error, "
+                  "N m s/rad", lo=0.0, length=2, dynamic=True),
         torque_limit=d("torque_limit", 0.0, "float", "motor torque limit, N m (0: none)", lo=0.0,
                        dynamic=True),
         c_motor=d("c_motor", 0.0, "float", "motor viscous friction, N m s/rad", lo=0.0),
@@ -138,6 +145,7 @@ class JointSimNode(Node):
         self.rejects = Rejects(self)
         self.params = Params(self, self._apply)
         self.p = declare_robot(self.params)
+        self.drive_params = declare_drive(self.params)
         c = self.cfg = declare_parameters(self.params)
         self.mode = c["mode"]
         self.rate = c["rate"]
@@ -186,7 +194,9 @@ class JointSimNode(Node):
         limit = c["torque_limit"]
         self.get_logger().info(
             f"harmonic drives: {self.mode} at {self.rate:g} Hz, {c['substeps']} RK4 substeps, "
-            f"{c['hold']}, servo kp {list(c['kp'])} kd {list(c['kd'])} ({c['servo_update']}), "
+            f"{c['hold']}, servo kp {list(c['kp'])} kd {list(c['kd'])} kp_link "
+            f"{list(c['kp_link'])} kd_link {list(c['kd_link'])} ({c['servo_update']}), "
+            f"drives {'linear springs' if self.drive_params.linear else 'with effects'}, "
             f"torque limit {limit if limit > 0 else 'none'}, "
             f"C0 = ({c['initial_position'][0]}, {c['initial_position'][1]}) m")
 
@@ -194,9 +204,13 @@ class JointSimNode(Node):
         """The plant at rest at initial_position, the drive (servo, command buffer) on it, and
         the periods of commands the realtime loop waits for before it starts."""
         limit = c["torque_limit"]
-        plant = Plant(self.p, 1.0 / self.rate, c["substeps"], c["hold"],
-                      limit if limit > 0 else None,
-                      c["c_motor"], c["c_link"], c["kp"], c["kd"], c["servo_update"])
+        try:
+            plant = Plant(self.p, 1.0 / self.rate, c["substeps"], c["hold"],
+                          limit if limit > 0 else None,
+                          c["c_motor"], c["c_link"], c["kp"], c["kd"], c["servo_update"],
+                          drive=self.drive_params, kp_link=c["kp_link"], kd_link=c["kd_link"])
+        except ValueError as e:
+            raise ParameterError(f"parameters 'drive.*': {e}") from None
         x0, y0 = c["initial_position"]
         try:
             plant.reset_at_rest(x0, y0)
@@ -212,10 +226,10 @@ class JointSimNode(Node):
 
     def _apply(self, name, value):
         """A dynamic parameter set at run time takes effect from the next period."""
-        if name in ("kp", "kd"):
-            kp = value if name == "kp" else self.params.values["kp"]
-            kd = value if name == "kd" else self.params.values["kd"]
-            self.plant.set_gains(kp, kd)
+        if name in ("kp", "kd", "kp_link", "kd_link"):
+            g = {k: (value if k == name else self.params.values[k])
+                 for k in ("kp", "kd", "kp_link", "kd_link")}
+            self.plant.set_gains(g["kp"], g["kd"], g["kp_link"], g["kd_link"])
         elif name == "torque_limit":
             self.plant.set_torque_limit(value if value > 0 else None)
         elif name == "diagnostics_period":
@@ -232,18 +246,27 @@ class JointSimNode(Node):
     # --- commands ---------------------------------------------------------------------------
     def on_command(self, data):
         try:
-            stamps, v = window_points(data, MOTORS, FIELDS, self.drive.buffer.max_ahead + 1)
+            try:
+                stamps, v = window_points(data, COMMAND_JOINTS, FIELDS,
+                                          self.drive.buffer.max_ahead + 1)
+            except MessageError as e:
+                if "joint_names" not in str(e):
+                    raise
+                stamps, v = window_points(data, MOTORS, FIELDS, self.drive.buffer.max_ahead + 1)
         except MessageError as e:
             self.rejects("command", str(e))
             return
         q, qd, tau = v["positions"].tolist(), v["velocities"].tolist(), v["effort"].tolist()
+        link = len(q[0]) == 4 if q else False
         for i, t in enumerate(stamps.tolist()):
             k, off = divmod(t, self.period_ns)
             if off:
                 self.rejects("command off the period grid", f"stamp {t * 1e-9:.9f} s")
                 continue
-            why = self.drive.buffer.insert(k, Command(tuple(q[i]), tuple(qd[i]), tuple(tau[i])),
-                                           self.k)
+            cmd = (Command(tuple(q[i][:2]), tuple(qd[i][:2]), tuple(tau[i][:2]), tuple(q[i][2:]),
+                           tuple(qd[i][2:])) if link else
+                   Command(tuple(q[i]), tuple(qd[i]), tuple(tau[i])))
+            why = self.drive.buffer.insert(k, cmd, self.k)
             if why == "duplicate":
                 self.duplicates += 1
             elif why == "conflict":

@@ -16,10 +16,14 @@ TYPE1_STOP), and when C leaves the reach of a leg.
 Generalised forces Q on q_d: springs -k (q_d + q_a/n) and link friction -c_link qd_d.
 Motors: I_a qdd_a = tau - (k/n)(q_d + q_a/n) - c_motor qd_a (eq. 12b). Rigid joints (k = inf):
 q_a = -n q_d, the motor inertia n^2 I_a reflected on q_d, Q = -n tau - (n^2 c_motor + c_link) qd_d.
+With harmonic-drive effects (fivebar_dynamics.harmonic_drive: torque-deflection curve, lost
+motion, hysteresis, motor friction, kinematic error) the spring torque is -(T(e) + z) on the link
+and -(T(e) + z) de/dq_a on the motor, and the motor friction tau_f(qd_a) opposes the motor.
 
-State y = [x, y, xd, yd, q_a1, q_a2, qd_a1, qd_a2, work, dissipated]: the last two integrate the
-power of the motor torques and of friction, for the energy balance. In rigid mode the motor
-entries are derived from the links after each step.
+State y = [x, y, xd, yd, q_a1, q_a2, qd_a1, qd_a2, work, dissipated, z_1, z_2]: work and
+dissipated integrate the power of the motor torques and of friction and hysteresis, for the energy
+balance; z_i is joint i's hysteresis torque. In rigid mode the motor entries are derived from the
+links after each step.
 
 Integration: classical RK4 with fixed substeps inside each control period; the torque at the
 stage instants (every half substep) comes from the hold (zero- or first-order) or from a
@@ -39,12 +43,14 @@ except ImportError:  # pragma: no cover - numba is in requirements; this keeps t
             return args[0]
         return lambda f: f
 
+from fivebar_dynamics import harmonic_drive as hd
+from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.kinematics import assembly_mode, dk, ik
 from fivebar_dynamics.params import RobotParams
 
 TYPE1_STOP = 1e-3
-N_STATE = 10
-N_INPUT = 6
+N_STATE = 12
+N_INPUT = 10
 STATUS = {0: "ok", 1: "leg 1 is at a type 1 singularity (stretched or folded)",
           2: "leg 2 is at a type 1 singularity (stretched or folded)",
           3: "C left the reach of leg 1", 4: "C left the reach of leg 2",
@@ -56,18 +62,88 @@ MB1_, MC1_, MC2_, MC3_, MD2_ = 5, 6, 7, 8, 9
 IA_, K_, N_, SIG1_, SIG2_ = 10, 11, 12, 13, 14
 CM_, CL_, RIGID_, T1STOP_ = 15, 16, 17, 18
 KP1_, KP2_, KD1_, KD2_, TLIM_, BRAKE_ = 19, 20, 21, 22, 23, 24
+# per joint j, from D0_ + NJ * j: curve K_0, b[3], dK[3], w[3]; hysteresis T_h, sigma;
+# friction F_c, F_s, w_s, w_eps, c; kinematic error A, phi; link-law gains kp_link, kd_link
+D0_, NJ = 25, 21
+DB_, DDK_, DW_, DTH_, DSIG_, DFC_, DFS_, DWS_, DWE_, DCV_, DKA_, DKP_, DKPL_, DKDL_ = (
+    1, 4, 7, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20)
+N_PRM = D0_ + 2 * NJ
 
 
-def pack(p: RobotParams, c_motor: float = 0.0, c_link: float = 0.0) -> np.ndarray:
+def pack(p: RobotParams, c_motor: float = 0.0, c_link: float = 0.0,
+         drive: DriveParams | None = None) -> np.ndarray:
     """Parameters as the flat array the kernels take (offsets: the *_ constants above); the servo
     gains, torque limit and brake slots start at 0 (Plant.set_gains, set_torque_limit, brake)."""
     m = p.masses
     s1, s2 = p.sigma
     rigid = 1.0 if p.rigid else 0.0
     k = 0.0 if p.rigid else p.k
-    return np.array([p.L1, p.L2, p.L3, p.L4, p.a, m.m_B1, m.m_C1, m.m_C2, m.m_C3, m.m_D2,
-                     p.I_a, k, p.n, s1, s2, c_motor, c_link, rigid, TYPE1_STOP,
-                     0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dtype=float)
+    prm = np.zeros(N_PRM)
+    prm[:D0_] = [p.L1, p.L2, p.L3, p.L4, p.a, m.m_B1, m.m_C1, m.m_C2, m.m_C3, m.m_D2,
+                 p.I_a, k, p.n, s1, s2, c_motor, c_link, rigid, TYPE1_STOP,
+                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    dp = drive or DriveParams()
+    for j in range(2):
+        o = D0_ + NJ * j
+        if p.rigid:
+            prm[o] = 0.0
+            prm[o + DW_:o + DW_ + 3] = 1.0
+            continue
+        k0, b, dk_, w = dp.curve(p.k, j)
+        prm[o] = k0
+        prm[o + DB_:o + DB_ + 3] = b
+        prm[o + DDK_:o + DDK_ + 3] = dk_
+        prm[o + DW_:o + DW_ + 3] = w
+        prm[o + DTH_], prm[o + DSIG_] = dp.hysteresis_terms(p.k, j)
+        prm[o + DFC_] = dp.coulomb[j]
+        prm[o + DFS_] = dp.stribeck[j]
+        prm[o + DWS_] = dp.stribeck_velocity
+        prm[o + DWE_] = dp.friction_smoothing
+        prm[o + DCV_] = dp.viscous[j]
+        prm[o + DKA_] = dp.kinematic_error[j]
+        prm[o + DKP_] = dp.kinematic_error_phase[j]
+    return prm
+
+
+_curve_torque = njit(cache=True)(hd.curve_torque)
+_friction = njit(cache=True)(hd.friction_torque)
+
+
+@njit(cache=True)
+def _spring(prm, j, q, w, qa, wa, z, n):
+    """Joint j's transmission: (spring torque T(e) + z, de/dq_a, dz/dt, hysteresis loss power,
+    stored energy) at link angle/rate q, w, motor angle/rate qa, wa, hysteresis torque z."""
+    o = D0_ + NJ * j
+    A = prm[o + DKA_]
+    if A != 0.0:
+        ph = 2.0 * qa + prm[o + DKP_]
+        e = q + qa / n - A * math.sin(ph)
+        de = 1.0 / n - 2.0 * A * math.cos(ph)
+    else:
+        e = q + qa / n
+        de = 1.0 / n
+    ed = w + wa * de
+    T, V, _ = _curve_torque(prm[o], prm[o + DB_:o + DB_ + 3], prm[o + DDK_:o + DDK_ + 3],
+                            prm[o + DW_:o + DW_ + 3], e)
+    th = prm[o + DTH_]
+    zd = 0.0
+    loss = 0.0
+    if th > 0.0:
+        sig = prm[o + DSIG_]
+        sg = 1.0 if ed > 0.0 else (-1.0 if ed < 0.0 else 0.0)
+        zd = sig * ed * (1.0 - sg * z / th)
+        loss = abs(ed) * z * z / th
+        V += 0.5 * z * z / sig
+    return T + z, de, zd, loss, V
+
+
+@njit(cache=True)
+def _motor_friction(prm, j, wa):
+    o = D0_ + NJ * j
+    if prm[o + DFC_] == 0.0 and prm[o + DFS_] == 0.0 and prm[o + DCV_] == 0.0:
+        return 0.0
+    return _friction(prm[o + DFC_], prm[o + DFS_], prm[o + DWS_], prm[o + DWE_], prm[o + DCV_],
+                     wa)
 
 
 @njit(cache=True)
@@ -121,13 +197,20 @@ def _leg_terms(px, py, rx, ry, vx, vy):
 
 
 @njit(cache=True)
-def _servo(prm, u, i, qa, wa):
-    """Torque demand of drive i: feedforward plus PD on the motor angle (before the limit)."""
+def _servo(prm, u, i, qa, wa, q, w):
+    """Torque demand of drive i (before the limit): feedforward, PD on the motor angle, and the
+    link law's PD on the link error in motor coordinates, -n (q_ref - q_d) (see Plant)."""
     kp = prm[KP1_ + i]
     kd = prm[KD1_ + i]
     tau = u[i]
     if kp != 0.0 or kd != 0.0:
         tau += kp * (u[2 + i] - qa) + kd * (u[4 + i] - wa)
+    o = D0_ + NJ * i
+    kpl = prm[o + DKPL_]
+    kdl = prm[o + DKDL_]
+    if kpl != 0.0 or kdl != 0.0:
+        n = prm[N_]
+        tau -= n * (kpl * (u[6 + i] - q) + kdl * (u[8 + i] - w))
     return tau
 
 
@@ -152,7 +235,7 @@ def rhs(prm, y, u, dy, tau):
     """
     L1, L2, L3, L4 = prm[L1_], prm[L2_], prm[L3_], prm[L4_]
     mB1, mC1, mC2, mC3, mD2 = prm[MB1_], prm[MC1_], prm[MC2_], prm[MC3_], prm[MD2_]
-    Ia, k, n, cm, cl = prm[IA_], prm[K_], prm[N_], prm[CM_], prm[CL_]
+    Ia, n, cm, cl = prm[IA_], prm[N_], prm[CM_], prm[CL_]
     rigid, t1stop, brake = prm[RIGID_], prm[T1STOP_], prm[BRAKE_] > 0.5
     x, yy, vx, vy = y[0], y[1], y[2], y[3]
     if not (math.isfinite(x) and math.isfinite(yy) and math.isfinite(vx) and math.isfinite(vy)):
@@ -172,21 +255,19 @@ def rhs(prm, y, u, dy, tau):
         tau1 = 0.0
         tau2 = 0.0
     elif rigid > 0.5:
-        tau1 = _servo(prm, u, 0, -n * q1, -n * w1)
-        tau2 = _servo(prm, u, 1, -n * q2, -n * w2)
+        tau1 = _servo(prm, u, 0, -n * q1, -n * w1, q1, w1)
+        tau2 = _servo(prm, u, 1, -n * q2, -n * w2, q2, w2)
     else:
-        tau1 = _servo(prm, u, 0, y[4], y[6])
-        tau2 = _servo(prm, u, 1, y[5], y[7])
+        tau1 = _servo(prm, u, 0, y[4], y[6], q1, w1)
+        tau2 = _servo(prm, u, 1, y[5], y[7], q2, w2)
     tau[2] = max(abs(tau1), abs(tau2))
     tau1 = _saturate(prm[TLIM_], tau1)
     tau2 = _saturate(prm[TLIM_], tau2)
     tau[0] = tau1
     tau[1] = tau2
     if rigid > 0.5 and brake:
-        for m in range(8):
+        for m in range(N_STATE):
             dy[m] = 0.0
-        dy[8] = 0.0
-        dy[9] = 0.0
         return 0
     # mass matrix and velocity terms
     m11 = (mB1 * (b11 * b11 + b21 * b21) + 2.0 * mC1 * b11 + mC2 + 2.0 * mC3 * d11
@@ -216,23 +297,29 @@ def rhs(prm, y, u, dy, tau):
         dy[5] = wa2
         dy[6] = 0.0
         dy[7] = 0.0
+        dy[10] = 0.0
+        dy[11] = 0.0
+        loss = 0.0
     else:
-        e1 = q1 + y[4] / n
-        e2 = q2 + y[5] / n
-        f1 = -k * e1 - cl * w1
-        f2 = -k * e2 - cl * w2
+        wa1 = 0.0 if brake else y[6]
+        wa2 = 0.0 if brake else y[7]
+        s1, de1, zd1, l1, _ = _spring(prm, 0, q1, w1, y[4], wa1, y[10], n)
+        s2, de2, zd2, l2, _ = _spring(prm, 1, q2, w2, y[5], wa2, y[11], n)
+        f1 = -s1 - cl * w1
+        f2 = -s2 - cl * w2
+        fr1 = _motor_friction(prm, 0, wa1)
+        fr2 = _motor_friction(prm, 1, wa2)
         if brake:
-            wa1 = 0.0
-            wa2 = 0.0
             dy[6] = 0.0
             dy[7] = 0.0
         else:
-            wa1 = y[6]
-            wa2 = y[7]
-            dy[6] = (tau1 - k / n * e1 - cm * wa1) / Ia
-            dy[7] = (tau2 - k / n * e2 - cm * wa2) / Ia
+            dy[6] = (tau1 - s1 * de1 - fr1 - cm * wa1) / Ia
+            dy[7] = (tau2 - s2 * de2 - fr2 - cm * wa2) / Ia
         dy[4] = wa1
         dy[5] = wa2
+        dy[10] = zd1
+        dy[11] = zd2
+        loss = fr1 * wa1 + fr2 * wa2 + l1 + l2
     g1 = k11 * f1 + k21 * f2 - h1
     g2 = k12 * f1 + k22 * f2 - h2
     det = m11 * m22 - m12 * m12
@@ -241,7 +328,7 @@ def rhs(prm, y, u, dy, tau):
     dy[2] = (m22 * g1 - m12 * g2) / det
     dy[3] = (m11 * g2 - m12 * g1) / det
     dy[8] = tau1 * wa1 + tau2 * wa2
-    dy[9] = cm * (wa1 * wa1 + wa2 * wa2) + cl * (w1 * w1 + w2 * w2)
+    dy[9] = cm * (wa1 * wa1 + wa2 * wa2) + cl * (w1 * w1 + w2 * w2) + loss
     return 0
 
 
@@ -300,10 +387,11 @@ def integrate(prm, y, h, nsub, U, acc):
 @njit(cache=True)
 def outputs(prm, y, out):
     """Joint quantities of a state into out: q1, q2, psi1, psi2, qd1, qd2, psid1, psid2,
-    kappa2, kappa11, kappa12, T_links, spring energy, motor energy; returns a status."""
+    kappa2, kappa11, kappa12, T_links, spring energy, motor energy, the transmissions' torques on
+    the links (NaN with rigid joints); returns a status."""
     L1, L2, L3, L4 = prm[L1_], prm[L2_], prm[L3_], prm[L4_]
     mB1, mC1, mC2, mC3, mD2 = prm[MB1_], prm[MC1_], prm[MC2_], prm[MC3_], prm[MD2_]
-    Ia, k, n, rigid = prm[IA_], prm[K_], prm[N_], prm[RIGID_]
+    Ia, n, rigid = prm[IA_], prm[N_], prm[RIGID_]
     x, yy, vx, vy = y[0], y[1], y[2], y[3]
     st, px, py, rx, ry, qx, qy, sx, sy = _links(prm, x, yy)
     if st != 0:
@@ -327,16 +415,45 @@ def outputs(prm, y, out):
     if rigid > 0.5:
         out[12] = 0.0
         out[13] = 0.5 * Ia * n * n * (w1 * w1 + w2 * w2)
+        out[14] = math.nan
+        out[15] = math.nan
     else:
-        e1 = out[0] + y[4] / n
-        e2 = out[1] + y[5] / n
-        out[12] = 0.5 * k * (e1 * e1 + e2 * e2)
+        s1, _, _, _, v1 = _spring(prm, 0, out[0], w1, y[4], y[6], y[10], n)
+        s2, _, _, _, v2 = _spring(prm, 1, out[1], w2, y[5], y[7], y[11], n)
+        out[12] = v1 + v2
         out[13] = 0.5 * Ia * (y[6] * y[6] + y[7] * y[7])
+        out[14] = -s1
+        out[15] = -s2
     return 0
 
 
+@njit(cache=True)
+def run_periods(prm, y, h, nsub, U_all, C, kappa2):
+    """Integrate len(U_all) periods (U_all[k]: the stage inputs of period k, see integrate),
+    writing C and kappa_2 after each into C[k + 1], kappa2[k + 1] (row 0: the initial state).
+    Returns (status, periods done, largest torque demand): the loop of Plant.step in one call,
+    for studies of many runs."""
+    acc = np.empty(4)
+    out = np.empty(16)
+    outputs(prm, y, out)
+    C[0, 0] = y[0]
+    C[0, 1] = y[1]
+    kappa2[0] = out[8]
+    peak = 0.0
+    for k in range(U_all.shape[0]):
+        st, _ = integrate(prm, y, h, nsub, U_all[k], acc)
+        if st != 0:
+            return st, k, peak
+        peak = max(peak, acc[3])
+        outputs(prm, y, out)
+        C[k + 1, 0] = y[0]
+        C[k + 1, 1] = y[1]
+        kappa2[k + 1] = out[8]
+    return 0, U_all.shape[0], peak
+
+
 OUT_NAMES = ("q1", "q2", "psi1", "psi2", "qd1", "qd2", "psid1", "psid2", "kappa2", "kappa11",
-             "kappa12", "T_links", "V_springs", "T_motors")
+             "kappa12", "T_links", "V_springs", "T_motors", "spring1", "spring2")
 
 
 class PlantError(RuntimeError):
@@ -362,33 +479,39 @@ def _check_gains(name, v, unit):
 @njit(cache=True)
 def fill_inputs(U, tau_prev, tau, ramp, ref0, ref1, has_ref1, period):
     """Drive inputs at the 2 nsub + 1 stage instants of a period into U (see rhs): the feedforward
-    held (ramp false) or ramped from tau_prev to tau; the motor reference on the cubic Hermite
-    curve from ref0 to ref1 (rad, rad/s), or extrapolated at its rate without ref1."""
+    held (ramp false) or ramped from tau_prev to tau; the references (ref = [q_a1, q_a2, qd_a1,
+    qd_a2, q_d1, q_d2, qd_d1, qd_d2], motor then link, rad and rad/s) on the cubic Hermite curve
+    from ref0 to ref1, or extrapolated at their rates without ref1."""
     m = U.shape[0] - 1
     h = period
     for j in range(m + 1):
         s = j / m
+        s2 = s * s
+        s3 = s2 * s
         for i in range(2):
             U[j, i] = tau_prev[i] + s * (tau[i] - tau_prev[i]) if ramp else tau[i]
-            q0, v0 = ref0[i], ref0[2 + i]
-            if has_ref1:
-                q1, v1 = ref1[i], ref1[2 + i]
-                s2 = s * s
-                s3 = s2 * s
-                U[j, 2 + i] = ((2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * h * v0
-                               + (-2 * s3 + 3 * s2) * q1 + (s3 - s2) * h * v1)
-                U[j, 4 + i] = ((6 * s2 - 6 * s) * q0 / h + (3 * s2 - 4 * s + 1) * v0
-                               + (-6 * s2 + 6 * s) * q1 / h + (3 * s2 - 2 * s) * v1)
-            else:
-                U[j, 2 + i] = q0 + v0 * s * h
-                U[j, 4 + i] = v0
+            for r in range(2):
+                q0, v0 = ref0[4 * r + i], ref0[4 * r + 2 + i]
+                if has_ref1:
+                    q1, v1 = ref1[4 * r + i], ref1[4 * r + 2 + i]
+                    U[j, 2 + 4 * r + i] = ((2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * h * v0
+                                           + (-2 * s3 + 3 * s2) * q1 + (s3 - s2) * h * v1)
+                    U[j, 4 + 4 * r + i] = ((6 * s2 - 6 * s) * q0 / h + (3 * s2 - 4 * s + 1) * v0
+                                           + (-6 * s2 + 6 * s) * q1 / h + (3 * s2 - 2 * s) * v1)
+                else:
+                    U[j, 2 + 4 * r + i] = q0 + v0 * s * h
+                    U[j, 4 + 4 * r + i] = v0
 
 
 class Plant:
     """The simulated machine with its drives: state, one control period at a time.
 
-    Each drive applies tau = tau_ff + kp (q_ref - q_a) + kd (qd_ref - qd_a), saturated at
-    torque_limit (N m, per motor; saturated periods are counted). tau_ff per period: 'zoh' holds
+    Each drive applies tau = tau_ff + kp (q_ref - q_a) + kd (qd_ref - qd_a)
+    - n [kp_link (q_d,ref - q_d) + kd_link (qd_d,ref - qd_d)], saturated at torque_limit (N m, per
+    motor; saturated periods are counted). The link terms (the link law: output encoders give
+    q_d) act on the link error in motor coordinates (q_a = -n q_d at rest), joint by joint: no
+    Jacobian is inverted, so the law is defined through a type 2 singularity; they need link
+    references (8-entry refs) and are off in a period without them. tau_ff per period: 'zoh' holds
     the command over its period, 'foh' ramps from the previous command to this one (the command is
     the torque at the period's end). The motor reference inside a period is the cubic Hermite
     curve between the references at its start and end (linear extrapolation when the end one is
@@ -400,7 +523,8 @@ class Plant:
 
     def __init__(self, p: RobotParams, period: float = 1e-3, substeps: int = 10,
                  hold: str = "zoh", torque_limit: float | None = None, c_motor: float = 0.0,
-                 c_link: float = 0.0, kp=(0.0, 0.0), kd=(0.0, 0.0), servo_update: str = "stage"):
+                 c_link: float = 0.0, kp=(0.0, 0.0), kd=(0.0, 0.0), servo_update: str = "stage",
+                 drive: DriveParams | None = None, kp_link=(0.0, 0.0), kd_link=(0.0, 0.0)):
         _check_positive("period", period, "s")
         if not isinstance(substeps, (int, np.integer)) or substeps < 1:
             raise ValueError(f"substeps = {substeps!r} is invalid: must be an integer >= 1")
@@ -413,12 +537,16 @@ class Plant:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r} is invalid: must be "
                                  f"a finite number >= 0 (N m s/rad)")
+        drive = drive or DriveParams()
+        if p.rigid and not drive.linear:
+            raise ValueError("harmonic-drive effects need flexible joints (finite robot.k)")
         self.p = p
-        self.prm = pack(p, c_motor, c_link)
-        self.torque_limit = self.kp = self.kd = None        # set (validated) just below
+        self.drive = drive
+        self.prm = pack(p, c_motor, c_link, drive)
+        self.torque_limit = self.kp = self.kd = self.kp_link = self.kd_link = None  # set below
         self.set_torque_limit(torque_limit)
         self.servo_update = servo_update
-        self.set_gains(kp, kd)
+        self.set_gains(kp, kd, kp_link, kd_link)
         self.period = float(period)
         self.substeps = int(substeps)
         self.h = self.period / self.substeps
@@ -432,24 +560,34 @@ class Plant:
         self._out = np.empty(len(OUT_NAMES))
         self._acc = np.empty(4)
         self._U = np.zeros((2 * self.substeps + 1, N_INPUT))
-        self._zero4 = np.zeros(4)
+        self._zero8 = np.zeros(8)
         self._warm_up()
 
     def _warm_up(self):
         """Load the compiled kernels now, not in the first control period (a real-time loop must
         not pay milliseconds of dispatch there)."""
         y = np.zeros(N_STATE)
-        fill_inputs(self._U, self.last_tau, self.last_tau, False, self._zero4, self._zero4, False,
+        fill_inputs(self._U, self.last_tau, self.last_tau, False, self._zero8, self._zero8, False,
                     self.period)
         integrate(self.prm, y, self.h, 1, self._U, self._acc)
 
-    def set_gains(self, kp, kd):
-        """Drive PD gains per motor (N m/rad, N m s/rad); may change between periods."""
-        self.kp = np.array(_check_gains("kp", kp, "N m/rad"))
-        self.kd = np.array(_check_gains("kd", kd, "N m s/rad"))
+    def set_gains(self, kp, kd, kp_link=None, kd_link=None):
+        """Drive gains per motor (N m/rad, N m s/rad; link gains per rad of motor-side link
+        error); None keeps a link gain; may change between periods."""
+        kp = np.array(_check_gains("kp", kp, "N m/rad"))
+        kd = np.array(_check_gains("kd", kd, "N m s/rad"))
+        kpl = self.kp_link if kp_link is None else np.array(_check_gains("kp_link", kp_link,
+                                                                         "N m/rad"))
+        kdl = self.kd_link if kd_link is None else np.array(_check_gains("kd_link", kd_link,
+                                                                         "N m s/rad"))
+        self.kp, self.kd, self.kp_link, self.kd_link = kp, kd, kpl, kdl
         stage = self.servo_update == "stage"
         self.prm[KP1_:KP2_ + 1] = self.kp if stage else 0.0
         self.prm[KD1_:KD2_ + 1] = self.kd if stage else 0.0
+        for j in range(2):
+            o = D0_ + NJ * j
+            self.prm[o + DKPL_] = self.kp_link[j] if stage else 0.0
+            self.prm[o + DKDL_] = self.kd_link[j] if stage else 0.0
 
     def set_torque_limit(self, torque_limit: float | None):
         if torque_limit is not None and not (torque_limit > 0):
@@ -517,11 +655,10 @@ class Plant:
         return dict(zip(OUT_NAMES, self._out.tolist()))
 
     def spring_torques(self, o=None):
-        """Spring torque on each actuated link, -k (q_d + q_a/n) (N m); NaN with rigid joints."""
-        if self.p.rigid:
-            return (math.nan, math.nan)
+        """Transmission torque on each actuated link, -(T(e) + z) (N m; -k (q_d + q_a/n) for the
+        paper's springs); NaN with rigid joints."""
         o = self.joint_outputs() if o is None else o
-        return (self.p.spring_torque(o["q1"], self.y[4]), self.p.spring_torque(o["q2"], self.y[5]))
+        return (o["spring1"], o["spring2"])
 
     def energy(self) -> float:
         o = self.joint_outputs()
@@ -537,35 +674,45 @@ class Plant:
 
     def step(self, command, ref=None, ref_next=None):
         """Advance one control period: feedforward command (tau_1, tau_2) in N m held per
-        self.hold; ref = [q_ref1, q_ref2, qd_ref1, qd_ref2] at the period's start (rad, rad/s)
-        for the servo, ref_next the same at its end (None: extrapolated)."""
+        self.hold; ref = [q_a1, q_a2, qd_a1, qd_a2] (motor reference), optionally followed by
+        [q_d1, q_d2, qd_d1, qd_d2] (link reference, for the link law), at the period's start
+        (rad, rad/s), ref_next the same at its end (None: extrapolated)."""
         cmd = self._check_tau(command, "command")
         if cmd.shape != (2,):
             raise ValueError(f"command {command!r} rejected: need two torques (motor_1, motor_2)")
-        r = self._zero4 if ref is None else self._check_ref(ref)
-        rn = self._zero4 if ref_next is None else self._check_ref(ref_next)
+        r = self._zero8 if ref is None else self._check_ref(ref)
+        link = ref is not None and len(ref) == 8
+        rn = None if ref_next is None else self._check_ref(ref_next)
+        if rn is not None and link and len(ref_next) != 8:
+            rn = None
         U = self._U
-        fill_inputs(U, self.last_tau, cmd, self.hold == "foh", r, rn, ref_next is not None,
-                    self.period)
+        fill_inputs(U, self.last_tau, cmd, self.hold == "foh", r,
+                    self._zero8 if rn is None else rn, rn is not None, self.period)
         if self.servo_update == "period" and ref is not None and not self.braked:
-            qa, wa = self._motor_state()
-            U[:, 0:2] += self.kp * (r[:2] - qa) + self.kd * (r[2:] - wa)
-        self._advance(U, ref is not None)
+            qa, wa, q, w = self._drive_state()
+            U[:, 0:2] += self.kp * (r[:2] - qa) + self.kd * (r[2:4] - wa)
+            if link:
+                U[:, 0:2] -= self.p.n * (self.kp_link * (r[4:6] - q) + self.kd_link * (r[6:] - w))
+        self._advance(U, ref is not None, link)
         self.last_tau = cmd
 
     def _check_ref(self, ref):
         r = self._check_tau(ref, "reference")
-        if r.shape != (4,):
-            raise ValueError(f"reference {ref!r} rejected: need "
-                             f"[q_ref1, q_ref2, qd_ref1, qd_ref2]")
+        if r.shape not in ((4,), (8,)):
+            raise ValueError(f"reference {ref!r} rejected: need [q_a1, q_a2, qd_a1, qd_a2] "
+                             f"(motor), optionally then [q_d1, q_d2, qd_d1, qd_d2] (link)")
+        if r.shape == (4,):
+            r = np.concatenate([r, np.zeros(4)])
         return r
 
-    def _motor_state(self):
+    def _drive_state(self):
+        """Motor angles and rates, link angles and rates (the encoders on both sides)."""
+        o = self.joint_outputs()
+        q = np.array([o["q1"], o["q2"]])
+        w = np.array([o["qd1"], o["qd2"]])
         if self.p.rigid:
-            o = self.joint_outputs()
-            return (-self.p.n * np.array([o["q1"], o["q2"]]), -self.p.n * np.array([o["qd1"],
-                                                                                    o["qd2"]]))
-        return self.y[4:6].copy(), self.y[6:8].copy()
+            return -self.p.n * q, -self.p.n * w, q, w
+        return self.y[4:6].copy(), self.y[6:8].copy(), q, w
 
     def step_function(self, torque_of_t):
         """Advance one period with the torque evaluated at every RK4 stage instant:
@@ -574,23 +721,27 @@ class Plant:
         taus = self._check_tau(torque_of_t(ts)).reshape(len(ts), 2)
         U = self._U
         U[:, 0:2] = taus
-        U[:, 2:6] = 0.0
+        U[:, 2:] = 0.0
         self._advance(U, False)
         self.last_tau = taus[-1].copy()
 
-    def _advance(self, U, servo):
+    def _advance(self, U, servo, link=False):
         y = self.y.copy()
         acc = self._acc
         prm = self.prm
-        saved = None
-        if not servo and prm[KP1_:KD2_ + 1].any():     # no reference: no servo term this period
-            saved = prm[KP1_:KD2_ + 1].copy()
-            prm[KP1_:KD2_ + 1] = 0.0
+        off = []                # gain slots without a reference this period: no servo term
+        if not servo:
+            off.append(slice(KP1_, KD2_ + 1))
+        if not link:
+            off += [slice(D0_ + NJ * j + DKPL_, D0_ + NJ * j + DKDL_ + 1) for j in range(2)]
+        saved = [(sl, prm[sl].copy()) for sl in off if prm[sl].any()]
+        for sl, _ in saved:
+            prm[sl] = 0.0
         try:
             st, i = integrate(prm, y, self.h, self.substeps, U, acc)
         finally:
-            if saved is not None:
-                prm[KP1_:KD2_ + 1] = saved
+            for sl, v in saved:
+                prm[sl] = v
         if st != 0:
             bad_t = self.t + i * self.h
             self.y = y

@@ -1,8 +1,21 @@
-"""Offline runs of the plant: a plan's feedforward (or any torque history) open loop.
+"""Offline runs of the plant: a plan's feedforward (or any torque history), open loop or with
+the drives' feedback, on a plant that may differ from the model.
 
-Commands per control period: fivebar_dynamics.feedforward.period_commands (zero-order hold: the
-period's mean torque; first-order hold: the torque at the period's end), as the dynamics node
-sends them. `exact` evaluates the feedforward at every integrator stage instead.
+Commands per control period: the dynamics node's command table (command_table: per period the
+torque by fivebar_dynamics.feedforward.period_commands, zero-order hold: the period's mean;
+first-order hold: the torque at the period's end; the motor and link references at the period's
+start), applied as the drives apply them (Plant.step with the next period's reference). `exact`
+evaluates the feedforward at every integrator stage instead (open loop).
+
+Controllers (Gains; each drive, joint by joint, no Jacobian inverted, so each is defined through
+a type 2 singularity):
+  ff    the paper's pure feedforward: tau = tau_ff
+  pd    feedforward + PD on the motor angle (motor encoder): + kp (q_a,ref - q_a)
+        + kd (qd_a,ref - qd_a)
+  link  pd + PD on the link angle (output encoder), in motor coordinates:
+        - n [kp_link (q_d,ref - q_d) + kd_link (qd_d,ref - qd_d)]
+The model (feedforward) and the plant are separate: `plant` robot parameters and `cfg.drive`
+(the plant's drives) against `p` and `cfg.model_drive` (what the feedforward knows).
 """
 from __future__ import annotations
 
@@ -11,13 +24,44 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fivebar_dynamics.feedforward import feedforward, period_commands, torque_along
+from fivebar_dynamics.feedforward import command_table, feedforward, period_commands, torque_along
+from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
 
 from . import metrics
 from .plant import OUT_NAMES, Plant
 
 CONTROLS = ("feedforward", "none")
+CONTROLLERS = ("ff", "pd", "link")
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Drive gains per joint: motor PD (N m/rad, N m s/rad) and link PD (N m per rad of link
+    error in motor coordinates, -n (q_d,ref - q_d); N m s/rad likewise)."""
+
+    kp: tuple = (0.0, 0.0)
+    kd: tuple = (0.0, 0.0)
+    kp_link: tuple = (0.0, 0.0)
+    kd_link: tuple = (0.0, 0.0)
+
+    @property
+    def servo(self) -> bool:
+        return any(v != 0 for g in (self.kp, self.kd, self.kp_link, self.kd_link) for v in g)
+
+    @property
+    def link(self) -> bool:
+        return any(v != 0 for g in (self.kp_link, self.kd_link) for v in g)
+
+    def to_dict(self) -> dict:
+        return {k: list(getattr(self, k)) for k in ("kp", "kd", "kp_link", "kd_link")}
+
+
+# Recommended gains (README, config/suite.yaml): see docs/robustness.md for how they were chosen.
+GAINS = {"ff": Gains(),
+         "pd": Gains(kp=(20000.0, 20000.0), kd=(50.0, 50.0)),
+         "link": Gains(kp=(20000.0, 20000.0), kd=(50.0, 50.0), kp_link=(320000.0, 320000.0),
+                       kd_link=(1600.0, 1600.0))}
 
 
 @dataclass
@@ -31,6 +75,20 @@ class SimConfig:
     control: str = "feedforward"
     exact: bool = False
     duration: float | None = None
+    gains: Gains = Gains()
+    drive: DriveParams | None = None          # the plant's drives (None: the paper's springs)
+    model_drive: DriveParams | None = None    # the drives the feedforward knows
+
+
+def table_refs(table) -> np.ndarray:
+    """Per table row the drive reference [q_a1, q_a2, qd_a1, qd_a2, q_d1, q_d2, qd_d1, qd_d2]."""
+    return np.hstack([table["qa"], table["qad"], table["q"], table["qd"]])
+
+
+def make_plant(p_plant: RobotParams, cfg: SimConfig) -> Plant:
+    g = cfg.gains
+    return Plant(p_plant, cfg.period, cfg.substeps, cfg.hold, cfg.torque_limit, cfg.c_motor,
+                 cfg.c_link, g.kp, g.kd, drive=cfg.drive, kp_link=g.kp_link, kd_link=g.kd_link)
 
 
 def plan_torque(p, plan, t):
@@ -77,22 +135,36 @@ class SimResult:
         return self.out[:, OUT_NAMES.index(name)]
 
 
-def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=None) -> SimResult:
-    """Run the plant from rest at the plan's start; torque_of_t overrides the feedforward."""
+def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=None,
+             plant: RobotParams | None = None) -> SimResult:
+    """Run the plant from rest at the plan's start; torque_of_t overrides the feedforward (open
+    loop). p: the model (feedforward); plant: the plant's robot parameters (default p)."""
     if cfg.control not in CONTROLS:
         raise ValueError(f"control = {cfg.control!r} is invalid: must be one of {CONTROLS}")
-    plant = Plant(p, cfg.period, cfg.substeps, cfg.hold, cfg.torque_limit, cfg.c_motor, cfg.c_link)
+    if torque_of_t is not None and cfg.gains.servo:
+        raise ValueError("a torque history is applied open loop: no drive gains with it")
+    p_plant = p if plant is None else plant
+    sim = make_plant(p_plant, cfg)
     duration = cfg.duration if cfg.duration is not None else plan.T
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration = {duration!r} is invalid: must be > 0 s")
     n = int(round(duration / cfg.period))
+    table = refs = None
     if torque_of_t is None:
         if cfg.control == "feedforward":
+            if not cfg.exact:
+                table = command_table(p, plan, cfg.period, cfg.hold, drive=cfg.model_drive)
+                refs = table_refs(table)
+
             def torque_of_t(ts):
-                return plan_torque(p, plan, ts)
+                return torque_along(p, plan, ts, drive=cfg.model_drive)
         else:
             def torque_of_t(ts):
                 return np.zeros((np.size(ts), 2))
+    if cfg.gains.servo and refs is None:
+        raise ValueError("drive gains need the plan's references: control 'feedforward', "
+                         "not exact")
+    plant = sim
     plant.reset_at_rest(*plan.spec.start)
     t = np.arange(n + 1) * cfg.period
     y = np.empty((n + 1, len(plant.y)))
@@ -101,14 +173,21 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
     out[0] = list(plant.joint_outputs().values())
     if cfg.exact:
         stage = np.arange(2 * cfg.substeps + 1) * (cfg.period / cfg.substeps / 2)
-        table = torque_of_t((t[:-1, None] + stage[None, :]).ravel()).reshape(n, len(stage), 2)
-        applied = table[:, 0, :]
+        stages = torque_of_t((t[:-1, None] + stage[None, :]).ravel()).reshape(n, len(stage), 2)
+        applied = stages[:, 0, :]
+    elif table is not None:
+        applied = table["cmd"][np.minimum(np.arange(n), table["n"])]
     else:
         applied = period_commands(torque_of_t, t[:-1], cfg.period, cfg.hold)
+    link = cfg.gains.link
     tick = max(1, n // 100)
     for k in range(n):
         if cfg.exact:
-            plant.step_function(lambda ts, k=k: table[k])
+            plant.step_function(lambda ts, k=k: stages[k])
+        elif cfg.gains.servo:
+            r0 = refs[min(k, table["n"])]
+            r1 = refs[min(k + 1, table["n"])]
+            plant.step(applied[k], r0 if link else r0[:4], r1 if link else r1[:4])
         else:
             plant.step(applied[k])
         y[k + 1] = plant.y
@@ -118,7 +197,7 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
     C_plan = q_plan = qa_plan = None
     if plan is not None:
         tc = plan.plan_time(t)
-        ff = feedforward(p, plan, tc)
+        ff = feedforward(p, plan, tc, drive=cfg.model_drive)
         c = plan.c_jet(tc, 0)
         C_plan = np.column_stack([c[0][0], c[1][0]])
         q_plan = ff.q[0].T

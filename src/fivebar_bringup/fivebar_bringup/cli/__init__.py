@@ -10,7 +10,7 @@ from fivebar_dynamics.params import ParameterError
 from fivebar_planner.plan import PlanError
 from fivebar_planner.polylaw import LawError
 
-from . import offline, records, ros
+from . import offline, records, ros, study
 from .common import UsageError
 
 EXPECTED = (UsageError, ParameterError, PlanError, LawError, KinematicsError)
@@ -25,6 +25,7 @@ def build_parser():
     offline.register(sub)
     ros.register(sub)
     records.register(sub)
+    study.register(sub)
     return ap
 
 

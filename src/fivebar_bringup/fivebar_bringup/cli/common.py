@@ -64,6 +64,64 @@ def robot_from_args(args):
     return load_robot(getattr(args, "robot", None))
 
 
+def add_drive_args(ap, controllers=True):
+    """The plant apart from the model, the harmonic drives' effects and the drives' control."""
+    g = ap.add_argument_group("plant and drives", "the model is --robot (and its drive.*); the "
+                              "plant may differ")
+    g.add_argument("--plant-robot", metavar="YAML", help="ROS 2 parameter file with the plant's "
+                   "robot.* and drive.* (default: the model's)")
+    g.add_argument("--drive-effects", choices=("on", "off"), default=None,
+                   help="on: real harmonic drives (catalog curve, 1 arcmin of lost motion, "
+                   "hysteresis and kinematic error, motor friction) in model and plant, unless "
+                   "a file gives drive.*; off: the paper's linear springs (default)")
+    if controllers:
+        g.add_argument("--controller", choices=("ff", "pd", "link"), default="ff",
+                       help="ff: pure feedforward (the paper); pd: + motor PD; link: + link PD "
+                       "(recommended gains unless --kp/--kd/--kp-link/--kd-link)")
+        for name, unit in (("kp", "N m/rad"), ("kd", "N m s/rad"), ("kp-link", "N m/rad"),
+                           ("kd-link", "N m s/rad")):
+            g.add_argument(f"--{name}", nargs=2, type=float, metavar=("J1", "J2"),
+                           help=f"drive gain per joint, {unit}")
+
+
+def model_and_plant(args, p):
+    """(model drive, plant robot, plant drive) from add_drive_args' options; p: the model."""
+    from fivebar_dynamics.config import load_parameter_file
+    from fivebar_dynamics.harmonic_drive import DriveParams
+    model_drive = None
+    if getattr(args, "robot", None):
+        model_drive = load_parameter_file(args.robot)[1]
+    effects = DriveParams.catalog() if args.drive_effects == "on" else None
+    if model_drive is None:
+        model_drive = effects
+    plant_p, plant_drive = p, model_drive
+    if args.plant_robot:
+        fp, fd = load_parameter_file(args.plant_robot)
+        if fp is None and fd is None:
+            raise UsageError(f"--plant-robot {args.plant_robot} holds no robot.* or drive.* "
+                             f"parameter")
+        plant_p = fp if fp is not None else p
+        plant_drive = fd if fd is not None else model_drive
+    return model_drive, plant_p, plant_drive
+
+
+def gains_from_args(args):
+    from fivebar_sim.simulate import GAINS, Gains
+    g = GAINS[args.controller]
+    kw = {k: tuple(getattr(args, k)) for k in ("kp", "kd", "kp_link", "kd_link")
+          if getattr(args, k, None) is not None}
+    if kw and args.controller == "ff":
+        raise UsageError("--kp/--kd/--kp-link/--kd-link need --controller pd or link")
+    if args.controller == "pd" and ("kp_link" in kw or "kd_link" in kw):
+        raise UsageError("--kp-link/--kd-link need --controller link")
+    d = g.to_dict()
+    d.update(kw)
+    try:
+        return Gains(**{k: tuple(float(x) for x in v) for k, v in d.items()})
+    except (TypeError, ValueError) as e:
+        raise UsageError(str(e)) from None
+
+
 def _is_number(v):
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 

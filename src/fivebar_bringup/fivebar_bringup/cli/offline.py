@@ -11,7 +11,8 @@ from fivebar_dynamics.feedforward import feedforward
 from fivebar_planner.plan import PAPER_COEFFICIENTS
 
 from ..plots import plot_feedforward
-from .common import UsageError, add_plan_args, add_robot_args, dump_json, plan_from_args, writable
+from .common import (UsageError, add_drive_args, add_plan_args, add_robot_args, dump_json,
+                     gains_from_args, model_and_plant, plan_from_args, writable)
 
 
 def register(sub):
@@ -42,9 +43,11 @@ def register(sub):
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_feedforward)
 
-    ap = sub.add_parser("simulate", help="run a plan's feedforward open loop through the plant")
+    ap = sub.add_parser("simulate", help="run a plan's feedforward through the plant (open "
+                        "loop, or with the drives' feedback)")
     add_plan_args(ap)
     add_robot_args(ap)
+    add_drive_args(ap)
     ap.add_argument("--control", choices=("feedforward", "none"), default="feedforward")
     ap.add_argument("--hold", choices=("zoh", "foh"), default="zoh",
                     help="zoh: the period's mean torque held; foh: ramp to the period-end torque")
@@ -274,7 +277,7 @@ def _progress(who, every=2.0):
 def _write_simulation_csv(path, res):
     from fivebar_sim.plant import OUT_NAMES
     head = ["t", "x", "y", "xd", "yd", "qa1", "qa2", "qda1", "qda2", "work", "dissipated",
-            *OUT_NAMES, "tau1", "tau2"]
+            "z1", "z2", *OUT_NAMES, "tau1", "tau2"]
     tau = np.vstack([res.tau, res.tau[-1:]])
     np.savetxt(path, np.column_stack([res.t, res.y, res.out, tau]), delimiter=",",
                header=",".join(head), comments="", fmt="%.12g")
@@ -311,9 +314,11 @@ def cmd_simulate(args):
     writable(args.csv, "--csv")
     writable(args.plot, "--plot")
     p, plan = plan_from_args(args)
+    model_drive, plant_p, plant_drive = model_and_plant(args, p)
     cfg = SimConfig(period=args.period, substeps=args.substeps, hold=args.hold,
                     torque_limit=args.torque_limit, c_motor=args.c_motor, c_link=args.c_link,
-                    control=args.control, exact=args.exact, duration=args.sim_duration)
+                    control=args.control, exact=args.exact, duration=args.sim_duration,
+                    gains=gains_from_args(args), drive=plant_drive, model_drive=model_drive)
     torque = None
     if args.torque_csv:
         try:
@@ -324,13 +329,17 @@ def cmd_simulate(args):
             cfg.duration = t_end
 
     try:
-        res = simulate(p, plan, cfg, torque, None if args.json else _progress("simulate"))
+        res = simulate(p, plan, cfg, torque, None if args.json else _progress("simulate"),
+                       plant=plant_p)
     except ValueError as e:
         raise UsageError(str(e)) from None
     except PlantError as e:
         print(f"simulate: the plant stopped: {e}", file=sys.stderr)
         return 1
     s = res.summary
+    s.update(controller=args.controller, gains=cfg.gains.to_dict(),
+             drive=None if plant_drive is None else plant_drive.to_dict(),
+             plant_is_model=plant_p == p and plant_drive == model_drive)
     if args.csv:
         _write_simulation_csv(args.csv, res)
     if args.plot:

@@ -1,0 +1,154 @@
+"""`fivebar robustness`: the Monte Carlo study of the controllers over plant parameters."""
+from __future__ import annotations
+
+import sys
+import time
+
+from .common import (UsageError, add_drive_args, add_plan_args, add_robot_args, dump_json,
+                     model_and_plant, plan_from_args, writable)
+
+
+def _pairs(values, what):
+    out = {}
+    for item in values or ():
+        key, sep, val = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            out[key] = float(val)
+        except ValueError:
+            raise UsageError(f"{what} {item!r} is invalid: write KEY=VALUE") from None
+    return out
+
+
+def register(sub):
+    ap = sub.add_parser("robustness", help="Monte Carlo over the plant's parameters: each "
+                        "controller on the same samples")
+    add_plan_args(ap)
+    add_robot_args(ap)
+    add_drive_args(ap, controllers=False)
+    ap.add_argument("--samples", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--spread", nargs="+", metavar="KEY=S",
+                    help="uniform factors in [1 - S, 1 + S] (keys mass, inertia, motor, "
+                    "stiffness, friction; default mass=0.1 inertia=0.1 motor=0.1 stiffness=0.2)")
+    ap.add_argument("--friction", nargs="+", metavar="KEY=V",
+                    help="the drives' motor friction (coulomb, stribeck N m; viscous N m s/rad; "
+                    "default the catalog's with --drive-effects on)")
+    ap.add_argument("--controller", nargs="+", choices=("ff", "pd", "link"),
+                    default=["ff", "pd", "link"])
+    ap.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    ap.add_argument("--dask", metavar="ADDRESS", help="run on this Dask distributed scheduler "
+                    "('local': a local cluster of --workers processes)")
+    ap.add_argument("--chunk", type=int, default=25, help="samples per task (default 25)")
+    ap.add_argument("--json", action="store_true", help="the study's results as JSON on stdout")
+    ap.add_argument("--plot", metavar="DIR", help="error distributions and sensitivity (PNG)")
+    ap.set_defaults(func=cmd_robustness, drive_effects="on")
+
+
+def _progress(started):
+    shown = [started]
+
+    def progress(k, n):
+        now = time.monotonic()
+        if now - shown[0] >= 2.0 or k == n:
+            shown[0] = now
+            bar = "#" * (30 * k // n)
+            print(f"\rrobustness: [{bar:<30}] {k}/{n} samples, {now - started:.1f} s",
+                  end="\n" if k == n else "", file=sys.stderr, flush=True)
+    return progress
+
+
+def _client(args):
+    if not args.dask:
+        return None, None
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise UsageError("--dask needs dask.distributed (pip install distributed)") from None
+    if args.dask == "local":
+        cluster = LocalCluster(n_workers=args.workers or 2, threads_per_worker=1,
+                               processes=True, dashboard_address=None)
+        return Client(cluster), cluster
+    return Client(args.dask, timeout=30), None
+
+
+def cmd_robustness(args):
+    from fivebar_sim import robustness as rb
+    if args.samples < 1:
+        raise UsageError(f"--samples {args.samples} is invalid: must be >= 1")
+    if args.chunk < 1:
+        raise UsageError(f"--chunk {args.chunk} is invalid: must be >= 1")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers} is invalid: must be >= 1")
+    writable(args.plot, "--plot", directory=True)
+    p, plan = plan_from_args(args)
+    model_drive, plant_p, drive = model_and_plant(args, p)
+    from fivebar_dynamics.harmonic_drive import DriveParams
+    drive = drive or DriveParams()
+    try:
+        spread = rb.check_spread(_pairs(args.spread, "--spread") if args.spread
+                                 else dict(rb.DEFAULT_SPREAD))
+        fr = _pairs(args.friction, "--friction")
+        bad = set(fr) - {"coulomb", "stribeck", "viscous"}
+        if bad:
+            raise UsageError(f"--friction {sorted(bad)[0]} is unknown: coulomb, stribeck, viscous")
+        drive = drive.replace(**{k: (v, v) for k, v in fr.items()})
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if plant_p != p:
+        raise UsageError("--plant-robot: the study draws the plants around the model "
+                         "(--robot); give the plant's drive.* there or in --drive-effects")
+    started = time.monotonic()
+    job = rb.prepare(p, plan, drive, args.controller, spread)
+    names, rows = rb.draw(spread, drive, args.samples, args.seed)
+    client, cluster = _client(args)
+    try:
+        results = rb.run_study(job, rows, workers=args.workers, client=client,
+                               chunk=args.chunk, progress=_progress(started))
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    elapsed = time.monotonic() - started
+    summ = rb.summary(results, args.controller)
+    sens = {c: rb.sensitivity(names, rows, results, c) for c in args.controller}
+    report = {"case": plan.spec.case, "samples": args.samples, "seed": args.seed,
+              "spread": spread, "drive": drive.to_dict(),
+              "gains": {c: g.to_dict() for c, g in job.gains.items()},
+              "goal_tolerance_m": rb.GOAL_TOLERANCE, "controllers": summ,
+              "sensitivity": {c: [{"parameter": n, "spearman": r} for n, r in v]
+                              for c, v in sens.items()},
+              "elapsed_s": elapsed, "engine": "dask" if args.dask else "processes"}
+    if args.plot:
+        from ..plots import plot_robustness
+        report["plots"] = plot_robustness(results, names, rows, summ, sens, args.plot)
+    if args.json:
+        dump_json(report)
+        return 0
+    _print(report)
+    return 0
+
+
+def _print(r):
+    print(f"robustness: case {r['case']}, {r['samples']} samples (seed {r['seed']}), spread "
+          + ", ".join(f"{k} {v:g}" for k, v in r["spread"].items())
+          + f", {r['elapsed_s']:.1f} s ({r['engine']})")
+    head = (f"{'controller':<10} {'crossed':>8} {'reached':>8} {'stopped':>7} "
+            f"{'err p50':>9} {'err p95':>9} {'err max':>9} {'tau p50':>8} {'tau max':>8}")
+    print(head)
+    print("-" * len(head))
+    for c, s in r["controllers"].items():
+        print(f"{c:<10} {100 * s['crossed_as_planned']:7.1f}% {100 * s['reached_goal']:7.1f}% "
+              f"{s['stopped']:7d} {s['error_max_p50'] * 1e3:7.3f}mm "
+              f"{s['error_max_p95'] * 1e3:7.3f}mm {s['error_max_max'] * 1e3:7.3f}mm "
+              f"{s['peak_torque_p50']:7.2f}N"
+              f" {s['peak_torque_max']:7.2f}N")
+    print("tracking error: max over the plan of |C - C_plan|; reached: within "
+          f"{r['goal_tolerance_m'] * 1e3:g} mm of the goal; tau: peak motor torque")
+    for c, v in r["sensitivity"].items():
+        top = ", ".join(f"{x['parameter']} {x['spearman']:+.2f}" for x in v[:4])
+        print(f"  {c}: parameters that matter most (Spearman rho with the error): {top}")
+    for path in r.get("plots", []):
+        print(f"  plot: {path}")

@@ -1,0 +1,249 @@
+"""Robustness study: Monte Carlo over the plant's parameters, each controller on the same samples.
+
+The model (robot parameters p, the drives' invertible part) and the plan are fixed: the
+dynamics node's command table is computed once. Each sample draws a plant: every link mass and
+inertia, the motor inertia I_a, each joint's stiffness level and (optionally) friction level
+scaled by independent uniform factors in [1 - s, 1 + s], and the kinematic error's phase of each
+drive uniform in [0, 2 pi). Each run integrates the whole plan in one compiled call
+(plant.run_periods), exactly what Plant.step does period by period in the suite.
+
+The sweep is a map over chunks of samples: local worker processes (concurrent.futures) or an
+existing Dask distributed cluster (a Client); seeded, so both give the same numbers.
+"""
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fivebar_dynamics.harmonic_drive import DriveParams
+from fivebar_dynamics.params import RobotParams
+
+from .plant import STATUS, fill_inputs, run_periods
+from .simulate import GAINS, Gains, SimConfig, command_table, make_plant, table_refs
+
+GOAL_TOLERANCE = 1e-4      # m: the study's goal counts as reached within 0.1 mm
+SPREAD_KEYS = ("mass", "inertia", "motor", "stiffness", "friction")
+DEFAULT_SPREAD = {"mass": 0.1, "inertia": 0.1, "motor": 0.1, "stiffness": 0.2}
+
+
+def parameter_names(spread: dict, drive: DriveParams) -> list:
+    """The drawn quantities, in the order of a sample's row."""
+    names = ["m1", "m2", "m3", "m4", "I1", "I2", "I3", "I4", "I_a", "stiffness_1", "stiffness_2"]
+    if spread.get("friction", 0.0) > 0:
+        names += ["friction_1", "friction_2"]
+    if any(a > 0 for a in drive.kinematic_error):
+        names += ["kinematic_phase_1", "kinematic_phase_2"]
+    return names
+
+
+def check_spread(spread: dict) -> dict:
+    out = {}
+    for k, v in spread.items():
+        if k not in SPREAD_KEYS:
+            raise ValueError(f"spread '{k}' is unknown: valid keys {', '.join(SPREAD_KEYS)}")
+        if not (isinstance(v, (int, float)) and 0.0 <= v < 1.0):
+            raise ValueError(f"spread {k} = {v!r} is invalid: must lie in [0, 1)")
+        out[k] = float(v)
+    return out
+
+
+def draw(spread: dict, drive: DriveParams, samples: int, seed: int) -> tuple:
+    """(names, rows): the factors (and phases) of each sample, seeded."""
+    names = parameter_names(spread, drive)
+    rng = np.random.default_rng(seed)
+    rows = np.empty((samples, len(names)))
+    group = {"m": "mass", "I": "inertia", "s": "stiffness", "f": "friction"}
+    for j, name in enumerate(names):
+        if name.startswith("kinematic_phase"):
+            rows[:, j] = rng.uniform(0.0, 2.0 * math.pi, samples)
+            continue
+        s = spread.get("motor" if name == "I_a" else group[name[0]], 0.0)
+        rows[:, j] = rng.uniform(1.0 - s, 1.0 + s, samples)
+    return names, rows
+
+
+def plant_of(p: RobotParams, drive: DriveParams, names, row) -> tuple:
+    """The sample's robot parameters and drives."""
+    v = dict(zip(names, row))
+    scaled = ("m1", "m2", "m3", "m4", "I1", "I2", "I3", "I4", "I_a")
+    rp = p.replace(**{k: getattr(p, k) * v[k] for k in scaled})
+    kw = {"stiffness_scale": tuple(drive.stiffness_scale[i] * v[f"stiffness_{i + 1}"]
+                                   for i in range(2))}
+    if "friction_1" in v:
+        f = (v["friction_1"], v["friction_2"])
+        for name in ("coulomb", "stribeck", "viscous"):
+            kw[name] = tuple(getattr(drive, name)[i] * f[i] for i in range(2))
+    if "kinematic_phase_1" in v:
+        kw["kinematic_error_phase"] = (v["kinematic_phase_1"], v["kinematic_phase_2"])
+    return rp, drive.replace(**kw)
+
+
+@dataclass
+class Job:
+    """What every run of a study shares: the command table as stage inputs, the plan's C."""
+
+    p: RobotParams
+    drive: DriveParams
+    cfg: SimConfig
+    names: list
+    gains: dict
+    U_all: np.ndarray
+    C_plan: np.ndarray
+    goal: tuple
+    start: tuple
+    crossings: int
+    kappa2_end: float
+    extra: dict = field(default_factory=dict)
+
+
+def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
+            gains: dict | None = None, period: float = 1e-3, substeps: int = 10,
+            hold: str = "zoh") -> Job:
+    """The study's shared inputs; the feedforward knows drive.model_part() (not the hysteresis,
+    lost motion and kinematic error), the plants have `drive` with the sample's factors."""
+    gains = {c: (gains or {})[c] if c in (gains or {}) else GAINS[c] for c in controllers}
+    model_drive = drive.model_part()
+    cfg = SimConfig(period=period, substeps=substeps, hold=hold, model_drive=model_drive)
+    table = command_table(p, plan, period, hold, drive=model_drive)
+    refs = table_refs(table)
+    n = table["n"]
+    U_all = np.empty((n, 2 * substeps + 1, 10))
+    prev = np.zeros(2)
+    for k in range(n):
+        fill_inputs(U_all[k], prev, table["cmd"][k], hold == "foh", refs[k], refs[k + 1], True,
+                    period)
+        prev = table["cmd"][k]
+    k2 = table["kappa2"]
+    return Job(p=p, drive=drive, cfg=cfg, names=parameter_names(spread, drive), gains=gains,
+               U_all=U_all, C_plan=table["C"], goal=tuple(plan.spec.goal),
+               start=tuple(plan.spec.start),
+               crossings=int(np.sum(np.sign(k2[1:]) != np.sign(k2[:-1]))),
+               kappa2_end=float(k2[-1]))
+
+
+def run_one(job: Job, p_plant: RobotParams, d_plant: DriveParams, gains: Gains) -> dict:
+    """One plant, one controller: the study's metrics (C only at the period ends, as recorded)."""
+    cfg = job.cfg
+    plant = make_plant(p_plant, SimConfig(period=cfg.period, substeps=cfg.substeps,
+                                          hold=cfg.hold, gains=gains, drive=d_plant))
+    plant.reset_at_rest(*job.start)
+    n = job.U_all.shape[0]
+    C = np.full((n + 1, 2), np.nan)
+    kappa2 = np.full(n + 1, np.nan)
+    y = plant.y.copy()
+    st, done, peak = run_periods(plant.prm, y, plant.h, plant.substeps, job.U_all, C, kappa2)
+    if st != 0:
+        return {"ok": False, "stopped": f"t = {done * cfg.period:.4f} s: {STATUS[st]}",
+                "crossed": False, "reached": False, "error_max": math.inf,
+                "goal_distance": math.inf, "peak_torque": float(peak)}
+    e = np.hypot(C[:, 0] - job.C_plan[:, 0], C[:, 1] - job.C_plan[:, 1])
+    s = np.sign(kappa2)
+    crossed = (int(np.sum(s[1:] != s[:-1])) == job.crossings
+               and np.sign(kappa2[-1]) == np.sign(job.kappa2_end))
+    d = float(math.hypot(C[-1, 0] - job.goal[0], C[-1, 1] - job.goal[1]))
+    return {"ok": True, "crossed": bool(crossed), "reached": bool(d < GOAL_TOLERANCE),
+            "error_max": float(e.max()), "goal_distance": d, "peak_torque": float(peak),
+            "final_C": C[-1].tolist()}
+
+
+def run_chunk(job: Job, rows) -> list:
+    """Every controller on each sample of `rows` (index, factors)."""
+    out = []
+    for i, row in rows:
+        rp, dp = plant_of(job.p, job.drive, job.names, row)
+        out.append((i, {c: run_one(job, rp, dp, g) for c, g in job.gains.items()}))
+    return out
+
+
+_JOB = None
+
+
+def _init_worker(job):
+    global _JOB
+    _JOB = job
+
+
+def _run_local_chunk(rows):
+    return run_chunk(_JOB, rows)
+
+
+def chunks_of(rows, size: int):
+    idx = list(enumerate(rows))
+    return [idx[i:i + size] for i in range(0, len(idx), size)]
+
+
+def run_study(job: Job, rows, workers: int | None = None, client=None, chunk: int = 25,
+              progress=None) -> list:
+    """Results per sample (a dict per controller), in sample order. client: a
+    dask.distributed Client (the job is scattered to its workers once); else `workers` local
+    processes (None: one per core; 1: in this process)."""
+    parts = chunks_of(rows, chunk)
+    results = []
+
+    def done(res):
+        results.extend(res)
+        if progress is not None:
+            progress(len(results), len(rows))
+
+    if client is not None:
+        from dask.distributed import as_completed
+        remote = client.scatter(job, broadcast=True)
+        futures = client.map(run_chunk, [remote] * len(parts), parts, pure=False)
+        for fut in as_completed(futures):
+            done(fut.result())
+    else:
+        workers = workers or os.cpu_count() or 1
+        if workers == 1:
+            for part in parts:
+                done(run_chunk(job, part))
+        else:
+            with ProcessPoolExecutor(workers, initializer=_init_worker,
+                                     initargs=(job,)) as ex:
+                for res in ex.map(_run_local_chunk, parts):
+                    done(res)
+    results.sort(key=lambda r: r[0])
+    return [r for _, r in results]
+
+
+def summary(results, controllers) -> dict:
+    """Per controller: fractions crossed as planned and reached (0.1 mm), tracking error
+    p50/p95/max, peak torque p50/max, plants that stopped."""
+    out = {}
+    for c in controllers:
+        r = [res[c] for res in results]
+        e = np.array([x["error_max"] for x in r])
+        pk = np.array([x["peak_torque"] for x in r])
+        out[c] = {"samples": len(r),
+                  "crossed_as_planned": float(np.mean([x["crossed"] for x in r])),
+                  "reached_goal": float(np.mean([x["reached"] for x in r])),
+                  "crossed_and_reached": float(np.mean([x["crossed"] and x["reached"]
+                                                        for x in r])),
+                  "stopped": int(sum(not x["ok"] for x in r)),
+                  "error_max_p50": float(np.percentile(e, 50)),
+                  "error_max_p95": float(np.percentile(e, 95)),
+                  "error_max_max": float(e.max()),
+                  "goal_distance_max": float(max(x["goal_distance"] for x in r)),
+                  "peak_torque_p50": float(np.percentile(pk, 50)),
+                  "peak_torque_max": float(pk.max())}
+    return out
+
+
+def sensitivity(names, rows, results, controller) -> list:
+    """(name, Spearman rank correlation of the drawn factor with the run's max tracking error),
+    strongest first: which parameters matter."""
+    from scipy.stats import spearmanr
+    e = np.array([res[controller]["error_max"] for res in results])
+    e = np.where(np.isfinite(e), e, np.nanmax(np.where(np.isfinite(e), e, np.nan)) * 10
+                 if np.isfinite(e).any() else 1.0)
+    out = []
+    for j, name in enumerate(names):
+        col = rows[:, j]
+        if name.startswith("kinematic_phase"):
+            col = np.cos(col)
+        rho = spearmanr(col, e).statistic if np.ptp(col) > 0 else 0.0
+        out.append((name, float(0.0 if not np.isfinite(rho) else rho)))
+    return sorted(out, key=lambda t: -abs(t[1]))
