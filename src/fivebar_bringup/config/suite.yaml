@@ -32,6 +32,11 @@
     hold: zoh
     kp: [0.0, 0.0]             # N m/rad, drive PD on the motor angle (0: pure feedforward, the paper)
     kd: [0.0, 0.0]             # N m s/rad
+    kp_link: [0.0, 0.0]        # N m/rad: link law, PD on the link error in motor coordinates (output encoders)
+    kd_link: [0.0, 0.0]        # N m s/rad
+    # Recommended with real drives or a plant unlike the model (docs/robustness.md):
+    #   kp: [20000.0, 20000.0], kd: [50.0, 50.0], kp_link: [320000.0, 320000.0], kd_link: [1600.0, 1600.0]
+    # (config/harmonic_drives.yaml); the paper cases keep pure feedforward (all 0) as their default.
     servo_update: stage        # stage: PD at every integrator stage; period: once per period
     torque_limit: 0.0          # N m per motor, 0 = none
     c_motor: 0.0               # N m s/rad

@@ -247,3 +247,25 @@ def sensitivity(names, rows, results, controller) -> list:
         rho = spearmanr(col, e).statistic if np.ptp(col) > 0 else 0.0
         out.append((name, float(0.0 if not np.isfinite(rho) else rho)))
     return sorted(out, key=lambda t: -abs(t[1]))
+
+
+def sample_parameter_file(p: RobotParams, drive: DriveParams, names, row, gains: Gains) -> str:
+    """A ROS 2 parameter file (YAML text) that runs one sample through the suite: the model's
+    drive.* for every node, and for joint_sim_node the sample's plant (robot.*, drive.*) and
+    the controller's gains (load it after config/fivebar.yaml and config/suite.yaml)."""
+    import yaml
+    rp, dp = plant_of(p, drive, names, row)
+
+    def flat(prefix, d):
+        return {f"{prefix}.{k}": (list(map(float, v)) if isinstance(v, (list, tuple)) else
+                                  (float(v) if isinstance(v, (int, float))
+                                   and not isinstance(v, bool) else v))
+                for k, v in d.items()}
+    robot = {k: v for k, v in rp.to_dict().items() if not k.startswith("mode_")}
+    sim = {**flat("robot", robot), **flat("drive", dp.to_dict()),
+           **{k: list(map(float, v)) for k, v in gains.to_dict().items()}}
+    doc = {"/**": {"ros__parameters": flat("drive", drive.to_dict())},
+           "/**/joint_sim_node": {"ros__parameters": sim}}
+    head = ("# One plant of a robustness study: the model's drives for every node; the plant "
+            "and the drive gains for joint_sim_node.\n")
+    return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)

@@ -298,7 +298,9 @@ def _print_simulation(case, s):
               f"{s['goal_distance']:.3e} m)")
     print(f"  assembly mode {s['assembly_before']} -> {s['assembly_after']} "
           f"({s['type2_crossings']} type 2 crossing(s))")
-    print(f"  peak applied |tau| = {s['peak_tau'][0]:.6g}, {s['peak_tau'][1]:.6g} N m")
+    print(f"  peak feedforward command |tau| = {s['peak_tau'][0]:.6g}, {s['peak_tau'][1]:.6g} N m"
+          + (f"; with the drives' feedback the torque peaks at {s['max_torque_demand']:.4g} N m"
+             if s.get("controller", "ff") != "ff" else ""))
     if s["torque_limit"]:
         print(f"  torque limit {s['torque_limit']:g} N m: saturated in {s['saturated_periods']} "
               f"period(s), max demand {s['max_torque_demand']:.4g} N m")

@@ -4,6 +4,8 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
+
 from .common import (UsageError, add_drive_args, add_plan_args, add_robot_args, dump_json,
                      model_and_plant, plan_from_args, writable)
 
@@ -43,6 +45,9 @@ def register(sub):
     ap.add_argument("--chunk", type=int, default=25, help="samples per task (default 25)")
     ap.add_argument("--json", action="store_true", help="the study's results as JSON on stdout")
     ap.add_argument("--plot", metavar="DIR", help="error distributions and sensitivity (PNG)")
+    ap.add_argument("--export-worst", metavar="YAML",
+                    help="write the parameter file of the last controller's worst sample (to "
+                    "run it through the suite: fivebar run --params-file YAML)")
     ap.set_defaults(func=cmd_robustness, drive_effects="on")
 
 
@@ -82,6 +87,7 @@ def cmd_robustness(args):
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers} is invalid: must be >= 1")
     writable(args.plot, "--plot", directory=True)
+    writable(args.export_worst, "--export-worst")
     p, plan = plan_from_args(args)
     model_drive, plant_p, drive = model_and_plant(args, p)
     from fivebar_dynamics.harmonic_drive import DriveParams
@@ -121,6 +127,13 @@ def cmd_robustness(args):
               "sensitivity": {c: [{"parameter": n, "spearman": r} for n, r in v]
                               for c, v in sens.items()},
               "elapsed_s": elapsed, "engine": "dask" if args.dask else "processes"}
+    if args.export_worst:
+        c = args.controller[-1]
+        worst = int(np.argmax([r[c]["error_max"] for r in results]))
+        with open(args.export_worst, "w") as f:
+            f.write(rb.sample_parameter_file(p, drive, names, rows[worst], job.gains[c]))
+        report["worst"] = {"controller": c, "sample": worst, "file": args.export_worst,
+                           "plant": dict(zip(names, rows[worst].tolist())), **results[worst][c]}
     if args.plot:
         from ..plots import plot_robustness
         report["plots"] = plot_robustness(results, names, rows, summ, sens, args.plot)

@@ -1,0 +1,162 @@
+"""Harmonic-drive effects: the curve against its definition, the feedforward through it, the
+plant's energy balance with every loss on, and the controllers on a plant unlike the model."""
+import math
+
+import numpy as np
+import pytest
+
+from fivebar_dynamics import harmonic_drive as hd
+from fivebar_dynamics.feedforward import feedforward
+from fivebar_dynamics.harmonic_drive import ARCMIN, DriveParams
+from fivebar_dynamics.params import ParameterError, RobotParams
+from fivebar_sim.plant import Plant, _spring, pack
+from fivebar_sim.simulate import GAINS, SimConfig, simulate
+
+CAT = DriveParams.catalog()
+
+
+def _curve(dp=CAT, k=250.0, i=0):
+    return dp.curve(k, i)
+
+
+def test_catalog_curve_keeps_the_catalog_shape_at_the_robot_level():
+    """Mid-segment stiffness = K_i k / K3; breakpoints at the catalog's deflections
+    (T1/K1 = 1.65 arcmin, shifted by half the lost motion); T odd; V' = T, T' = K."""
+    k0, b, dk, w = c = _curve()
+    s = 250.0 / 13e3
+    d1 = 3.9 / 8.1e3
+    lm = ARCMIN / 2
+    assert b[1] == pytest.approx(lm + d1) and d1 / ARCMIN == pytest.approx(1.655, abs=1e-3)
+    for e, K in ((0.5 * lm * 0.5, 0.25 * 8.1e3 * s), (lm + 0.5 * d1, 8.1e3 * s),
+                 (b[2] + 1e-3, 13e3 * s)):
+        assert hd.curve_torque(k0, b, dk, w, e)[2] == pytest.approx(K, rel=1e-12)
+    e = np.linspace(-4e-3, 4e-3, 4001)
+    T = np.array([hd.curve_torque(k0, b, dk, w, x)[0] for x in e])
+    V = np.array([hd.curve_torque(k0, b, dk, w, x)[1] for x in e])
+    K = np.array([hd.curve_torque(k0, b, dk, w, x)[2] for x in e])
+    assert np.allclose(T, -T[::-1], atol=1e-15)
+    de = e[1] - e[0]
+    assert np.max(np.abs(np.gradient(V, de)[1:-1] - T[1:-1])) <= 1e-5 * np.max(np.abs(T))
+    assert np.max(np.abs(np.gradient(T, de)[1:-1] - K[1:-1])) <= 1e-3 * K.max()
+    d = hd.curve_derivatives(c, e)            # the numpy form used by the feedforward
+    assert np.allclose(d[0], T, rtol=0, atol=1e-13) and np.allclose(d[1], K, atol=1e-10)
+    for j in (1, 2):                           # derivatives consistent (T is C^4)
+        num = np.gradient(d[j], de)
+        assert np.max(np.abs(num[2:-2] - d[j + 1][2:-2])) <= 2e-2 * np.max(np.abs(d[j + 1]))
+
+
+def test_inverse_curve_and_its_derivatives():
+    """T(T^-1(W)) = W; the inverse's derivatives (what the feedforward's jets use) agree with
+    central differences, on the curve the feedforward inverts (no lost motion)."""
+    c = _curve(CAT.model_part())
+    W = np.linspace(-0.6, 0.6, 1201)
+    e = hd.inverse_curve(c, W)
+    assert np.max(np.abs(hd.curve_derivatives(c, e)[0] - W)) <= 1e-15
+    g = hd.inverse_derivatives(c, W)
+    h = 1e-5
+    for j in (1, 2):
+        up, down = hd.inverse_derivatives(c, W + h), hd.inverse_derivatives(c, W - h)
+        num = (up[j - 1] - down[j - 1]) / (2 * h)
+        assert np.allclose(num, g[j], rtol=1e-4, atol=1e-6 * np.max(np.abs(g[j])))
+
+
+def test_linear_curve_is_the_papers_spring_exactly():
+    k0, b, dk, w = DriveParams().curve(250.0, 0)
+    for e in (-3e-3, 1e-4, 2.5e-3):
+        T, V, K = hd.curve_torque(k0, b, dk, w, e)
+        assert T == 250.0 * e and V == pytest.approx(125.0 * e * e, rel=1e-15) and K == 250.0
+
+
+def test_feedforward_with_a_linear_shaped_curve_equals_the_papers(paper, plans):
+    """The general path (inverse curve through the jets), given a curve whose segments all have
+    the robot's stiffness, equals the paper's feedforward to 1e-12."""
+    plan = plans["D"]
+    t = np.linspace(0.0, plan.T, 2001)
+    flat = DriveParams(stiffness_curve="catalog", curve_stiffness=(1e4, 1e4, 1e4))
+    a, b = feedforward(paper, plan, t), feedforward(paper, plan, t, drive=flat)
+    assert np.max(np.abs(a.tau - b.tau)) <= 1e-12
+    assert np.max(np.abs(a.qa[:2] - b.qa[:2])) <= 1e-12 * np.max(np.abs(a.qa[:2]))
+
+
+def test_feedforward_through_the_nonlinear_curve_stays_finite_at_the_crossing(paper, plans):
+    """Catalog curve + friction: q_a derivatives agree with finite differences of q_a, and the
+    torque is finite and continuous across t_s (the crossing condition is link-side)."""
+    plan = plans["D"]
+    t = np.linspace(0.0, plan.T, 40001)
+    ff = feedforward(paper, plan, t, drive=CAT)
+    dt = t[1] - t[0]
+    for j in (0, 1):
+        num = np.gradient(ff.qa[j], dt, axis=1)[:, 5:-5]
+        assert np.max(np.abs(num - ff.qa[j + 1][:, 5:-5])) <= 1e-5 * np.max(np.abs(ff.qa[j + 1]))
+    ts = plan.crossings[0].t_s
+    near = np.abs(t - ts) < 0.01
+    assert np.isfinite(ff.tau).all() and np.max(np.abs(ff.tau[0])) < 10.0
+    assert np.max(np.abs(np.diff(ff.tau[0][:, near], axis=1))) < 0.01
+    lin = feedforward(paper, plan, t)
+    assert np.max(np.abs(ff.tau[0] - lin.tau[0])) > 0.1       # the curve and friction matter
+
+
+def test_hysteresis_loop_width_is_the_parameter():
+    """Cycling the deflection quasi-statically through the Dahl element: at zero transmission
+    torque the loop is `hysteresis` wide (rad); the element only dissipates."""
+    h = ARCMIN
+    dp = DriveParams(stiffness_curve="catalog", hysteresis=(h, h))
+    prm = pack(RobotParams(), 0.0, 0.0, dp)
+    n = 50.0
+    e = np.concatenate([np.linspace(0, 2e-3, 4000), np.linspace(2e-3, -2e-3, 8000),
+                        np.linspace(-2e-3, 2e-3, 8000)])
+    z, loss, zero = 0.0, 0.0, []
+    prev = None
+    for i in range(1, len(e)):
+        de = e[i] - e[i - 1]
+        q = e[i]                        # q_a = 0: the deflection is the link angle
+        s, _, zd, l, _ = _spring(prm, 0, q, de, 0.0, 0.0, z, n)
+        z += zd
+        loss += l
+        if prev is not None and np.sign(s) != np.sign(prev) and i > 4000:
+            zero.append(q)
+        prev = s
+    assert loss > 0
+    width = max(zero) - min(zero)
+    assert width == pytest.approx(h, rel=0.1)
+
+
+@pytest.mark.parametrize("effects", ["all", "friction+hysteresis"])
+def test_energy_balance_with_losses(paper, plans, effects):
+    """E - E0 = W_motors - D, where D integrates friction and hysteresis losses (each >= 0), with
+    the drives' effects on and the link law acting."""
+    dp = CAT if effects == "all" else DriveParams(hysteresis=(ARCMIN, ARCMIN),
+                                                  coulomb=(0.05, 0.05), stribeck=(0.08, 0.08),
+                                                  viscous=(0.002, 0.002))
+    res = simulate(paper, plans["D"], SimConfig(gains=GAINS["link"], drive=dp, model_drive=dp))
+    assert res.summary["energy_balance_rel"] <= 1e-6
+    D = res.y[:, 9]
+    assert np.all(np.diff(D) >= -1e-15) and D[-1] > 1e-3
+
+
+def test_drive_parameters_are_checked():
+    with pytest.raises(ParameterError, match="drive.stribeck"):
+        DriveParams(coulomb=(0.1, 0.1), stribeck=(0.05, 0.05))
+    with pytest.raises(ParameterError, match="drive.stiffness_curve"):
+        DriveParams(stiffness_curve="cubic")
+    with pytest.raises(ParameterError, match="drive.curve_stiffness"):
+        DriveParams(curve_stiffness=(3.0, 2.0, 1.0))
+    with pytest.raises(ParameterError, match="drive.lost_motion"):
+        DriveParams(lost_motion=(-1e-4, 0.0))
+
+
+def test_rigid_joints_refuse_drive_effects(paper):
+    with pytest.raises(ValueError, match="flexible joints"):
+        Plant(paper.replace(k=math.inf), drive=CAT)
+
+
+def test_controllers_on_the_issues_plant(paper, plans):
+    """The issue's measurement (plant m2 = m3 = 1.48 kg, k = 225, I_a = 0.070; model the paper's):
+    feedforward alone misses the goal by ~11 mm; the motor PD and the link law reach it."""
+    plant = paper.replace(m2=1.48, m3=1.48, k=225.0, I_a=0.070)
+    ff = simulate(paper, plans["D"], SimConfig(), plant=plant).summary
+    assert ff["ee_error_max"] == pytest.approx(33.8e-3, abs=0.1e-3)
+    assert ff["goal_distance"] == pytest.approx(11.0e-3, abs=0.1e-3) and not ff["reached_goal"]
+    for c in ("pd", "link"):
+        s = simulate(paper, plans["D"], SimConfig(gains=GAINS[c]), plant=plant).summary
+        assert s["reached_goal"] and s["ee_error_max"] <= 0.3e-3, c
