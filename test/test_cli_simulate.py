@@ -53,3 +53,25 @@ def test_simulate_bad_input(tmp_path):
     bad.write_text("t,tau1\n0,1\n1,2\n")
     r = fivebar("simulate", "--torque-csv", str(bad))
     assert r.returncode == 2 and "columns t, tau1, tau2" in r.stderr
+
+
+def test_simulate_plant_apart_from_the_model(tmp_path):
+    """--plant-robot: the issue's plant (m2 = m3 = 1.48 kg, k = 225, I_a = 0.070) under the
+    paper's model: feedforward alone misses the goal by 11 mm (exit 3), the link law reaches it;
+    with --drive-effects on the report carries the drives and the controller's gains."""
+    plant = tmp_path / "plant.yaml"
+    plant.write_text("joint_sim_node:\n  ros__parameters:\n    robot:\n      m2: 1.48\n"
+                     "      m3: 1.48\n      k: 225.0\n      I_a: 0.070\n")
+    r = fivebar("simulate", "--case", "D", "--plant-robot", str(plant), "--json")
+    assert r.returncode == 3, r.stderr
+    s = json.loads(r.stdout)
+    assert abs(s["goal_distance"] - 11.0e-3) < 0.1e-3 and not s["plant_is_model"]
+    r = fivebar("simulate", "--case", "D", "--plant-robot", str(plant), "--drive-effects", "on",
+                "--controller", "link", "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["reached_goal"] and s["ee_error_max"] < 0.3e-3
+    assert s["drive"]["stiffness_curve"] == "catalog" and s["gains"]["kp_link"][0] > 0
+    assert s["energy_balance_rel"] < 1e-6
+    bad = fivebar("simulate", "--case", "D", "--controller", "ff", "--kp", "1", "1")
+    assert bad.returncode == 2 and "--controller pd or link" in bad.stderr

@@ -342,13 +342,13 @@ def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
                 assert wait_for(lambda: "first period at t = 0" in log.read_text()
                                 or p.poll() is not None, 60)
                 assert p.poll() is None, log.read_text()[-3000:]
-                with open(full / "filler", "wb") as f:
-                    try:
+                try:                # the recording may have filled the 16 MB itself by now
+                    with open(full / "filler", "wb") as f:
                         while True:
                             f.write(b"\0" * 65536)
                             f.flush()
-                    except OSError:
-                        pass
+                except OSError:
+                    pass
                 out, _ = p.communicate(timeout=120)
             finally:
                 if p.poll() is None:
@@ -360,7 +360,7 @@ def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
         assert "No space left" in text
         s = json.loads(out)
         assert s["recorder_failed"] and s["reached_goal"] and s["ee_error_max"] <= 1e-6
-        (full / "filler").unlink()
+        (full / "filler").unlink(missing_ok=True)
         out = tmp_path / "recovered.mcap"
         r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(rec), "-o",
                             str(out)], capture_output=True, text=True, timeout=60)

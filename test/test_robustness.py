@@ -37,17 +37,25 @@ def test_a_study_run_is_the_plants_run(paper, plans, job):
 
 
 def test_engines_agree_and_the_study_is_seeded(job):
-    """In this process, in local worker processes and on a local Dask cluster: the same
-    numbers; the same seed draws the same plants."""
+    """In this process, in local worker processes and on a local Dask cluster (as a Client, and
+    by its scheduler's address on the command line): the same numbers; the same seed draws the
+    same plants."""
     names, rows = rb.draw(rb.DEFAULT_SPREAD, CAT, 6, 11)
     assert np.array_equal(rows, rb.draw(rb.DEFAULT_SPREAD, CAT, 6, 11)[1])
     serial = rb.run_study(job, rows, workers=1, chunk=2)
     procs = rb.run_study(job, rows, workers=2, chunk=2)
     from dask.distributed import Client, LocalCluster
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
-        dask = rb.run_study(job, rows, client=client, chunk=2)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        with Client(cluster) as client:
+            dask = rb.run_study(job, rows, client=client, chunk=2)
+        by_address = fivebar("robustness", "--samples", "4", "--seed", "3", "--dask",
+                             cluster.scheduler_address, "--json")
     assert serial == procs == dask
+    local = fivebar("robustness", "--samples", "4", "--seed", "3", "--workers", "1", "--json")
+    assert by_address.returncode == 0 and local.returncode == 0, by_address.stderr[-2000:]
+    a, b = json.loads(by_address.stdout), json.loads(local.stdout)
+    assert a["engine"] == "dask" and a["controllers"] == b["controllers"]
 
 
 def test_link_law_meets_the_bar_on_1000_plants(paper, plans, job):

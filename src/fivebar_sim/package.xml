@@ -3,7 +3,7 @@
 <package format="3">
   <name>fivebar_sim</name>
   <version>0.1.0</version>
-  <description>Simulated harmonic-drive joints of the 5R: the plant, the drive's servo loop and command buffer, the joint node, and the offline simulation.</description>
+  <description>Simulated harmonic-drive joints of the 5R: the plant, the drive's servo loop and command buffer, the joint node, the offline simulation and the robustness study.</description>
   <maintainer email="dev@fivebar.invalid">fivebar developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>fivebar_common</exec_depend>
@@ -18,6 +18,10 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- the robustness study's Dask engine (optional: local processes without it) -->
+  <exec_depend>python3-dask</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-flake8</test_depend>

@@ -323,13 +323,21 @@ class JointSimNode(Node):
             self.next_diag = self.t_ns
             self.publish_tick()
 
+    def _lockstep_ready(self):
+        """Period k can be stepped: its command is buffered and, when the drives' servo acts,
+        the next one too (the reference inside the period runs to the next command's; without
+        it the reference would be extrapolated, and the run would depend on arrival times)."""
+        buf = self.drive.buffer
+        return buf.peek(self.k) is not None and (not self.plant.servo_on
+                                                 or buf.peek(self.k + 1) is not None)
+
     def _run_lockstep(self, ex, keep_going):
         waiting_since = None
         while keep_going():
             if self.done():
                 self._idle(ex)
                 continue
-            if self.ready() and self.drive.buffer.peek(self.k) is not None:
+            if self.ready() and self._lockstep_ready():
                 if waiting_since is not None and self.wall_first is not None:
                     self.latency.add(time.monotonic_ns() - waiting_since, 1 << 62)
                 waiting_since = None
@@ -346,9 +354,11 @@ class JointSimNode(Node):
             waited = (time.monotonic_ns() - waiting_since) * 1e-9
             too_long = waited > self.cfg["stall_timeout"]
             if (self.wall_first is not None and not self.stalled and too_long
-                    and self.drive.buffer.peek(self.k) is None):
+                    and not self._lockstep_ready()):
                 self.stalls += 1
-                self.stalled = (f"lockstep stalled: no command for t = {self.t_ns * 1e-9:.6f} s "
+                missing = self.k if self.drive.buffer.peek(self.k) is None else self.k + 1
+                self.stalled = (f"lockstep stalled: no command for t = "
+                                f"{missing * self.period_ns * 1e-9:.6f} s "
                                 f"for {waited:.1f} s of wall time")
                 self.get_logger().error(self.stalled)
                 self.next_diag = self.t_ns

@@ -597,6 +597,11 @@ class Plant:
         self.prm[TLIM_] = torque_limit or 0.0
 
     @property
+    def servo_on(self) -> bool:
+        """Any drive gain is non-zero (the references are used)."""
+        return bool(self.kp.any() or self.kd.any() or self.kp_link.any() or self.kd_link.any())
+
+    @property
     def braked(self) -> bool:
         return self.prm[BRAKE_] > 0.5
 

@@ -102,12 +102,14 @@ class Job:
 
 def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
             gains: dict | None = None, period: float = 1e-3, substeps: int = 10,
-            hold: str = "zoh") -> Job:
+            hold: str = "zoh", torque_limit: float | None = None) -> Job:
     """The study's shared inputs; the feedforward knows drive.model_part() (not the hysteresis,
-    lost motion and kinematic error), the plants have `drive` with the sample's factors."""
+    lost motion and kinematic error), the plants have `drive` with the sample's factors and
+    motors saturated at torque_limit (N m, None: none)."""
     gains = {c: (gains or {})[c] if c in (gains or {}) else GAINS[c] for c in controllers}
     model_drive = drive.model_part()
-    cfg = SimConfig(period=period, substeps=substeps, hold=hold, model_drive=model_drive)
+    cfg = SimConfig(period=period, substeps=substeps, hold=hold, model_drive=model_drive,
+                    torque_limit=torque_limit)
     table = command_table(p, plan, period, hold, drive=model_drive)
     refs = table_refs(table)
     n = table["n"]
@@ -129,25 +131,29 @@ def run_one(job: Job, p_plant: RobotParams, d_plant: DriveParams, gains: Gains) 
     """One plant, one controller: the study's metrics (C only at the period ends, as recorded)."""
     cfg = job.cfg
     plant = make_plant(p_plant, SimConfig(period=cfg.period, substeps=cfg.substeps,
-                                          hold=cfg.hold, gains=gains, drive=d_plant))
+                                          hold=cfg.hold, gains=gains, drive=d_plant,
+                                          torque_limit=cfg.torque_limit))
     plant.reset_at_rest(*job.start)
     n = job.U_all.shape[0]
     C = np.full((n + 1, 2), np.nan)
     kappa2 = np.full(n + 1, np.nan)
     y = plant.y.copy()
-    st, done, peak = run_periods(plant.prm, y, plant.h, plant.substeps, job.U_all, C, kappa2)
+    st, done, demand = run_periods(plant.prm, y, plant.h, plant.substeps, job.U_all, C, kappa2)
+    lim = cfg.torque_limit
+    peak = float(demand) if lim is None else min(float(demand), lim)
+    saturated = lim is not None and demand > lim
     if st != 0:
         return {"ok": False, "stopped": f"t = {done * cfg.period:.4f} s: {STATUS[st]}",
                 "crossed": False, "reached": False, "error_max": math.inf,
-                "goal_distance": math.inf, "peak_torque": float(peak)}
+                "goal_distance": math.inf, "peak_torque": peak, "saturated": saturated}
     e = np.hypot(C[:, 0] - job.C_plan[:, 0], C[:, 1] - job.C_plan[:, 1])
     s = np.sign(kappa2)
     crossed = (int(np.sum(s[1:] != s[:-1])) == job.crossings
                and np.sign(kappa2[-1]) == np.sign(job.kappa2_end))
     d = float(math.hypot(C[-1, 0] - job.goal[0], C[-1, 1] - job.goal[1]))
     return {"ok": True, "crossed": bool(crossed), "reached": bool(d < GOAL_TOLERANCE),
-            "error_max": float(e.max()), "goal_distance": d, "peak_torque": float(peak),
-            "final_C": C[-1].tolist()}
+            "error_max": float(e.max()), "goal_distance": d, "peak_torque": peak,
+            "saturated": saturated, "final_C": C[-1].tolist()}
 
 
 def run_chunk(job: Job, rows) -> list:
@@ -211,7 +217,8 @@ def run_study(job: Job, rows, workers: int | None = None, client=None, chunk: in
 
 def summary(results, controllers) -> dict:
     """Per controller: fractions crossed as planned and reached (0.1 mm), tracking error
-    p50/p95/max, peak torque p50/max, plants that stopped."""
+    p50/p95/max, peak motor torque (at any integrator stage, after the limit) p50/max, the
+    fraction of runs whose torque demand met the limit, plants that stopped."""
     out = {}
     for c in controllers:
         r = [res[c] for res in results]
@@ -227,6 +234,7 @@ def summary(results, controllers) -> dict:
                   "error_max_p95": float(np.percentile(e, 95)),
                   "error_max_max": float(e.max()),
                   "goal_distance_max": float(max(x["goal_distance"] for x in r)),
+                  "saturated": float(np.mean([x["saturated"] for x in r])),
                   "peak_torque_p50": float(np.percentile(pk, 50)),
                   "peak_torque_max": float(pk.max())}
     return out
@@ -236,9 +244,7 @@ def sensitivity(names, rows, results, controller) -> list:
     """(name, Spearman rank correlation of the drawn factor with the run's max tracking error),
     strongest first: which parameters matter."""
     from scipy.stats import spearmanr
-    e = np.array([res[controller]["error_max"] for res in results])
-    e = np.where(np.isfinite(e), e, np.nanmax(np.where(np.isfinite(e), e, np.nan)) * 10
-                 if np.isfinite(e).any() else 1.0)
+    e = np.array([res[controller]["error_max"] for res in results])     # inf: ranked last
     out = []
     for j, name in enumerate(names):
         col = rows[:, j]

@@ -39,6 +39,8 @@ def register(sub):
                     "default the catalog's with --drive-effects on)")
     ap.add_argument("--controller", nargs="+", choices=("ff", "pd", "link"),
                     default=["ff", "pd", "link"])
+    ap.add_argument("--torque-limit", type=float, metavar="TAU",
+                    help="motor torque limit of the plants' drives, N m (default: none)")
     ap.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     ap.add_argument("--dask", metavar="ADDRESS", help="run on this Dask distributed scheduler "
                     "('local': a local cluster of --workers processes)")
@@ -84,6 +86,8 @@ def cmd_robustness(args):
         raise UsageError(f"--samples {args.samples} is invalid: must be >= 1")
     if args.chunk < 1:
         raise UsageError(f"--chunk {args.chunk} is invalid: must be >= 1")
+    if args.torque_limit is not None and not args.torque_limit > 0:
+        raise UsageError(f"--torque-limit {args.torque_limit} is invalid: must be > 0 N m")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers} is invalid: must be >= 1")
     writable(args.plot, "--plot", directory=True)
@@ -106,7 +110,7 @@ def cmd_robustness(args):
         raise UsageError("--plant-robot: the study draws the plants around the model "
                          "(--robot); give the plant's drive.* there or in --drive-effects")
     started = time.monotonic()
-    job = rb.prepare(p, plan, drive, args.controller, spread)
+    job = rb.prepare(p, plan, drive, args.controller, spread, torque_limit=args.torque_limit)
     names, rows = rb.draw(spread, drive, args.samples, args.seed)
     client, cluster = _client(args)
     try:
@@ -123,7 +127,8 @@ def cmd_robustness(args):
     report = {"case": plan.spec.case, "samples": args.samples, "seed": args.seed,
               "spread": spread, "drive": drive.to_dict(),
               "gains": {c: g.to_dict() for c, g in job.gains.items()},
-              "goal_tolerance_m": rb.GOAL_TOLERANCE, "controllers": summ,
+              "goal_tolerance_m": rb.GOAL_TOLERANCE, "torque_limit": args.torque_limit,
+              "controllers": summ,
               "sensitivity": {c: [{"parameter": n, "spearman": r} for n, r in v]
                               for c, v in sens.items()},
               "elapsed_s": elapsed, "engine": "dask" if args.dask else "processes"}
