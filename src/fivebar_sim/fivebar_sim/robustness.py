@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -97,7 +97,6 @@ class Job:
     start: tuple
     crossings: int
     kappa2_end: float
-    extra: dict = field(default_factory=dict)
 
 
 def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,

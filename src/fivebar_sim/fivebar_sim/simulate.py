@@ -32,7 +32,7 @@ from . import metrics
 from .plant import OUT_NAMES, Plant
 
 CONTROLS = ("feedforward", "none")
-CONTROLLERS = ("ff", "pd", "link")
+CONTROLLERS = ("ff", "pd", "link")          # the keys of GAINS
 
 
 @dataclass(frozen=True)
