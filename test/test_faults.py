@@ -180,7 +180,10 @@ def test_a_second_command_source_is_detected(injector, tmp_path):
 def test_two_runs_in_one_domain_both_fail(tmp_path):
     d = domain_id()
     cmd = [os.path.join(BIN, "fivebar"), "run", "--mode", "realtime", "--domain-id", str(d)]
-    a = subprocess.Popen(cmd + ["--case", "D"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    # run a follows an 8 s law (case D's path), so that b, started 1 s later, overlaps it
+    # however long b takes to start on a loaded host
+    a = subprocess.Popen(cmd + ["--duration", "8", "--crossing-times", "4", "--crossing-speeds",
+                                "0.125"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                          text=True, env=env(d))
     time.sleep(1.0)
     b = subprocess.run(cmd + ["--case", "B"], capture_output=True, text=True, env=env(d),
