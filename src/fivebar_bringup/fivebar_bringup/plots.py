@@ -127,13 +127,17 @@ def plot_simulation(p, plan, res, path):
     t = res.t
     a = ax[0, 0]
     tt = t[:-1] + res.config.period / 2
+    servo = res.config.gains.servo and res.motor_torque is not None
     for i in range(2):
-        a.plot(tt, res.tau[:, i], label=f"actuator {i + 1}")
+        a.plot(tt, res.tau[:, i], "--" if servo else "-", lw=0.8 if servo else 1.5,
+               label=f"actuator {i + 1}" + (" feedforward" if servo else ""))
+        if servo:
+            a.plot(tt, res.motor_torque[:, i], label=f"actuator {i + 1} with the drive's feedback")
     if res.config.torque_limit:
         for sgn in (1, -1):
             a.axhline(sgn * res.config.torque_limit, color="k", ls="--", lw=0.8)
         a.set_ylim(-1.5 * res.config.torque_limit, 1.5 * res.config.torque_limit)
-    a.set_ylabel("commanded torque [N m]")
+    a.set_ylabel("motor torque, period mean [N m]" if servo else "commanded torque [N m]")
     a.set_xlabel("t [s]")
     a.legend()
     a.grid(alpha=0.3)

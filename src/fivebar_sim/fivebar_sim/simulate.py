@@ -130,6 +130,7 @@ class SimResult:
     max_demand: float
     crossing_time: float | None
     summary: dict = field(default_factory=dict)
+    motor_torque: np.ndarray | None = None     # per period: the mean torque the drives applied
 
     def column(self, name):
         return self.out[:, OUT_NAMES.index(name)]
@@ -180,6 +181,7 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
     else:
         applied = period_commands(torque_of_t, t[:-1], cfg.period, cfg.hold)
     link = cfg.gains.link
+    motor = np.empty((n, 2))
     tick = max(1, n // 100)
     for k in range(n):
         if cfg.exact:
@@ -191,6 +193,7 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
         else:
             plant.step(applied[k])
         y[k + 1] = plant.y
+        motor[k] = plant.applied
         out[k + 1] = list(plant.joint_outputs().values())
         if progress is not None and (k + 1) % tick == 0:
             progress(k + 1, n)
@@ -204,7 +207,7 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
         qa_plan = ff.qa[0].T
     cr = plan.crossings[0].t_s if plan is not None and plan.crossings else None
     res = SimResult(cfg, t, y, out, applied, C_plan, q_plan, qa_plan, plant.saturated_periods,
-                    plant.max_demand, cr)
+                    plant.max_demand, cr, motor_torque=motor)
     res.summary = summarize(p, res, plan)
     return res
 
