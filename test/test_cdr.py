@@ -161,3 +161,20 @@ def test_marker_array_layout_is_rclpys(rng):
     # both through the same float32 colour fields: rclpy's serializer rounds them as ours does
     assert (deserialize_message(cdr.encode_marker_array(specs), MarkerArray)
             == deserialize_message(serialize_message(want), MarkerArray))
+
+
+def test_window_points_with_optional_joints(rng):
+    """The required joints alone, or with every optional one (any order, reordered to required
+    then optional); a window with part of the optional joints is refused and told both lists."""
+    from fivebar_common.ros_interface import MessageError, window_points
+    req, opt = ("motor_1", "motor_2"), ("joint_a", "joint_e")
+    m, arrays = _traj(rng, ("joint_e", "motor_1", "joint_a", "motor_2"), 3, ("positions",))
+    _, v = window_points(serialize_message(m), req, ("positions",), 10, optional=opt)
+    assert np.array_equal(v["positions"], arrays["positions"][:, [1, 3, 2, 0]])
+    m, arrays = _traj(rng, ("motor_2", "motor_1"), 3, ("positions",))
+    _, v = window_points(serialize_message(m), req, ("positions",), 10, optional=opt)
+    assert np.array_equal(v["positions"], arrays["positions"][:, [1, 0]])
+    m, _ = _traj(rng, ("motor_1", "motor_2", "joint_a"), 3, ("positions",))
+    with pytest.raises(MessageError, match=r"exactly \['motor_1', 'motor_2'\] \(2 names, "
+                                           r"optionally with \['joint_a', 'joint_e'\]\)"):
+        window_points(serialize_message(m), req, ("positions",), 10, optional=opt)

@@ -32,7 +32,8 @@ from . import cdr
 
 
 MOTORS = ("motor_1", "motor_2")
-COMMAND_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
+LINKS = ("joint_a", "joint_e")
+COMMAND_JOINTS = MOTORS + LINKS
 JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e", "joint_b", "joint_d")
 DERIV_SUFFIX = ("", "_d1", "_d2", "_d3", "_d4")
 SETPOINT_ORDER = 4
@@ -72,24 +73,29 @@ def window_stamps(msg):
 _FIELD = {"positions": 0, "velocities": 1, "accelerations": 2, "effort": 3}
 
 
-def window_points(data: bytes, names, fields, max_points):
-    """(stamps_ns, {field: array (points, len(names))}) of a serialized JointTrajectory window, the
-    joint values reordered to `names`; MessageError if it does not decode, the names are not
-    exactly `names` (any order), a field has the wrong length, a value is not finite, or the window
-    is empty, longer than max_points or not increasing in time."""
+def window_points(data: bytes, names, fields, max_points, optional=()):
+    """(stamps_ns, {field: array (points, joints)}) of a serialized JointTrajectory window, the
+    joint values reordered to `names` (then `optional`, when the window has them all); MessageError
+    if it does not decode, the names are not exactly `names` or `names` + `optional` (any order), a
+    field has the wrong length, a value is not finite, or the window is empty, longer than
+    max_points or not increasing in time."""
     try:
         base, _, jn, offsets, cols = cdr.decode_window(data, max_points)
     except (cdr.CdrError, struct.error) as e:
         raise MessageError(f"window does not decode as "
                            f"trajectory_msgs/JointTrajectory: {e}") from None
-    if jn == list(names):
+    required = list(names)
+    names = (required + list(optional) if optional and len(jn) == len(required) + len(optional)
+             else required)
+    if jn == names:
         order = None
     elif sorted(jn) == sorted(names) and len(jn) == len(names):
         order = [jn.index(n) for n in names]
     else:
+        extra = f", optionally with {list(optional)}" if optional else ""
         raise MessageError(f"window joint_names {jn[:4]}{'...' if len(jn) > 4 else ''} must be "
-                           f"exactly {list(names)[:4]}{'...' if len(names) > 4 else ''} "
-                           f"({len(names)} names)")
+                           f"exactly {required[:4]}{'...' if len(required) > 4 else ''} "
+                           f"({len(required)} names{extra})")
     if not 0 < len(offsets) <= max_points:
         raise MessageError(f"window has {len(offsets)} points, need 1..{max_points}")
     off = np.array(offsets, dtype=np.int64)

@@ -48,18 +48,25 @@ def node_sections(path, doc):
         yield str(pattern), _flatten(body["ros__parameters"] or {})
 
 
-def load_robot_file(path) -> RobotParams:
-    """The robot.* parameters of a parameter file, from any of its node sections (they must
-    agree); ParameterError when the file is not a parameter file or holds none."""
-    doc = read_yaml_mapping(path, "robot file")
+def _agreed(path, what: str, prefixes) -> dict:
+    """The parameters named with one of `prefixes` from every node section of a parameter file
+    (`what` names it in errors); ParameterError when two sections give one different values."""
+    doc = read_yaml_mapping(path, what)
     vals, where = {}, {}
     for name, flat in node_sections(path, doc):
         for k, v in flat.items():
-            if k.startswith("robot."):
+            if k.startswith(prefixes):
                 if k in vals and vals[k] != v:
                     raise ParameterError(f"{path}: {k} is {vals[k]!r} in section "
                                          f"{where[k]!r} but {v!r} in {name!r}")
                 vals[k], where[k] = v, name
+    return vals
+
+
+def load_robot_file(path) -> RobotParams:
+    """The robot.* parameters of a parameter file, from any of its node sections (they must
+    agree); ParameterError when the file is not a parameter file or holds none."""
+    vals = _agreed(path, "robot file", ("robot.",))
     if not vals:
         raise ParameterError(f"{path} holds no robot.* parameter (expected e.g. "
                              "'/**: ros__parameters: robot.k: 100.0')")
@@ -96,14 +103,6 @@ def drive_from_flat(flat: dict, prefix: str = "drive.") -> DriveParams | None:
 def load_parameter_file(path) -> tuple:
     """(RobotParams or None, DriveParams or None) of a parameter file's robot.* and drive.*
     parameters, from any of its node sections (they must agree)."""
-    doc = read_yaml_mapping(path, "parameter file")
-    vals, where = {}, {}
-    for name, flat in node_sections(path, doc):
-        for k, v in flat.items():
-            if k.startswith(("robot.", "drive.")):
-                if k in vals and vals[k] != v:
-                    raise ParameterError(f"{path}: {k} is {vals[k]!r} in section "
-                                         f"{where[k]!r} but {v!r} in {name!r}")
-                vals[k], where[k] = v, name
+    vals = _agreed(path, "parameter file", ("robot.", "drive."))
     has_robot = any(k.startswith("robot.") for k in vals)
     return (robot_from_flat(vals) if has_robot else None), drive_from_flat(vals)

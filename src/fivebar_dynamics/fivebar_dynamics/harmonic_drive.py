@@ -107,7 +107,7 @@ class DriveParams:
     @property
     def linear(self) -> bool:
         """The paper's drive: linear spring, nothing else."""
-        return self == DriveParams()
+        return self == PAPER
 
     def replace(self, **changes) -> "DriveParams":
         return dataclasses.replace(self, **changes)
@@ -209,6 +209,9 @@ def _pair(name, v):
     if isinstance(v, (int, float)) and not isinstance(v, bool):
         return (float(v), float(v))
     return _tuple(name, v, 2)
+
+
+PAPER = DriveParams()          # the paper's linear springs (the defaults)
 
 
 # --- scalar kernels (plant.py compiles them with numba) -------------------------------------

@@ -60,8 +60,7 @@ def declare_drive(params: Params) -> DriveParams:
         if k == "stiffness_curve":
             vals[k] = params.declare(name, v, "str", _DRIVE_DOC[k], choices=CURVES)
         elif isinstance(v, list):
-            lo = None if k == "kinematic_error_phase" else 0.0
-            kw = {"lo": lo} if lo is not None else {}
+            kw = {} if k == "kinematic_error_phase" else {"lo": 0.0}
             vals[k] = tuple(params.declare(name, [float(x) for x in v], "floats",
                                            _DRIVE_DOC[k], length=len(v), **kw))
         else:

@@ -135,18 +135,14 @@ class Drive:
                 return None
             held = self.last
             dt = self.missing * plant.period
-            r = held.ref()
-            ref = np.concatenate([r[:2] + r[2:4] * dt, r[2:4]] + ([r[4:6] + r[6:] * dt, r[6:]]
-                                                                  if len(r) == 8 else []))
+            ref = held.ref()
+            blocks = ref.reshape(-1, 2, 2)        # (motor[, link]) x (angles, rates)
+            blocks[:, 0] += blocks[:, 1] * dt
             plant.step(held.tau_ff, ref, None)
             return None
         self.missing = 0
         nxt = self.buffer.peek(k + 1)
-        r1 = None if nxt is None else nxt.ref()
-        r0 = cmd.ref()
-        if r1 is not None and len(r1) != len(r0):
-            r1 = r1[:4] if len(r0) == 4 else None
-        plant.step(cmd.tau_ff, r0, r1)
+        plant.step(cmd.tau_ff, cmd.ref(), None if nxt is None else nxt.ref())
         self.last = cmd
         return cmd
 

@@ -36,8 +36,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import (COMMAND_JOINTS, FRAME, JOINTS, MOTORS, MessageError,
-                                          sec_to_ns,
+from fivebar_common.ros_interface import (FRAME, JOINTS, LINKS, MOTORS, MessageError, sec_to_ns,
                                           window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for)
@@ -246,13 +245,8 @@ class JointSimNode(Node):
     # --- commands ---------------------------------------------------------------------------
     def on_command(self, data):
         try:
-            try:
-                stamps, v = window_points(data, COMMAND_JOINTS, FIELDS,
-                                          self.drive.buffer.max_ahead + 1)
-            except MessageError as e:
-                if "joint_names" not in str(e):
-                    raise
-                stamps, v = window_points(data, MOTORS, FIELDS, self.drive.buffer.max_ahead + 1)
+            stamps, v = window_points(data, MOTORS, FIELDS, self.drive.buffer.max_ahead + 1,
+                                      optional=LINKS)
         except MessageError as e:
             self.rejects("command", str(e))
             return

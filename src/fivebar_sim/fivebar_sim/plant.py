@@ -427,6 +427,11 @@ def outputs(prm, y, out):
     return 0
 
 
+OUT_NAMES = ("q1", "q2", "psi1", "psi2", "qd1", "qd2", "psid1", "psid2", "kappa2", "kappa11",
+             "kappa12", "T_links", "V_springs", "T_motors", "spring1", "spring2")
+N_OUT = len(OUT_NAMES)
+
+
 @njit(cache=True)
 def run_periods(prm, y, h, nsub, U_all, C, kappa2):
     """Integrate len(U_all) periods (U_all[k]: the stage inputs of period k, see integrate),
@@ -434,7 +439,7 @@ def run_periods(prm, y, h, nsub, U_all, C, kappa2):
     Returns (status, periods done, largest torque demand): the loop of Plant.step in one call,
     for studies of many runs."""
     acc = np.empty(4)
-    out = np.empty(16)
+    out = np.empty(N_OUT)
     outputs(prm, y, out)
     C[0, 0] = y[0]
     C[0, 1] = y[1]
@@ -450,10 +455,6 @@ def run_periods(prm, y, h, nsub, U_all, C, kappa2):
         C[k + 1, 1] = y[1]
         kappa2[k + 1] = out[8]
     return 0, U_all.shape[0], peak
-
-
-OUT_NAMES = ("q1", "q2", "psi1", "psi2", "qd1", "qd2", "psid1", "psid2", "kappa2", "kappa11",
-             "kappa12", "T_links", "V_springs", "T_motors", "spring1", "spring2")
 
 
 class PlantError(RuntimeError):

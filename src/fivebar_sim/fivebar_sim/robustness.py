@@ -12,6 +12,7 @@ existing Dask distributed cluster (a Client); seeded, so both give the same numb
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -22,7 +23,8 @@ import numpy as np
 from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
 
-from .plant import STATUS, fill_inputs, run_periods
+from . import metrics
+from .plant import N_INPUT, STATUS, fill_inputs, run_periods
 from .simulate import GAINS, Gains, SimConfig, command_table, make_plant, table_refs
 
 GOAL_TOLERANCE = 1e-4      # m: the study's goal counts as reached within 0.1 mm
@@ -95,8 +97,7 @@ class Job:
     C_plan: np.ndarray
     goal: tuple
     start: tuple
-    crossings: int
-    kappa2_end: float
+    planned: dict              # metrics.assembly of the plan: modes and type 2 crossings
 
 
 def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
@@ -105,33 +106,29 @@ def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
     """The study's shared inputs; the feedforward knows drive.model_part() (not the hysteresis,
     lost motion and kinematic error), the plants have `drive` with the sample's factors and
     motors saturated at torque_limit (N m, None: none)."""
-    gains = {c: (gains or {})[c] if c in (gains or {}) else GAINS[c] for c in controllers}
+    given = gains or {}
+    gains = {c: given[c] if c in given else GAINS[c] for c in controllers}
     model_drive = drive.model_part()
     cfg = SimConfig(period=period, substeps=substeps, hold=hold, model_drive=model_drive,
                     torque_limit=torque_limit)
     table = command_table(p, plan, period, hold, drive=model_drive)
     refs = table_refs(table)
     n = table["n"]
-    U_all = np.empty((n, 2 * substeps + 1, 10))
+    U_all = np.empty((n, 2 * substeps + 1, N_INPUT))
     prev = np.zeros(2)
     for k in range(n):
         fill_inputs(U_all[k], prev, table["cmd"][k], hold == "foh", refs[k], refs[k + 1], True,
                     period)
         prev = table["cmd"][k]
-    k2 = table["kappa2"]
     return Job(p=p, drive=drive, cfg=cfg, names=parameter_names(spread, drive), gains=gains,
                U_all=U_all, C_plan=table["C"], goal=tuple(plan.spec.goal),
-               start=tuple(plan.spec.start),
-               crossings=int(np.sum(np.sign(k2[1:]) != np.sign(k2[:-1]))),
-               kappa2_end=float(k2[-1]))
+               start=tuple(plan.spec.start), planned=metrics.assembly(table["kappa2"]))
 
 
 def run_one(job: Job, p_plant: RobotParams, d_plant: DriveParams, gains: Gains) -> dict:
     """One plant, one controller: the study's metrics (C only at the period ends, as recorded)."""
     cfg = job.cfg
-    plant = make_plant(p_plant, SimConfig(period=cfg.period, substeps=cfg.substeps,
-                                          hold=cfg.hold, gains=gains, drive=d_plant,
-                                          torque_limit=cfg.torque_limit))
+    plant = make_plant(p_plant, dataclasses.replace(cfg, gains=gains, drive=d_plant))
     plant.reset_at_rest(*job.start)
     n = job.U_all.shape[0]
     C = np.full((n + 1, 2), np.nan)
@@ -146,9 +143,7 @@ def run_one(job: Job, p_plant: RobotParams, d_plant: DriveParams, gains: Gains) 
                 "crossed": False, "reached": False, "error_max": math.inf,
                 "goal_distance": math.inf, "peak_torque": peak, "saturated": saturated}
     e = np.hypot(C[:, 0] - job.C_plan[:, 0], C[:, 1] - job.C_plan[:, 1])
-    s = np.sign(kappa2)
-    crossed = (int(np.sum(s[1:] != s[:-1])) == job.crossings
-               and np.sign(kappa2[-1]) == np.sign(job.kappa2_end))
+    crossed = metrics.assembly(kappa2) == job.planned
     d = float(math.hypot(C[-1, 0] - job.goal[0], C[-1, 1] - job.goal[1]))
     return {"ok": True, "crossed": bool(crossed), "reached": bool(d < GOAL_TOLERANCE),
             "error_max": float(e.max()), "goal_distance": d, "peak_torque": peak,

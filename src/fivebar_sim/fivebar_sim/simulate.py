@@ -144,8 +144,7 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
         raise ValueError(f"control = {cfg.control!r} is invalid: must be one of {CONTROLS}")
     if torque_of_t is not None and cfg.gains.servo:
         raise ValueError("a torque history is applied open loop: no drive gains with it")
-    p_plant = p if plant is None else plant
-    sim = make_plant(p_plant, cfg)
+    plant = make_plant(p if plant is None else plant, cfg)
     duration = cfg.duration if cfg.duration is not None else plan.T
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration = {duration!r} is invalid: must be > 0 s")
@@ -165,7 +164,6 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
     if cfg.gains.servo and refs is None:
         raise ValueError("drive gains need the plan's references: control 'feedforward', "
                          "not exact")
-    plant = sim
     plant.reset_at_rest(*plan.spec.start)
     t = np.arange(n + 1) * cfg.period
     y = np.empty((n + 1, len(plant.y)))
@@ -180,16 +178,13 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
         applied = table["cmd"][np.minimum(np.arange(n), table["n"])]
     else:
         applied = period_commands(torque_of_t, t[:-1], cfg.period, cfg.hold)
-    link = cfg.gains.link
     motor = np.empty((n, 2))
     tick = max(1, n // 100)
     for k in range(n):
         if cfg.exact:
             plant.step_function(lambda ts, k=k: stages[k])
         elif cfg.gains.servo:
-            r0 = refs[min(k, table["n"])]
-            r1 = refs[min(k + 1, table["n"])]
-            plant.step(applied[k], r0 if link else r0[:4], r1 if link else r1[:4])
+            plant.step(applied[k], refs[min(k, table["n"])], refs[min(k + 1, table["n"])])
         else:
             plant.step(applied[k])
         y[k + 1] = plant.y
