@@ -51,4 +51,4 @@
     start_buffer: 0.15         # s: realtime: commands buffered before the clock starts
     start_settle: 0.3          # s of wall time: after wait_for_subscribers observers matched, before period 0
     stall_timeout: 5.0         # s of wall time: lockstep waiting longer is reported as a stall
-    realtime_priority: 50      # realtime: SCHED_FIFO priority of the servo loop (0: normal scheduling)
+    realtime_priority: 50      # realtime: SCHED_FIFO priority of the servo loop, a process of its own (0: normal scheduling)

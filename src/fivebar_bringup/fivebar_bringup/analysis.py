@@ -170,8 +170,12 @@ def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
     pos, vel, eff = (np.array([js[k][i] for k in jk], dtype=float) for i in range(3))
     tj = np.array(jk) * 1e-9
     out = {"peak_applied": np.max(np.abs(eff[:, :2]), axis=0).tolist()}
-    if cmd:
-        demand = np.array([cmd.get(k, (np.nan, np.nan))[:2] for k in jk[:-1]], dtype=float)
+    ck = np.array(sorted(cmd), dtype=np.int64) if cmd else np.zeros(0, dtype=np.int64)
+    if len(ck) > 1:
+        # a joint state at t carries the torque applied over the period that ends at t
+        period = int(np.min(np.diff(ck)))
+        demand = np.array([cmd.get(k - period, (np.nan, np.nan))[:2] for k in jk[1:]],
+                          dtype=float)
         sat = np.abs(demand - eff[1:, :2]) > 1e-9 * np.maximum(1.0, np.abs(demand))
         out["saturated_periods"] = int(np.sum(np.any(sat & np.isfinite(demand), axis=1)))
     try:

@@ -26,6 +26,17 @@ class Command:
     q_link: tuple | None = None       # link reference q_d, qd_d (rad, rad/s), for the link law
     qd_link: tuple | None = None
 
+    def __post_init__(self):
+        # the arrays the plant takes (built once, not in the period that applies the command)
+        object.__setattr__(self, "tau", np.array(self.tau_ff, dtype=float))
+        r8 = np.zeros(8)
+        r8[:len(self.ref())] = self.ref()
+        object.__setattr__(self, "r8", r8)
+
+    @property
+    def link(self) -> bool:
+        return self.q_link is not None
+
     def ref(self):
         """[q_a1, q_a2, qd_a1, qd_a2] (+ [q_d1, q_d2, qd_d1, qd_d2] with a link reference)."""
         r = (self.q_ref[0], self.q_ref[1], self.qd_ref[0], self.qd_ref[1])
@@ -61,7 +72,7 @@ class CommandBuffer:
     def take(self, k: int):
         """The command of period k (None if absent); older ones are dropped."""
         cmd = self.cmds.pop(k, None)
-        if cmd is None or k % 256 == 0:
+        if cmd is None or len(self.cmds) > self.max_ahead + 1:
             for old in [j for j in self.cmds if j < k]:
                 del self.cmds[old]
         if cmd is not None:
@@ -135,14 +146,16 @@ class Drive:
                 return None
             held = self.last
             dt = self.missing * plant.period
-            ref = held.ref()
-            blocks = ref.reshape(-1, 2, 2)        # (motor[, link]) x (angles, rates)
+            ref = held.r8.copy()
+            blocks = ref.reshape(-1, 2, 2)        # (motor, link) x (angles, rates)
             blocks[:, 0] += blocks[:, 1] * dt
-            plant.step(held.tau_ff, ref, None)
+            plant.step_checked(held.tau, ref, None, held.link)
             return None
         self.missing = 0
         nxt = self.buffer.peek(k + 1)
-        plant.step(cmd.tau_ff, cmd.ref(), None if nxt is None else nxt.ref())
+        # a motor-only next command cannot end a link reference: extrapolated then
+        rn = None if nxt is None or (cmd.link and not nxt.link) else nxt.r8
+        plant.step_checked(cmd.tau, cmd.r8, rn, cmd.link)
         self.last = cmd
         return cmd
 
@@ -154,8 +167,9 @@ class LatenessStats:
     FINE = 10_000            # 1 us bins
     COARSE = 19_900          # 100 us bins, from 10 ms
 
-    def __init__(self):
-        self.hist = np.zeros(self.FINE + self.COARSE + 1, dtype=np.int64)
+    def __init__(self, hist=None):
+        """hist: an int64 array of FINE + COARSE + 1 bins to count into (shared memory)."""
+        self.hist = np.zeros(self.FINE + self.COARSE + 1, dtype=np.int64) if hist is None else hist
         self.count = 0
         self.max_ns = 0
         self.overruns = 0

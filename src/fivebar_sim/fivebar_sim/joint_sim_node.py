@@ -17,12 +17,15 @@ absolute deadline t0 + k / rate on the monotonic clock (no drift; after a stall 
 up and counts overruns); it starts once start_buffer seconds of commands are buffered. A period
 without a command is an underrun: the last command is held for at most underrun_hold periods, then
 the drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault).
+
+In realtime the servo loop (buffer, drive, plant, deadlines) runs in a process of its own
+(fivebar_sim.servo) and this node is its host interface: it forwards the commands and publishes
+the states the loop writes, so that no DDS call or callback here can delay a period.
 """
 from __future__ import annotations
 
-import gc
 import math
-import os
+import subprocess
 import sys
 import time
 
@@ -44,21 +47,15 @@ from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_o
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.robot_parameters import declare_drive, declare_robot
 
-from .drive import Command, Drive, LatenessStats
-from .plant import HOLDS, SERVO_UPDATES, Plant, PlantError
+from . import servo
+from .drive import Command, LatenessStats
+from .plant import HOLDS, OUT_NAMES, SERVO_UPDATES, N_STATE, PlantError
 
 FIELDS = ("positions", "velocities", "effort")
-# realtime: callbacks, markers, diagnostics, collections start only with this much slack before the
-# next period (at most half a period)
-GUARD_NS = 400_000
 # the waiting tick's re-publication while the observers are not matched yet (s of wall time): every
 # re-published tick makes the planner send its horizon again
 UNMATCHED_TICK_S = 0.5
-GC_EVERY = 200              # periods between two young-generation collections in realtime
-# realtime: an extra (markers, diagnostics) starts when the slack holds its measured duration plus
-# this margin; after TASK_MAX_WAIT periods of waiting it starts at the start of a slack anyway
-TASK_MARGIN_NS = 50_000
-TASK_MAX_WAIT = 100
+POLL_S = 0.001              # realtime: the node takes the servo loop's new states this often
 
 
 def _wrap(a):
@@ -133,8 +130,9 @@ def declare_parameters(pr: Params):
                         "lockstep: waiting longer than this for a command is "
                         "reported as a stall, s of wall time", lo=0.0, lo_open=True, dynamic=True),
         realtime_priority=d("realtime_priority", 50, "int",
-                            "realtime: SCHED_FIFO priority of the servo loop, "
-                            "memory locked (0: normal scheduling); refused by the OS: a warning",
+                            "realtime: SCHED_FIFO priority of the servo loop (a process of "
+                            "its own), memory locked (0: normal scheduling); refused by the "
+                            "OS: a warning",
                             lo=0, hi=99), )
 
 
@@ -156,6 +154,8 @@ class JointSimNode(Node):
         self.diag_period_ns = sec_to_ns(c["diagnostics_period"])
         self.retry_s = c["retry_period"]
         self.max_time_ns = sec_to_ns(c["max_time"])
+        self.y = self.plant.y.copy()
+        self.applied = self.plant.applied.copy()
         self.outputs = self.plant.joint_outputs()
         self.k = 0
         self.stopped = None
@@ -172,12 +172,11 @@ class JointSimNode(Node):
         self.t_pub = None
         self.next_markers = 0
         self.next_diag = 0
-        self.pending = []          # (extra, period it was queued in)
-        self.task_cost = {}        # measured duration of each extra, ns
-        self.in_loop = False
-        self.next_gc = 0
         self._ready = False
         self._matched = None
+        self.link = self.proc = None
+        self.servo_seen = {"text_seq": 0, "state": servo.WAITING, "lost": 0,
+                           **{r: 0 for r in servo.REASONS}}
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
         self.pub_js = self.create_publisher(JointState, "joint_states", QOS_STATES)
         self.pub_ee = self.create_publisher(PointStamped, "fivebar/end_effector", QOS_STATES)
@@ -189,6 +188,8 @@ class JointSimNode(Node):
         self.sources = Sources(self)
         self.sources.watch("fivebar/joint_command")
         self.sources.watch("/clock")
+        if self.mode == "realtime":
+            self._start_servo()
         self.params.arm()
         limit = c["torque_limit"]
         self.get_logger().info(
@@ -197,45 +198,61 @@ class JointSimNode(Node):
             f"{list(c['kp_link'])} kd_link {list(c['kd_link'])} ({c['servo_update']}), "
             f"drives {'linear springs' if self.drive_params.linear else 'with effects'}, "
             f"torque limit {limit if limit > 0 else 'none'}, "
-            f"C0 = ({c['initial_position'][0]}, {c['initial_position'][1]}) m")
+            f"C0 = ({c['initial_position'][0]}, {c['initial_position'][1]}) m"
+            + (f", servo loop in process {self.proc.pid}" if self.proc else ""))
 
     def _make_drives(self, c):
         """The plant at rest at initial_position, the drive (servo, command buffer) on it, and
         the periods of commands the realtime loop waits for before it starts."""
-        limit = c["torque_limit"]
         try:
-            plant = Plant(self.p, 1.0 / self.rate, c["substeps"], c["hold"],
-                          limit if limit > 0 else None,
-                          c["c_motor"], c["c_link"], c["kp"], c["kd"], c["servo_update"],
-                          drive=self.drive_params, kp_link=c["kp_link"], kd_link=c["kd_link"])
+            plant, drive = servo.make_drive(self.p, self.drive_params, self.rate, c)
+        except KinematicsError as e:            # a ValueError too: first
+            raise ParameterError(f"parameter 'initial_position' = "
+                                 f"{list(c['initial_position'])}: {e}") from None
         except ValueError as e:
             raise ParameterError(f"parameters 'drive.*': {e}") from None
-        x0, y0 = c["initial_position"]
-        try:
-            plant.reset_at_rest(x0, y0)
-        except KinematicsError as e:
-            raise ParameterError(f"parameter 'initial_position' = {[x0, y0]}: {e}") from None
-        max_ahead = max(1, int(round(c["command_horizon_max"] * self.rate)))
         start_periods = max(1, int(round(c["start_buffer"] * self.rate)))
-        if start_periods > max_ahead:
+        if start_periods > drive.buffer.max_ahead:
             raise ParameterError(f"parameter 'start_buffer' = {c['start_buffer']!r} is invalid: "
                                  f"must be <= command_horizon_max = "
                                  f"{c['command_horizon_max']!r} s")
-        return plant, Drive(plant, max_ahead, c["underrun_hold"]), start_periods
+        return plant, drive, start_periods
+
+    def _start_servo(self):
+        """Realtime: the servo loop's process, on the same parameters as the local plant."""
+        self.link = servo.ServoLink.create()
+        self._write_ctl()
+        c = self.cfg
+        self.proc = servo.start(self.link, dict(
+            robot=self.p, drive=self.drive_params, rate=self.rate, period_ns=self.period_ns,
+            params={k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in c.items()},
+            start_periods=self.start_periods, priority=c["realtime_priority"],
+            max_periods=self.max_time_ns // self.period_ns if self.max_time_ns else 0))
+
+    def _write_ctl(self, **override):
+        v = dict(self.params.values, **override)
+        self.link.set_ctl(kp1=v["kp"][0], kp2=v["kp"][1], kd1=v["kd"][0], kd2=v["kd"][1],
+                          kpl1=v["kp_link"][0], kpl2=v["kp_link"][1], kdl1=v["kd_link"][0],
+                          kdl2=v["kd_link"][1], torque_limit=v["torque_limit"],
+                          underrun_hold=v["underrun_hold"])
+        self.link.set_ctl(gen=self.link.ctl[self.link.c["gen"]] + 1)
 
     def _apply(self, name, value):
         """A dynamic parameter set at run time takes effect from the next period."""
-        if name in ("kp", "kd", "kp_link", "kd_link"):
+        if self.link is not None and name in ("kp", "kd", "kp_link", "kd_link", "torque_limit",
+                                              "underrun_hold"):
+            self._write_ctl(**{name: value})
+        elif name in ("kp", "kd", "kp_link", "kd_link"):
             g = {k: (value if k == name else self.params.values[k])
                  for k in ("kp", "kd", "kp_link", "kd_link")}
             self.plant.set_gains(g["kp"], g["kd"], g["kp_link"], g["kd_link"])
         elif name == "torque_limit":
             self.plant.set_torque_limit(value if value > 0 else None)
-        elif name == "diagnostics_period":
-            self.diag_period_ns = sec_to_ns(value)
-            self.next_diag = min(self.next_diag, self.t_ns + self.diag_period_ns)
         elif name == "underrun_hold":
             self.drive.underrun_hold = value
+        if name == "diagnostics_period":
+            self.diag_period_ns = sec_to_ns(value)
+            self.next_diag = min(self.next_diag, self.t_ns + self.diag_period_ns)
         self.get_logger().info(f"parameter {name} = {value} from t = {self.t_ns * 1e-9:.6f} s")
 
     @property
@@ -250,17 +267,26 @@ class JointSimNode(Node):
         except MessageError as e:
             self.rejects("command", str(e))
             return
+        k, off = np.divmod(stamps, self.period_ns)
+        if off.any():
+            for t in stamps[off != 0].tolist():
+                self.rejects("command off the period grid", f"stamp {t * 1e-9:.9f} s")
+            keep = off == 0
+            k = k[keep]
+            v = {f: a[keep] for f, a in v.items()}
+        if self.link is not None:
+            rows = servo.command_rows(k, v["positions"], v["velocities"], v["effort"])
+            taken = self.link.put_commands(rows)
+            if taken < len(rows):
+                self.rejects("servo inbox full", f"{len(rows) - taken} command(s) dropped")
+            return
         q, qd, tau = v["positions"].tolist(), v["velocities"].tolist(), v["effort"].tolist()
         link = len(q[0]) == 4 if q else False
-        for i, t in enumerate(stamps.tolist()):
-            k, off = divmod(t, self.period_ns)
-            if off:
-                self.rejects("command off the period grid", f"stamp {t * 1e-9:.9f} s")
-                continue
+        for i, ki in enumerate(k.tolist()):
             cmd = (Command(tuple(q[i][:2]), tuple(qd[i][:2]), tuple(tau[i][:2]), tuple(q[i][2:]),
                            tuple(qd[i][2:])) if link else
                    Command(tuple(q[i]), tuple(qd[i]), tuple(tau[i])))
-            why = self.drive.buffer.insert(k, cmd, self.k)
+            why = self.drive.buffer.insert(ki, cmd, self.k)
             if why == "duplicate":
                 self.duplicates += 1
             elif why == "conflict":
@@ -269,7 +295,8 @@ class JointSimNode(Node):
                 if why == "late":
                     self.late += 1
                 self.rejects(f"{why} command",
-                             f"stamp {t * 1e-9:.6f} s, now {self.t_ns * 1e-9:.6f} s")
+                             f"stamp {ki * self.period_ns * 1e-9:.6f} s, "
+                             f"now {self.t_ns * 1e-9:.6f} s")
 
     # --- the loop -----------------------------------------------------------------------------
     def done(self):
@@ -308,10 +335,10 @@ class JointSimNode(Node):
             self.t_pub = time.monotonic()
             self.diagnostics()
 
-    def _wait_tick(self, ex):
+    def _wait_tick(self, ex, timeout=None):
         """Waiting for commands: serve callbacks; re-publish the tick every retry_period (every
         UNMATCHED_TICK_S while the observers the first period waits for are not matched)."""
-        ex.spin_once(timeout_sec=self.retry_s / 2)
+        ex.spin_once(timeout_sec=self.retry_s / 2 if timeout is None else timeout)
         every = self.retry_s if self._matched is not None else max(self.retry_s, UNMATCHED_TICK_S)
         if time.monotonic() - self.t_pub > every:
             self.next_diag = self.t_ns
@@ -359,102 +386,85 @@ class JointSimNode(Node):
                 self.publish_tick()
 
     def _run_realtime(self, ex, keep_going):
-        while keep_going() and not (self.ready() and self.drive.buffer.ahead(0)
-                                    >= self.start_periods):
-            self._wait_tick(ex)
-        if not keep_going():
-            return
-        self._set_priority()
-        t0 = time.monotonic_ns()
-        self.wall_first = t0 * 1e-9
-        self.get_logger().info(f"first period at t = {self.t_ns * 1e-9:.6f} s: the "
-                               f"servo clock runs ({self.drive.buffer.ahead(self.k)} "
-                               f"periods of commands buffered)")
-        self.in_loop = True
-        guard = min(GUARD_NS, self.period_ns // 2)
-        gc.disable()                # collections run in the slack of a period, never inside one
-        try:
-            while keep_going():
-                if self.done():
-                    self.in_loop = False
-                    self.run_pending()
-                    self._idle(ex)
-                    continue
-                deadline = t0 + self.k * self.period_ns
-                now = time.monotonic_ns()
-                if now < deadline:
-                    slack = deadline - now
-                    task = self._fitting_task(slack, guard) if self.pending else None
-                    if task is not None:
-                        self._run_task(task)
-                    elif slack <= guard:
-                        # no callback may start this close to a period
-                        time.sleep(slack * 1e-9)
-                    elif self.k >= self.next_gc:
-                        self.next_gc = self.k + GC_EVERY
-                        gc.collect(0 if (self.k // GC_EVERY) % 10 else 1)
-                    else:
-                        ex.spin_once(timeout_sec=(slack - guard) * 1e-9)
-                    continue
-                late = now - deadline
-                self.lateness.add(late, self.period_ns)
-                self.step_period()
-                if late >= self.period_ns and self.k % 8 == 0:
-                    ex.spin_once(timeout_sec=0.0)        # catching up: commands keep coming in
-        finally:
-            gc.enable()
-            self.in_loop = False
+        """The servo process keeps the deadlines; here: its start, its states published, its
+        reports logged."""
+        link = self.link
+        while keep_going() and not link.get("started"):
+            if self.ready():
+                link.set_ctl(go=1)
+            self._wait_tick(ex, POLL_S * 5)
+            self._servo_reports()
+            if self.stopped:
+                break
+        if link.get("started"):
+            self.wall_first = link.get("wall_first") * 1e-9
+            self.get_logger().info(f"first period at t = 0.000000 s: the servo clock runs "
+                                   f"({int(link.get('ahead'))} periods of commands buffered)")
+        while keep_going():
+            if self.done():
+                self._servo_reports()
+                self._idle(ex)
+                continue
+            ex.spin_once(timeout_sec=POLL_S)
+            self._take_states()
+            self._servo_reports()
 
-    def _fitting_task(self, slack, guard):
-        """The first pending extra (markers, diagnostics) that fits in the slack by its measured
-        duration (an unmeasured one needs the guard), or that has waited TASK_MAX_WAIT periods
-        (then it is taken at the start of a slack and may make one period late)."""
-        for task in self.pending:
-            fn, since = task
-            cost = self.task_cost.get(fn.__name__)
-            if (slack >= (guard if cost is None else cost + TASK_MARGIN_NS)
-                    or (self.k - since >= TASK_MAX_WAIT and slack >= guard)):
-                return task
-        return None
+    def _take_states(self):
+        """Publish the ticks of the states the servo loop has written since the last call."""
+        rows, lost = self.link.read_states(self.k + 1)
+        if lost:
+            self.servo_seen["lost"] += lost
+            self.rejects("servo states overwritten before publication", f"{lost} period(s)")
+        for row in rows:
+            self.k = int(row[servo.ROW_K])
+            self.y = row[servo.ROW_Y:servo.ROW_Y + N_STATE]
+            self.applied = row[servo.ROW_APPLIED:servo.ROW_APPLIED + 2]
+            self.outputs = dict(zip(OUT_NAMES, row[servo.ROW_OUT:].tolist()))
+            self._publish()
+        if len(rows):
+            self.wall_last = self.link.get("wall_last") * 1e-9
 
-    def _run_task(self, task):
-        self.pending.remove(task)
-        fn = task[0]
-        start = time.monotonic_ns()
-        fn()
-        took = time.monotonic_ns() - start
-        # a decaying maximum: a rare slow run is remembered for a while, then forgotten
-        self.task_cost[fn.__name__] = max(took, int(0.98 * self.task_cost.get(fn.__name__, 0)))
-
-    def _queue(self, fn):
-        """An extra for the slack of the coming periods, queued once: one already waiting serves
-        the newer tick too (it reads the state when it runs)."""
-        if all(f != fn for f, _ in self.pending):
-            self.pending.append((fn, self.k))
-
-    def _set_priority(self):
-        """The servo loop as real-time code runs: SCHED_FIFO for this thread (the DDS threads keep
-        theirs), its memory locked so that no page fault stalls a period."""
-        prio = self.cfg["realtime_priority"]
-        if prio <= 0:
-            return
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-            self.get_logger().info(f"servo loop on SCHED_FIFO priority {prio}")
-        except (PermissionError, OSError, AttributeError) as e:
-            self.get_logger().warning(f"realtime_priority {prio} not "
-                                      f"granted ({e}): normal scheduling")
-            return
-        try:
-            import ctypes
-            libc = ctypes.CDLL("libc.so.6", use_errno=True)
-            if libc.mlockall(1 | 2) != 0:                     # MCL_CURRENT | MCL_FUTURE
-                raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
-        except OSError as e:
-            self.get_logger().warning(f"memory not locked ({e})")
+    def _servo_reports(self):
+        """Log what the servo loop says (priority, faults), count its rejections, notice its
+        end."""
+        link, seen = self.link, self.servo_seen
+        seq = int(link.get("text_seq"))
+        state = int(link.get("state"))
+        text = link.text_message() if seq != seen["text_seq"] else None
+        seen["text_seq"] = seq
+        if state != seen["state"]:
+            seen["state"] = state
+            if state == servo.FAULT:
+                self._take_states()
+                self.get_logger().error(f"{link.text_message()}: torque off, brakes on")
+                text = None
+                self.next_diag = self.t_ns
+            elif state == servo.STOPPED:
+                self._take_states()
+                self.stopped = link.text_message()
+                self.get_logger().error(self.stopped)
+                text = None
+                self.diagnostics()
+        if text:
+            log = self.get_logger()
+            (log.warning if text.startswith("warning") else log.info)(text)
+        for r in servo.REASONS:
+            n = int(link.get(r))
+            if n > seen[r]:
+                if r != "duplicate":
+                    kk = int(link.get("last_reject_k"))
+                    for _ in range(n - seen[r]):
+                        self.rejects(f"{'too far ahead' if r == 'too_far' else r} command",
+                                     f"stamp {kk * self.period_ns * 1e-9:.6f} s, "
+                                     f"now {self.t_ns * 1e-9:.6f} s")
+                seen[r] = n
+        if self.proc.poll() is not None and self.stopped is None:
+            self.stopped = f"servo process exited with status {self.proc.returncode}"
+            self.get_logger().error(self.stopped)
+            self.diagnostics()
 
     def step_period(self):
-        """Integrate period k with the drive, then publish the tick of t_(k+1)."""
+        """Lockstep: integrate period k with the drive, then publish the tick of t_(k+1)."""
         if self.wall_first is None:
             self.wall_first = time.monotonic()
         before = self.drive.state
@@ -474,53 +484,49 @@ class JointSimNode(Node):
 
     # --- outputs ------------------------------------------------------------------------------
     def publish_tick(self):
-        """Clock, joint states, end effector (and markers, diagnostics when due) of t_k."""
-        t_ns = self.t_ns
+        """The tick of the local plant's state (lockstep, and realtime before the first
+        period)."""
         try:
-            o = self.outputs = self.plant.joint_outputs()
+            self.outputs = self.plant.joint_outputs()
         except PlantError as e:
             self.stopped = f"plant stopped: {e}"
             self.diagnostics()
             return
-        y = self.plant.y
+        self.y = self.plant.y
+        self.applied = self.plant.applied
+        self._publish()
+
+    def _publish(self):
+        """Clock, joint states, end effector (and markers, diagnostics when due) of t_k."""
+        t_ns = self.t_ns
+        o, y = self.outputs, self.y
         self.t_pub = time.monotonic()
-        if self.k % self.clock_every == 0 or (not self.in_loop
-                                              and self.drive.buffer.peek(self.k) is None):
+        waiting = self.link is None and self.drive.buffer.peek(self.k) is None
+        if self.k % self.clock_every == 0 or waiting:
             self.pub_clock.publish(cdr.encode_clock(t_ns))
         if self.k % self.state_every:
             pass
         elif self.pub_js.get_subscription_count():     # nobody listening: skip the serialisation
-            spring = self.plant.spring_torques(o)
             self.pub_js.publish(cdr.encode_joint_state(
                 t_ns, JOINTS,
                 (y[4], y[5], o["q1"], o["q2"], _wrap(o["psi1"] - o["q1"]),
                  _wrap(o["psi2"] - o["q2"])),
                 (y[6], y[7], o["qd1"], o["qd2"], o["psid1"] - o["qd1"], o["psid2"] - o["qd2"]),
-                (self.plant.applied[0], self.plant.applied[1], spring[0], spring[1], 0.0, 0.0)))
+                (self.applied[0], self.applied[1], o["spring1"], o["spring2"], 0.0, 0.0)))
         if self.k % self.state_every == 0:
             self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))
         if t_ns >= self.next_markers:
             self.next_markers = t_ns + self.markers_period_ns
-            self._queue(self._publish_markers)
+            self.pub_mk.publish(self.markers(t_ns))
         if t_ns >= self.next_diag:
             self.next_diag = t_ns + self.diag_period_ns
-            self._queue(self.diagnostics)
-        if not self.in_loop:
-            self.run_pending()
-
-    def run_pending(self):
-        """Markers and diagnostics of the current tick (in realtime: in the period's slack)."""
-        while self.pending:
-            self.pending.pop(0)[0]()
-
-    def _publish_markers(self):
-        self.pub_mk.publish(self.markers(self.t_ns))
+            self.diagnostics()
 
     def markers(self, t_ns) -> bytes:
         """The linkage as a visualization_msgs/MarkerArray (CDR): the bars A-B-C-D-E (line strip),
         the joints (spheres, red near a type 2 singularity) and the base A-E."""
         pts = np.zeros((5, 3))
-        pts[:, :2] = joint_positions(self.p, float(self.plant.y[0]), float(self.plant.y[1]))
+        pts[:, :2] = joint_positions(self.p, float(self.y[0]), float(self.y[1]))
         near = abs(self.outputs["kappa2"]) < 0.05
         common = dict(stamp_ns=t_ns, frame_id=FRAME, ns="fivebar", action=Marker.ADD,
                       pose=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
@@ -537,27 +543,42 @@ class JointSimNode(Node):
             return math.nan
         return (self.k - 1) * self.period_ns * 1e-9 / (self.wall_last - self.wall_first)
 
-    def status(self):
+    def drive_status(self) -> dict:
+        """The drives' state and counts, from the local drive (lockstep) or the servo loop."""
+        if self.link is None:
+            dr = self.drive
+            return dict(state=dr.state, fault=dr.fault, underruns=dr.underruns, faults=dr.faults,
+                        saturated=self.plant.saturated_periods, late=self.late,
+                        duplicates=self.duplicates, conflicts=self.conflicts,
+                        buffered=dr.buffer.ahead(self.k), lateness=self.lateness)
+        g = self.link.get
+        state = servo.STATE_NAMES[int(g("state"))]
+        return dict(state=state, fault=self.link.text_message() if state == "fault" else None,
+                    underruns=int(g("underruns")), faults=int(g("faults")),
+                    saturated=int(g("saturated")), late=int(g("late")),
+                    duplicates=int(g("duplicate")), conflicts=int(g("conflict")),
+                    buffered=int(g("ahead")), lateness=self.link.lateness())
+
+    def status(self, dr):
         """(level, message) of the drives."""
-        dr = self.drive
         if self.stopped:
             return DiagnosticStatus.ERROR, self.stopped
-        if dr.state == "fault":
-            return DiagnosticStatus.ERROR, f"fault: {dr.fault}; torque off, brakes on"
+        if dr["state"] == "fault":
+            return DiagnosticStatus.ERROR, f"fault: {dr['fault']}; torque off, brakes on"
         if self.stalled:
             return DiagnosticStatus.ERROR, self.stalled
         msg = f"{self.mode}, t = {self.t_ns * 1e-9:.3f} s"
         if self.foreign:
             return DiagnosticStatus.WARN, msg + f", {self.foreign}"
-        if self.conflicts:
-            return DiagnosticStatus.WARN, msg + (f", {self.conflicts} conflicting "
+        if dr["conflicts"]:
+            return DiagnosticStatus.WARN, msg + (f", {dr['conflicts']} conflicting "
                                                  f"command(s): two commands for the "
                                                  f"same period (a second source?)")
-        if dr.underruns:
-            return DiagnosticStatus.WARN, msg + f", {dr.underruns} command underrun(s)"
-        if self.plant.saturated_periods:
+        if dr["underruns"]:
+            return DiagnosticStatus.WARN, msg + f", {dr['underruns']} command underrun(s)"
+        if dr["saturated"]:
             return (DiagnosticStatus.WARN,
-                    msg + f", torque saturated in {self.plant.saturated_periods} periods")
+                    msg + f", torque saturated in {dr['saturated']} periods")
         return DiagnosticStatus.OK, msg
 
     def _waiting_for(self) -> str:
@@ -569,46 +590,59 @@ class JointSimNode(Node):
         if not self._ready:
             return "the start_settle after the observers matched"
         need_cmds = self.start_periods if self.mode == "realtime" else 1
-        return f"commands: {self.drive.buffer.ahead(self.k)} of {need_cmds} period(s) buffered"
+        return (f"commands: {self.drive_status()['buffered']} of {need_cmds} period(s) "
+                f"buffered")
 
     def diagnostics(self):
         o = self.outputs
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives",
                               hardware_id="fivebar")
-        dr = self.drive
+        dr = self.drive_status()
         vals = {}
         self.foreign = self.sources.report(vals)
-        st.level, st.message = self.status()
+        st.level, st.message = self.status(dr)
         vals.update({
             "mode": self.mode, "rate": f"{self.rate:g}", "sim_time": f"{self.t_ns * 1e-9:.6f}",
             "real_time_factor": f"{self.real_time_factor():.5f}",
-            "state": "stopped" if self.stopped else dr.state, "kappa2": f"{o['kappa2']:.6g}",
-            "c_x": f"{self.plant.y[0]:.9f}", "c_y": f"{self.plant.y[1]:.9f}",
+            "state": "stopped" if self.stopped else dr["state"], "kappa2": f"{o['kappa2']:.6g}",
+            "c_x": f"{self.y[0]:.9f}", "c_y": f"{self.y[1]:.9f}",
             "assembly_mode": mode_of(o["kappa2"]),
             "kappa1_min": f"{min(abs(o['kappa11']), abs(o['kappa12'])):.6g}",
-            "saturated_periods": str(self.plant.saturated_periods), "underruns": str(dr.underruns),
-            "late_commands": str(self.late), "duplicate_commands": str(self.duplicates),
-            "faults": str(dr.faults), "stalls": str(self.stalls),
-            "buffered_periods": str(dr.buffer.ahead(self.k)),
-            "rejected": str(self.rejects.total), "conflicting_commands": str(self.conflicts)})
+            "saturated_periods": str(dr["saturated"]), "underruns": str(dr["underruns"]),
+            "late_commands": str(dr["late"]), "duplicate_commands": str(dr["duplicates"]),
+            "faults": str(dr["faults"]), "stalls": str(self.stalls),
+            "buffered_periods": str(dr["buffered"]),
+            "rejected": str(self.rejects.total), "conflicting_commands": str(dr["conflicts"])})
+        if self.link is not None:
+            vals["servo_pid"] = str(self.proc.pid)
+            vals["states_lost"] = str(self.servo_seen["lost"])
         if self.k == 0 and self.wall_first is None:
             vals["waiting_for"] = self._waiting_for()
-        for key, stats in (("period_lateness", self.lateness), ("wait", self.latency)):
+        for key, stats in (("period_lateness", dr["lateness"]), ("wait", self.latency)):
             if stats.count:
                 vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})
         self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(st.level, st.name, st.message,
                                                                   st.hardware_id, vals)]))
 
     def close(self):
+        if self.link is not None:
+            self._take_states()
+            self.link.set_ctl(stop=1)
+            try:
+                self.proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
         self.diagnostics()          # the final counts, for whoever watches the run
         if self.wall_first is None or self.wall_last is None:
             return
-        lat = self.lateness.summary() if self.lateness.count else None
+        dr = self.drive_status()
+        lat = dr["lateness"].summary() if dr["lateness"].count else None
         extra = (f"; period lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
                  f"{lat['max_us']:.0f} us, {lat['overruns']} overrun(s)" if lat else "")
         self.get_logger().info(f"{self.k} periods in {self.wall_last - self.wall_first:.3f} s of "
                                f"wall time ({self.real_time_factor():.4f}x real time), "
-                               f"{self.drive.underruns} underrun(s){extra}")
+                               f"{dr['underruns']} underrun(s){extra}")
 
 
 def main(args=None):

@@ -504,6 +504,46 @@ def fill_inputs(U, tau_prev, tau, ramp, ref0, ref1, has_ref1, period):
                     U[j, 4 + 4 * r + i] = v0
 
 
+@njit(cache=True)
+def advance(prm, y, h, nsub, U, acc, servo, link):
+    """integrate over one period with the drives' gains acting only where the period has a
+    reference: the motor PD without one (servo false), the link law without a link reference
+    (link false) are off for this period (prm is restored)."""
+    saved = np.empty(8)
+    n = 0
+    if not servo:
+        for j in range(KP1_, KD2_ + 1):
+            saved[n] = prm[j]
+            prm[j] = 0.0
+            n += 1
+    if not link:
+        for jj in range(2):
+            for j in range(D0_ + NJ * jj + DKPL_, D0_ + NJ * jj + DKDL_ + 1):
+                saved[n] = prm[j]
+                prm[j] = 0.0
+                n += 1
+    st, i = integrate(prm, y, h, nsub, U, acc)
+    n = 0
+    if not servo:
+        for j in range(KP1_, KD2_ + 1):
+            prm[j] = saved[n]
+            n += 1
+    if not link:
+        for jj in range(2):
+            for j in range(D0_ + NJ * jj + DKPL_, D0_ + NJ * jj + DKDL_ + 1):
+                prm[j] = saved[n]
+                n += 1
+    return st, i
+
+
+@njit(cache=True)
+def period_step(prm, y, h, nsub, U, acc, tau_prev, tau, ramp, ref0, ref1, has_ref1, period,
+                servo, link):
+    """fill_inputs then advance: one compiled call per period (the drives' hot path)."""
+    fill_inputs(U, tau_prev, tau, ramp, ref0, ref1, has_ref1, period)
+    return advance(prm, y, h, nsub, U, acc, servo, link)
+
+
 class Plant:
     """The simulated machine with its drives: state, one control period at a time.
 
@@ -686,20 +726,36 @@ class Plant:
         cmd = self._check_tau(command, "command")
         if cmd.shape != (2,):
             raise ValueError(f"command {command!r} rejected: need two torques (motor_1, motor_2)")
-        r = self._zero8 if ref is None else self._check_ref(ref)
+        r = None if ref is None else self._check_ref(ref)
         link = ref is not None and len(ref) == 8
         rn = None if ref_next is None else self._check_ref(ref_next)
         if rn is not None and link and len(ref_next) != 8:
             rn = None
-        U = self._U
-        fill_inputs(U, self.last_tau, cmd, self.hold == "foh", r,
-                    self._zero8 if rn is None else rn, rn is not None, self.period)
-        if self.servo_update == "period" and ref is not None and not self.braked:
+        self.step_checked(cmd, r, rn, link)
+
+    def step_checked(self, cmd, r=None, rn=None, link=False):
+        """step() on checked float arrays: cmd (2,), r and rn (8,) or None, link: r has a link
+        reference."""
+        servo = r is not None
+        if r is None:
+            r = self._zero8
+        has_next = rn is not None
+        if not has_next:
+            rn = self._zero8
+        y = self.y.copy()
+        if self.servo_update == "period" and servo and not self.braked:
+            U = self._U
+            fill_inputs(U, self.last_tau, cmd, self.hold == "foh", r, rn, has_next, self.period)
             qa, wa, q, w = self._drive_state()
             U[:, 0:2] += self.kp * (r[:2] - qa) + self.kd * (r[2:4] - wa)
             if link:
                 U[:, 0:2] -= self.p.n * (self.kp_link * (r[4:6] - q) + self.kd_link * (r[6:] - w))
-        self._advance(U, ref is not None, link)
+            st, i = advance(self.prm, y, self.h, self.substeps, U, self._acc, servo, link)
+        else:
+            st, i = period_step(self.prm, y, self.h, self.substeps, self._U, self._acc,
+                                self.last_tau, cmd, self.hold == "foh", r, rn, has_next,
+                                self.period, servo, link)
+        self._finish(y, st, i)
         self.last_tau = cmd
 
     def _check_ref(self, ref):
@@ -733,21 +789,11 @@ class Plant:
 
     def _advance(self, U, servo, link=False):
         y = self.y.copy()
-        acc = self._acc
-        prm = self.prm
-        off = []                # gain slots without a reference this period: no servo term
-        if not servo:
-            off.append(slice(KP1_, KD2_ + 1))
-        if not link:
-            off += [slice(D0_ + NJ * j + DKPL_, D0_ + NJ * j + DKDL_ + 1) for j in range(2)]
-        saved = [(sl, prm[sl].copy()) for sl in off if prm[sl].any()]
-        for sl, _ in saved:
-            prm[sl] = 0.0
-        try:
-            st, i = integrate(prm, y, self.h, self.substeps, U, acc)
-        finally:
-            for sl, v in saved:
-                prm[sl] = v
+        st, i = advance(self.prm, y, self.h, self.substeps, U, self._acc, servo, link)
+        self._finish(y, st, i)
+
+    def _finish(self, y, st, i):
+        """Take the state integrated over a period (or raise where it stopped)."""
         if st != 0:
             bad_t = self.t + i * self.h
             self.y = y
@@ -755,10 +801,14 @@ class Plant:
                              f"[x, y, xd, yd, q_a1, q_a2, qd_a1, qd_a2] = "
                              f"{[round(v, 9) for v in y[:8].tolist()]}")
         self.y = y
-        self._sync_rigid()
+        if self.p.rigid:
+            self._sync_rigid()
+        acc = self._acc
         self.applied = acc[:2].copy()
-        self.max_demand = max(self.max_demand, float(acc[3]))
-        self.saturated_periods += int(acc[2])
+        if acc[3] > self.max_demand:
+            self.max_demand = float(acc[3])
+        if acc[2]:
+            self.saturated_periods += int(acc[2])
         self.t += self.period
 
     def assembly_mode(self) -> str:

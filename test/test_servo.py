@@ -1,0 +1,158 @@
+"""The servo loop in its own process (fivebar_sim.servo): the same trajectory as the drive run in
+this process, commands applied by stamp whatever their order in the inbox, parameters taken
+between periods, the rings' accounting, and the node's report when that process dies."""
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from fivebar_dynamics.harmonic_drive import DriveParams
+from fivebar_sim import servo
+from fivebar_sim.drive import Command
+
+from rosutil import domain_id, node, wait_for
+
+RATE = 1000.0
+CFG = dict(torque_limit=0.0, substeps=10, hold="zoh", c_motor=0.0, c_link=0.0, kp=[300.0, 300.0],
+           kd=[2.0, 2.0], servo_update="stage", kp_link=[0.0, 0.0], kd_link=[0.0, 0.0],
+           initial_position=[0.1, 0.345], command_horizon_max=2.0, underrun_hold=10)
+
+
+def _commands(plant, n):
+    """n periods: a motor reference ramping away from rest at 0.5 rad/s, a torque wave."""
+    qa0 = plant.y[4:6].copy()
+    t = np.arange(n + 1) / RATE
+    q = qa0[None, :] + 0.5 * t[:, None] * np.array([1.0, -1.0])
+    qd = np.tile([0.5, -0.5], (n + 1, 1))
+    tau = 0.3 * np.sin(2 * np.pi * 5 * t)[:, None] * np.array([1.0, 0.5])
+    return q, qd, tau
+
+
+def _start(paper, n, ctl=None):
+    link = servo.ServoLink.create()
+    link.set_ctl(**dict(dict(kp1=CFG["kp"][0], kp2=CFG["kp"][1], kd1=CFG["kd"][0],
+                             kd2=CFG["kd"][1], underrun_hold=CFG["underrun_hold"]), **(ctl or {})))
+    link.set_ctl(gen=1)
+    proc = servo.start(link, dict(robot=paper, drive=DriveParams(), rate=RATE,
+                                  period_ns=int(1e9 / RATE), params=CFG, start_periods=n,
+                                  priority=0, max_periods=n))
+    return link, proc
+
+
+def _finish(link, proc, n):
+    assert wait_for(lambda: link.get("state") == servo.ENDED, timeout=60), link.text_message()
+    rows, lost = link.read_states(0)
+    link.set_ctl(stop=1)
+    assert proc.wait(timeout=10) == 0
+    assert lost == 0 and rows[:, servo.ROW_K].tolist() == list(range(n + 1))
+    return rows
+
+
+def test_servo_process_follows_the_local_drive_bit_for_bit(paper):
+    """Commands written into the inbox in a shuffled order, the clock started by `go`: every
+    state row equals the drive stepped here with the same commands in period order."""
+    n = 300
+    plant, drive = servo.make_drive(paper, DriveParams(), RATE, CFG)
+    q, qd, tau = _commands(plant, n)
+    ks = np.arange(n + 1)
+    link, proc = _start(paper, n)
+    order = np.random.default_rng(3).permutation(n + 1)
+    for chunk in np.array_split(order, 7):
+        assert link.put_commands(servo.command_rows(ks[chunk], q[chunk], qd[chunk],
+                                                    tau[chunk])) == len(chunk)
+    time.sleep(0.2)
+    assert link.get("started") == 0                       # it waits for go
+    link.set_ctl(go=1)
+    rows = _finish(link, proc, n)
+    for k in range(n + 1):
+        drive.buffer.insert(k, Command(tuple(q[k]), tuple(qd[k]), tuple(tau[k])), 0)
+    for k in range(n):
+        assert np.array_equal(rows[k, servo.ROW_Y:servo.ROW_Y + 12], plant.y), k
+        drive.step(k)
+    assert np.array_equal(rows[n, servo.ROW_Y:servo.ROW_Y + 12], plant.y)
+    assert np.array_equal(rows[n, servo.ROW_APPLIED:servo.ROW_APPLIED + 2], plant.applied)
+    assert link.get("underruns") == 0 and link.get("late") == 0
+    lat = link.lateness()
+    assert lat.count == n and lat.summary()["periods"] == n
+
+
+def test_servo_process_takes_its_parameters_and_counts_rejections(paper):
+    """A torque limit written before the start saturates every period at the limit; commands for
+    periods already applied are counted late, a different command for a buffered period as a
+    conflict, one beyond the horizon as too far ahead."""
+    n = 100
+    plant, _ = servo.make_drive(paper, DriveParams(), RATE, CFG)
+    q, qd, tau = _commands(plant, n)
+    tau[:] = [2.0, -2.0]
+    ks = np.arange(n + 1)
+    link, proc = _start(paper, n, ctl=dict(torque_limit=0.25, kp1=0.0, kp2=0.0, kd1=0.0,
+                                           kd2=0.0))
+    link.put_commands(servo.command_rows(ks, q, qd, tau))
+    other = tau[5:6] + 1.0
+    link.put_commands(servo.command_rows(ks[5:6], q[5:6], qd[5:6], other))     # conflict
+    link.put_commands(servo.command_rows(np.array([5000]), q[:1], qd[:1], tau[:1]))
+    link.set_ctl(go=1)
+    rows = _finish(link, proc, n)
+    assert np.allclose(rows[1:, servo.ROW_APPLIED:servo.ROW_APPLIED + 2], [0.25, -0.25])
+    assert link.get("saturated") == n
+    assert link.get("conflict") == 1 and link.get("too_far") == 1
+
+
+def test_servo_rings_account_for_what_they_cannot_hold():
+    link = servo.ServoLink.create()
+    rows = np.zeros((servo.N_INBOX + 5, servo.IN_W))
+    assert link.put_commands(rows) == servo.N_INBOX          # nobody reads: full
+    assert link.put_commands(rows[:1]) == 0
+    link.st[link.s["in_tail"]] = 10
+    assert link.put_commands(rows) == 10
+    n = servo.N_STATES + 37
+    for k in range(n):
+        link.states[k % servo.N_STATES, servo.ROW_K] = k
+    link.st[link.s["st_head"]] = n
+    got, lost = link.read_states(0)
+    assert lost == 37 and got[:, servo.ROW_K].tolist() == list(range(37, n))
+    got, lost = link.read_states(n - 3)
+    assert lost == 0 and got[:, servo.ROW_K].tolist() == [n - 3, n - 2, n - 1]
+    link.close()
+
+
+def test_a_dead_servo_process_stops_the_drives_and_says_so(paper):
+    """SIGKILL of the servo loop's process (as a crashed drive): the node reports an ERROR
+    diagnostic naming it, and keeps serving."""
+    from test_realtime import _Client
+    d = domain_id()
+    sim = node("joint_sim_node", "-p", "joint_sim_node:mode:=realtime",
+               "-p", "joint_sim_node:diagnostics_period:=0.01",
+               "-p", "joint_sim_node:wait_for_subscribers:=1", domain=d)
+    c = _Client(d)
+    try:
+        assert wait_for(lambda: c.pub.get_subscription_count() > 0 and c.diag, spin=c.spin,
+                        timeout=30)
+        pid = int(c.diag[-1][2]["servo_pid"])
+        os.kill(pid, signal.SIGKILL)
+        assert wait_for(lambda: any(lvl == 2 and "servo process exited with status -9" in m
+                                    for lvl, m, _ in c.diag), spin=c.spin, timeout=30)
+        assert sim.p.poll() is None
+    finally:
+        c.close()
+        sim.stop()
+
+
+@pytest.fixture(autouse=True)
+def _no_stray_children():
+    yield
+    assert not [p for p in os.listdir("/proc") if p.isdigit()
+                and _is_servo_of_this_test(int(p))]
+
+
+def _is_servo_of_this_test(pid):
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            cmd = f.read().split(b"\0")
+        with open(f"/proc/{pid}/stat") as f:
+            ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+    except OSError:
+        return False
+    return b"fivebar_sim.servo" in cmd and ppid == os.getpid()
