@@ -2,7 +2,8 @@
 
 For case D (2 s) and a 60 s plan (case D geometry, t_s = 30 s, s'(t_s) = 1/30: a slow law), each
 layout run --repeat times through `fivebar run --record`:
-  realtime, three processes + recorder at 1 kHz and 2 kHz, composed + recorder at 1 kHz:
+  realtime, three processes + recorder at 1 kHz and 2 kHz, composed + recorder at 1 kHz (and,
+  for comparison, three processes at 1 kHz with spin_margin 0: a servo loop that only sleeps):
     underruns, late commands, real-time factor, period lateness p50/p99/max and overruns, beside
     the lateness of a bare Python loop sleeping to the same absolute deadlines during the same run
     (the host's noise floor: a process of its own, at the servo loop's SCHED_FIFO priority, its
@@ -78,7 +79,7 @@ def servo_window(log, duration):
     return t, t + duration
 
 
-def realtime_run(plan, rate, composed, domain, tmp):
+def realtime_run(plan, rate, composed, domain, tmp, extra=()):
     """One realtime run with a bare deadline loop beside it; the loop's lateness is taken over the
     same wall-clock interval as the servo loop's plan."""
     out = os.path.join(tmp, "bare.npz")
@@ -88,7 +89,7 @@ def realtime_run(plan, rate, composed, domain, tmp):
                           os.path.join(tmp, "rt.mcap"), "--overwrite"]
     log = []
     try:
-        s = fivebar(args + (["--composed"] if composed else []), domain, log=log)
+        s = fivebar(args + (["--composed"] if composed else []) + list(extra), domain, log=log)
     finally:
         bare.terminate()
         bare.wait(timeout=30)
@@ -126,6 +127,9 @@ def main():
     a = ap.parse_args()
     domain = 150 + os.getpid() % 30
     tmp = tempfile.mkdtemp(prefix="fivebar_bench_")
+    sleep_only_file = os.path.join(tmp, "sleep_only.yaml")
+    with open(sleep_only_file, "w") as f:
+        f.write("/**/joint_sim_node:\n  ros__parameters:\n    spin_margin: 0.0\n")
     t_start = time.monotonic()
     ok = True
     for plan in a.plans.split(","):
@@ -141,17 +145,22 @@ def main():
                   f"{', '.join(f'{v:.2f}' for v in rtf)} (target >= 3 at 1 kHz); digest "
                   f"{'identical' if same else 'DIFFERS'} ({ls[0]['digest'][:12]}); max |C - "
                   f"C_plan| {ls[0]['err']:.3e} m", flush=True)
-        for rate, composed in ((1000, False), (2000, False), (1000, True)):
-            rows = [realtime_run(plan, rate, composed, domain, tmp) for _ in range(a.repeat)]
+        for rate, composed, sleep_only in ((1000, False, False), (2000, False, False),
+                                           (1000, True, False), (1000, False, True)):
+            extra = ["--params-file", sleep_only_file] if sleep_only else []
+            rows = [realtime_run(plan, rate, composed, domain, tmp, extra)
+                    for _ in range(a.repeat)]
             name = (f"realtime {rate} Hz, "
-                    f"{'composed' if composed else 'three processes'} + recorder")
+                    f"{'composed' if composed else 'three processes'} + recorder"
+                    + (", spin_margin 0 (sleeping to each deadline; not a target)"
+                       if sleep_only else ""))
             print(f"{plan:4s} {name}:", flush=True)
             for r in rows:
                 ratio = r["p99"] / r["bare_p99"] if r["bare_p99"] > 0 else float("nan")
                 derr = abs(r["err"] - ref[rate])
                 good = (r["underruns"] == 0 and r["late"] == 0 and abs(r["rtf"] - 1.0) <= 0.005
                         and ratio <= 1.5 and derr <= 1e-9 and r["goal"])
-                ok &= good
+                ok &= good or sleep_only
                 print(f"       underruns {r['underruns']}, late {r['late']}, "
                       f"real-time factor {r['rtf']:.5f}; lateness p50/p99/max "
                       f"{r['p50']:.0f}/{r['p99']:.0f}/{r['max']:.0f} us, "
@@ -159,7 +168,7 @@ def main():
                       f"{r['bare_p50']:.0f}/{r['bare_p99']:.0f}/{r['bare_max']:.0f} "
                       f"us (p99 ratio {ratio:.2f}); |err - lockstep| {derr:.1e} m; "
                       f"goal {'reached' if r['goal'] else 'NOT reached'} "
-                      f"{'' if good else '  <-- misses a target'}",
+                      f"{'' if good or sleep_only else '  <-- misses a target'}",
                       flush=True)
     print(f"bench_realtime: {'all targets met' if ok else 'some targets missed'} "
           f"({time.monotonic() - t_start:.0f} s)")

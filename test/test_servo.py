@@ -30,14 +30,14 @@ def _commands(plant, n):
     return q, qd, tau
 
 
-def _start(paper, n, ctl=None):
+def _start(paper, n, ctl=None, spin_ns=0):
     link = servo.ServoLink.create()
     link.set_ctl(**dict(dict(kp1=CFG["kp"][0], kp2=CFG["kp"][1], kd1=CFG["kd"][0],
                              kd2=CFG["kd"][1], underrun_hold=CFG["underrun_hold"]), **(ctl or {})))
     link.set_ctl(gen=1)
     proc = servo.start(link, dict(robot=paper, drive=DriveParams(), rate=RATE,
                                   period_ns=int(1e9 / RATE), params=CFG, start_periods=n,
-                                  priority=0, max_periods=n))
+                                  priority=0, max_periods=n, spin_ns=spin_ns))
     return link, proc
 
 
@@ -50,14 +50,16 @@ def _finish(link, proc, n):
     return rows
 
 
-def test_servo_process_follows_the_local_drive_bit_for_bit(paper):
-    """Commands written into the inbox in a shuffled order, the clock started by `go`: every
-    state row equals the drive stepped here with the same commands in period order."""
+@pytest.mark.parametrize("spin_ns", [0, 200_000])
+def test_servo_process_follows_the_local_drive_bit_for_bit(paper, spin_ns):
+    """Commands written into the inbox in a shuffled order, the clock started by `go` (sleeping
+    to each deadline, or polling its last 0.2 ms): every state row equals the drive stepped here
+    with the same commands in period order."""
     n = 300
     plant, drive = servo.make_drive(paper, DriveParams(), RATE, CFG)
     q, qd, tau = _commands(plant, n)
     ks = np.arange(n + 1)
-    link, proc = _start(paper, n)
+    link, proc = _start(paper, n, spin_ns=spin_ns)
     order = np.random.default_rng(3).permutation(n + 1)
     for chunk in np.array_split(order, 7):
         assert link.put_commands(servo.command_rows(ks[chunk], q[chunk], qd[chunk],
@@ -74,6 +76,8 @@ def test_servo_process_follows_the_local_drive_bit_for_bit(paper):
     assert np.array_equal(rows[n, servo.ROW_Y:servo.ROW_Y + 12], plant.y)
     assert np.array_equal(rows[n, servo.ROW_APPLIED:servo.ROW_APPLIED + 2], plant.applied)
     assert link.get("underruns") == 0 and link.get("late") == 0
+    # on deadlines: period n - 1 cannot start before (n - 1) periods of wall time
+    assert link.get("wall_last") - link.get("wall_first") >= (n - 1) * 1e9 / RATE
     lat = link.lateness()
     assert lat.count == n and lat.summary()["periods"] == n
 

@@ -52,3 +52,4 @@
     start_settle: 0.3          # s of wall time: after wait_for_subscribers observers matched, before period 0
     stall_timeout: 5.0         # s of wall time: lockstep waiting longer is reported as a stall
     realtime_priority: 50      # realtime: SCHED_FIFO priority of the servo loop, a process of its own (0: normal scheduling)
+    spin_margin: 0.0002        # s: realtime: the servo loop sleeps to this long before each deadline, then polls the clock (0: sleep only)

@@ -133,7 +133,12 @@ def declare_parameters(pr: Params):
                             "realtime: SCHED_FIFO priority of the servo loop (a process of "
                             "its own), memory locked (0: normal scheduling); refused by the "
                             "OS: a warning",
-                            lo=0, hi=99), )
+                            lo=0, hi=99),
+        spin_margin=d("spin_margin", 0.0002, "float",
+                      "realtime: the servo loop sleeps to this long before each deadline, then "
+                      "polls the clock (a wake-up without the scheduler's latency, at the cost "
+                      "of this much CPU per period), s (0: sleep to the deadline)", lo=0.0,
+                      hi=0.01), )
 
 
 class JointSimNode(Node):
@@ -227,6 +232,7 @@ class JointSimNode(Node):
             robot=self.p, drive=self.drive_params, rate=self.rate, period_ns=self.period_ns,
             params={k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in c.items()},
             start_periods=self.start_periods, priority=c["realtime_priority"],
+            spin_ns=min(sec_to_ns(c["spin_margin"]), self.period_ns),
             max_periods=self.max_time_ns // self.period_ns if self.max_time_ns else 0))
 
     def _write_ctl(self, **override):
@@ -539,9 +545,14 @@ class JointSimNode(Node):
                  color=(0.4, 0.4, 0.4, 1.0), points=pts[[0, 4]])])
 
     def real_time_factor(self):
-        if self.wall_first is None or self.wall_last is None or self.wall_last <= self.wall_first:
+        """Sim time over wall time from the first period's start to the end of the last one
+        stepped (realtime: the servo loop's own count and clock)."""
+        k, last = self.k, self.wall_last
+        if self.link is not None and self.link.get("started"):
+            k, last = int(self.link.get("k")), self.link.get("wall_last") * 1e-9
+        if self.wall_first is None or last is None or last <= self.wall_first:
             return math.nan
-        return (self.k - 1) * self.period_ns * 1e-9 / (self.wall_last - self.wall_first)
+        return (k - 1) * self.period_ns * 1e-9 / (last - self.wall_first)
 
     def drive_status(self) -> dict:
         """The drives' state and counts, from the local drive (lockstep) or the servo loop."""

@@ -310,12 +310,14 @@ class ServoLoop:
         self._set("started", 1)
         max_k = self.cfg["max_periods"]
         period = self.period_ns
+        spin = self.cfg["spin_ns"]
         while not self._orphaned():
             deadline = t0 + self.k * period
             now = time.monotonic_ns()
             if now < deadline:
-                time.sleep((deadline - now) * 1e-9)
-                continue
+                if deadline - now > spin:
+                    time.sleep((deadline - now - spin) * 1e-9)
+                continue                        # the last spin_margin: polling the clock
             self.lateness.add(now - deadline, period)
             before = self.drive.state
             try:
