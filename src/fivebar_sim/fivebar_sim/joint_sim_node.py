@@ -180,6 +180,7 @@ class JointSimNode(Node):
         self._ready = False
         self._matched = None
         self.link = self.proc = None
+        self._js_subs, self._js_at = 0, 0.0
         self.servo_seen = {"text_seq": 0, "state": servo.WAITING, "lost": 0,
                            **{r: 0 for r in servo.REASONS}}
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
@@ -502,6 +503,15 @@ class JointSimNode(Node):
         self.applied = self.plant.applied
         self._publish()
 
+    def _js_listened(self) -> bool:
+        """Anyone on joint_states (nobody: the serialisation is skipped). Asked every time while
+        nobody is, then once a second of wall time: the graph query costs as much as a publish."""
+        now = time.monotonic()
+        if not self._js_subs or now - self._js_at >= 1.0:
+            self._js_subs = self.pub_js.get_subscription_count()
+            self._js_at = now
+        return self._js_subs > 0
+
     def _publish(self):
         """Clock, joint states, end effector (and markers, diagnostics when due) of t_k."""
         t_ns = self.t_ns
@@ -512,7 +522,7 @@ class JointSimNode(Node):
             self.pub_clock.publish(cdr.encode_clock(t_ns))
         if self.k % self.state_every:
             pass
-        elif self.pub_js.get_subscription_count():     # nobody listening: skip the serialisation
+        elif self._js_listened():
             self.pub_js.publish(cdr.encode_joint_state(
                 t_ns, JOINTS,
                 (y[4], y[5], o["q1"], o["q2"], _wrap(o["psi1"] - o["q1"]),
