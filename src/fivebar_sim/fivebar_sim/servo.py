@@ -221,12 +221,13 @@ class ServoLoop:
     def _set(self, name, v):
         self.link.st[self.link.s[name]] = v
 
-    def take_inbox(self, limit=None):
+    def take_inbox(self, limit=None) -> int:
+        """Inbox rows into the drive's buffer (at most limit); how many were taken."""
         link = self.link
         head = int(link.ctl[link.c["in_head"]])
         n = head - self.in_tail if limit is None else min(head - self.in_tail, limit)
         if n <= 0:
-            return
+            return 0
         rows = link.inbox[np.arange(self.in_tail, self.in_tail + n) % N_INBOX].tolist()
         self.in_tail += n
         self._set("in_tail", self.in_tail)
@@ -241,6 +242,7 @@ class ServoLoop:
                 self._set(name, self.link.get(name) + 1)
                 if name != "duplicate":
                     self._set("last_reject_k", k)
+        return n
 
     def apply_ctl(self):
         c = self.link.ctl
@@ -289,17 +291,17 @@ class ServoLoop:
         link = self.link
         self.apply_ctl()
         self.write_state()
+        ahead = 0
         while not self._orphaned():                     # before the first period
-            self.take_inbox()
-            if (link.ctl[link.c["go"]]
-                    and self.drive.buffer.ahead(0) >= self.cfg["start_periods"]):
+            if self.take_inbox():
+                ahead = self.drive.buffer.ahead(0)
+                self._set("ahead", ahead)
+            if link.ctl[link.c["go"]] and ahead >= self.cfg["start_periods"]:
                 break
-            self._set("ahead", self.drive.buffer.ahead(0))
             self._set("heartbeat", time.monotonic_ns())
             time.sleep(0.0005)
         if self._orphaned():
             return
-        self._set("ahead", self.drive.buffer.ahead(0))
         self.set_priority()
         gc.collect()
         gc.freeze()
