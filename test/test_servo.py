@@ -65,7 +65,7 @@ def test_servo_process_follows_the_local_drive_bit_for_bit(paper, spin_ns):
         assert link.put_commands(servo.command_rows(ks[chunk], q[chunk], qd[chunk],
                                                     tau[chunk])) == len(chunk)
     time.sleep(0.2)
-    assert link.get("started") == 0                       # it waits for go
+    assert not link.started()                             # it waits for go
     link.set_ctl(go=1)
     rows = _finish(link, proc, n)
     for k in range(n + 1):

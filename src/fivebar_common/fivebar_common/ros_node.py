@@ -225,8 +225,9 @@ class Rejects:
         self.counts = {}
         self.logged = {}
 
-    def __call__(self, reason: str, detail: str = ""):
-        self.counts[reason] = self.counts.get(reason, 0) + 1
+    def __call__(self, reason: str, detail: str = "", n: int = 1):
+        """n messages rejected for reason (detail: the last one's)."""
+        self.counts[reason] = self.counts.get(reason, 0) + n
         now = time.monotonic()
         if now - self.logged.get(reason, -math.inf) >= 1.0:
             self.logged[reason] = now

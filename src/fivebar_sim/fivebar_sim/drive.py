@@ -29,8 +29,9 @@ class Command:
     def __post_init__(self):
         # the arrays the plant takes (built once, not in the period that applies the command)
         object.__setattr__(self, "tau", np.array(self.tau_ff, dtype=float))
+        r = self.ref()
         r8 = np.zeros(8)
-        r8[:len(self.ref())] = self.ref()
+        r8[:len(r)] = r
         object.__setattr__(self, "r8", r8)
 
     @property

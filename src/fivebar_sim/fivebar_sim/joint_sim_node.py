@@ -170,7 +170,6 @@ class JointSimNode(Node):
         self.conflicts = 0
         self.foreign = ""
         self.stalled = None
-        self.lateness = LatenessStats()
         self.latency = LatenessStats()
         self.wall_first = None
         self.wall_last = None
@@ -231,7 +230,7 @@ class JointSimNode(Node):
         c = self.cfg
         self.proc = servo.start(self.link, dict(
             robot=self.p, drive=self.drive_params, rate=self.rate, period_ns=self.period_ns,
-            params={k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in c.items()},
+            params=dict(c),
             start_periods=self.start_periods, priority=c["realtime_priority"],
             spin_ns=min(sec_to_ns(c["spin_margin"]), self.period_ns),
             max_periods=self.max_time_ns // self.period_ns if self.max_time_ns else 0))
@@ -396,14 +395,14 @@ class JointSimNode(Node):
         """The servo process keeps the deadlines; here: its start, its states published, its
         reports logged."""
         link = self.link
-        while keep_going() and not link.get("started"):
+        while keep_going() and not link.started():
             if self.ready():
                 link.set_ctl(go=1)
             self._wait_tick(ex, POLL_S * 5)
             self._servo_reports()
             if self.stopped:
                 break
-        if link.get("started"):
+        if link.started():
             self.wall_first = link.get("wall_first") * 1e-9
             self.get_logger().info(f"first period at t = 0.000000 s: the servo clock runs "
                                    f"({int(link.get('ahead'))} periods of commands buffered)")
@@ -460,10 +459,9 @@ class JointSimNode(Node):
             if n > seen[r]:
                 if r != "duplicate":
                     kk = int(link.get("last_reject_k"))
-                    for _ in range(n - seen[r]):
-                        self.rejects(f"{'too far ahead' if r == 'too_far' else r} command",
-                                     f"stamp {kk * self.period_ns * 1e-9:.6f} s, "
-                                     f"now {self.t_ns * 1e-9:.6f} s")
+                    self.rejects(f"{'too far ahead' if r == 'too_far' else r} command",
+                                 f"stamp {kk * self.period_ns * 1e-9:.6f} s, "
+                                 f"now {self.t_ns * 1e-9:.6f} s", n - seen[r])
                 seen[r] = n
         if self.proc.poll() is not None and self.stopped is None:
             self.stopped = f"servo process exited with status {self.proc.returncode}"
@@ -558,20 +556,21 @@ class JointSimNode(Node):
         """Sim time over wall time from the first period's start to the end of the last one
         stepped (realtime: the servo loop's own count and clock)."""
         k, last = self.k, self.wall_last
-        if self.link is not None and self.link.get("started"):
+        if self.link is not None and self.link.started():
             k, last = int(self.link.get("k")), self.link.get("wall_last") * 1e-9
         if self.wall_first is None or last is None or last <= self.wall_first:
             return math.nan
         return (k - 1) * self.period_ns * 1e-9 / (last - self.wall_first)
 
     def drive_status(self) -> dict:
-        """The drives' state and counts, from the local drive (lockstep) or the servo loop."""
+        """The drives' state and counts, from the local drive (lockstep) or the servo loop (with
+        its period lateness)."""
         if self.link is None:
             dr = self.drive
             return dict(state=dr.state, fault=dr.fault, underruns=dr.underruns, faults=dr.faults,
                         saturated=self.plant.saturated_periods, late=self.late,
                         duplicates=self.duplicates, conflicts=self.conflicts,
-                        buffered=dr.buffer.ahead(self.k), lateness=self.lateness)
+                        buffered=dr.buffer.ahead(self.k), lateness=None)
         g = self.link.get
         state = servo.STATE_NAMES[int(g("state"))]
         return dict(state=state, fault=self.link.text_message() if state == "fault" else None,
@@ -640,7 +639,7 @@ class JointSimNode(Node):
         if self.k == 0 and self.wall_first is None:
             vals["waiting_for"] = self._waiting_for()
         for key, stats in (("period_lateness", dr["lateness"]), ("wait", self.latency)):
-            if stats.count:
+            if stats is not None and stats.count:
                 vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})
         self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(st.level, st.name, st.message,
                                                                   st.hardware_id, vals)]))
@@ -658,7 +657,7 @@ class JointSimNode(Node):
         if self.wall_first is None or self.wall_last is None:
             return
         dr = self.drive_status()
-        lat = dr["lateness"].summary() if dr["lateness"].count else None
+        lat = dr["lateness"].summary() if dr["lateness"] and dr["lateness"].count else None
         extra = (f"; period lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
                  f"{lat['max_us']:.0f} us, {lat['overruns']} overrun(s)" if lat else "")
         self.get_logger().info(f"{self.k} periods in {self.wall_last - self.wall_first:.3f} s of "

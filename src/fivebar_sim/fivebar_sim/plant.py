@@ -509,30 +509,24 @@ def advance(prm, y, h, nsub, U, acc, servo, link):
     """integrate over one period with the drives' gains acting only where the period has a
     reference: the motor PD without one (servo false), the link law without a link reference
     (link false) are off for this period (prm is restored)."""
-    saved = np.empty(8)
+    off = np.empty(8, dtype=np.int64)        # the gain slots turned off
     n = 0
     if not servo:
         for j in range(KP1_, KD2_ + 1):
-            saved[n] = prm[j]
-            prm[j] = 0.0
+            off[n] = j
             n += 1
     if not link:
         for jj in range(2):
             for j in range(D0_ + NJ * jj + DKPL_, D0_ + NJ * jj + DKDL_ + 1):
-                saved[n] = prm[j]
-                prm[j] = 0.0
+                off[n] = j
                 n += 1
+    saved = np.empty(n)
+    for m in range(n):
+        saved[m] = prm[off[m]]
+        prm[off[m]] = 0.0
     st, i = integrate(prm, y, h, nsub, U, acc)
-    n = 0
-    if not servo:
-        for j in range(KP1_, KD2_ + 1):
-            prm[j] = saved[n]
-            n += 1
-    if not link:
-        for jj in range(2):
-            for j in range(D0_ + NJ * jj + DKPL_, D0_ + NJ * jj + DKDL_ + 1):
-                prm[j] = saved[n]
-                n += 1
+    for m in range(n):
+        prm[off[m]] = saved[m]
     return st, i
 
 

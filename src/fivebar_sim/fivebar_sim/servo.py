@@ -34,8 +34,7 @@ CTL = ("go", "stop", "gen", "kp1", "kp2", "kd1", "kd2", "kpl1", "kpl2", "kdl1", 
 # status block (the loop writes)
 ST = ("state", "k", "wall_first", "wall_last", "underruns", "faults", "saturated", "late",
       "duplicate", "conflict", "too_far", "last_reject_k", "ahead", "in_tail", "st_head",
-      "lat_count", "lat_max", "lat_overruns", "text_seq", "text_len", "heartbeat", "max_demand",
-      "started")
+      "lat_count", "lat_max", "lat_overruns", "text_seq", "text_len")
 WAITING, RUNNING, FAULT, STOPPED, ENDED = 0, 1, 2, 3, 4
 STATE_NAMES = {WAITING: "running", RUNNING: "running", FAULT: "fault", STOPPED: "stopped",
                ENDED: "running"}
@@ -89,6 +88,10 @@ class ServoLink:
 
     def get(self, name):
         return self.st[self.s[name]]
+
+    def started(self) -> bool:
+        """The loop has run its first period (it may have stopped since)."""
+        return self.get("state") != WAITING
 
     def set_ctl(self, **kw):
         for k, v in kw.items():
@@ -278,7 +281,6 @@ class ServoLoop:
         st[s["underruns"]] = d.underruns
         st[s["faults"]] = d.faults
         st[s["saturated"]] = p.saturated_periods
-        st[s["max_demand"]] = p.max_demand
         st[s["lat_count"]] = lat.count
         st[s["lat_max"]] = lat.max_ns
         st[s["lat_overruns"]] = lat.overruns
@@ -298,7 +300,6 @@ class ServoLoop:
                 self._set("ahead", ahead)
             if link.ctl[link.c["go"]] and ahead >= self.cfg["start_periods"]:
                 break
-            self._set("heartbeat", time.monotonic_ns())
             time.sleep(0.0005)
         if self._orphaned():
             return
@@ -309,17 +310,16 @@ class ServoLoop:
         t0 = time.monotonic_ns()
         self._set("wall_first", t0)
         self._set("state", RUNNING)
-        self._set("started", 1)
         max_k = self.cfg["max_periods"]
         period = self.period_ns
         spin = self.cfg["spin_ns"]
         while not self._orphaned():
             deadline = t0 + self.k * period
             now = time.monotonic_ns()
-            if now < deadline:
-                if deadline - now > spin:
-                    time.sleep((deadline - now - spin) * 1e-9)
-                continue                        # the last spin_margin: polling the clock
+            if deadline - now > spin:
+                time.sleep((deadline - now - spin) * 1e-9)
+            while now < deadline:               # the last spin_margin: polling the clock
+                now = time.monotonic_ns()
             self.lateness.add(now - deadline, period)
             before = self.drive.state
             try:
