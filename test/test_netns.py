@@ -58,12 +58,12 @@ def test_realtime_across_two_network_namespaces(two_hosts, tmp_path):
                  FASTDDS_BUILTIN_TRANSPORTS="UDPv4",
                  FASTRTPS_DEFAULT_PROFILES_FILE=os.path.join(CFG, "fastdds_network.xml"))
         return e
-    # the drives wait for the run's two observers of the states: its monitor and its recorder
+    # the drives wait for the observer of the states of a recorded run: its recorder
     sim = subprocess.Popen(["ip", "netns", "exec", ns_a, os.path.join(BIN, "joint_sim_node"),
                             "--ros-args",
                             "--params-file", os.path.join(CFG, "fivebar.yaml"), "--params-file",
                             os.path.join(CFG, "suite.yaml"), "-p", "joint_sim_node:mode:=realtime",
-                            "-p", "joint_sim_node:wait_for_subscribers:=2", "-p",
+                            "-p", "joint_sim_node:wait_for_subscribers:=1", "-p",
                             "joint_sim_node:start_buffer:=0.3"],
                            env=host_env(ip_b), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True)

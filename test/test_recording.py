@@ -327,8 +327,8 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
 def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
     """The recording's file system fills up mid-run (realtime; a filler file takes what is left
     once the drives report their first period): the recorder fails and says so, the robot
-    finishes its plan (summary from the run's own observer), the status is 1, and what was
-    written can be recovered."""
+    finishes its plan, the status is 1, the summary covers what was written, and that can be
+    recovered."""
     full = tmp_path / "full"
     full.mkdir()
     if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(full)],
@@ -362,8 +362,14 @@ def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
         assert ("fivebar run: the recorder failed (status 1): the run goes on unrecorded"
                 in text), text[-3000:]
         assert "No space left" in text
+        assert out.strip(), text[-3000:]
         s = json.loads(out)
-        assert s["recorder_failed"] and s["reached_goal"] and s["ee_error_max"] <= 1e-6
+        # the summary of what was written: a start of the plan, tracked as lockstep tracks it
+        assert s["recorder_failed"] and s["salvaged"], s
+        assert float(s["sim"]["sim_time"]) >= 2.0 and s["sim"]["level"] == 0
+        assert s["t_first"] == 0.0 and s["t_last"] <= 2.0 and s["samples"] >= 1
+        assert s["ee_error_max"] <= 1e-6
+        assert f"(up to t = {s['t_last']:.3f} s)" in text
         (full / "filler").unlink(missing_ok=True)
         out = tmp_path / "recovered.mcap"
         r = subprocess.run([os.path.join(BIN, "fivebar"), "mcap", "recover", str(rec), "-o",

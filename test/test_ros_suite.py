@@ -20,9 +20,12 @@ def _run(*args, status=0):
 
 
 @pytest.fixture(scope="module")
-def runs():
+def runs(tmp_path_factory):
+    """The second run is recorded: its digest comes from the file, the others' from the run's
+    observer."""
+    rec = tmp_path_factory.mktemp("runs") / "again.mcap"
     return {"three": _run("--case", "D", "--digest"),
-            "three_again": _run("--case", "D", "--digest"),
+            "three_again": _run("--case", "D", "--digest", "--record", str(rec)),
             "composed": _run("--case", "D", "--composed", "--digest")}
 
 
@@ -55,7 +58,9 @@ def test_composed_gives_the_same_result(runs):
 
 
 def test_lockstep_is_deterministic(runs):
+    """Two runs publish the same joint states, byte for byte: one seen live, one recorded."""
     a, b = runs["three"], runs["three_again"]
+    assert "record" not in a and b["record"].endswith("again.mcap")
     assert a["joint_states_count"] == b["joint_states_count"] == 2001
     assert a["joint_states_digest"] == b["joint_states_digest"]
 

@@ -1,11 +1,13 @@
 """Offline analysis of a recorded run (any rosbag2 MCAP holding the suite's topics)."""
 from __future__ import annotations
 
+import hashlib
 import json
 from collections import defaultdict
 
 import numpy as np
 
+from fivebar_common import cdr
 from fivebar_common.ros_interface import stamp_to_ns, window_stamps
 from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
 from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
@@ -16,6 +18,18 @@ SUITE = ("fivebar/end_effector", "joint_states", "fivebar/joint_command", "fiveb
 
 class AnalysisError(ValueError):
     pass
+
+
+def joint_states_digest(raw, end_ns):
+    """SHA-256 of the serialized joint states stamped up to end_ns, in stamp order (one per
+    stamp, the last received): equal for two runs exactly when they published the same states.
+    Returns (hex digest, count)."""
+    by_stamp = {cdr.Reader(b).time(): bytes(b) for b in raw}
+    keys = sorted(k for k in by_stamp if k <= end_ns)
+    h = hashlib.sha256()
+    for k in keys:
+        h.update(by_stamp[k])
+    return h.hexdigest(), len(keys)
 
 
 def _suffix(topics, name):
@@ -63,6 +77,8 @@ def load(path, progress=None):
                     dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding,
                                                                      schema)
                 data[key].append(dec(message.data))
+                if key == "joint_states":
+                    data["joint_states_raw"].append(message.data)
             n += 1
             if progress and n % 200_000 == 0:
                 progress(n)
@@ -175,7 +191,7 @@ def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
         # a joint state at t carries the torque applied over the period that ends at t
         period = int(np.min(np.diff(ck)))
         demand = np.array([cmd.get(k - period, (np.nan, np.nan))[:2] for k in jk[1:]],
-                          dtype=float)
+                          dtype=float).reshape(-1, 2)
         sat = np.abs(demand - eff[1:, :2]) > 1e-9 * np.maximum(1.0, np.abs(demand))
         out["saturated_periods"] = int(np.sum(np.any(sat & np.isfinite(demand), axis=1)))
     try:
@@ -260,6 +276,10 @@ def analyze(path, progress=None) -> dict:
     plan_doc = plans.get(followed, next(iter(plans.values()), None))
     t_all = [t for v in stats.values() for t in v]
     out = analyze_data(plan_doc, ee, cmd, js, diag)
+    if data.get("joint_states_raw") and plan_doc is not None:
+        end = int(round((out["t_start"] + out["duration"]) * 1e9))
+        out["joint_states_digest"], out["joint_states_count"] = joint_states_digest(
+            data["joint_states_raw"], end)
     out["file"] = str(path)
     out["topics"] = topic_table(stats, all_counts)
     out["messages"] = int(sum(all_counts.values()))

@@ -27,9 +27,10 @@ def remaps(namespace: str) -> list:
     return [("/clock", f"/{ns}/clock")] if ns else []
 
 
-def observers(record: bool) -> int:
-    """wait_for_subscribers of the drives: the run's own observer, and the recorder."""
-    return 1 + (1 if record else 0)
+def observers(record: bool, monitor: bool = True) -> int:
+    """wait_for_subscribers of the drives: the recorder, and the run's own observer when it takes
+    the per-period streams itself (`fivebar watch`; `fivebar run` when it does not record)."""
+    return int(record) + int(monitor)
 
 
 def recorder_command(output: str, overwrite: bool, namespace: str) -> list:

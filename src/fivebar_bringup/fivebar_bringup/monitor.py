@@ -1,7 +1,6 @@
 """In-run observer used by `fivebar run`: collects the suite's topics and summarises a run."""
 from __future__ import annotations
 
-import hashlib
 import json
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -14,15 +13,19 @@ from std_msgs.msg import String
 from fivebar_common import cdr
 from fivebar_common.ros_interface import stamp_to_ns
 
-from .analysis import commands_of
+from .analysis import commands_of, joint_states_digest
 from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM
 
 
 class Monitor(Node):
     """Per-tick topics are taken raw (serialized) during the run and decoded afterwards, so that
-    observing costs the loop as little as possible."""
+    observing costs the loop as little as possible. With streams=False (a recorded run: its
+    summary and digest come from the recording) it takes none of them, so that the drives'
+    per-period messages have one reader, the recorder, and not two (a second reader cost lockstep
+    a quarter of its speed); it then follows the run by the plan, the status and the
+    diagnostics."""
 
-    def __init__(self, namespace="", digest=False, commands=False):
+    def __init__(self, namespace="", digest=False, commands=False, streams=True):
         super().__init__("fivebar_run_monitor", namespace=namespace)
         self.plans = {}
         self.first_plan = None
@@ -31,7 +34,7 @@ class Monitor(Node):
         self.followed = []
         self.status = None
         self._raw = {"ee": [], "cmd": [], "js": []}
-        self.ee, self.js_raw, self.cmd = {}, {}, {}          # decoded from _raw by decode()
+        self.ee, self.cmd = {}, {}          # decoded from _raw by decode()
         # the drives' status up to the first report at or after the plan's end
         self.sim_diag = {}
         # their last report after it (the run's teardown; external drives starved of commands once
@@ -42,11 +45,12 @@ class Monitor(Node):
         self.create_subscription(String, "fivebar/planner_status", self._status,
                                  QOS_LATCHED_READER)
         self._subs = []
-        if commands:
+        self.streams = streams
+        if commands and streams:
             self._subs.append(self.create_subscription(JointTrajectory, "fivebar/joint_command",
                                                        self._raw["cmd"].append, QOS_OBSERVE,
                                                        raw=True))
-        if digest:
+        if digest and streams:
             self._subs.append(self.create_subscription(JointState, "joint_states",
                                                        self._raw["js"].append,
                                                        QOS_OBSERVE, raw=True))
@@ -71,9 +75,11 @@ class Monitor(Node):
         matched: then nothing of the run is missed."""
         if not self.armed and self.plan_doc is not None and all(s.get_publisher_count() > 0 for s
                                                                 in self._subs):
+            self.armed = True
+            if not self.streams:
+                return True
             self.create_subscription(PointStamped, "fivebar/end_effector", self._raw["ee"].append,
                                      QOS_OBSERVE, raw=True)
-            self.armed = True
         return self.armed
 
     def decode(self):
@@ -83,10 +89,6 @@ class Monitor(Node):
         for b in self._raw["ee"]:
             m = deserialize_message(b, PointStamped)
             self.ee[stamp_to_ns(m.header.stamp)] = (m.point.x, m.point.y)
-        self.js_raw = {}
-        for b in self._raw["js"]:
-            m = deserialize_message(b, JointState)
-            self.js_raw[stamp_to_ns(m.header.stamp)] = bytes(b)
         self.cmd = commands_of(deserialize_message(b, JointTrajectory) for b in self._raw["cmd"])
 
     @property
@@ -184,15 +186,12 @@ def summarize_run(mon: Monitor, recording=None) -> dict:
         out["peak_command"] = [float(mon.dyn_diag["peak_command_1"]),
                                float(mon.dyn_diag["peak_command_2"])]
         out["commands"] = int(mon.dyn_diag["commands"])
-    end = mon.t_end_ns()
-    keys = [k for k in sorted(mon.js_raw) if end is None or k <= end]
-    h = hashlib.sha256()
-    for k in keys:
-        h.update(mon.js_raw[k])
     if mon._raw["js"]:
-        out["joint_states_digest"] = h.hexdigest()
-        out["joint_states_count"] = len(keys)
-    out["received"] = {"fivebar/end_effector": len(mon._raw["ee"]),
-                       "fivebar/joint_command": len(mon._raw["cmd"]),
-                       "joint_states": len(mon._raw["js"])}
+        end = mon.t_end_ns()
+        out["joint_states_digest"], out["joint_states_count"] = joint_states_digest(
+            mon._raw["js"], end if end is not None else 1 << 62)
+    if mon.streams:
+        out["received"] = {"fivebar/end_effector": len(mon._raw["ee"]),
+                           "fivebar/joint_command": len(mon._raw["cmd"]),
+                           "joint_states": len(mon._raw["js"])}
     return out

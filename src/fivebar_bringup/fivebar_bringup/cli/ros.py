@@ -171,7 +171,7 @@ def _overrides(args, spec, given_plan):
         sim["kp"] = [float(v) for v in args.kp]
     if args.kd:
         sim["kd"] = [float(v) for v in args.kd]
-    sim["wait_for_subscribers"] = observers(bool(args.record))
+    sim["wait_for_subscribers"] = observers(bool(args.record), monitor=not args.record)
     return sets
 
 
@@ -333,8 +333,9 @@ class RunSupervisor:
                 self._say(f"the recorder failed (status {rc}) before the first period: nothing "
                           "has moved, the run is not started")
                 return 1
-            self._say(f"the recorder failed (status {rc}): the run goes on unrecorded; "
-                      f"`fivebar mcap recover {self.args.record}` salvages what was written")
+            self._say(f"the recorder failed (status {rc}): the run goes on unrecorded; its "
+                      f"summary will cover what was written, and `fivebar mcap recover "
+                      f"{self.args.record}` salvages it")
         dead = [(n, p.returncode) for n, p in self.procs
                 if p.poll() is not None and n != "recorder"]
         if dead and dead[0][1] == 2 and self.started is None:
@@ -362,7 +363,7 @@ class RunSupervisor:
         remap = ["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []
         rclpy.init(args=["fivebar_run"] + remap)
         self.mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=self.args.digest,
-                                   commands=self.args.digest)
+                                   commands=self.args.digest, streams=not self.args.record)
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         self.ex = EventsExecutor()
         self.ex.add_node(self.mon)
@@ -387,6 +388,24 @@ class RunSupervisor:
                 signal.signal(s, h)
         return code
 
+    def _salvage(self):
+        """A failed recorder's file, rebuilt into a temporary MCAP (None if nothing is left)."""
+        import struct
+        import tempfile
+
+        from ..mcap_io import recover
+        if not os.path.exists(self.args.record):
+            return None
+        tmp = tempfile.NamedTemporaryFile(prefix="fivebar_salvage_", suffix=".mcap", delete=False)
+        tmp.close()
+        try:
+            recover(self.args.record, tmp.name)
+        except (OSError, ValueError, struct.error) as e:
+            self._say(f"nothing could be salvaged from {self.args.record}: {e}")
+            os.unlink(tmp.name)
+            return None
+        return tmp
+
     def _on_signal(self, signum, frame):
         self.interrupted = True
 
@@ -405,7 +424,14 @@ class RunSupervisor:
         if self.recorder_failed is None and rec_status not in (0, -signal.SIGINT):
             self.recorder_failed = rec_status          # it failed on closing the file
         complete = args.record and self.recorder_failed is None and os.path.exists(args.record)
-        summary = mon_mod.summarize_run(self.mon, args.record if complete else None)
+        salvage = None if complete or not args.record else self._salvage()
+        summary = mon_mod.summarize_run(self.mon, args.record if complete else salvage
+                                        and salvage.name)
+        if salvage is not None:
+            summary["salvaged"] = True
+            self._say(f"the summary covers the part of the recording that was written (up to "
+                      f"t = {summary.get('t_last', 0.0):.3f} s)")
+            os.unlink(salvage.name)
         sim = summary.get("sim", {})
         rtf = sim.get("real_time_factor")
         summary.update(wall_time=self.wall, sim_time=summary.get("t_last", 0.0),
@@ -440,12 +466,19 @@ def run_status(code, summary, who, log):
     return code
 
 
+def _spin_for(ex, seconds):
+    """Serve every callback that comes within `seconds` (one call, not one per message: the
+    observer takes a message per period)."""
+    from rclpy.task import Future
+    ex.spin_until_future_complete(Future(), timeout_sec=seconds)
+
+
 def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=None):
     """Spin the run's observer until the plan is done (0), the drives report an ERROR or no end
     comes within timeout s (1), interrupted() (130), or check() returns a status."""
     t0, next_check = time.monotonic(), 0.0
     while True:
-        ex.spin_once(timeout_sec=0.05)
+        _spin_for(ex, 0.05)
         mon.arm()
         if time.monotonic() >= next_check:
             next_check = time.monotonic() + 1.0
@@ -478,7 +511,7 @@ def drain(mon, ex, code):
     end = time.monotonic() + 0.5
     while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic()
                                      < end + 10):
-        ex.spin_once(timeout_sec=0.05)
+        _spin_for(ex, 0.05)
 
 
 def cmd_watch(args):
