@@ -326,7 +326,7 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
 
 def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
     """The recording's file system fills up mid-run (realtime; a filler file takes what is left
-    once the drives report their first period): the recorder fails and says so, the robot
+    1.2 s after the drives report their first period): the recorder fails and says so, the robot
     finishes its plan, the status is 1, the summary covers what was written, and that can be
     recovered."""
     full = tmp_path / "full"
@@ -346,6 +346,7 @@ def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
                 assert wait_for(lambda: "first period at t = 0" in log.read_text()
                                 or p.poll() is not None, 60)
                 assert p.poll() is None, log.read_text()[-3000:]
+                time.sleep(1.2)     # two flushes (0.5 s) of the plan's start are in the file
                 try:                # the recording may have filled the 16 MB itself by now
                     with open(full / "filler", "wb") as f:
                         while True:
@@ -367,7 +368,7 @@ def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
         # the summary of what was written: a start of the plan, tracked as lockstep tracks it
         assert s["recorder_failed"] and s["salvaged"], s
         assert float(s["sim"]["sim_time"]) >= 2.0 and s["sim"]["level"] == 0
-        assert s["t_first"] == 0.0 and s["t_last"] <= 2.0 and s["samples"] >= 1
+        assert s["t_first"] == 0.0 and 0.5 <= s["t_last"] <= 2.0, s
         assert s["ee_error_max"] <= 1e-6
         assert f"(up to t = {s['t_last']:.3f} s)" in text
         (full / "filler").unlink(missing_ok=True)
