@@ -7,7 +7,8 @@ layout run --repeat times through `fivebar run --record`:
     underruns, late commands, real-time factor, period lateness p50/p99/max and overruns, beside
     the lateness of a bare Python loop sleeping to the same absolute deadlines during the same run
     (the host's noise floor: a process of its own, at the servo loop's SCHED_FIFO priority, its
-    lateness taken over the same wall-clock interval as the servo loop's plan), max
+    deadlines the servo loop's, the multiples of the period on the monotonic clock, its lateness
+    taken over the same wall-clock interval as the servo loop's plan), max
     abs(C - C_plan) against lockstep's;
   lockstep, three processes + recorder: real-time factor and the joint-state digest.
 
@@ -39,7 +40,7 @@ if prio > 0:
 n = int(300e9 / period)
 wall = np.empty(n, dtype=np.int64)
 late = np.empty(n, dtype=np.int64)
-t0 = time.monotonic_ns() + period
+t0 = (time.monotonic_ns() // period + 2) * period     # the servo loop's grid: multiples
 k = 0
 while k < n and not stop:
     dl = t0 + k * period

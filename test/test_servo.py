@@ -76,10 +76,20 @@ def test_servo_process_follows_the_local_drive_bit_for_bit(paper, spin_ns):
     assert np.array_equal(rows[n, servo.ROW_Y:servo.ROW_Y + 12], plant.y)
     assert np.array_equal(rows[n, servo.ROW_APPLIED:servo.ROW_APPLIED + 2], plant.applied)
     assert link.get("underruns") == 0 and link.get("late") == 0
-    # on deadlines: period n - 1 cannot start before (n - 1) periods of wall time
+    # on deadlines: period n - 1 cannot start before (n - 1) periods of wall time; period 0 on a
+    # multiple of the period of the monotonic clock
     assert link.get("wall_last") - link.get("wall_first") >= (n - 1) * 1e9 / RATE
+    assert int(link.get("wall_first")) % round(1e9 / RATE) == 0
     lat = link.lateness()
     assert lat.count == n and lat.summary()["periods"] == n
+
+
+def test_first_deadline_is_a_multiple_of_the_period_at_least_a_period_ahead():
+    rng = np.random.default_rng(5)
+    for period in (500_000, 1_000_000, 333_333):
+        for now in rng.integers(0, 10 ** 15, 200).tolist() + [0, period, 7 * period - 1]:
+            t0 = servo.first_deadline(now, period)
+            assert t0 % period == 0 and period < t0 - now <= 2 * period
 
 
 def test_servo_process_takes_its_parameters_and_counts_rejections(paper):

@@ -1,8 +1,8 @@
 """The drives' servo loop in a process of its own (no rclpy), as a servo amplifier's firmware runs
-on its own processor: absolute deadlines on the monotonic clock, the command buffer, the drive
-and the plant. The ROS node (joint_sim_node) is its host interface: it writes the decoded
-commands into an inbox and publishes the states the loop writes into a ring, so that no DDS
-call, executor callback or Python collection of the node can delay a period.
+on its own processor: absolute deadlines on the monotonic clock (multiples of the period), the
+command buffer, the drive and the plant. The ROS node (joint_sim_node) is its host interface: it
+writes the decoded commands into an inbox and publishes the states the loop writes into a ring,
+so that no DDS call, executor callback or Python collection of the node can delay a period.
 
 Both sides share one anonymous memory file (memfd, inherited by the child: nothing on the file
 system, nothing left behind). Each ring has one writer; a writer fills a row, then advances the
@@ -307,7 +307,7 @@ class ServoLoop:
         gc.collect()
         gc.freeze()
         gc.disable()                # the loop allocates little; collections only between periods
-        t0 = time.monotonic_ns()
+        t0 = first_deadline(time.monotonic_ns(), self.period_ns)
         self._set("wall_first", t0)
         self._set("state", RUNNING)
         max_k = self.cfg["max_periods"]
@@ -369,6 +369,14 @@ class ServoLoop:
         except OSError as e:
             note += f"; memory not locked ({e})"
         self.say(note)
+
+
+def first_deadline(now_ns: int, period_ns: int) -> int:
+    """Period 0 starts at the first multiple of the period on the monotonic clock at least one
+    period after now_ns: the periods of every run, and of every loop on the host at that rate,
+    start at the same instants of that clock (as distributed clocks align the cycles of drives on
+    one bus), whatever the start-up took."""
+    return (now_ns // period_ns + 2) * period_ns
 
 
 def _die_with_parent():
