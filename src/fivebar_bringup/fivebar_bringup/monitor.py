@@ -72,7 +72,7 @@ class Monitor(Node):
 
     def arm(self):
         """Subscribe to fivebar/end_effector, which the sim waits for, once the other streams are
-        matched: then nothing of the run is missed."""
+        matched: then nothing of the run is missed (with streams=False: nothing to subscribe)."""
         if not self.armed and self.plan_doc is not None and all(s.get_publisher_count() > 0 for s
                                                                 in self._subs):
             self.armed = True

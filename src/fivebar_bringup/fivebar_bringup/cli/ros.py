@@ -425,13 +425,15 @@ class RunSupervisor:
             self.recorder_failed = rec_status          # it failed on closing the file
         complete = args.record and self.recorder_failed is None and os.path.exists(args.record)
         salvage = None if complete or not args.record else self._salvage()
-        summary = mon_mod.summarize_run(self.mon, args.record if complete else salvage
-                                        and salvage.name)
+        source = args.record if complete else salvage.name if salvage is not None else None
+        summary = mon_mod.summarize_run(self.mon, source)
         if salvage is not None:
-            summary["salvaged"] = True
-            self._say(f"the summary covers the part of the recording that was written (up to "
-                      f"t = {summary.get('t_last', 0.0):.3f} s)")
             os.unlink(salvage.name)
+            summary["salvaged"] = True
+            self._say(f"nothing of the plan is in what the recorder wrote: {summary['error']}"
+                      if "error" in summary else
+                      f"the summary covers the part of the recording that was written (up to "
+                      f"t = {summary.get('t_last', 0.0):.3f} s)")
         sim = summary.get("sim", {})
         rtf = sim.get("real_time_factor")
         summary.update(wall_time=self.wall, sim_time=summary.get("t_last", 0.0),
