@@ -32,6 +32,7 @@ DURATION = {"D": 2.0, "60s": 60.0}
 BARE = r"""
 import os, signal, sys, time
 import numpy as np
+from fivebar_sim.servo import first_deadline
 period = int(sys.argv[1]); prio = int(sys.argv[2]); out = sys.argv[3]
 stop = []
 signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
@@ -40,7 +41,7 @@ if prio > 0:
 n = int(300e9 / period)
 wall = np.empty(n, dtype=np.int64)
 late = np.empty(n, dtype=np.int64)
-t0 = (time.monotonic_ns() // period + 2) * period     # the servo loop's grid: multiples
+t0 = first_deadline(time.monotonic_ns(), period)      # the servo loop's grid
 k = 0
 while k < n and not stop:
     dl = t0 + k * period

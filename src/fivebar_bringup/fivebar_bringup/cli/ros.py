@@ -389,22 +389,23 @@ class RunSupervisor:
         return code
 
     def _salvage(self):
-        """A failed recorder's file, rebuilt into a temporary MCAP (None if nothing is left)."""
+        """A failed recorder's file, rebuilt into a temporary MCAP: its path (None if nothing is
+        left)."""
         import struct
         import tempfile
 
         from ..mcap_io import recover
         if not os.path.exists(self.args.record):
             return None
-        tmp = tempfile.NamedTemporaryFile(prefix="fivebar_salvage_", suffix=".mcap", delete=False)
-        tmp.close()
+        fd, path = tempfile.mkstemp(prefix="fivebar_salvage_", suffix=".mcap")
+        os.close(fd)
         try:
-            recover(self.args.record, tmp.name)
+            recover(self.args.record, path)
         except (OSError, ValueError, struct.error) as e:
             self._say(f"nothing could be salvaged from {self.args.record}: {e}")
-            os.unlink(tmp.name)
+            os.unlink(path)
             return None
-        return tmp
+        return path
 
     def _on_signal(self, signum, frame):
         self.interrupted = True
@@ -425,10 +426,9 @@ class RunSupervisor:
             self.recorder_failed = rec_status          # it failed on closing the file
         complete = args.record and self.recorder_failed is None and os.path.exists(args.record)
         salvage = None if complete or not args.record else self._salvage()
-        source = args.record if complete else salvage.name if salvage is not None else None
-        summary = mon_mod.summarize_run(self.mon, source)
+        summary = mon_mod.summarize_run(self.mon, args.record if complete else salvage)
         if salvage is not None:
-            os.unlink(salvage.name)
+            os.unlink(salvage)
             summary["salvaged"] = True
             self._say(f"nothing of the plan is in what the recorder wrote: {summary['error']}"
                       if "error" in summary else
