@@ -430,10 +430,13 @@ class RunSupervisor:
         if salvage is not None:
             os.unlink(salvage)
             summary["salvaged"] = True
-            self._say(f"nothing of the plan is in what the recorder wrote: {summary['error']}"
-                      if "error" in summary else
-                      f"the summary covers the part of the recording that was written (up to "
-                      f"t = {summary.get('t_last', 0.0):.3f} s)")
+            if "error" in summary:          # it names the temporary file; the user knows theirs
+                summary["error"] = summary["error"].replace(salvage, args.record)
+                self._say(f"nothing of the plan is in what the recorder wrote: "
+                          f"{summary['error']}")
+            else:
+                self._say(f"the summary covers the part of the recording that was written (up "
+                          f"to t = {summary.get('t_last', 0.0):.3f} s)")
         sim = summary.get("sim", {})
         rtf = sim.get("real_time_factor")
         summary.update(wall_time=self.wall, sim_time=summary.get("t_last", 0.0),
