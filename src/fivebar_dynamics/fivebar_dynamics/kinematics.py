@@ -77,6 +77,9 @@ def leg_point(p: RobotParams, leg: int, x, y):
 
     def what(idx, bx, by, d, lo, hi):
         at = f" (instant index {idx})" if isinstance(x, np.ndarray) else ""
+        if d == 0:
+            return (f"point C = ({bx:.6g}, {by:.6g}) m{at} is on the base joint of {name}: the "
+                    f"leg's angle is undefined there (C must differ from the base joint)")
         return (f"point C = ({bx:.6g}, {by:.6g}) m{at} is out of reach of {name}: its distance "
                 f"to the base joint is {d:.6g} m, reachable range [{lo:.6g}, {hi:.6g}] m")
 

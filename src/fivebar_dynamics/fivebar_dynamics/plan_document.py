@@ -7,8 +7,10 @@ import hashlib
 import json
 import math
 
+from fivebar_common.limits import MAX_PERIODS, RATE_MAX
 from fivebar_common.ros_interface import MessageError
 
+from .motion_check import MotionError, check_motion
 from .params import RobotParams
 from .trajectory import (CONDITION_TOL, ChebLaw, CrossingInfo, LineTrajectory, PathTrajectory,
                          WaypointPath, condition_residual)
@@ -48,7 +50,7 @@ def plan_document(plan, t_start: float, rate: float) -> dict:
 
 
 # a plan's table is evaluated whole: bound the work before it starts
-MAX_PLAN_PERIODS = 10_000_000
+MAX_PLAN_PERIODS = MAX_PERIODS
 MAX_PLAN_DEGREE = 200
 MAX_WAYPOINTS = 20
 
@@ -97,7 +99,7 @@ def trajectory_from_document(doc, p):
         sp = doc["spec"]
         if not isinstance(sp, dict):
             raise MessageError("plan spec is not a mapping")
-        rate = _number(doc["rate"], "rate", 0.0, 20000.0, lo_open=True)
+        rate = _number(doc["rate"], "rate", 0.0, RATE_MAX, lo_open=True)
         T = _number(sp["duration"], "spec.duration", 0.0, MAX_PLAN_PERIODS / rate, lo_open=True)
         t_start = _number(doc["t_start"], "t_start", 0.0, 1e9)
         if abs(t_start * rate - round(t_start * rate)) > 1e-6:
@@ -139,6 +141,10 @@ def trajectory_from_document(doc, p):
             _, rel, _ = condition_residual(p, traj, t_s)
             traj.crossings.append(CrossingInfo(t_s,
                                                bool(c["imposed"]) and abs(rel) < CONDITION_TOL))
+        try:
+            check_motion(p, traj)
+        except MotionError as e:
+            raise MessageError(f"plan motion: {e}") from None
         return traj, t_start, rate, plan_id
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         if isinstance(e, MessageError):

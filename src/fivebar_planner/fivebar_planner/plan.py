@@ -22,6 +22,8 @@ from scipy.optimize import brentq
 
 from fivebar_dynamics.dynamics import wrench_jets
 from fivebar_dynamics.kinematics import KinematicsError, leg_jets, type1_measures, type2_measure
+from fivebar_dynamics.motion_check import (SAMPLES, TYPE1_MIN, MotionError, check_motion,
+                                           check_rest)
 from fivebar_dynamics.params import RobotParams
 from fivebar_dynamics.trajectory import (CONDITION_TOL, LinePath, PathTrajectory, WaypointPath,
                                          condition_residual)
@@ -29,8 +31,6 @@ from fivebar_dynamics.trajectory import (CONDITION_TOL, LinePath, PathTrajectory
 from .polylaw import PolyLaw
 
 MODELS = ("rigid", "flexible")
-TYPE1_MIN = 1e-3
-SAMPLES = 4001
 
 
 class PlanError(ValueError):
@@ -198,6 +198,10 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
     if spec.model not in MODELS:
         raise PlanError(f"model = {spec.model!r} is invalid: must be one of {MODELS}")
     roots = find_crossings(p, path)
+    try:
+        check_rest(p, path.start, path.goal)
+    except MotionError as e:
+        raise PlanError(str(e)) from None
     end_order = 2 if spec.model == "rigid" else 4
     conds = []
     for k in range(end_order + 1):
@@ -244,6 +248,10 @@ def build_plan(spec: PlanSpec, p: RobotParams | None = None) -> Plan:
             raise PlanError(f"the crossing condition t_s . W_p = 0 at t_s = {c.t_s:.9g} s cannot "
                             f"be met at this duration (relative residual {c.residual_rel:.3g}, "
                             f"tolerance {CONDITION_TOL:g})")
+    try:
+        check_motion(p, plan)
+    except MotionError as e:
+        raise PlanError(str(e)) from None
     return plan
 
 
