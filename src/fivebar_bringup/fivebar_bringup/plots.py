@@ -77,7 +77,7 @@ def plot_feedforward(plan, ff, path):
     plt.close(fig)
 
 
-def plot_optimum(path, p, plan, baseline, torque_limit=None):
+def plot_optimum(path, p, plan, baseline, torque_limit=None, drive=None):
     """Motor torques over time of an optimised law and of the paper's law, s(t), and the path
     with the singular loci and its crossing points."""
     from fivebar_dynamics.feedforward import torque_along
@@ -99,7 +99,7 @@ def plot_optimum(path, p, plan, baseline, torque_limit=None):
     ax_path.legend(fontsize=8)
     for pl, name, ls in ((plan, "optimised", "-"), (baseline, "paper's law", "--")):
         t = np.linspace(0.0, pl.T, max(2, int(pl.T * 2000) + 1))
-        tau = torque_along(p, pl, t)
+        tau = torque_along(p, pl, t, drive=drive)
         for i in range(2):
             ax[0].plot(t, tau[:, i], ls=ls, label=f"{name}, actuator {i + 1} "
                        f"(T = {pl.T:.4g} s, peak {np.max(np.abs(tau)):.4g} N m)")

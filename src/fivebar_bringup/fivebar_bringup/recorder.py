@@ -70,6 +70,12 @@ def check_output(opts):
     parent = os.path.dirname(os.path.abspath(target))
     if opts.output and not os.access(parent, os.W_OK):
         raise RecorderError(f"cannot write {target}: {parent} is not a writable directory")
+    if opts.output and not exists:
+        try:            # a real probe: /proc or a read-only mount pass os.access as root
+            os.close(os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+            os.unlink(target)
+        except OSError as e:
+            raise RecorderError(f"cannot write {target}: {e.strerror}") from None
 
 
 class Recorder(Node):

@@ -25,6 +25,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from fivebar_common.clock_guard import ClockGuard
+from fivebar_common.limits import HOLDS, RATE_MAX
 from fivebar_common.ros_interface import (COMMAND_JOINTS, FRAME, SETPOINT_CHANNELS, MessageError,
                                           sec_to_ns, setpoint_jet, window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects,
@@ -51,10 +52,10 @@ class DynamicsNode(Node):
         self.p = declare_robot(pr)
         self.drive_params = declare_drive(pr)
         self.rate = pr.declare("rate", 1000.0, "float", "control rate, Hz (the setpoints' grid)",
-                               lo=0.0, lo_open=True, hi=20000.0)
+                               lo=0.0, lo_open=True, hi=RATE_MAX)
         self.hold = pr.declare("hold", "zoh", "str",
                                "zoh: period-mean torque; foh: torque at the period end",
-                               choices=("zoh", "foh"))
+                               choices=HOLDS)
         self.model = pr.declare("model", "plan", "str",
                                 "feedforward model: the plan's, flexible or rigid",
                                 choices=("plan", "flexible", "rigid"))

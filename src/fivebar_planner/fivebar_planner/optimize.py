@@ -38,19 +38,20 @@ GRID_SPEED = (0.6, 0.8, 1.0, 1.2, 1.4)
 INFEASIBLE = 1e9                # objective of parameters that give no valid law
 
 
-def peak_torque(plan, p: RobotParams, rate: float = SEARCH_RATE) -> float:
-    """max over both motors of |tau_i(t)| on a grid of the given rate over [0, T], N m."""
+def peak_torque(plan, p: RobotParams, rate: float = SEARCH_RATE, drive=None) -> float:
+    """max over both motors of |tau_i(t)| on a grid of the given rate over [0, T], N m; drive:
+    the harmonic drives the feedforward knows (None: the paper's linear springs)."""
     n = max(2, int(math.ceil(plan.T * rate)) + 1)
-    tau = torque_along(p, plan, np.linspace(0.0, plan.T, n))
+    tau = torque_along(p, plan, np.linspace(0.0, plan.T, n), drive=drive)
     return float(np.max(np.abs(tau)))
 
 
-def checked_peak(plan, p: RobotParams, rate: float = CHECK_RATE) -> tuple:
+def checked_peak(plan, p: RobotParams, rate: float = CHECK_RATE, drive=None) -> tuple:
     """(peak |tau|, t at the peak): a grid of the given rate, each of its 8 largest local maxima
     refined by a bounded scalar search within one grid step."""
     n = max(3, int(math.ceil(plan.T * rate)) + 1)
     t = np.linspace(0.0, plan.T, n)
-    a = np.abs(torque_along(p, plan, t))
+    a = np.abs(torque_along(p, plan, t, drive=drive))
     best, t_best = float(a.max()), float(t[np.argmax(a.max(axis=1))])
     h = t[1] - t[0]
     for m in (0, 1):
@@ -58,7 +59,7 @@ def checked_peak(plan, p: RobotParams, rate: float = CHECK_RATE) -> tuple:
         peaks = np.flatnonzero((v[1:-1] >= v[:-2]) & (v[1:-1] >= v[2:])) + 1
         for i in peaks[np.argsort(v[peaks])[::-1][:8]]:
             r = minimize_scalar(
-                lambda tt: -abs(float(torque_along(p, plan, np.array([tt]))[0, m])),
+                lambda tt: -abs(float(torque_along(p, plan, np.array([tt]), drive=drive)[0, m])),
                 bounds=(max(0.0, t[i] - h), min(plan.T, t[i] + h)), method="bounded",
                 options={"xatol": 1e-9})
             if -r.fun > best:
@@ -114,7 +115,7 @@ def _x_of(plan, extra: int):
 
 
 def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | None = None,
-                  x0=None, max_evaluations: int = 800, restarts: int = 1) -> Optimum:
+                  x0=None, max_evaluations: int = 800, restarts: int = 1, drive=None) -> Optimum:
     """The lowest peak |tau| at duration T (default base.duration) over the free parameters:
     Nelder-Mead from x0 (default: the best point of the coarse grid), restarted `restarts`
     times from its result with a fresh simplex (each run at most max_evaluations)."""
@@ -127,7 +128,7 @@ def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | Non
     def objective(x):
         count[0] += 1
         try:
-            return peak_torque(build_plan(_spec(base, roots, T, x, extra), p), p)
+            return peak_torque(build_plan(_spec(base, roots, T, x, extra), p), p, drive=drive)
         except (PlanError, LawError, ValueError):
             return INFEASIBLE
 
@@ -139,7 +140,7 @@ def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | Non
             except (PlanError, LawError, ValueError):
                 continue
             count[0] += 1
-            f = peak_torque(plan, p)
+            f = peak_torque(plan, p, drive=drive)
             if best is None or f < best[0]:
                 best = (f, plan)
         if best is None:
@@ -154,7 +155,7 @@ def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | Non
         x = r.x * scale
     spec = _spec(base, roots, T, x, extra)
     plan = build_plan(spec, p)
-    peak, t_peak = checked_peak(plan, p)
+    peak, t_peak = checked_peak(plan, p, drive=drive)
     # r.fun: the search-grid peak at x, as the objective computed it
     return Optimum(spec, plan, float(r.fun), peak, t_peak, count[0])
 
@@ -184,7 +185,7 @@ def time_scaled(base: PlanSpec, p: RobotParams, T: float, plan0=None):
             for e in plan0.spec.crossing_derivatives)), p)
 
 
-def baseline_time(base: PlanSpec, p: RobotParams, tau_max: float, rel: float = 1e-4):
+def baseline_time(base: PlanSpec, p: RobotParams, tau_max: float, rel: float = 1e-4, drive=None):
     """(T, plan, checked peak) of base's law (the paper's) time-scaled to |tau| <= tau_max."""
     plan0 = build_plan(base, p)
 
@@ -192,28 +193,28 @@ def baseline_time(base: PlanSpec, p: RobotParams, tau_max: float, rel: float = 1
         return time_scaled(base, p, T, plan0)
 
     hi = float(base.duration)
-    while checked_peak(plan_at(hi), p, SEARCH_RATE)[0] > tau_max:
+    while checked_peak(plan_at(hi), p, SEARCH_RATE, drive)[0] > tau_max:
         hi *= 2.0
         if hi > 1e4:
             raise PlanError(f"no duration up to 1e4 s keeps |tau| <= {tau_max:g} N m")
-    T = _bisect(lambda T: checked_peak(plan_at(T), p)[0] <= tau_max, 0.0, hi, rel)
+    T = _bisect(lambda T: checked_peak(plan_at(T), p, drive=drive)[0] <= tau_max, 0.0, hi, rel)
     plan = plan_at(T)
-    return T, plan, checked_peak(plan, p)[0]
+    return T, plan, checked_peak(plan, p, drive=drive)[0]
 
 
 def minimize_time(base: PlanSpec, p: RobotParams, tau_max: float, extra: int = 2,
-                  rel: float = 2e-3, progress=None):
+                  rel: float = 2e-3, progress=None, drive=None):
     """(T, Optimum, baseline (T, plan, peak)): the shortest T whose optimised law keeps
     |tau_i| <= tau_max over the whole motion (checked on a 10 kHz grid refined at its maxima)."""
     if not (tau_max > 0 and math.isfinite(tau_max)):
         raise PlanError(f"torque limit {tau_max!r} is invalid: must be a finite number > 0 N m")
-    Tb, plan_b, peak_b = baseline_time(base, p, tau_max)
+    Tb, plan_b, peak_b = baseline_time(base, p, tau_max, drive=drive)
     found = {}
     warm = [None]
 
     def feasible(T):
-        opt = minimize_peak(base, p, extra, T, x0=warm[0], restarts=0 if warm[0] is not None
-                            else 1)
+        opt = minimize_peak(base, p, extra, T, x0=warm[0],
+                            restarts=0 if warm[0] is not None else 1, drive=drive)
         if progress:
             progress(T, opt.checked_peak)
         if opt.checked_peak <= tau_max:

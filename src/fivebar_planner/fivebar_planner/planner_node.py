@@ -21,6 +21,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from fivebar_common.clock_guard import ClockGuard
+from fivebar_common.limits import RATE_MAX
 from fivebar_common.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, sec_to_ns
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for)
@@ -90,7 +91,7 @@ class PlannerNode(Node):
         p = declare_robot(pr)
         spec = spec_from_parameters(pr)
         self.rate = pr.declare("rate", 1000.0, "float", "setpoint grid = control rate, Hz", lo=0.0,
-                               lo_open=True, hi=20000.0)
+                               lo_open=True, hi=RATE_MAX)
         self.t_start = pr.declare("t_start", 0.0, "float",
                                   "sim time at which the plan starts, s (on the grid)", lo=0.0)
         horizon = pr.declare("horizon", 1.0, "float",

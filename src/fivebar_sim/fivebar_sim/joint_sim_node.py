@@ -39,6 +39,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_common import cdr
+from fivebar_common.limits import RATE_MAX
 from fivebar_common.ros_interface import (FRAME, JOINTS, LINKS, MOTORS, MessageError, sec_to_ns,
                                           window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
@@ -70,7 +71,7 @@ def declare_parameters(pr: Params):
                "lockstep: step as soon as the command is there; realtime: "
                "wall-clock deadlines", choices=("lockstep", "realtime")),
         rate=d("rate", 1000.0, "float", "servo and command rate, Hz", lo=0.0, lo_open=True,
-               hi=20000.0),
+               hi=RATE_MAX),
         state_rate=d("state_rate", 1000.0, "float",
                      "joint_states and fivebar/end_effector, Hz of sim "
                      "time (at most the rate)", lo=0.0, lo_open=True),

@@ -35,6 +35,8 @@ import math
 
 import numpy as np
 
+from fivebar_common.limits import HOLDS  # noqa: F401  (the plant's hold modes)
+
 try:
     from numba import njit
 except ImportError:  # pragma: no cover - numba is in requirements; this keeps the core usable
@@ -461,7 +463,6 @@ class PlantError(RuntimeError):
     """The integration cannot go on (type 1 singularity, out of reach): time and state given."""
 
 
-HOLDS = ("zoh", "foh")
 SERVO_UPDATES = ("stage", "period")
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fivebar_common.limits import SUBSTEPS_MAX, check_period_grid
 from fivebar_dynamics.feedforward import command_table, feedforward, period_commands, torque_along
 from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
@@ -144,11 +145,14 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
         raise ValueError(f"control = {cfg.control!r} is invalid: must be one of {CONTROLS}")
     if torque_of_t is not None and cfg.gains.servo:
         raise ValueError("a torque history is applied open loop: no drive gains with it")
-    plant = make_plant(p if plant is None else plant, cfg)
     duration = cfg.duration if cfg.duration is not None else plan.T
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration = {duration!r} is invalid: must be > 0 s")
-    n = int(round(duration / cfg.period))
+    n = check_period_grid(cfg.period, duration)
+    if not (isinstance(cfg.substeps, int) and 1 <= cfg.substeps <= SUBSTEPS_MAX):
+        raise ValueError(f"substeps = {cfg.substeps!r} is invalid: must be an integer in "
+                         f"[1, {SUBSTEPS_MAX}]")
+    plant = make_plant(p if plant is None else plant, cfg)
     table = refs = None
     if torque_of_t is None:
         if cfg.control == "feedforward":

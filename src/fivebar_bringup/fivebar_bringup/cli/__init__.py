@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 import errno
+import os
+import re
 import sys
 
 from fivebar_dynamics.kinematics import KinematicsError
@@ -10,17 +12,35 @@ from fivebar_dynamics.params import ParameterError
 from fivebar_planner.plan import PlanError
 from fivebar_planner.polylaw import LawError
 
-from . import offline, records, ros, study
+from . import offline, records, ros, status, study
 from .common import UsageError
 
 EXPECTED = (UsageError, ParameterError, PlanError, LawError, KinematicsError)
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse that takes a negative number in exponent form (-5.1e-05) as a value, as it does
+    -0.5: the default matcher knows only plain decimals, so `--goal -5.1e-05 0.24` failed."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(
+            r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
+
+
+def _quiet_stdout():
+    """After a broken pipe (`fivebar ... | head`): stdout goes to /dev/null, so that the
+    interpreter's last flush at exit does not fail a second time."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def build_parser():
-    ap = argparse.ArgumentParser(prog="fivebar",
-                                 description="Planning, feedforward and simulation of "
-                                 "a flexible-joint 5R parallel manipulator "
-                                 "through type 2 singularities.")
+    ap = Parser(prog="fivebar", description="Planning, feedforward and simulation of a "
+                "flexible-joint 5R parallel manipulator through type 2 singularities.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     offline.register(sub)
     ros.register(sub)
@@ -36,19 +56,23 @@ def main(argv=None):
     ap = build_parser()
     args = ap.parse_args(argv)
     try:
-        return args.func(args) or 0
+        code = args.func(args) or status.OK
+        sys.stdout.flush()
+        return code
     except EXPECTED as e:
         print(f"fivebar {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        return status.USAGE
+    except BrokenPipeError:         # the reader of our output (`| head`) has what it wanted
+        _quiet_stdout()
+        return status.OK
     except OSError as e:
         if e.errno is None or e.filename is None:
             raise
         print(f"fivebar {args.command}: error: {e.filename}: {e.strerror}", file=sys.stderr)
-        return 1 if e.errno in (errno.ENOSPC, errno.EIO, errno.EDQUOT) else 2
+        return (status.FAILED if e.errno in (errno.ENOSPC, errno.EIO, errno.EDQUOT)
+                else status.USAGE)
     except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:
-        return 0
+        return status.INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -61,7 +61,26 @@ def writable(path, what, directory=False):
 
 
 def robot_from_args(args):
-    return load_robot(getattr(args, "robot", None))
+    """The model's robot parameters: the --robot file's robot.* (the paper's values where it
+    gives none, e.g. a file of drive.* only, as config/harmonic_drives.yaml)."""
+    from fivebar_dynamics.config import load_parameter_file
+    from fivebar_dynamics.params import RobotParams
+    path = getattr(args, "robot", None)
+    if path is None:
+        return load_robot(None)
+    p, drive = load_parameter_file(path)
+    if p is None and drive is None:
+        raise UsageError(f"--robot {path} holds no robot.* or drive.* parameter (expected e.g. "
+                         f"'/**: ros__parameters: robot.k: 100.0')")
+    return p if p is not None else RobotParams()
+
+
+def drive_from_args(args):
+    """The harmonic drives of the --robot file's drive.* (None: the paper's linear springs), so
+    that every command taking --robot uses the whole drive description."""
+    from fivebar_dynamics.config import load_parameter_file
+    path = getattr(args, "robot", None)
+    return None if path is None else load_parameter_file(path)[1]
 
 
 def add_drive_args(ap, controllers=True):
@@ -88,9 +107,7 @@ def model_and_plant(args, p):
     """(model drive, plant robot, plant drive) from add_drive_args' options; p: the model."""
     from fivebar_dynamics.config import load_parameter_file
     from fivebar_dynamics.harmonic_drive import DriveParams
-    model_drive = None
-    if getattr(args, "robot", None):
-        model_drive = load_parameter_file(args.robot)[1]
+    model_drive = drive_from_args(args)
     effects = DriveParams.catalog() if args.drive_effects == "on" else None
     if model_drive is None:
         model_drive = effects

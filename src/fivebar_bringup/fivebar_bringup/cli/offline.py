@@ -7,12 +7,14 @@ import time
 
 import numpy as np
 
+from fivebar_common.limits import HOLDS, MAX_PERIODS, SUBSTEPS_MAX, check_period_grid
 from fivebar_dynamics.feedforward import feedforward
 from fivebar_planner.plan import PAPER_COEFFICIENTS
 
 from ..plots import plot_feedforward
-from .common import (UsageError, add_drive_args, add_plan_args, add_robot_args, dump_json,
-                     gains_from_args, model_and_plant, plan_from_args, writable)
+from . import status
+from .common import (UsageError, add_drive_args, add_plan_args, add_robot_args, drive_from_args,
+                     dump_json, gains_from_args, model_and_plant, plan_from_args, writable)
 
 
 def register(sub):
@@ -49,7 +51,7 @@ def register(sub):
     add_robot_args(ap)
     add_drive_args(ap)
     ap.add_argument("--control", choices=("feedforward", "none"), default="feedforward")
-    ap.add_argument("--hold", choices=("zoh", "foh"), default="zoh",
+    ap.add_argument("--hold", choices=HOLDS, default="zoh",
                     help="zoh: the period's mean torque held; foh: ramp to the period-end torque")
     ap.add_argument("--exact", action="store_true",
                     help="evaluate the torque at every integrator stage instead of holding it")
@@ -136,6 +138,7 @@ def cmd_optimize(args):
     if args.plot:
         writable(args.plot, "--plot")
     p, paper = plan_from_args(args)
+    drive = drive_from_args(args)
     t0 = time.monotonic()
 
     def progress(T, peak):
@@ -143,12 +146,13 @@ def cmd_optimize(args):
               f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
 
     if args.minimize == "peak-torque":
-        opt = op.minimize_peak(paper.spec, p, args.free_derivatives)
+        opt = op.minimize_peak(paper.spec, p, args.free_derivatives, drive=drive)
         base_T, base_plan = paper.T, paper
-        base_peak = op.checked_peak(paper, p)[0]
+        base_peak = op.checked_peak(paper, p, drive=drive)[0]
     else:
         T, opt, (base_T, base_plan, base_peak) = op.minimize_time(
-            paper.spec, p, args.torque_limit, args.free_derivatives, progress=progress)
+            paper.spec, p, args.torque_limit, args.free_derivatives, progress=progress,
+            drive=drive)
     plan = opt.plan
     rep = {"minimize": args.minimize, "torque_limit": args.torque_limit,
            "free_derivatives": args.free_derivatives, "duration": plan.T,
@@ -166,7 +170,7 @@ def cmd_optimize(args):
             yaml.safe_dump(rep["plan"], f, sort_keys=False)
     if args.plot:
         from ..plots import plot_optimum
-        plot_optimum(args.plot, p, plan, base_plan, args.torque_limit)
+        plot_optimum(args.plot, p, plan, base_plan, args.torque_limit, drive)
     if args.json:
         dump_json(rep)
         return 0
@@ -199,9 +203,9 @@ def _instants(args, plan):
         if not np.isfinite(args.rate) or args.rate <= 0:
             raise UsageError(f"--rate {args.rate} is invalid: must be > 0 Hz")
         n = int(round(plan.T * args.rate))
-        if n > MAX_INSTANTS:
+        if n > MAX_PERIODS:
             raise UsageError(f"--rate {args.rate:g} gives {n} instants over T = {plan.T:g} s: at "
-                             f"most {MAX_INSTANTS} (rate <= {MAX_INSTANTS / plan.T:g} Hz)")
+                             f"most {MAX_PERIODS} (rate <= {MAX_PERIODS / plan.T:g} Hz)")
         return np.arange(n + 1) / args.rate
     if args.t:
         t = np.array(args.t, dtype=float)
@@ -212,15 +216,12 @@ def _instants(args, plan):
     return np.linspace(0.0, plan.T, 9)
 
 
-MAX_INSTANTS = 10_000_000
-
-
 def cmd_feedforward(args):
     writable(args.csv, "--csv")
     writable(args.plot, "--plot")
     p, plan = plan_from_args(args)
     t = _instants(args, plan)
-    ff = feedforward(p, plan, t)
+    ff = feedforward(p, plan, t, drive=drive_from_args(args))
     if args.csv:
         with open(args.csv, "w", newline="") as f:
             w = csv.writer(f)
@@ -316,6 +317,12 @@ def cmd_simulate(args):
     writable(args.csv, "--csv")
     writable(args.plot, "--plot")
     p, plan = plan_from_args(args)
+    try:
+        check_period_grid(args.period, args.sim_duration or plan.T, "--period")
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if not 1 <= args.substeps <= SUBSTEPS_MAX:
+        raise UsageError(f"--substeps {args.substeps} is invalid: must be in [1, {SUBSTEPS_MAX}]")
     model_drive, plant_p, plant_drive = model_and_plant(args, p)
     cfg = SimConfig(period=args.period, substeps=args.substeps, hold=args.hold,
                     torque_limit=args.torque_limit, c_motor=args.c_motor, c_link=args.c_link,
@@ -337,7 +344,7 @@ def cmd_simulate(args):
         raise UsageError(str(e)) from None
     except PlantError as e:
         print(f"simulate: the plant stopped: {e}", file=sys.stderr)
-        return 1
+        return status.FAILED
     s = res.summary
     s.update(controller=args.controller, gains=cfg.gains.to_dict(),
              drive=None if plant_drive is None else plant_drive.to_dict(),
@@ -346,9 +353,9 @@ def cmd_simulate(args):
         _write_simulation_csv(args.csv, res)
     if args.plot:
         plot_simulation(p, plan, res, args.plot)
-    status = 3 if s.get("reached_goal") is False else 0        # 3: the goal was not reached
+    code = status.of_goal(s.get("reached_goal"))
     if args.json:
         dump_json({"case": plan.spec.case, **s})
-        return status
+        return code
     _print_simulation(plan.spec.case, s)
-    return status
+    return code

@@ -9,10 +9,12 @@ import subprocess
 import sys
 import time
 
+from fivebar_common.limits import HOLDS, RATE_MAX
 from fivebar_dynamics.params import ParameterError
 
 from ..bringup import NODES, observers, parameter_files, recorder_command
 from .common import UsageError, add_plan_args, dump_json, keep_stdout_for_json, spec_from_args
+from . import status
 
 
 def config_dir():
@@ -94,7 +96,7 @@ def register(sub):
                     "host) are already running in the domain")
     ap.add_argument("--record", metavar="FILE.mcap", help="record every topic to this file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
-    ap.add_argument("--hold", choices=("zoh", "foh"))
+    ap.add_argument("--hold", choices=HOLDS)
     ap.add_argument("--rate", type=float,
                     help="control rate, Hz (default: config/suite.yaml, 1000)")
     ap.add_argument("--torque-limit", type=float, help="N m per motor, 0 = none")
@@ -207,7 +209,7 @@ def check_run_args(args):
     """The run's own options, before anything starts (the nodes check their parameters again)."""
     from fivebar_dynamics.config import read_yaml_mapping, node_sections
     if args.rate is not None:
-        _finite("--rate", args.rate, 0.0, 20000.0, lo_open=True)
+        _finite("--rate", args.rate, 0.0, RATE_MAX, lo_open=True)
     if args.torque_limit is not None:
         _finite("--torque-limit", args.torque_limit, 0.0)
     for name in ("kp", "kd"):
@@ -310,7 +312,7 @@ class RunSupervisor:
         self.procs = []
         self.started = None             # wall time of the first period the observer saw
         self.recorder_failed = None     # its exit status
-        self.interrupted = False
+        self.interrupted = 0          # the number of the signal that stops the run
         self.t0 = time.monotonic()
         self.wall = 0.0
         self.mon = self.ex = None       # the run's observer and its executor (run())
@@ -332,7 +334,7 @@ class RunSupervisor:
             if self.started is None and not self.mon.started():
                 self._say(f"the recorder failed (status {rc}) before the first period: nothing "
                           "has moved, the run is not started")
-                return 1
+                return status.FAILED
             self._say(f"the recorder failed (status {rc}): the run goes on unrecorded; its "
                       f"summary will cover what was written, and `fivebar mcap recover "
                       f"{self.args.record}` salvages it")
@@ -340,10 +342,10 @@ class RunSupervisor:
                 if p.poll() is not None and n != "recorder"]
         if dead and dead[0][1] == 2 and self.started is None:
             self._say(f"{dead[0][0]} refused its parameters (its message is above)")
-            return 2
+            return status.USAGE
         if dead:
             self._say(f"{dead[0][0]} exited with status {dead[0][1]}")
-            return 1
+            return status.FAILED
         if self.started is None and self.mon.started():
             self.started = time.monotonic()
         return None
@@ -408,7 +410,7 @@ class RunSupervisor:
         return path
 
     def _on_signal(self, signum, frame):
-        self.interrupted = True
+        self.interrupted = signum
 
     def _alive_pids(self):
         return [p.pid for _, p in self.procs if p.poll() is None]
@@ -417,7 +419,7 @@ class RunSupervisor:
         """Summary (from the recording when there is a complete one), report, exit status."""
         from .. import monitor as mon_mod
         args = self.args
-        if code == 2:
+        if code == status.USAGE:
             _close(self.ex, self.mon)
             self._say("exit status 2 (bad input)")
             return code
@@ -450,7 +452,7 @@ class RunSupervisor:
         _report(summary, args.json)
         if self.recorder_failed is not None:
             self._say(f"the recording {args.record} is incomplete (the recorder failed)")
-            code = code or 1
+            code = code or status.FAILED
         return run_status(code, summary, self.WHO, self.log)
 
 
@@ -460,14 +462,14 @@ def run_status(code, summary, who, log):
            if rc not in (0, -signal.SIGINT) and n != "recorder"}
     if bad:
         print(f"{who}: node(s) ended with a status: {bad}", file=log)
-        code = code or 1
+        code = code or status.FAILED
     if summary.get("cross_talk"):
         print(f"{who}: messages from another source: {'; '.join(summary['cross_talk'])}", file=log)
-        code = code or EXIT_FOREIGN
+        code = code or status.FOREIGN
     if code == 0 and not summary.get("reached_goal"):
-        code = EXIT_GOAL
+        code = status.GOAL_MISSED
     if code:
-        print(f"{who}: exit status {code} ({EXIT_TEXT.get(code, 'failed')})", file=log)
+        print(f"{who}: exit status {code} ({status.TEXT.get(code, 'failed')})", file=log)
     return code
 
 
@@ -480,7 +482,8 @@ def _spin_for(ex, seconds):
 
 def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=None):
     """Spin the run's observer until the plan is done (0), the drives report an ERROR or no end
-    comes within timeout s (1), interrupted() (130), or check() returns a status."""
+    comes within timeout s (1), interrupted() returns the number of a signal that came (128 +
+    that number: 130 for SIGINT, 143 for SIGTERM), or check() returns a status."""
     t0, next_check = time.monotonic(), 0.0
     while True:
         _spin_for(ex, 0.05)
@@ -490,17 +493,18 @@ def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=No
             mon.check_sources()
             if every_second is not None:
                 every_second()
-        if interrupted():
-            print(f"{who}: interrupted, stopping", file=log)
-            return 130
-        status = check() if check is not None else None
-        if status is not None:
-            return status
+        signum = interrupted()
+        if signum:
+            print(f"{who}: {signal.Signals(signum).name}, stopping", file=log)
+            return status.of_signal(signum)
+        verdict = check() if check is not None else None
+        if verdict is not None:
+            return verdict
         if mon.finished():
             return 0
         if mon.sim_diag.get("level") == 2:
             print(f"{who}: the drives report an error: {mon.sim_diag.get('message')}", file=log)
-            return 1
+            return status.FAILED
         if time.monotonic() - t0 > timeout:
             why = mon.sim_diag.get("waiting_for")
             seen = (f"the drives wait for {why}" if why else
@@ -508,7 +512,7 @@ def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=No
                     else "no diagnostics from the drives")
             plan = "plan seen" if mon.plan_doc is not None else "no plan seen"
             print(f"{who}: no end of plan after {timeout:g} s ({seen}; {plan})", file=log)
-            return 1
+            return status.FAILED
 
 
 def drain(mon, ex, code):
@@ -539,10 +543,11 @@ def cmd_watch(args):
     ex = EventsExecutor()
     ex.add_node(mon)
     stop = []
-    old = {sg: signal.signal(sg, lambda *a: stop.append(1)) for sg in (signal.SIGINT,
-                                                                       signal.SIGTERM)}
+    old = {sg: signal.signal(sg, lambda signum, _: stop.append(signum))
+           for sg in (signal.SIGINT, signal.SIGTERM)}
     try:
-        code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr, lambda: bool(stop))
+        code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr,
+                       lambda: stop[0] if stop else 0)
         drain(mon, ex, code)
         summary = mon_mod.summarize_run(mon)
         summary["cross_talk"] = cross_talk(mon, summary)
@@ -570,12 +575,6 @@ def _report(summary, as_json):
         dump_json(summary)
     else:
         print_run(summary)
-
-
-EXIT_GOAL = 3
-EXIT_FOREIGN = 4
-EXIT_TEXT = {1: "the run failed", 2: "bad input", 3: "the goal was not reached",
-             4: "another source published on the suite's topics", 130: "interrupted"}
 
 
 def cross_talk(mon, summary) -> list:

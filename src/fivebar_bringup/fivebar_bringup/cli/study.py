@@ -23,6 +23,10 @@ def _pairs(values, what):
     return out
 
 
+MAX_SAMPLES = 1_000_000      # plants of one study (each keeps its results in memory)
+MAX_WORKERS = 256
+
+
 def register(sub):
     ap = sub.add_parser("robustness", help="Monte Carlo over the plant's parameters: each "
                         "controller on the same samples")
@@ -82,14 +86,14 @@ def _client(args):
 
 def cmd_robustness(args):
     from fivebar_sim import robustness as rb
-    if args.samples < 1:
-        raise UsageError(f"--samples {args.samples} is invalid: must be >= 1")
-    if args.chunk < 1:
-        raise UsageError(f"--chunk {args.chunk} is invalid: must be >= 1")
+    if not 1 <= args.samples <= MAX_SAMPLES:
+        raise UsageError(f"--samples {args.samples} is invalid: must be in [1, {MAX_SAMPLES}]")
+    if not 1 <= args.chunk <= MAX_SAMPLES:
+        raise UsageError(f"--chunk {args.chunk} is invalid: must be in [1, {MAX_SAMPLES}]")
     if args.torque_limit is not None and not args.torque_limit > 0:
         raise UsageError(f"--torque-limit {args.torque_limit} is invalid: must be > 0 N m")
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers {args.workers} is invalid: must be >= 1")
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        raise UsageError(f"--workers {args.workers} is invalid: must be in [1, {MAX_WORKERS}]")
     writable(args.plot, "--plot", directory=True)
     writable(args.export_worst, "--export-worst")
     p, plan = plan_from_args(args)
