@@ -24,6 +24,11 @@ def env(domain):
     return e
 
 
+def fivebar_cmd(*args):
+    """argv of the installed `fivebar` command."""
+    return [os.path.join(BIN, "fivebar"), *args]
+
+
 RUN_TIMEOUT = 150      # s: a test's `fivebar run` gives up on its own well before the test's limit
 
 
