@@ -1,8 +1,12 @@
-"""Offline analysis of a recorded run (any rosbag2 MCAP holding the suite's topics)."""
+"""Offline analysis of a recorded run: any rosbag2 MCAP with the suite's topics, or a bag from
+hardware that holds only `joint_states` (C then comes from the link encoders by forward
+kinematics, the plan from the bag or from `--plan`, the time origin from the plan or
+`--t-start`). The result says which source each figure came from (`sources`)."""
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections import defaultdict
 
 import numpy as np
@@ -230,6 +234,13 @@ def _energy_balance(p, t, C, pos, vel, eff) -> float:
     return metrics.energy_balance(T + Tm + Vs, W)
 
 
+def _start_mode(p, doc) -> str:
+    """The assembly mode at the plan's start C0 ('left' or 'right')."""
+    from fivebar_dynamics.kinematics import mode_of
+    x, y = doc["spec"]["start"]
+    return mode_of(float(type2_measure(p, float(x), float(y))))
+
+
 def commands_of(windows) -> dict:
     """{stamp_ns: (tau_ff1, tau_ff2)} from command windows (the first one sent for each period)."""
     cmd = {}
@@ -245,7 +256,123 @@ def commands_of(windows) -> dict:
     return cmd
 
 
-def analyze(path, progress=None) -> dict:
+JOINTS4 = ("motor_1", "motor_2", "joint_a", "joint_e")
+PASSIVE = ("joint_b", "joint_d")
+
+
+def _values(seq, ix):
+    """The entries of a JointState array at indices ix, NaN where the array is too short (ROS
+    allows empty velocity and effort arrays)."""
+    return [float(seq[i]) if i < len(seq) else math.nan for i in ix]
+
+
+def joint_table(messages) -> tuple:
+    """({stamp_ns: (positions, velocities, efforts)} of motor_1, motor_2, joint_a, joint_e,
+    {stamp_ns: (psi_1 - q_1, psi_2 - q_2)} where joint_b, joint_d are recorded, and the set of
+    the names seen). Channels a message lacks are NaN."""
+    js, passive, seen = {}, {}, set()
+    for m in messages:
+        order = {n: i for i, n in enumerate(m.name)}
+        seen.update(order)
+        if "joint_a" not in order or "joint_e" not in order:
+            continue
+        ix = [order.get(n, 1 << 30) for n in JOINTS4]
+        k = stamp_to_ns(m.header.stamp)
+        js[k] = (_values(m.position, ix), _values(m.velocity, ix), _values(m.effort, ix))
+        if all(n in order for n in PASSIVE):
+            passive[k] = tuple(_values(m.position, [order[n] for n in PASSIVE]))
+    return js, passive, seen
+
+
+def end_effector_from_joints(p, js, passive, start_mode) -> tuple:
+    """{stamp_ns: C} from the link encoders by forward kinematics, and how: with the passive
+    joints C = B + L2 (cos psi_1, sin psi_1) exactly; without them, of the two assembly modes
+    the one continuous with the last two samples (the first sample: `start_mode`), so that C is
+    tracked through each type 2 crossing."""
+    from fivebar_dynamics.kinematics import base_points, dk
+    keys = sorted(js)
+    q = np.array([js[k][0][2:4] for k in keys], dtype=float)
+    if passive and all(k in passive for k in keys):
+        (ax, ay), _ = base_points(p)
+        psi1 = q[:, 0] + np.array([passive[k][0] for k in keys])
+        bx, by = ax + p.L1 * np.cos(q[:, 0]), ay + p.L1 * np.sin(q[:, 0])
+        C = np.column_stack([bx + p.L2 * np.cos(psi1), by + p.L2 * np.sin(psi1)])
+        how = "joint_states: link encoders and passive joints (joint_a, joint_b), exact"
+    else:
+        try:
+            branches = [np.column_stack(dk(p, q[:, 0], q[:, 1], m)) for m in ("left", "right")]
+        except KinematicsError as e:
+            raise AnalysisError(f"the link encoders (joint_a, joint_e) give no closed chain: "
+                                f"{e}") from None
+        C = np.empty_like(branches[0])
+        cur = 0 if start_mode == "left" else 1
+        for i in range(len(keys)):
+            if i >= 2:
+                guess = 2.0 * C[i - 1] - C[i - 2]
+                d = [np.sum((b[i] - guess) ** 2) for b in branches]
+                cur = int(np.argmin(d))
+            C[i] = branches[cur][i]
+        how = ("joint_states: link encoders (joint_a, joint_e) by forward kinematics, the "
+               "assembly mode tracked by continuity")
+    return {k: (float(c[0]), float(c[1])) for k, c in zip(keys, C)}, how
+
+
+def plan_from_file(path, robot=None) -> dict:
+    """A plan document from `--plan`: a plan document (JSON or YAML, format fivebar.plan/1) or a
+    plan file as `fivebar plan --plan-file` takes it (solved here, t_start 0, rate 1 kHz)."""
+    import yaml
+
+    from fivebar_dynamics.params import RobotParams
+    from fivebar_dynamics.plan_document import plan_document
+    from fivebar_planner.plan import PlanError, PlanSpec, build_plan, case_spec
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f)
+    except OSError as e:
+        raise AnalysisError(f"cannot read --plan {path}: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise AnalysisError(f"--plan {path} is neither JSON nor YAML: {e}") from None
+    if not isinstance(doc, dict):
+        raise AnalysisError(f"--plan {path} must hold a mapping (a plan file or a plan document)")
+    if doc.get("format") == "fivebar.plan/1":
+        return doc
+    known = {f for f in PlanSpec.__dataclass_fields__}
+    unknown = sorted(set(doc) - known)
+    if unknown:
+        raise AnalysisError(f"--plan {path}: unknown key(s) {unknown}; a plan file has "
+                            f"{sorted(known - {'case'})} or case, a plan document format "
+                            f"fivebar.plan/1")
+    kw = {k: (tuple(tuple(v) if isinstance(v, list) else v for v in val)
+              if isinstance(val, list) else val) for k, val in doc.items()}
+    try:
+        case = kw.pop("case", None)
+        spec = case_spec(case, **kw) if case else PlanSpec(**kw)
+        plan = build_plan(spec, robot or RobotParams())
+    except (PlanError, TypeError, ValueError) as e:
+        raise AnalysisError(f"--plan {path}: {e}") from None
+    return plan_document(plan, 0.0, 1000.0)
+
+
+def _shift(table, by_ns):
+    return {k - by_ns: v for k, v in table.items()} if by_ns else table
+
+
+def seconds_to_ns(text) -> int:
+    """Exact integer ns of a decimal time in s (a float has 0.2 us steps at wall-clock times)."""
+    from decimal import Decimal, InvalidOperation
+    try:
+        v = Decimal(str(text))
+    except InvalidOperation:
+        raise ValueError(f"{text!r} is not a time in s") from None
+    if not v.is_finite() or v < 0:
+        raise ValueError(f"{text!r} is not a finite time >= 0 s")
+    return int((v * 1_000_000_000).to_integral_value())
+
+
+def analyze(path, progress=None, plan=None, t_start_ns=None) -> dict:
+    """The run's summary from a recording. plan: a plan document to compare with (else the
+    recording's fivebar/plan); t_start_ns: the plan's start on the recording's stamps, integer
+    ns (else the document's t_start: sim time of our own runs)."""
     names, data, stats, all_counts = load(path, progress)
     plans = {}
     for m in data.get("fivebar/plan", []):
@@ -257,15 +384,7 @@ def analyze(path, progress=None) -> dict:
     ee = {stamp_to_ns(m.header.stamp): (m.point.x,
                                         m.point.y) for m in data.get("fivebar/end_effector", [])}
     cmd = commands_of(data.get("fivebar/joint_command", []))
-    js = {}
-    for m in data.get("joint_states", []):
-        order = {n: i for i, n in enumerate(m.name)}
-        try:
-            ix = [order[n] for n in ("motor_1", "motor_2", "joint_a", "joint_e")]
-        except KeyError:
-            continue
-        js[stamp_to_ns(m.header.stamp)] = ([m.position[i] for i in ix],
-                                           [m.velocity[i] for i in ix], [m.effort[i] for i in ix])
+    js, passive, seen = joint_table(data.get("joint_states", []))
     diag, followed = {}, None
     for m in data.get("diagnostics", []):
         for st in m.status:
@@ -273,10 +392,60 @@ def analyze(path, progress=None) -> dict:
                 diag = {kv.key: kv.value for kv in st.values}
             elif "feedforward" in st.name:
                 followed = {kv.key: kv.value for kv in st.values}.get("plan_id", followed)
-    plan_doc = plans.get(followed, next(iter(plans.values()), None))
+    sources = {}
+    if plan is not None:
+        plan_doc, sources["plan"] = plan, "--plan"
+    else:
+        plan_doc = plans.get(followed, next(iter(plans.values()), None))
+        sources["plan"] = "the recording's fivebar/plan"
+    if plan_doc is None:
+        raise AnalysisError("the recording holds no fivebar/plan: give the plan to compare with "
+                            "as --plan FILE (a plan file or a plan document)")
+    try:
+        p = robot_from_document(plan_doc)
+    except ValueError as e:
+        raise AnalysisError(f"the plan: {e}") from None
+    doc_start = plan_doc.get("t_start", 0.0)
+    shift = 0
+    if t_start_ns is not None:
+        shift = t_start_ns - int(round(float(doc_start) * 1e9))
+        sources["time origin"] = (f"--t-start {t_start_ns // 10**9}.{t_start_ns % 10**9:09d} s "
+                                  f"on the recording's stamps")
+    else:
+        sources["time origin"] = f"the plan's t_start ({float(doc_start):g} s)"
+    ee, cmd, js, passive = (_shift(x, shift) for x in (ee, cmd, js, passive))
+    if ee:
+        sources["C"] = "fivebar/end_effector"
+    else:
+        if not data.get("joint_states"):
+            raise AnalysisError(f"{path} holds neither fivebar/end_effector nor joint_states")
+        if not js:
+            raise AnalysisError(f"the joint states have no link encoders (joint_a, joint_e): C "
+                                f"cannot be computed; they name {sorted(seen)}")
+        start_mode = _start_mode(p, plan_doc)
+        ee, sources["C"] = end_effector_from_joints(p, js, passive, start_mode)
+    efforts = np.array([v[2][:2] for v in js.values()], dtype=float).reshape(-1, 2)
+    if js and not np.isfinite(efforts).any():
+        sources["applied torque"] = ("not recorded: joint_states carry no effort of motor_1, "
+                                     "motor_2")
+        js_for_metrics = {}
+    else:
+        if js:
+            sources["applied torque"] = "joint_states effort of motor_1, motor_2"
+        js_for_metrics = js
+    sources["commands"] = ("fivebar/joint_command" if cmd else
+                           "not recorded (no fivebar/joint_command)")
     t_all = [t for v in stats.values() for t in v]
-    out = analyze_data(plan_doc, ee, cmd, js, diag)
-    if data.get("joint_states_raw") and plan_doc is not None:
+    try:
+        out = analyze_data(plan_doc, ee, cmd, js_for_metrics, diag)
+    except AnalysisError as e:
+        if shift == 0 and ee and min(ee) > 1e17:     # stamps of 1973 or later: wall clock
+            raise AnalysisError(f"{e}; the stamps look like wall-clock time: give the plan's "
+                                f"start on them as --t-start") from None
+        raise
+    out["sources"] = sources
+    out["time_shift_s"] = shift * 1e-9
+    if data.get("joint_states_raw") and shift == 0:
         end = int(round((out["t_start"] + out["duration"]) * 1e9))
         out["joint_states_digest"], out["joint_states_count"] = joint_states_digest(
             data["joint_states_raw"], end)

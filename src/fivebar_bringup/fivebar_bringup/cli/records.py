@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from . import status
 from .common import UsageError, dump_json, writable
 
 
@@ -20,6 +21,14 @@ def register(sub):
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--plot", metavar="DIR",
                     help="write torques.png, path.png, error.png, linkage.png")
+    ap.add_argument("--plan", metavar="FILE", help="the plan to compare with when the recording "
+                    "has none (or another one): a plan file as --plan-file takes it, or a plan "
+                    "document (fivebar.plan/1, JSON)")
+    ap.add_argument("--t-start", metavar="T", help="the plan's start on the "
+                    "recording's stamps, s (default: the plan's t_start; needed with wall-clock "
+                    "stamps)")
+    ap.add_argument("--robot", metavar="YAML", help="robot.* for a --plan file (default: the "
+                    "paper's values)")
     ap.set_defaults(func=cmd_analyze)
 
     ap = sub.add_parser("play", help="republish a recording with its timing, like `ros2 bag play`")
@@ -40,6 +49,7 @@ def register(sub):
     a = msub.add_parser("recover", help="rebuild a valid, indexed file from a truncated one")
     a.add_argument("file")
     a.add_argument("-o", "--output", help="default: FILE with .recovered.mcap")
+    a.add_argument("--overwrite", action="store_true", help="replace an existing output")
     a.set_defaults(func=cmd_recover)
 
     ap = sub.add_parser("record", help="record the suite's topics (the recorder node, alone)",
@@ -56,8 +66,9 @@ def register(sub):
     ap.set_defaults(func=cmd_reproduce)
 
 
-def _analysis(path):
-    from ..analysis import AnalysisError, analyze
+def _analysis(args):
+    from ..analysis import AnalysisError, analyze, plan_from_file, seconds_to_ns
+    from .common import robot_from_args
     started = time.monotonic()
 
     def progress(n):
@@ -65,14 +76,19 @@ def _analysis(path):
               flush=True)
 
     try:
-        return analyze(path, progress)
+        t0 = None if args.t_start is None else seconds_to_ns(args.t_start)
+    except ValueError as e:
+        raise UsageError(f"--t-start {e}") from None
+    try:
+        plan = None if args.plan is None else plan_from_file(args.plan, robot_from_args(args))
+        return analyze(args.file, progress, plan=plan, t_start_ns=t0)
     except AnalysisError as e:
         raise UsageError(str(e)) from None
 
 
 def cmd_analyze(args):
     writable(args.plot, "--plot", directory=True)
-    res = _analysis(args.file)
+    res = _analysis(args)
     files = []
     if args.plot:
         from ..plots import plot_analysis
@@ -80,12 +96,13 @@ def cmd_analyze(args):
         files = plot_analysis(RobotParams.from_dict(res["robot"]), res, args.plot,
                               f"case {res['case']}:")
     res.pop("series")
-    # 3: the recorded run missed its goal
-    status = 3 if res.get("reached_goal") is False else 0
+    code = status.of_goal(res.get("reached_goal"))
     if args.json:
         dump_json(dict(res, plots=files))
-        return status
+        return code
     print(f"{res['file']}: {res['messages']} messages over {res['recording_duration_s']:.3f} s")
+    for what, src in res["sources"].items():
+        print(f"  {what}: {src}")
     print(f"  {'topic':34s} {'count':>8s} {'rate [Hz]':>10s} {'max gap [s]':>12s}")
     for r in res["topics"]:
         rate = f"{r['rate_hz']:.1f}" if r.get("rate_hz") else "-"
@@ -118,7 +135,7 @@ def cmd_analyze(args):
         print(f"  energy balance (sampled): {res['energy_balance_rel']:.2e} of the work")
     for f in files:
         print(f"  plot: {f}")
-    return status
+    return code
 
 
 def cmd_play(args):
@@ -165,6 +182,11 @@ def cmd_play(args):
 def cmd_recover(args):
     from ..mcap_io import recover
     out = args.output or (os.path.splitext(args.file)[0] + ".recovered.mcap")
+    if os.path.exists(out) and not args.overwrite:
+        raise UsageError(f"{out} exists: give --overwrite to replace it")
+    if os.path.exists(out) and os.path.samefile(out, args.file):
+        raise UsageError(f"the output {out} is the input: write the recovered file elsewhere")
+    writable(out, "--output")
     try:
         counts, torn = recover(args.file, out)
     except (OSError, ValueError) as e:
@@ -220,10 +242,9 @@ def cmd_reproduce(args):
         r = subprocess.run([exe, "run", "--case", case, "--record", rec, "--overwrite",
                             "--torque-limit",
                             str(args.torque_limit), "--json"], capture_output=True, text=True)
-        # 3: the goal not reached, which is case C's result
-        if r.returncode not in (0, 3):
+        if r.returncode not in (status.OK, status.GOAL_MISSED):     # 3: case C's result
             raise UsageError(f"case {case}: fivebar run failed:\n{r.stderr[-2000:]}")
-        res = _analysis(rec)
+        res = _analysis(argparse.Namespace(file=rec, plan=None, t_start=None, robot=None))
         t, tau = res["series"]["t_cmd"], res["series"]["tau"]      # the plan's commands
         ratio = res.get("torque_ratio_near_crossing")
         crossing = res["crossings"][0]["t_s"] if res["crossings"] else None
