@@ -18,6 +18,36 @@ def plans(paper):
     return {c: build_plan(case_spec(c), paper) for c in ("A1", "A2", "B", "C", "D")}
 
 
+def _run_case_d(*extra):
+    import json
+
+    from rosutil import fivebar
+    r = fivebar("run", "--case", "D", "--json", "--digest", *extra)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout)
+
+
+# Case D through the node suite (lockstep, three processes unless said), each run once per
+# session for every test that checks a fact of it.
+@pytest.fixture(scope="session")
+def case_d_recording(tmp_path_factory):
+    """(path, summary) of a recorded run: the summary and the digest come from the file."""
+    path = tmp_path_factory.mktemp("case_d") / "case_D.mcap"
+    return path, _run_case_d("--record", str(path))
+
+
+@pytest.fixture(scope="session")
+def case_d_live():
+    """The summary of an unrecorded run: the digest from the run's own observer."""
+    return _run_case_d()
+
+
+@pytest.fixture(scope="session")
+def case_d_composed():
+    """The summary of a run of the three nodes in one process."""
+    return _run_case_d("--composed")
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20100301)

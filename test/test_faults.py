@@ -11,7 +11,7 @@ import pytest
 
 from rosutil import BIN, domain_id, env, node, wait_for
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 
 class Injector:

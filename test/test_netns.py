@@ -10,7 +10,7 @@ import pytest
 
 from rosutil import BIN, domain_id, env
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 CFG = os.path.join(os.path.dirname(__file__), "..", "config")
 
 

@@ -84,6 +84,7 @@ def test_time_scaled_baseline_is_the_papers_law_scaled():
     assert _fine_peak(shorter) > 5.0
 
 
+@pytest.mark.ros
 def test_minimize_time_under_a_torque_limit(tmp_path):
     """The shortest T under 5 N m: 10 % shorter than the time-scaled paper's law, the limit
     held on a 20 kHz grid, every condition kept; through the suite (lockstep) it crosses as
@@ -112,6 +113,7 @@ def test_minimize_time_under_a_torque_limit(tmp_path):
     assert max(s["peak_command"]) <= 5.0 + 1e-6
 
 
+@pytest.mark.ros
 def test_optimised_plan_file_runs_through_the_suite(tmp_path):
     """`fivebar plan --minimize peak-torque --write-plan` then `fivebar run --plan-file`: the
     suite follows the optimised law (lockstep), crosses as planned, tracks within 10 um and its

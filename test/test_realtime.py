@@ -8,7 +8,7 @@ import pytest
 
 from rosutil import domain_id, env, fivebar, node, wait_for
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 
 class _Client:
@@ -112,17 +112,17 @@ def test_lockstep_stall_is_reported_then_resumes():
         sim.stop()
 
 
-def test_realtime_applies_exactly_the_lockstep_commands():
-    """Streamed ahead, every command is in the drive before its period: the realtime run follows
-    the same trajectory as lockstep (gains 0), with no underrun and no late command."""
-    runs = {}
-    for mode in ("lockstep", "realtime"):
-        r = fivebar("run", "--case", "D", "--mode", mode, "--json")
-        assert r.returncode == 0, r.stderr[-3000:]
-        runs[mode] = json.loads(r.stdout)
-    rt, ls = runs["realtime"], runs["lockstep"]
+def test_realtime_applies_exactly_the_lockstep_commands(case_d_live):
+    """Streamed ahead, every command is in the drive before its period: the realtime run
+    publishes the same joint states as lockstep (gains 0), byte for byte (the digest), with no
+    underrun and no late command."""
+    r = fivebar("run", "--case", "D", "--mode", "realtime", "--json", "--digest")
+    assert r.returncode == 0, r.stderr[-3000:]
+    rt, ls = json.loads(r.stdout), case_d_live
     assert rt["reached_goal"] and rt["assembly_after"] == "right"
     assert int(rt["sim"]["underruns"]) == 0 and int(rt["sim"]["late_commands"]) == 0
-    assert abs(rt["ee_error_max"] - ls["ee_error_max"]) <= 1e-9
+    assert rt["joint_states_count"] == ls["joint_states_count"] == 2001
+    assert rt["joint_states_digest"] == ls["joint_states_digest"]
+    assert rt["final_C"] == ls["final_C"] and rt["ee_error_max"] == ls["ee_error_max"]
     assert float(rt["sim"]["period_lateness_periods"]) >= 2000          # every period of the plan
     assert math.isfinite(float(rt["sim"]["period_lateness_p99_us"]))

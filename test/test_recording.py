@@ -12,18 +12,14 @@ import pytest
 import yaml
 
 import rosbag2_rules
-from rosutil import BIN, Proc, domain_id, env, fivebar, wait_for
+from rosutil import BIN, Proc, domain_id, env, wait_for
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory):
-    d = tmp_path_factory.mktemp("rec")
-    f = d / "case_D.mcap"
-    r = fivebar("run", "--case", "D", "--record", str(f), "--json", "--digest")
-    assert r.returncode == 0, r.stderr[-3000:]
-    return f, json.loads(r.stdout)
+def recording(case_d_recording):
+    return case_d_recording
 
 
 def _share(pkg):

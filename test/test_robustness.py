@@ -95,6 +95,7 @@ def test_cli_study_json_plots_and_worst_sample(tmp_path):
     assert bad.returncode == 2 and "spread mass = 1.5 is invalid" in bad.stderr
 
 
+@pytest.mark.ros
 def test_suite_run_of_an_extreme_sample_equals_the_offline_plant(tmp_path, paper, plans):
     """The study's worst plant for the link law, through the node suite (fivebar run with its
     parameter file: drive effects, plant and gains in joint_sim_node, link references in the

@@ -14,7 +14,7 @@ import pytest
 
 from rosutil import BIN, domain_id, env, node, wait_for
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 ROS2 = os.path.join(BIN, "ros2")
 TOOLS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "ros2-tools")
 

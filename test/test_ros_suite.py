@@ -10,7 +10,7 @@ import pytest
 
 from rosutil import BIN, env, domain_id, fivebar, node, wait_for
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 
 def _run(*args, status=0):
@@ -20,13 +20,11 @@ def _run(*args, status=0):
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(case_d_live, case_d_recording, case_d_composed):
     """The second run is recorded: its digest comes from the file, the others' from the run's
     observer."""
-    rec = tmp_path_factory.mktemp("runs") / "again.mcap"
-    return {"three": _run("--case", "D", "--digest"),
-            "three_again": _run("--case", "D", "--digest", "--record", str(rec)),
-            "composed": _run("--case", "D", "--composed", "--digest")}
+    return {"three": case_d_live, "three_again": case_d_recording[1],
+            "composed": case_d_composed}
 
 
 def _fine_peak(case):
@@ -60,7 +58,7 @@ def test_composed_gives_the_same_result(runs):
 def test_lockstep_is_deterministic(runs):
     """Two runs publish the same joint states, byte for byte: one seen live, one recorded."""
     a, b = runs["three"], runs["three_again"]
-    assert "record" not in a and b["record"].endswith("again.mcap")
+    assert "record" not in a and b["record"].endswith("case_D.mcap")
     assert a["joint_states_count"] == b["joint_states_count"] == 2001
     assert a["joint_states_digest"] == b["joint_states_digest"]
 

@@ -85,6 +85,7 @@ def test_plan_document_round_trip_keeps_the_path(plan):
         assert np.allclose(a, b, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.ros
 def test_waypoint_plan_runs_through_the_suite(tmp_path):
     """`fivebar run --plan-file` of the waypoint path: both crossings as planned, tracking and
     goal within 10 um."""
