@@ -35,6 +35,18 @@ def files(tmp_path_factory):
     f["exists"].write_bytes(b"keep me")
     f["random"].write_bytes(os.urandom(300))
     f["truncated"].write_bytes(b"\x89MCAP0\r\n" + os.urandom(100))
+    # every section form ROS accepts, validated the same way
+    for name, text in (
+            ("typo", "/**/joint_sim_node:\n  ros__parameters:\n    torque_limt: 1.0\n"),
+            ("fifty", "/**/joint_sim_node:\n  ros__parameters:\n    torque_limit: fifty\n"),
+            ("unknown", "/**/joint_sim_node:\n  ros__parameters:\n    no_such_param: 1\n"),
+            ("robot_lx", "/**/joint_sim_node:\n  ros__parameters:\n    robot.Lx: 1.0\n"),
+            ("wild_rate", "/**:\n  ros__parameters:\n    rate: -1000.0\n"),
+            ("plain", "joint_sim_node:\n  ros__parameters:\n    torque_limit: fifty\n"),
+            ("nested", "/robot1:\n  joint_sim_node:\n    ros__parameters:\n"
+                       "      torque_limt: 1.0\n")):
+        f[name] = d / f"{name}.yaml"
+        f[name].write_text(text)
     return {k: str(v) for k, v in f.items()}
 
 
@@ -54,7 +66,20 @@ CASES = [
     (["plan", "--goal", "0.1", "0.345"], "start and goal are the same point"),
     (["run", "--namespace", "a b"], "--namespace 'a b' is invalid"),
     (["run", "--rate", "0"], "--rate 0.0 is invalid: must be a finite number > 0 and <= 20000"),
-    (["run", "--kp", "nan", "1"], "--kp nan is invalid"),
+    (["run", "--kp", "nan", "1"], "--kp nan 1.0 is invalid: must be 2 finite numbers >= 0"),
+    (["run", "--kd-link", "-1", "1"], "--kd-link -1.0 1.0 is invalid"),
+    (["run", "--params-file", "{typo}"], "unknown parameter 'torque_limt' (in section "
+     "'/**/joint_sim_node' of"),
+    (["run", "--params-file", "{typo}"], "did you mean 'torque_limit'?"),
+    (["run", "--params-file", "{fifty}"], "parameter 'torque_limit' = 'fifty' (in section "
+     "'/**/joint_sim_node'"),
+    (["run", "--params-file", "{unknown}"], "unknown parameter 'no_such_param'"),
+    (["run", "--params-file", "{robot_lx}"], "did you mean 'robot.L4'?"),
+    (["run", "--params-file", "{wild_rate}"], "parameter 'rate' = -1000.0 (in section '/**'"),
+    (["run", "--params-file", "{plain}"], "parameter 'torque_limit' = 'fifty' (in section "
+     "'joint_sim_node'"),
+    (["run", "--params-file", "{nested}"], "unknown parameter 'torque_limt' (in section "
+     "'/robot1/joint_sim_node'"),
     (["run", "--torque-limit", "-1"], "--torque-limit -1.0 is invalid"),
     (["run", "--params-file", "{garbage}"], "is not valid YAML"),
     (["run", "--params-file", "{top_robot}"], "is not a node section with ros__parameters"),

@@ -1,7 +1,6 @@
 """Shared plumbing of the fivebar nodes (rclpy): QoS, parameters, rejections, the spin loop."""
 from __future__ import annotations
 
-import array
 import gc
 import math
 import signal
@@ -9,7 +8,6 @@ import sys
 import time
 
 import rclpy
-from dataclasses import dataclass
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.executors import ExternalShutdownException
@@ -17,6 +15,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .errors import ParameterError
+from .settings import Setting, check_sources, effective, parameter_sources
 
 QOS_STREAM = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,
@@ -56,91 +55,39 @@ _TYPE_NAMES = {ParameterType.PARAMETER_DOUBLE: "a double (write 1.0, not 1)",
                ParameterType.PARAMETER_BOOL: "true or false",
                ParameterType.PARAMETER_STRING: "a string",
                ParameterType.PARAMETER_DOUBLE_ARRAY: "a list of doubles"}
+Spec = Setting
+_TYPE_OF = {"float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
+            "bool": Parameter.Type.BOOL, "str": Parameter.Type.STRING,
+            "floats": Parameter.Type.DOUBLE_ARRAY}
 
 
-@dataclass
-class Spec:
-    """One parameter: type, valid range and whether it may change at run time."""
+def descriptor(s: Setting) -> ParameterDescriptor:
+    """The ROS parameter descriptor of a setting: type, description with unit, range, read-only
+    unless it may change at run time."""
+    unit = f" [{s.unit}]" if s.unit else ""
+    d = ParameterDescriptor(name=s.name, type=_TYPES[s.kind], description=s.description + unit,
+                            read_only=not s.dynamic)
+    extra = []
+    if s.kind in ("float", "floats") and s.lo is not None and s.hi is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(s.lo),
+                                                     to_value=float(s.hi), step=0.0)]
+    elif s.kind == "int" and s.lo is not None and s.hi is not None:
+        d.integer_range = [IntegerRange(from_value=int(s.lo), to_value=int(s.hi), step=1)]
+    if s.choices is not None or s.lo is not None or s.hi is not None:
+        extra.append(f"valid: {s.valid_text()}")
+    if s.optional:
+        extra.append("optional (unset: not used)")
+    d.additional_constraints = "; ".join(extra)
+    return d
 
-    name: str
-    kind: str                       # float | int | bool | str | floats
-    description: str
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False           # lo itself excluded
-    choices: tuple | None = None
-    length: int | None = None       # floats: how many
-    dynamic: bool = False
-    optional: bool = False          # may be left unset
-    allow_inf: bool = False         # float: +inf accepted (robot.k: rigid joints)
 
-    def valid_text(self) -> str:
-        if self.kind == "bool":
-            return "true or false"
-        if self.choices is not None:
-            return f"one of {list(self.choices)}"
-        what = {"float": "a finite number", "int": "an integer", "str": "a string",
-                "floats": f"{self.length or 'a list of'} finite numbers"}[self.kind]
-        if self.lo is not None:
-            what += f" {'>' if self.lo_open else '>='} {self.lo:g}"
-        if self.hi is not None:
-            what += f"{' and' if self.lo is not None else ''} <= {self.hi:g}"
-        return what
+# the ROS arguments the process was started with (main_for): the parameter sources that
+# Params applies in argument order
+_ARGV: list = []
 
-    def check(self, value):
-        """The value in its Python type; ParameterError naming the parameter and the range."""
-        def bad():
-            raise ParameterError(f"parameter '{self.name}' = {value!r} is "
-                                 f"invalid: must be {self.valid_text()}")
-        if value is None:
-            if self.optional:
-                return None
-            bad()
-        if self.kind == "bool":
-            if not isinstance(value, bool):
-                bad()
-            return value
-        if self.kind == "str":
-            if not isinstance(value,
-                              str) or (self.choices is not None and value not in self.choices):
-                bad()
-            return value
-        seq = isinstance(value, (list, tuple, array.array))
-        vals = list(value) if self.kind == "floats" and seq else [value]
-        if self.kind == "floats" and (not seq or
-                                      (self.length is not None and len(vals) != self.length)):
-            bad()
-        for v in vals:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
-                bad()
-            if math.isinf(v) and not (self.allow_inf and v > 0):
-                bad()
-            if self.kind == "int" and not float(v).is_integer():
-                bad()
-            if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
-                bad()
-            if self.hi is not None and v > self.hi:
-                bad()
-        if self.kind == "floats":
-            return tuple(float(v) for v in vals)
-        return int(value) if self.kind == "int" else float(value)
 
-    def descriptor(self) -> ParameterDescriptor:
-        d = ParameterDescriptor(name=self.name, type=_TYPES[self.kind],
-                                description=self.description, read_only=not self.dynamic)
-        extra = []
-        if self.kind in ("float", "floats") and self.lo is not None and self.hi is not None:
-            d.floating_point_range = [FloatingPointRange(from_value=float(self.lo),
-                                                         to_value=float(self.hi), step=0.0)]
-        elif self.kind == "int" and self.lo is not None and self.hi is not None:
-            d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi),
-                                            step=1)]
-        if self.choices is not None or self.lo is not None or self.hi is not None:
-            extra.append(f"valid: {self.valid_text()}")
-        if self.optional:
-            extra.append("optional (unset: not used)")
-        d.additional_constraints = "; ".join(extra)
-        return d
+def _ros_value(s: Setting, v):
+    return list(v) if s.kind == "floats" and v is not None else v
 
 
 class Params:
@@ -148,26 +95,41 @@ class Params:
     read_only), validated at start-up (ParameterError) and, for the dynamic ones, at every set
     (refused with the reason; accepted values are passed to apply(name, value))."""
 
-    def __init__(self, node, apply=None):
+    def __init__(self, node, apply=None, argv=None):
         self.node = node
-        self.specs: dict[str, Spec] = {}
+        self.specs: dict[str, Setting] = {}
         self.apply = apply
         self.values = {}
         self._armed = False
+        self._sources = parameter_sources(_ARGV if argv is None else argv)
+        self._given = effective(self._sources, node.get_fully_qualified_name())
 
     def declare(self, name, default, kind, description, **kw):
-        spec = Spec(name, kind, description, **kw)
+        return self.declare_setting(Setting(name, kind, default, description, **kw))
+
+    def declare_all(self, table) -> dict:
+        """Declare every setting of a table: {name: value}."""
+        return {s.name: self.declare_setting(s) for s in table}
+
+    def declare_setting(self, spec: Setting):
+        """Declare one setting with its descriptor; its value is the last of the process's
+        parameter sources that gives one (checked, naming the source), else the default."""
+        name, kind, default = spec.name, spec.kind, spec.default
         self.specs[name] = spec
         from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+        given = self._given.get(name)
         try:
-            init = default if default is not None else {
-                "float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
-                "bool": Parameter.Type.BOOL, "str": Parameter.Type.STRING,
-                "floats": Parameter.Type.DOUBLE_ARRAY}[kind]
-            value = self.node.declare_parameter(name, init, spec.descriptor()).value
+            if given is not None:
+                v = spec.check(given[0], given[1])
+                init = _ros_value(spec, v) if v is not None else _TYPE_OF[kind]
+                value = self.node.declare_parameter(name, init, descriptor(spec),
+                                                    ignore_override=True).value
+            else:
+                init = _ros_value(spec, default) if default is not None else _TYPE_OF[kind]
+                value = self.node.declare_parameter(name, init, descriptor(spec)).value
         except InvalidParameterTypeException as e:
-            given = getattr(e, "parameter", None)
-            raise ParameterError(f"parameter '{name}' has the wrong type{_given(given)}: must be "
+            got = getattr(e, "parameter", None)
+            raise ParameterError(f"parameter '{name}' has the wrong type{_given(got)}: must be "
                                  f"{_TYPE_NAMES[_TYPES[kind]]} ({spec.valid_text()})") from None
         except InvalidParameterValueException:
             raise ParameterError(f"parameter '{name}' is invalid: must be "
@@ -177,7 +139,9 @@ class Params:
         return v
 
     def arm(self):
-        """Start validating run-time sets (after every declaration)."""
+        """Check the parameter sources against every declared setting (a key of a section that
+        names this node and is none of its settings is an error), then validate run-time sets."""
+        check_sources(self._sources, self.node.get_fully_qualified_name(), self.specs)
         if not self._armed:
             self._armed = True
             self.node.add_on_set_parameters_callback(self._on_set)
@@ -341,9 +305,9 @@ def main_for(factories, args=None, should_stop=None) -> int:
     """Console-script body: build the nodes (exit 2 on a bad parameter), spin, shut down."""
     from rclpy.signals import SignalHandlerOptions
 
+    argv = with_sim_time_default(sys.argv if args is None else args)
     try:
-        rclpy.init(args=with_sim_time_default(sys.argv if args is None else args),
-                   signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     # rcl's RCLError: an argument or parameter file it cannot parse
     except RuntimeError as e:
         print(f"bad ROS arguments, exiting: {str(e).splitlines()[0]}", file=sys.stderr)
@@ -353,6 +317,7 @@ def main_for(factories, args=None, should_stop=None) -> int:
     nodes = []
     code = 0
     try:
+        _ARGV[:] = argv
         for make in factories:
             nodes.append(make())
     except ParameterError as e:

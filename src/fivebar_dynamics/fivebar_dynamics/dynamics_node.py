@@ -25,7 +25,6 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from fivebar_common.clock_guard import ClockGuard
-from fivebar_common.limits import HOLDS, RATE_MAX
 from fivebar_common.ros_interface import (COMMAND_JOINTS, FRAME, SETPOINT_CHANNELS, MessageError,
                                           sec_to_ns, setpoint_jet, window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects,
@@ -36,6 +35,7 @@ from .kinematics import KinematicsError
 from .params import ParameterError
 from .plan_document import trajectory_from_document
 from .robot_parameters import declare_drive, declare_robot
+from .settings import DYNAMICS
 
 MATCH_TOL = 1e-9
 FF_JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e")
@@ -51,34 +51,15 @@ class DynamicsNode(Node):
         pr = self.params = Params(self, self._apply)
         self.p = declare_robot(pr)
         self.drive_params = declare_drive(pr)
-        self.rate = pr.declare("rate", 1000.0, "float", "control rate, Hz (the setpoints' grid)",
-                               lo=0.0, lo_open=True, hi=RATE_MAX)
-        self.hold = pr.declare("hold", "zoh", "str",
-                               "zoh: period-mean torque; foh: torque at the period end",
-                               choices=HOLDS)
-        self.model = pr.declare("model", "plan", "str",
-                                "feedforward model: the plan's, flexible or rigid",
-                                choices=("plan", "flexible", "rigid"))
+        c = pr.declare_all(DYNAMICS)
+        self.rate, self.hold, self.model = c["rate"], c["hold"], c["model"]
         if self.model == "flexible" and self.p.rigid:
             raise ParameterError("parameter 'model' = 'flexible' needs a finite robot.k")
-        self.require_plan = pr.declare("require_plan", True, "bool",
-                                       "serve setpoints only once a plan has "
-                                       "arrived (false: from the setpoints' own jets)")
-        self.diag_period_ns = sec_to_ns(pr.declare("diagnostics_period", 1.0, "float",
-                                                   "diagnostics period, s of sim time", lo=0.0,
-                                                   lo_open=True, dynamic=True))
-        self.publish_ff = pr.declare("publish_feedforward", True, "bool",
-                                     "publish fivebar/feedforward windows (when subscribed)",
-                                     dynamic=True)
-        self.lead_max_ns = sec_to_ns(pr.declare(
-            "setpoint_lead_max", 2.0, "float",
-            "setpoint windows starting further ahead of /clock are rejected, s "
-            "(at least the planner's horizon)", lo=0.0, lo_open=True, hi=3600.0, dynamic=True))
-        self.clock = ClockGuard(sec_to_ns(pr.declare(
-            "clock_jump_max", 1.0, "float",
-            "a /clock tick further than this from the last one (ahead, or back: a "
-            "restart) is taken only when the next tick confirms it, s",
-            lo=0.0, lo_open=True, hi=3600.0)))
+        self.require_plan = c["require_plan"]
+        self.diag_period_ns = sec_to_ns(c["diagnostics_period"])
+        self.publish_ff = c["publish_feedforward"]
+        self.lead_max_ns = sec_to_ns(c["setpoint_lead_max"])
+        self.clock = ClockGuard(sec_to_ns(c["clock_jump_max"]))
         self.period = 1.0 / self.rate
         self.period_ns = sec_to_ns(self.period)
         self.traj = None

@@ -21,7 +21,6 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from fivebar_common.clock_guard import ClockGuard
-from fivebar_common.limits import RATE_MAX
 from fivebar_common.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, sec_to_ns
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for)
@@ -31,49 +30,24 @@ from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.plan_document import plan_document
 from fivebar_dynamics.robot_parameters import declare_robot
 
-from .plan import CASES, PlanError, PlanSpec, build_plan, case_spec
+from .plan import PlanError, PlanSpec, build_plan, case_spec
+from .settings import PLAN, STREAM
 
 # a repeated /clock tick sends the horizon again at most this often (s of wall time)
 RESEND_MIN_S = 0.2
 
 
 def spec_from_parameters(pr: Params) -> PlanSpec:
-    d = pr.declare
-    case = d("case", "D", "str",
-             "the paper's case, or custom (then start, goal, duration, model, crossing_*)",
-             choices=tuple(CASES) + ("custom",))
-    over = {}
-    for name, desc in (("start", "C at the start, m"), ("goal", "C at the goal, m")):
-        v = d(name, None, "floats", desc, length=2, optional=True)
-        if v is not None:
-            over[name] = v
-    v = d("duration", None, "float", "duration T of the motion, s", lo=0.0, lo_open=True,
-          optional=True)
-    if v is not None:
-        over["duration"] = v
-    v = d("model", None, "str", "rigid or flexible joints in the law's conditions",
-          choices=("rigid", "flexible"), optional=True)
-    if v:
-        over["model"] = v
-    impose = d("impose_crossings", True, "bool", "impose t_s . W_p = 0 at each type 2 crossing")
-    for name, desc in (("crossing_times", "times of the type 2 crossings, s"),
-                       ("crossing_speeds", "s'(t_s) at each crossing, 1/s")):
-        v = d(name, None, "floats", desc, optional=True)
-        if v:
-            over[name] = v
-    v = d("crossing_derivatives", None, "floats",
-          "s^(3), s^(4), ... at each crossing's t_s, 1/s^3, 1/s^4, ... (the same number for "
-          "every crossing, one crossing after the other: an optimised law)", optional=True)
-    if v:
-        over["crossing_derivatives"] = v
-    v = d("waypoints", None, "floats",
-          "points between start and goal, x1, y1, x2, y2, ... in m: the path is then the "
-          "polynomial curve through them", optional=True)
-    if v:
-        if len(v) % 2:
-            raise ParameterError(f"parameter 'waypoints' = {list(v)} is invalid: must be pairs "
+    """The plan spec from the planner's plan parameters (fivebar_planner.settings.PLAN)."""
+    v = pr.declare_all(PLAN)
+    case, impose = v.pop("case"), v.pop("impose_crossings")
+    over = {k: x for k, x in v.items() if x not in (None, ())}
+    wps = over.get("waypoints")
+    if wps is not None:
+        if len(wps) % 2:
+            raise ParameterError(f"parameter 'waypoints' = {list(wps)} is invalid: must be pairs "
                                  f"x, y (an even number of values)")
-        over["waypoints"] = tuple((v[i], v[i + 1]) for i in range(0, len(v), 2))
+        over["waypoints"] = tuple((wps[i], wps[i + 1]) for i in range(0, len(wps), 2))
     if case == "custom":
         kw = dict(case="custom", impose_crossings=impose)
         kw.update(over)
@@ -90,23 +64,10 @@ class PlannerNode(Node):
         pr = self.params = Params(self, self._apply)
         p = declare_robot(pr)
         spec = spec_from_parameters(pr)
-        self.rate = pr.declare("rate", 1000.0, "float", "setpoint grid = control rate, Hz", lo=0.0,
-                               lo_open=True, hi=RATE_MAX)
-        self.t_start = pr.declare("t_start", 0.0, "float",
-                                  "sim time at which the plan starts, s (on the grid)", lo=0.0)
-        horizon = pr.declare("horizon", 1.0, "float",
-                             "setpoints are sent this far ahead of sim time, s "
-                             "(at most the drives' command_horizon_max)", lo=0.0, lo_open=True,
-                             hi=10.0)
-        jump = pr.declare("clock_jump_max", 1.0, "float",
-                          "a /clock tick further than this from the last one (ahead, or back: a "
-                          "restart) is taken only when the next tick confirms it, s",
-                          lo=0.0, lo_open=True, hi=3600.0)
-        self.window = pr.declare("window", 20, "int", "control periods per setpoint message", lo=1,
-                                 hi=10000)
-        self.diag_period_ns = sec_to_ns(pr.declare("diagnostics_period", 1.0, "float",
-                                                   "diagnostics period, s of sim time", lo=0.0,
-                                                   lo_open=True, dynamic=True))
+        st = pr.declare_all(STREAM)
+        self.rate, self.t_start, horizon = st["rate"], st["t_start"], st["horizon"]
+        jump, self.window = st["clock_jump_max"], st["window"]
+        self.diag_period_ns = sec_to_ns(st["diagnostics_period"])
         if abs(self.t_start * self.rate - round(self.t_start * self.rate)) > 1e-6:
             raise ParameterError(f"parameter 't_start' = {self.t_start!r} is invalid: must be a "
                                  f"multiple of the period 1/rate = {1.0 / self.rate:g} s")

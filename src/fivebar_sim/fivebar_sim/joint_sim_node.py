@@ -39,7 +39,6 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_common import cdr
-from fivebar_common.limits import RATE_MAX
 from fivebar_common.ros_interface import (FRAME, JOINTS, LINKS, MOTORS, MessageError, sec_to_ns,
                                           window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
@@ -50,7 +49,8 @@ from fivebar_dynamics.robot_parameters import declare_drive, declare_robot
 
 from . import servo
 from .drive import Command, LatenessStats
-from .plant import HOLDS, OUT_NAMES, SERVO_UPDATES, N_STATE, PlantError
+from .plant import OUT_NAMES, N_STATE, PlantError
+from .settings import SETTINGS
 
 FIELDS = ("positions", "velocities", "effort")
 # the waiting tick's re-publication while the observers are not matched yet (s of wall time): every
@@ -64,82 +64,8 @@ def _wrap(a):
 
 
 def declare_parameters(pr: Params):
-    """The drive's parameters (names, units, ranges; dynamic ones marked)."""
-    d = pr.declare
-    return dict(
-        mode=d("mode", "lockstep", "str",
-               "lockstep: step as soon as the command is there; realtime: "
-               "wall-clock deadlines", choices=("lockstep", "realtime")),
-        rate=d("rate", 1000.0, "float", "servo and command rate, Hz", lo=0.0, lo_open=True,
-               hi=RATE_MAX),
-        state_rate=d("state_rate", 1000.0, "float",
-                     "joint_states and fivebar/end_effector, Hz of sim "
-                     "time (at most the rate)", lo=0.0, lo_open=True),
-        clock_rate=d("clock_rate", 100.0, "float",
-                     "/clock rate, Hz of sim time (also published whenever the "
-                     "drives wait; at most the rate)", lo=0.0, lo_open=True),
-        substeps=d("substeps", 10, "int", "RK4 substeps per control period", lo=1, hi=1000),
-        hold=d("hold", "zoh", "str", "feedforward torque over a period: zoh held, foh ramp to it",
-               choices=HOLDS),
-        servo_update=d("servo_update", "stage", "str",
-                       "drive PD at every integrator stage or once per period",
-                       choices=SERVO_UPDATES),
-        kp=d("kp", [0.0, 0.0], "floats",
-             "drive proportional gain per motor, N m/rad (0: feedforward only)",
-             lo=0.0, length=2, dynamic=True),
-        kd=d("kd", [0.0, 0.0], "floats", "drive derivative gain per motor, N m s/rad", lo=0.0,
-             length=2, dynamic=True),
-        kp_link=d("kp_link", [0.0, 0.0], "floats",
-                  "link law: gain on the link error in motor coordinates, -n (q_d,ref - q_d), "
-                  "N m/rad (0: off; needs link references in the commands)", lo=0.0, length=2,
-                  dynamic=True),
-        kd_link=d("kd_link", [0.0, 0.0], "floats", "link law: gain on the link rate error, "
-                  "N m s/rad", lo=0.0, length=2, dynamic=True),
-        torque_limit=d("torque_limit", 0.0, "float", "motor torque limit, N m (0: none)", lo=0.0,
-                       dynamic=True),
-        c_motor=d("c_motor", 0.0, "float", "motor viscous friction, N m s/rad", lo=0.0),
-        c_link=d("c_link", 0.0, "float", "link viscous friction, N m s/rad", lo=0.0),
-        initial_position=d("initial_position", [0.1, 0.345], "floats",
-                           "C at start (at rest, springs unloaded), m", length=2),
-        markers_rate=d("markers_rate", 30.0, "float", "linkage markers, Hz of sim time", lo=0.0,
-                       lo_open=True),
-        diagnostics_period=d("diagnostics_period", 1.0, "float",
-                             "diagnostics period, s of sim time", lo=0.0,
-                             lo_open=True, dynamic=True),
-        retry_period=d("retry_period", 0.05, "float",
-                       "re-publication of a waiting tick, s of wall time", lo=0.0, lo_open=True),
-        max_time=d("max_time", 0.0, "float", "stop stepping at this sim time, s (0: never)",
-                   lo=0.0),
-        wait_for_subscribers=d("wait_for_subscribers", 0, "int",
-                               "observers of fivebar/end_effector to wait "
-                               "for before the first period", lo=0, hi=100),
-        start_settle=d("start_settle", 0.3, "float",
-                       "after those observers are matched, the first period waits this "
-                       "long (s of wall time; the tick is repeated, the commands re-sent)", lo=0.0,
-                       hi=60.0),
-        command_horizon_max=d("command_horizon_max", 2.0, "float",
-                              "commands accepted up to this far ahead, s",
-                              lo=0.0, lo_open=True, hi=60.0),
-        underrun_hold=d("underrun_hold", 10, "int",
-                        "periods the last command is held without a new one "
-                        "before the safe stop", lo=0, hi=100000, dynamic=True),
-        start_buffer=d("start_buffer", 0.15, "float",
-                       "realtime: commands buffered before the clock starts, s "
-                       "(at least one period; below command_horizon_max)", lo=0.0, lo_open=True,
-                       hi=60.0),
-        stall_timeout=d("stall_timeout", 5.0, "float",
-                        "lockstep: waiting longer than this for a command is "
-                        "reported as a stall, s of wall time", lo=0.0, lo_open=True, dynamic=True),
-        realtime_priority=d("realtime_priority", 50, "int",
-                            "realtime: SCHED_FIFO priority of the servo loop (a process of "
-                            "its own), memory locked (0: normal scheduling); refused by the "
-                            "OS: a warning",
-                            lo=0, hi=99),
-        spin_margin=d("spin_margin", 0.0002, "float",
-                      "realtime: the servo loop sleeps to this long before each deadline, then "
-                      "polls the clock (a wake-up without the scheduler's latency, at the cost "
-                      "of this much CPU per period), s (0: sleep to the deadline)", lo=0.0,
-                      hi=0.01), )
+    """The drive's parameters (fivebar_sim.settings: names, units, ranges; dynamic ones)."""
+    return pr.declare_all(SETTINGS)
 
 
 class JointSimNode(Node):

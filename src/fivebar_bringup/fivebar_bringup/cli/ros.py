@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 
-from fivebar_common.limits import HOLDS, RATE_MAX
+from fivebar_sim.settings import SETTINGS as DRIVE_HOST
 from fivebar_dynamics.params import ParameterError
 
 from ..bringup import NODES, observers, parameter_files, recorder_command
@@ -88,21 +88,17 @@ def default_domain():
 def register(sub):
     ap = sub.add_parser("run", help="run the node suite on a plan, stop when the plan is done")
     add_plan_args(ap)
-    ap.add_argument("--mode", choices=("lockstep", "realtime"),
-                    help="default: config/suite.yaml (lockstep)")
     ap.add_argument("--composed", action="store_true", help="the three nodes in one process")
     ap.add_argument("--external-drives", action="store_true",
                     help="start no joint_sim_node: the drives (hardware, or a sim on another "
                     "host) are already running in the domain")
     ap.add_argument("--record", metavar="FILE.mcap", help="record every topic to this file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
-    ap.add_argument("--hold", choices=HOLDS)
-    ap.add_argument("--rate", type=float,
-                    help="control rate, Hz (default: config/suite.yaml, 1000)")
-    ap.add_argument("--torque-limit", type=float, help="N m per motor, 0 = none")
-    ap.add_argument("--kp", nargs=2, type=float, metavar=("KP1", "KP2"), help="drive PD, N m/rad")
-    ap.add_argument("--kd", nargs=2, type=float, metavar=("KD1", "KD2"),
-                    help="drive PD, N m s/rad")
+    g = ap.add_argument_group("the drives' settings", "each a joint_sim_node parameter "
+                              "(docs/parameters.md), given to the nodes that declare it; "
+                              "default: the parameter files")
+    for s in RUN_SETTINGS:
+        add_setting_option(g, s)
     ap.add_argument("--params-file", action="append", default=[], metavar="YAML",
                     help="more ROS parameter files (after "
                     "config/fivebar.yaml and config/suite.yaml)")
@@ -142,6 +138,34 @@ def register(sub):
     ap.set_defaults(func=cmd_topic)
 
 
+# the drive host's settings that `fivebar run` takes as options (from fivebar_sim.settings)
+RUN_SETTING_NAMES = ("mode", "rate", "hold", "torque_limit", "kp", "kd", "kp_link", "kd_link")
+RUN_SETTINGS = tuple(s for s in DRIVE_HOST if s.name in RUN_SETTING_NAMES)
+
+
+def option_name(s) -> str:
+    return "--" + s.name.replace("_", "-")
+
+
+def add_setting_option(group, s):
+    """An argparse option for a setting: its type, arity and choices, its doc line, unit and
+    range as help (the value is checked by the setting itself)."""
+    kw = {"help": f"{s.description}" + (f" [{s.unit}]" if s.unit else "")
+          + f"; valid: {s.valid_text()}", "dest": s.name}
+    if s.choices is not None:
+        kw["choices"] = s.choices
+    elif s.kind == "floats":
+        kw.update(nargs=s.length or "+", type=float,
+                  metavar=tuple(f"J{i + 1}" for i in range(s.length)) if s.length else "V")
+    elif s.kind in ("float", "int"):
+        kw["type"] = float if s.kind == "float" else int
+    group.add_argument(option_name(s), **kw)
+
+
+def _shown(v):
+    return " ".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)
+
+
 def _overrides(args, spec, given_plan):
     """{node: {parameter: value}} of what the user gave on the command line (nothing else: the
     parameter files keep their say on the rest)."""
@@ -159,20 +183,14 @@ def _overrides(args, spec, given_plan):
         if spec.crossing_derivatives:
             pl["crossing_derivatives"] = [float(v) for e in spec.crossing_derivatives for v in e]
         sets["joint_sim_node"]["initial_position"] = [float(v) for v in spec.start]
-    if args.rate is not None:
-        for n in sets:
-            sets[n]["rate"] = float(args.rate)
-    if args.hold is not None:
-        sets["dynamics_node"]["hold"] = sets["joint_sim_node"]["hold"] = args.hold
+    from ..parameters import node_settings
+    for s in RUN_SETTINGS:
+        v = getattr(args, s.name)
+        if v is not None:
+            for n in sets:
+                if s.name in node_settings(n):
+                    sets[n][s.name] = list(v) if isinstance(v, tuple) else v
     sim = sets["joint_sim_node"]
-    if args.mode is not None:
-        sim["mode"] = args.mode
-    if args.torque_limit is not None:
-        sim["torque_limit"] = float(args.torque_limit)
-    if args.kp:
-        sim["kp"] = [float(v) for v in args.kp]
-    if args.kd:
-        sim["kd"] = [float(v) for v in args.kd]
     sim["wait_for_subscribers"] = observers(bool(args.record), monitor=not args.record)
     return sets
 
@@ -207,14 +225,14 @@ def _finite(name, v, lo, hi=math.inf, lo_open=False):
 
 def check_run_args(args):
     """The run's own options, before anything starts (the nodes check their parameters again)."""
-    from fivebar_dynamics.config import read_yaml_mapping, node_sections
-    if args.rate is not None:
-        _finite("--rate", args.rate, 0.0, RATE_MAX, lo_open=True)
-    if args.torque_limit is not None:
-        _finite("--torque-limit", args.torque_limit, 0.0)
-    for name in ("kp", "kd"):
-        for v in getattr(args, name) or ():
-            _finite(f"--{name}", v, 0.0)
+    for s in RUN_SETTINGS:
+        v = getattr(args, s.name)
+        if v is not None:
+            try:
+                setattr(args, s.name, s.check(v))
+            except ParameterError:
+                raise UsageError(f"{option_name(s)} {_shown(v)} is invalid: must be "
+                                 f"{s.valid_text()}") from None
     _finite("--timeout", args.timeout, 0.0, lo_open=True)
     ns = args.namespace.strip("/")
     if ns and not NAME.fullmatch(ns):
@@ -229,11 +247,12 @@ def check_run_args(args):
                                          overwrite=args.overwrite))
         except RecorderError as e:
             raise UsageError(f"--record: {e}") from None
+    from ..parameters import check_file
     for f in args.params_file:
         try:
-            list(node_sections(f, read_yaml_mapping(f, "--params-file")))
+            check_file(f)
         except ParameterError as e:
-            raise UsageError(str(e)) from None
+            raise UsageError(f"--params-file {f}: {e}") from None
 
 
 # beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
