@@ -426,3 +426,83 @@ def test_ten_minutes_of_sim_time_keep_memory_flat():
     growth = {k: last[k] - first[k] for k in first}
     print("resident memory growth from minute 1 to minute 10 (bytes):", growth)
     assert all(g < 2 * 1024 * 1024 for g in growth.values()), growth
+
+
+def _children(pid):
+    """PIDs of the processes whose parent is `pid` (from /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _cmdline(pid):
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
+    """The recorder is stopped (SIGSTOP) in a 20 s lockstep plan: the drives wait for it
+    (its fivebar/recorder_progress) instead of outrunning it, the file holds every state of the
+    plan, and the verdict comes from complete data (before: 10565 of 20001 states, 'goal NOT
+    reached', exit 3)."""
+    d = domain_id()
+    rec, err = tmp_path / "run.mcap", tmp_path / "err.log"
+    with open(err, "w") as fe:
+        p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--duration",
+                              "20", "--crossing-times", "10", "--crossing-speeds", "0.1",
+                              "--record", str(rec), "--json", "--domain-id", str(d)],
+                             stdout=subprocess.PIPE, stderr=fe, text=True, env=env(d))
+        assert wait_for(lambda: "1 observer(s) matched" in err.read_text(), 90)
+        recorder = [c for c in _children(p.pid) if "fivebar_bringup.recorder" in _cmdline(c)]
+        assert len(recorder) == 1
+        time.sleep(1.0)
+        os.kill(recorder[0], signal.SIGSTOP)
+        try:            # stopped until the drives are 10000 states ahead of it and wait
+            waited = wait_for(lambda: "lockstep waits at t = " in err.read_text(), 60)
+            time.sleep(2.0)
+        finally:
+            os.kill(recorder[0], signal.SIGCONT)
+        out, _ = p.communicate(timeout=200)
+    text = err.read_text()
+    assert p.returncode == 0, text[-3000:]
+    s = json.loads(out)
+    assert s["coverage"]["complete"] and s["coverage"]["samples_missing"] == 0, s["coverage"]
+    assert waited and "a recorder is" in text and "the recorder caught up" in text
+    assert s["joint_states_count"] == 20001 and s["samples"] == 20001 and s["reached_goal"]
+    assert s["sim"]["reader_waits_given_up"] == "0"
+
+
+def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
+    """The recorder is stopped for 12 s from the start of case D's 2 s plan: the plan ends
+    while it lags, and `fivebar run` waits for it to take the rest before stopping it (before:
+    it was stopped at once and its 3 s drain lost the tail)."""
+    d = domain_id()
+    rec, err = tmp_path / "run.mcap", tmp_path / "err.log"
+    with open(err, "w") as fe:
+        p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--record",
+                              str(rec), "--json", "--domain-id", str(d)],
+                             stdout=subprocess.PIPE, stderr=fe, text=True, env=env(d))
+        assert wait_for(lambda: "1 observer(s) matched" in err.read_text(), 90)
+        recorder = [c for c in _children(p.pid) if "fivebar_bringup.recorder" in _cmdline(c)]
+        os.kill(recorder[0], signal.SIGSTOP)
+        try:
+            assert wait_for(lambda: "finished at t = 2 s" in err.read_text(), 60)
+            time.sleep(12.0)
+        finally:
+            os.kill(recorder[0], signal.SIGCONT)
+        out, _ = p.communicate(timeout=200)
+    text = err.read_text()
+    assert p.returncode == 0, text[-3000:]
+    assert "waiting for the recorder to take the rest" in text
+    s = json.loads(out)
+    assert s["coverage"]["complete"] and s["joint_states_count"] == 2001 and s["reached_goal"]

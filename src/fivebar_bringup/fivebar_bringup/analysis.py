@@ -140,6 +140,14 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     ts = traj.crossings[0].t_s + t_start if traj.crossings else None
     out.update(samples=len(t), t_first=float(t[0]), t_last=float(t[-1]))
     out.update(metrics.tracking(t, C, Cp, plan_doc["spec"]["goal"], ts))
+    cov = metrics.coverage(t, t_start, traj.T)
+    out["coverage"] = cov
+    if not cov["complete"]:
+        # no verdict from data that did not arrive: the goal is judged by the drives' report
+        out["reached_goal"] = None
+        out["incomplete"] = (f"the end-effector samples cover t = {t[0]:.3f} .. {t[-1]:.3f} s of "
+                             f"the plan's {t_start:.3f} .. {t_start + traj.T:.3f} s: "
+                             f"{cov['samples_missing']} of {cov['samples_expected']} missing")
     out.update(metrics.assembly(k2), time_near_type2_s=metrics.time_near(t, k2),
                time_near_type1_s=metrics.time_near(t, k1))
     later = metrics.after_mask(t_all, t_start, traj.T)
@@ -232,6 +240,21 @@ def _energy_balance(p, t, C, pos, vel, eff) -> float:
              + eff[1:, 1] * 0.5 * (vel[1:, 1] + vel[:-1, 1]))
     W = np.concatenate([[0.0], np.cumsum(power * np.diff(t))])
     return metrics.energy_balance(T + Tm + Vs, W)
+
+
+def interleaved(stamped) -> dict:
+    """Signs of a second source in one stream, from (stamp_ns, payload) in arrival order: a
+    stamp published twice with different content, or stamps that go back. One source of ours
+    publishes each stamp once, in order."""
+    seen, conflicts, back, last = {}, 0, 0, None
+    for k, body in stamped:
+        if k in seen:
+            conflicts += seen[k] != body
+        elif last is not None and k < last:
+            back += 1
+        seen.setdefault(k, body)
+        last = k if last is None else max(last, k)
+    return {"conflicting_stamps": conflicts, "stamps_back": back}
 
 
 def _start_mode(p, doc) -> str:
@@ -445,6 +468,17 @@ def analyze(path, progress=None, plan=None, t_start_ns=None) -> dict:
         raise
     out["sources"] = sources
     out["time_shift_s"] = shift * 1e-9
+    talk = []
+    for name, stamped in (
+            ("joint_states", ((cdr.Reader(b).time(), bytes(b))
+                              for b in data.get("joint_states_raw", []))),
+            ("fivebar/end_effector", ((stamp_to_ns(m.header.stamp), (m.point.x, m.point.y))
+                                      for m in data.get("fivebar/end_effector", [])))):
+        sig = interleaved(stamped)
+        if sig["conflicting_stamps"] or sig["stamps_back"]:
+            talk.append(f"{name}: {sig['conflicting_stamps']} stamp(s) published twice with "
+                        f"other values, {sig['stamps_back']} going back: a second source")
+    out["recording_cross_talk"] = talk
     if data.get("joint_states_raw") and shift == 0:
         end = int(round((out["t_start"] + out["duration"]) * 1e9))
         out["joint_states_digest"], out["joint_states_count"] = joint_states_digest(

@@ -8,10 +8,10 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import stamp_to_ns
+from fivebar_common.ros_interface import PROGRESS_TOPIC, stamp_to_ns
 
 from .analysis import commands_of, joint_states_digest
 from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM
@@ -56,6 +56,17 @@ class Monitor(Node):
                                                        QOS_OBSERVE, raw=True))
         self.armed = False
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
+        self.recorded_until = None      # stamp of the last joint state the recorder has taken
+        self.create_subscription(Header, PROGRESS_TOPIC, self._progress, 10)
+
+    def _progress(self, m):
+        t = m.stamp.sec * 1_000_000_000 + m.stamp.nanosec
+        self.recorded_until = t if self.recorded_until is None else max(self.recorded_until, t)
+
+    def recorder_done(self) -> bool:
+        """The recorder has taken the joint states up to the plan's end."""
+        end = self.t_end_ns()
+        return end is not None and self.recorded_until is not None and self.recorded_until >= end
 
     EXPECTED_PUBLISHERS = {"fivebar/plan": 1, "fivebar/setpoint": 1, "fivebar/joint_command": 1,
                            "/clock": 1,

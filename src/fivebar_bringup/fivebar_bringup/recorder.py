@@ -24,6 +24,8 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from fivebar_common import cdr
+from fivebar_common.ros_interface import PROGRESS_TOPIC
 from fivebar_common.ros_node import QOS_OBSERVE, main_for
 
 from . import mcap_io
@@ -119,6 +121,11 @@ class Recorder(Node):
         wall = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.25, self.discover, clock=wall)
         self.create_timer(opts.flush_interval, self.flush, clock=wall)
+        from std_msgs.msg import Header
+        self._progress = self.create_publisher(Header, PROGRESS_TOPIC, 10)
+        self._progress_msg = Header(frame_id=self.get_fully_qualified_name())
+        self._last_js = None
+        self.create_timer(0.1, self.report_progress, clock=wall)
         self.discover()
         self.get_logger().info(f"recording to {self.path} ({opts.compression}, flush every "
                                f"{opts.flush_interval:g} s)")
@@ -138,7 +145,16 @@ class Recorder(Node):
             return False
         if self.regex is not None and not self.regex.search(topic):
             return False
+        if topic.endswith("/" + PROGRESS_TOPIC):
+            return self.wanted is not None
         return topic not in ("/parameter_events", "/rosout") or self.wanted is not None
+
+    def report_progress(self):
+        """The stamp of the last joint state taken, for the drives' flow control in lockstep."""
+        if self._last_js is not None:
+            ns = cdr.Reader(self._last_js).time()
+            self._progress_msg.stamp.sec, self._progress_msg.stamp.nanosec = divmod(ns, 10 ** 9)
+            self._progress.publish(self._progress_msg)
 
     def discover(self):
         last = self.opts.last and self.resolve_topic_name(self.opts.last)
@@ -184,10 +200,13 @@ class Recorder(Node):
         counts = self.counts
         counts[topic] = 0
         add = self.w.add_message
+        states = topic.endswith("/joint_states")
 
         def cb(data):
             if self.failed:
                 return
+            if states:
+                self._last_js = data
             t = clock.now().nanoseconds
             if self.first_ns is None:
                 self.first_ns = t

@@ -17,6 +17,8 @@ class ClockGuard:
         self.held: int | None = None
         self.rejected = 0
         self.restarts = 0
+        self.held_why = ""              # how the held tick differed from the time taken
+        self.dropped_why = ""           # the same, of the last tick dropped
 
     def offer(self, t_ns: int) -> bool:
         """True when t_ns is taken as the new time (then `now` is t_ns)."""
@@ -32,9 +34,13 @@ class ClockGuard:
             return True
         self._drop_held()
         self.held = t_ns
+        d = (t_ns - self.now) * 1e-9
+        self.held_why = (f"{-d:.6g} s back in time" if d < 0 else
+                         f"{d:.6g} s ahead, more than the {self.max_step_ns * 1e-9:g} s allowed")
         return False
 
     def _drop_held(self):
         if self.held is not None:
             self.rejected += 1
+            self.dropped_why = self.held_why
             self.held = None

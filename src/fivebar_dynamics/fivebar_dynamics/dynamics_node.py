@@ -12,7 +12,6 @@ drive's (joint_sim_node kp, kd), not this node's: it acts without transport late
 """
 from __future__ import annotations
 
-import json
 import math
 import sys
 
@@ -33,7 +32,7 @@ from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, 
 from .feedforward import KAPPA_WINDOW, command_table, feedforward_jets
 from .kinematics import KinematicsError
 from .params import ParameterError
-from .plan_document import trajectory_from_document
+from .plan_document import parse_document, trajectory_from_document
 from .robot_parameters import declare_drive, declare_robot
 from .settings import DYNAMICS
 
@@ -117,7 +116,7 @@ class DynamicsNode(Node):
         arrives while another is served is reported (a second source). The same plan again is
         ignored."""
         try:
-            doc = json.loads(msg.data)
+            doc = parse_document(msg.data)
             traj, t_start, rate, plan_id = trajectory_from_document(doc, self.p)
         except (ValueError, MessageError) as e:
             self.rejects("plan", str(e))

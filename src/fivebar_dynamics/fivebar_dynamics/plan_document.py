@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 
 from fivebar_common.limits import MAX_PERIODS, RATE_MAX
 from fivebar_common.ros_interface import MessageError
@@ -79,6 +80,28 @@ def robot_from_document(doc: dict):
     return RobotParams(**{k: (math.inf if v == "inf" else v) for k, v in doc["robot"].items()})
 
 
+MAX_DOCUMENT_BYTES = 1_000_000      # a plan document of the largest law and waypoint path: ~30 kB
+PLAN_ID = re.compile(r"[0-9A-Za-z._-]{1,64}")
+
+
+def parse_document(text) -> dict:
+    """The JSON object of a fivebar/plan message; MessageError saying what was expected."""
+    n = len(text)
+    head = " ".join(repr(text[:40]).split())
+    if n > MAX_DOCUMENT_BYTES:
+        raise MessageError(f"plan message of {n} characters: a plan document (JSON, format "
+                           f"fivebar.plan/1) has at most {MAX_DOCUMENT_BYTES}")
+    try:
+        doc = json.loads(text)
+    except ValueError as e:
+        raise MessageError(f"plan message is not JSON ({e}; it starts {head}): expected a plan "
+                           f"document, format fivebar.plan/1") from None
+    if not isinstance(doc, dict):
+        raise MessageError(f"plan message is JSON but not an object (it starts {head}): "
+                           f"expected a plan document, format fivebar.plan/1")
+    return doc
+
+
 def trajectory_from_document(doc, p):
     """(trajectory, t_start, rate, plan_id) from a plan document, for robot parameters p.
 
@@ -118,8 +141,9 @@ def trajectory_from_document(doc, p):
             raise MessageError(f"plan law does not go from s = 0 to 1 "
                                f"(s(0) = {s0:.3g}, s(T) = {s1:.3g})")
         plan_id = doc["plan_id"]
-        if not isinstance(plan_id, str) or not plan_id:
-            raise MessageError("plan plan_id is not a string")
+        if not isinstance(plan_id, str) or not PLAN_ID.fullmatch(plan_id):
+            raise MessageError(f"plan plan_id {plan_id!r:.80} is invalid: must be 1..64 of "
+                               f"0-9 A-Z a-z . _ -")
         wps = sp.get("waypoints")
         if wps is None:
             traj = LineTrajectory(start, goal, law, sp["model"] == "rigid")

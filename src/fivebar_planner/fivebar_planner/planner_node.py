@@ -145,8 +145,8 @@ class PlannerNode(Node):
         taken = self.clock.offer(t_ns)
         if self.clock.rejected > dropped:
             self.rejects("clock jump",
-                         "a /clock tick further than clock_jump_max from the last one was not "
-                         "confirmed by the next tick: dropped")
+                         f"a /clock tick {self.clock.dropped_why} from the time taken was not "
+                         f"confirmed by the next tick: dropped")
         if self.clock.restarts > restarts:
             self.get_logger().warning(f"/clock went back to t = {t_ns * 1e-9:.6f} s (the drives "
                                       f"restarted): setpoints are sent again from there")

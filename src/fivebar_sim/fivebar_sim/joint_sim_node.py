@@ -35,12 +35,13 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import (FRAME, JOINTS, LINKS, MOTORS, MessageError, sec_to_ns,
-                                          window_points)
+from fivebar_common.ros_interface import (FRAME, JOINTS, LINKS, MOTORS, PROGRESS_TOPIC,
+                                          MessageError, sec_to_ns, window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for)
 from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
@@ -56,6 +57,10 @@ FIELDS = ("positions", "velocities", "effort")
 # the waiting tick's re-publication while the observers are not matched yet (s of wall time): every
 # re-published tick makes the planner send its horizon again
 UNMATCHED_TICK_S = 0.5
+# lockstep: a recorder this many states behind is waited for (half the writers' history,
+# QOS_STATES: a reader lagging that far loses nothing), checked every READER_CHECK periods
+READER_LAG_MAX = 10000
+READER_CHECK = 100
 POLL_S = 0.001              # realtime: the node takes the servo loop's new states this often
 
 
@@ -107,6 +112,9 @@ class JointSimNode(Node):
         self._matched = None
         self.link = self.proc = None
         self._js_subs, self._js_at = 0, 0.0
+        self.readers = {}               # recorder name -> stamp of the last state it took
+        self.waiting_readers = False
+        self.reader_waits_given_up = 0
         self.servo_seen = {"text_seq": 0, "state": servo.WAITING, "lost": 0,
                            **{r: 0 for r in servo.REASONS}}
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
@@ -117,6 +125,8 @@ class JointSimNode(Node):
         self.create_subscription(JointTrajectory, "fivebar/joint_command",
                                  guarded(self, self.rejects, self.on_command), QOS_STREAM,
                                  raw=True)
+        if self.mode == "lockstep":
+            self.create_subscription(Header, PROGRESS_TOPIC, self.on_progress, 10)
         self.sources = Sources(self)
         self.sources.watch("fivebar/joint_command")
         self.sources.watch("/clock")
@@ -299,6 +309,8 @@ class JointSimNode(Node):
                     self.get_logger().info(f"lockstep resumed at t = {self.t_ns * 1e-9:.6f} s")
                     self.stalled = None
                 self.step_period()
+                if self.k % READER_CHECK == 0:
+                    self._await_readers(ex, keep_going)
                 if self.k % 8 == 0 or self.drive.buffer.peek(self.k + 8) is None:
                     ex.spin_once(timeout_sec=0.0)      # take what arrived (commands, parameters)
                 continue
@@ -394,6 +406,42 @@ class JointSimNode(Node):
             self.stopped = f"servo process exited with status {self.proc.returncode}"
             self.get_logger().error(self.stopped)
             self.diagnostics()
+
+    def on_progress(self, msg):
+        """A recorder's report of the last joint state it has taken."""
+        if msg.frame_id in self.readers or len(self.readers) < 16:
+            self.readers[msg.frame_id] = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+
+    def _reader_lag(self) -> int:
+        """States the slowest recorder is behind the drives (0 without one)."""
+        if not self.readers:
+            return 0
+        return (self.t_ns - min(self.readers.values())) // (self.period_ns * self.state_every)
+
+    def _await_readers(self, ex, keep_going):
+        """Lockstep: a recorder more than READER_LAG_MAX states behind is waited for until it is
+        within half of that (the writers keep 20000: it then loses nothing), at most
+        reader_wait_max of wall time; a stall of the recorder (SIGSTOP) pauses the run."""
+        limit = self.cfg["reader_wait_max"]
+        if limit <= 0 or self._reader_lag() <= READER_LAG_MAX:
+            return
+        started = time.monotonic()
+        self.waiting_readers = True
+        self.get_logger().warning(f"lockstep waits at t = {self.t_ns * 1e-9:.6f} s: a recorder is "
+                                  f"{self._reader_lag()} states behind")
+        self.diagnostics()
+        while keep_going() and self._reader_lag() > READER_LAG_MAX // 2:
+            ex.spin_once(timeout_sec=0.01)
+            if time.monotonic() - started > limit:
+                self.reader_waits_given_up += 1
+                self.get_logger().error(f"a recorder took no state for {limit:g} s: going on "
+                                        f"without it (it will miss states)")
+                self.readers.clear()
+                break
+        else:
+            self.get_logger().info(f"the recorder caught up after "
+                                   f"{time.monotonic() - started:.1f} s")
+        self.waiting_readers = False
 
     def step_period(self):
         """Lockstep: integrate period k with the drive, then publish the tick of t_(k+1)."""
@@ -565,6 +613,10 @@ class JointSimNode(Node):
             vals["states_lost"] = str(self.servo_seen["lost"])
         if self.k == 0 and self.wall_first is None:
             vals["waiting_for"] = self._waiting_for()
+        elif self.waiting_readers:
+            vals["waiting_for"] = f"a recorder, {self._reader_lag()} states behind"
+        if self.link is None:
+            vals["reader_waits_given_up"] = str(self.reader_waits_given_up)
         for key, stats in (("period_lateness", dr["lateness"]), ("wait", self.latency)):
             if stats is not None and stats.count:
                 vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})

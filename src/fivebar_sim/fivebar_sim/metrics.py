@@ -38,9 +38,29 @@ def tracking(t, C, C_plan, goal, t_cross=None) -> dict:
     out["goal_distance"] = float(np.hypot(*(np.asarray(C)[-1] - np.asarray(goal, dtype=float))))
     out["reached_goal"] = bool(out["goal_distance"] < GOAL_TOLERANCE)
     if t_cross is not None:
-        out["crossing_time"] = float(t_cross)
-        out["ee_error_crossing"] = float(e[int(np.argmin(np.abs(np.asarray(t) - t_cross)))])
+        t = np.asarray(t, dtype=float)
+        i = int(np.argmin(np.abs(t - t_cross)))
+        step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        if abs(t[i] - t_cross) <= step + STAMP_TOLERANCE:     # the samples cover the crossing
+            out["crossing_time"] = float(t_cross)
+            out["ee_error_crossing"] = float(e[i])
     return out
+
+
+def coverage(t, t_start, duration) -> dict:
+    """How completely samples t (those of the plan, sorted) cover [t_start, t_start + duration]
+    at their own rate (the median step): expected and missing counts, the largest gap; complete
+    when none is missing and the last sample is at the plan's end."""
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return {"complete": False, "samples_expected": None, "samples_missing": None}
+    step = float(np.median(np.diff(t)))
+    expected = int(round(duration / step)) + 1
+    end = t_start + duration
+    complete = len(t) >= expected and t[-1] >= end - 0.5 * step and t[0] <= t_start + 0.5 * step
+    return {"complete": bool(complete), "samples_expected": expected,
+            "samples_missing": max(0, expected - len(t)),
+            "max_gap_s": float(np.max(np.diff(t)))}
 
 
 def after_plan(t, C, C_goal) -> dict:

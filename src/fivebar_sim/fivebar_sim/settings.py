@@ -76,6 +76,11 @@ SETTINGS = (
     S("stall_timeout", 5.0, "float",
       "lockstep: waiting longer than this for a command is "
       "reported as a stall (of wall time)", lo=0.0, lo_open=True, dynamic=True, unit="s"),
+    S("reader_wait_max", 30.0, "float",
+      "lockstep: a recorder more than 10000 states behind (its fivebar/recorder_progress) is "
+      "waited for, at most this long, so that it loses nothing (the writers keep 20000); then "
+      "the drives go on without it, with an error (0: never wait)",
+      lo=0.0, hi=3600.0, unit="s"),
     S("realtime_priority", 50, "int",
       "realtime: SCHED_FIFO priority of the servo loop (a process of "
       "its own), memory locked (0: normal scheduling); refused by the "

@@ -96,7 +96,7 @@ def cmd_analyze(args):
         files = plot_analysis(RobotParams.from_dict(res["robot"]), res, args.plot,
                               f"case {res['case']}:")
     res.pop("series")
-    code = status.of_goal(res.get("reached_goal"))
+    code = status.of_recording(res)
     if args.json:
         dump_json(dict(res, plots=files))
         return code
@@ -125,7 +125,7 @@ def cmd_analyze(args):
                  in res else ""))
     print(f"  assembly {res['assembly_before']} -> {res['assembly_after']} "
           f"({res['type2_crossings']} type 2 "
-          f"crossing(s)); goal {'reached' if res['reached_goal'] else 'NOT reached'} "
+          f"crossing(s)); goal {_goal_text(res['reached_goal'])} "
           f"(distance {res['goal_distance']:.3e} m)")
     print(f"  time near type 2 (|kappa_2| < 0.05): {res['time_near_type2_s']:.3f} s, near type 1: "
           f"{res['time_near_type1_s']:.3f} s")
@@ -135,7 +135,15 @@ def cmd_analyze(args):
         print(f"  energy balance (sampled): {res['energy_balance_rel']:.2e} of the work")
     for f in files:
         print(f"  plot: {f}")
+    if res.get("incomplete"):
+        print(f"  incomplete: {res['incomplete']}: no verdict", file=sys.stderr)
+    for t in res.get("recording_cross_talk", ()):
+        print(f"  another source: {t}", file=sys.stderr)
     return code
+
+
+def _goal_text(reached):
+    return {True: "reached", False: "NOT reached", None: "unknown (incomplete samples)"}[reached]
 
 
 def cmd_play(args):

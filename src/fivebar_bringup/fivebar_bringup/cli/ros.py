@@ -255,6 +255,8 @@ def check_run_args(args):
             raise UsageError(f"--params-file {f}: {e}") from None
 
 
+# s of wall time the run waits, after the plan, for the recorder to take the rest
+RECORDER_CATCH_UP_S = 60.0
 # beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
 TEARDOWN_S = 300.0
 
@@ -401,6 +403,8 @@ class RunSupervisor:
                            lambda: segments.note([os.getpid()] + self._alive_pids()))
             self.wall = time.monotonic() - (self.started or self.t0)
             drain(self.mon, self.ex, code)
+            if self.args.record and code == 0:
+                self._await_recorder()
         finally:
             self.mon.check_sources()
             stop_all(self.procs, spin=lambda: self.ex.spin_once(timeout_sec=0.02))
@@ -408,6 +412,12 @@ class RunSupervisor:
             for s, h in old.items():
                 signal.signal(s, h)
         return code
+
+    def _await_recorder(self):
+        """Before the recorder is stopped: wait until it has taken the states up to the plan's
+        end (it may lag a fast lockstep run by seconds; stopped, it drains 3 s at most)."""
+        await_recorder(self.mon, self.ex, self.WHO, self.log,
+                       lambda: self._ended("recorder"))
 
     def _salvage(self):
         """A failed recorder's file, rebuilt into a temporary MCAP: its path (None if nothing is
@@ -485,11 +495,52 @@ def run_status(code, summary, who, log):
     if summary.get("cross_talk"):
         print(f"{who}: messages from another source: {'; '.join(summary['cross_talk'])}", file=log)
         code = code or status.FOREIGN
+    if summary.get("incomplete"):
+        drives = drives_verdict(summary)
+        print(f"{who}: the observed data is incomplete ({summary['incomplete']}): no verdict "
+              f"from it; {drives['text']}", file=log)
+        summary["drives_verdict"] = drives
+        code = code or status.FAILED
     if code == 0 and not summary.get("reached_goal"):
         code = status.GOAL_MISSED
     if code:
         print(f"{who}: exit status {code} ({status.TEXT.get(code, 'failed')})", file=log)
     return code
+
+
+def await_recorder(mon, ex, who, log, ended=lambda: False, limit=None):
+    """Wait until the recorder (its fivebar/recorder_progress) has taken the joint states up to
+    the plan's end, at most `limit` s (RECORDER_CATCH_UP_S), or until ended()."""
+    limit = RECORDER_CATCH_UP_S if limit is None else limit
+    t0 = time.monotonic()
+    said = False
+    while not mon.recorder_done() and time.monotonic() - t0 < limit and not ended():
+        if not said and time.monotonic() - t0 > 1.0:
+            said = True
+            print(f"{who}: the plan is done; waiting for the recorder to take the rest", file=log)
+        _spin_for(ex, 0.05)
+    if not mon.recorder_done() and not ended():
+        print(f"{who}: the recorder did not reach the plan's end within {limit:g} s", file=log)
+
+
+def drives_verdict(summary) -> dict:
+    """The goal judged from the drives' own report at the plan's end (their C), for a run whose
+    observers' data is incomplete."""
+    from fivebar_sim.metrics import GOAL_TOLERANCE
+    sim = summary.get("sim") or {}
+    try:
+        c = (float(sim["c_x"]), float(sim["c_y"]))
+        t = float(sim["sim_time"])
+    except (KeyError, TypeError, ValueError):
+        return {"reached_goal": None, "text": "the drives sent no report of C either"}
+    goal = summary.get("goal")
+    if goal is None or not all(math.isfinite(v) for v in c):
+        return {"reached_goal": None, "text": f"the drives report C = {c} at t = {t:g} s"}
+    d = math.hypot(c[0] - goal[0], c[1] - goal[1])
+    ok = d < GOAL_TOLERANCE
+    return {"reached_goal": ok, "goal_distance": d, "C": list(c), "t": t,
+            "text": f"the drives report C = ({c[0]:.6f}, {c[1]:.6f}) m at t = {t:g} s: goal "
+                    f"{'reached' if ok else 'NOT reached'} (distance {d:.3e} m)"}
 
 
 def _spin_for(ex, seconds):
@@ -568,6 +619,8 @@ def cmd_watch(args):
         code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr,
                        lambda: stop[0] if stop else 0)
         drain(mon, ex, code)
+        if code == 0 and mon.recorded_until is not None:       # a recorder beside the suite
+            await_recorder(mon, ex, "fivebar watch", sys.stderr, lambda: bool(stop))
         summary = mon_mod.summarize_run(mon)
         summary["cross_talk"] = cross_talk(mon, summary)
     finally:
@@ -599,6 +652,7 @@ def _report(summary, as_json):
 def cross_talk(mon, summary) -> list:
     """What says that something besides this run's nodes published on its topics."""
     out = [f"{n} publishers on {t}" for t, n in mon.check_sources().items()]
+    out += summary.get("recording_cross_talk", [])
     if mon.bad_messages:
         out.append(f"{mon.bad_messages} malformed plan or status message(s)")
     for who, key, what in (("sim", "conflicting_commands", "conflicting drive commands"),
@@ -640,7 +694,8 @@ def print_run(s):
     print(f"  end-effector error: max {s['ee_error_max']:.3e} m, rms {s['ee_error_rms']:.3e} "
           f"m{cr}, final {s['ee_error_end']:.3e} m")
     print(f"  final C = ({s['final_C'][0]:.6f}, {s['final_C'][1]:.6f}) m, goal "
-          f"{'reached' if s['reached_goal'] else 'NOT reached'}; assembly {s['assembly_before']} "
+          f"{ {True: 'reached', False: 'NOT reached'}.get(s['reached_goal'], 'unknown')}; "
+          f"assembly {s['assembly_before']} "
           f"-> {s['assembly_after']} ({s['type2_crossings']} type 2 crossing(s))")
     if "peak_command" in s:
         print(f"  peak command |tau| = {s['peak_command'][0]:.5g}, {s['peak_command'][1]:.5g} N m "

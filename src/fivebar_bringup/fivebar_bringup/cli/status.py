@@ -22,3 +22,14 @@ def of_signal(signum) -> int:
 def of_goal(reached) -> int:
     """0 when the goal was reached (or the question does not arise), else GOAL_MISSED."""
     return GOAL_MISSED if reached is False else OK
+
+
+def of_recording(summary) -> int:
+    """The status of an analysed recording: FOREIGN when it shows a second source, FAILED when
+    its samples do not cover the plan (no verdict from data that did not arrive), else the goal's.
+    """
+    if summary.get("recording_cross_talk"):
+        return FOREIGN
+    if summary.get("incomplete"):
+        return FAILED
+    return of_goal(summary.get("reached_goal"))
