@@ -70,7 +70,15 @@ def test_the_published_plan_is_taken(doc):
     (("chebyshev",), [], "chebyshev is not a list of 1..201"),
     (("chebyshev",), [0.5, 0.5, 0.1], "does not go from s = 0 to 1"),
     (("robot", "k"), 100.0, "other robot parameters (k)"),
-    (("plan_id",), 7, "plan_id is not a string"),
+    (("plan_id",), 7, "plan_id 7 is invalid: must be 1..64 of 0-9 A-Z a-z . _ -"),
+    (("plan_id",), "ab\0cd", "plan_id 'ab\\x00cd' is invalid"),
+    (("plan_id",), "x" * 65, "is invalid: must be 1..64"),
+    # the whole motion is checked: a law that ends at rest on the type 2 locus, a crossing the
+    # document does not declare, C on the base joint A, start = goal
+    (("spec", "goal"), [-5.10312146e-05, 0.244948968785], "ends at rest"),
+    (("crossings",), [], "crosses a type 2 singularity at t = 1 s"),
+    (("spec", "goal"), [-0.2, 0.0], "on the base joint of leg 1"),
+    (("spec", "goal"), [0.1, 0.345], "start and goal are the same point"),
     (("crossings",), [{"t_s": 5.0, "imposed": True}], "crossing t_s = 5.0 is out of range"),
     (("format",), "other", "is not fivebar.plan/1"),
 ])
@@ -78,6 +86,29 @@ def test_a_bad_plan_is_refused_with_its_reason(doc, path, value, needle):
     with pytest.raises(MessageError) as e:
         trajectory_from_document(_with(doc, path, value), RobotParams())
     assert needle in str(e.value)
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("x" * 5_000_000, "plan message of 5000000 characters: a plan document (JSON, format "
+     "fivebar.plan/1) has at most 1000000"),
+    ("not json", "plan message is not JSON (Expecting value: line 1 column 1 (char 0); it starts "
+     "'not json'): expected a plan document, format fivebar.plan/1"),
+    ("[1, 2]", "plan message is JSON but not an object")])
+def test_a_plan_message_that_is_no_document_says_what_was_expected(text, needle):
+    from fivebar_dynamics.plan_document import parse_document
+    with pytest.raises(MessageError) as e:
+        parse_document(text)
+    assert needle in str(e.value)
+
+
+def test_a_clock_drop_says_how_the_tick_differed():
+    """10 ms back is 'back in time', not 'further than clock_jump_max'."""
+    from fivebar_common.clock_guard import ClockGuard
+    g = ClockGuard(1_000_000_000)
+    assert g.offer(20_000_000) and not g.offer(10_000_000) and g.offer(30_000_000)
+    assert g.rejected == 1 and g.dropped_why == "0.01 s back in time"
+    assert not g.offer(5_030_000_000) and g.offer(40_000_000)
+    assert g.dropped_why == "5 s ahead, more than the 1 s allowed"
 
 
 @pytest.mark.parametrize("bad", [[], "plan", None, {"format": "fivebar.plan/1"}])

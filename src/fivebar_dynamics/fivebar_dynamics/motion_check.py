@@ -75,9 +75,12 @@ def check_motion(p, traj, samples: int = SAMPLES) -> None:
     for i in flips:
         tc = 0.5 * (t[i] + t[i + 1])
         if not any(abs(tc - ts) <= step for ts in declared):
+            from scipy.optimize import brentq
+            tc = brentq(lambda tt: float(type2_measure(p, *traj.point(traj.law(tt)))),
+                        t[i], t[i + 1], xtol=1e-12)
             raise MotionError(f"the motion crosses a type 2 singularity at t = {tc:.6g} s, "
-                              f"s = {s[i]:.6g}, that the plan does not declare (declared: "
-                              f"{[round(v, 6) for v in declared] or 'none'})")
+                              f"s = {float(traj.law(tc)):.6g}, that the plan does not declare "
+                              f"(declared: {[round(v, 6) for v in declared] or 'none'})")
 
 
 def _s_range(s) -> str:
