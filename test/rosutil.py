@@ -52,9 +52,18 @@ def fivebar(*args, domain=None, timeout=240):
 class Proc:
     """A node process started by the test and ended by it (SIGINT, then SIGKILL)."""
 
-    def __init__(self, args, domain):
-        self.p = subprocess.Popen(args, env=env(domain), stdout=subprocess.PIPE,
+    def __init__(self, args, domain, log=None):
+        """log: a file for the output (read with output() while it runs), else a pipe."""
+        self.log = log
+        out = open(log, "w") if log is not None else subprocess.PIPE
+        self.p = subprocess.Popen(args, env=env(domain), stdout=out,
                                   stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        if log is not None:
+            out.close()
+
+    def output(self):
+        with open(self.log) as f:
+            return f.read()
 
     def stop(self, timeout=10):
         if self.p.poll() is None:
@@ -64,14 +73,14 @@ class Proc:
             except subprocess.TimeoutExpired:
                 self.p.kill()
                 self.p.wait()
-        return self.p.stdout.read()
+        return self.p.stdout.read() if self.log is None else self.output()
 
 
-def node(executable, *ros_args, domain):
+def node(executable, *ros_args, domain, log=None):
     cfg = os.path.join(os.path.dirname(__file__), "..", "config")
     return Proc([os.path.join(BIN, executable), "--ros-args",
                  "--params-file", os.path.join(cfg, "fivebar.yaml"),
-                 "--params-file", os.path.join(cfg, "suite.yaml"), *ros_args], domain)
+                 "--params-file", os.path.join(cfg, "suite.yaml"), *ros_args], domain, log)
 
 
 def wait_for(pred, timeout=20.0, step=0.05, spin=None):

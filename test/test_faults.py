@@ -506,3 +506,48 @@ def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
     assert "waiting for the recorder to take the rest" in text
     s = json.loads(out)
     assert s["coverage"]["complete"] and s["joint_states_count"] == 2001 and s["reached_goal"]
+
+
+def test_a_stale_suite_in_the_domain_is_another_source(tmp_path):
+    """Nodes of an earlier suite linger in the domain (`ros2 run`, the plan finished, its status
+    latched): `fivebar run --domain-id` there starts nothing and exits 4 naming them (before: it
+    counted itself finished at once, exit 3 with cross_talk [])."""
+    d = domain_id()
+    procs = [node(n, domain=d, log=tmp_path / f"{n}.log")
+             for n in ("joint_sim_node", "dynamics_node", "planner_node")]
+    try:
+        assert wait_for(lambda: "finished at t = 2 s" in procs[2].output(), 90)
+        t0 = time.monotonic()
+        r = subprocess.run([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--json",
+                            "--domain-id", str(d)], capture_output=True, text=True, timeout=120,
+                           env=env(d))
+        assert r.returncode == 4, r.stderr[-3000:]
+        assert "another suite is already in ROS_DOMAIN_ID" in r.stderr and "nothing started" \
+            in r.stderr
+        s = json.loads(r.stdout)
+        assert s["cross_talk"] and all(" publishers on /" in c for c in s["cross_talk"])
+        assert "Traceback" not in r.stderr and time.monotonic() - t0 < 30
+    finally:
+        for p in procs:
+            p.stop()
+
+
+def test_an_early_stop_leaves_no_traceback():
+    """SIGINT just after `fivebar run` has started its nodes, while they are still importing:
+    exit 130, no KeyboardInterrupt traceback from any child; and SIGINT while the command itself
+    is still loading: 130, quietly."""
+    d = domain_id()
+    for after in ("ROS_DOMAIN_ID=", None):
+        log = open(os.devnull, "w")
+        p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D"], stdout=log,
+                             stderr=subprocess.PIPE, text=True, env=env(d))
+        if after is None:
+            time.sleep(0.3)
+        else:           # the nodes are started right after this line; they import for ~2 s
+            assert after in p.stderr.readline()
+            time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+        log.close()
+        assert p.returncode == 130, err[-3000:]
+        assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]

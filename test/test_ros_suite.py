@@ -46,7 +46,7 @@ def test_case_D_three_processes_follows_the_plan(runs):
     assert s["crossing_condition_met"] and s["type2_crossings"] == 1
     peak = _fine_peak("D")
     assert s["commands"] >= 2000 and peak - 1e-3 <= max(s["peak_command"]) <= peak + 1e-12
-    assert all(rc in (0, -2) for rc in s["exit_codes"].values())
+    assert all(rc == 0 for rc in s["exit_codes"].values()), s["exit_codes"]
 
 
 def test_composed_gives_the_same_result(runs):

@@ -25,7 +25,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "fivebar = fivebar_bringup.cli:main",
+            "fivebar = fivebar_bringup.entry:main",
             "recorder = fivebar_bringup.recorder:main",
             "composed = fivebar_bringup.composed:main",
         ],

@@ -255,6 +255,10 @@ def check_run_args(args):
             raise UsageError(f"--params-file {f}: {e}") from None
 
 
+# exit codes of a child that the run stopped: clean, or ended by the stop while still importing
+STOPPED = (0, -signal.SIGINT, -signal.SIGTERM)
+# s of discovery in which a run in a given domain looks for another suite before it starts
+PREFLIGHT_S = 2.0
 # s of wall time the run waits, after the plan, for the recorder to take the rest
 RECORDER_CATCH_UP_S = 60.0
 # beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
@@ -334,6 +338,7 @@ class RunSupervisor:
         self.started = None             # wall time of the first period the observer saw
         self.recorder_failed = None     # its exit status
         self.interrupted = 0          # the number of the signal that stops the run
+        self.preflight = {}             # another suite's publishers found before the start
         self.t0 = time.monotonic()
         self.wall = 0.0
         self.mon = self.ex = None       # the run's observer and its executor (run())
@@ -392,6 +397,15 @@ class RunSupervisor:
         self.ex.add_node(self.mon)
         code = 0
         try:
+            if self.args.domain_id is not None:
+                found = self._suite_already_there()
+                if found:
+                    self.preflight = found
+                    self._say(f"another suite is already in ROS_DOMAIN_ID={self.domain}"
+                              f"{' under /' + ns if ns else ''}: "
+                              f"{', '.join(f'{n} publisher(s) on {t}' for t, n in found.items())}"
+                              f"; nothing started")
+                    return status.FOREIGN
             for name, cmd in self.cmds:
                 p = subprocess.Popen(cmd, env=self.env, stdin=subprocess.DEVNULL,
                                      start_new_session=True, preexec_fn=_die_with_parent)
@@ -418,6 +432,23 @@ class RunSupervisor:
         end (it may lag a fast lockstep run by seconds; stopped, it drains 3 s at most)."""
         await_recorder(self.mon, self.ex, self.WHO, self.log,
                        lambda: self._ended("recorder"))
+
+    def _suite_already_there(self) -> dict:
+        """Publishers of another suite on this run's topics, seen within PREFLIGHT_S of
+        discovery (a domain given with --domain-id may hold one: lingering `ros2 run` nodes
+        whose latched 'finished' status would end this run at once)."""
+        topics = ["fivebar/plan", "fivebar/planner_status", "fivebar/setpoint",
+                  "fivebar/joint_command"]
+        if not self.args.external_drives:
+            topics += ["/clock", "joint_states", "fivebar/end_effector"]
+        end = time.monotonic() + PREFLIGHT_S
+        while time.monotonic() < end:
+            _spin_for(self.ex, 0.1)
+            names = [self.mon.resolve_topic_name(t) for t in topics]
+            found = {t: n for t in names if (n := self.mon.count_publishers(t))}
+            if found:
+                return found
+        return {}
 
     def _salvage(self):
         """A failed recorder's file, rebuilt into a temporary MCAP: its path (None if nothing is
@@ -452,8 +483,15 @@ class RunSupervisor:
             _close(self.ex, self.mon)
             self._say("exit status 2 (bad input)")
             return code
+        if self.preflight:
+            _close(self.ex, self.mon)
+            _report({"error": "another suite is already in the domain: nothing started",
+                     "cross_talk": [f"{n} publishers on {t}" for t, n in self.preflight.items()],
+                     "domain_id": self.domain, "exit_codes": {}}, args.json)
+            self._say(f"exit status {code} ({status.TEXT[code]})")
+            return code
         rec_status = self._status_of("recorder") or 0
-        if self.recorder_failed is None and rec_status not in (0, -signal.SIGINT):
+        if self.recorder_failed is None and rec_status not in STOPPED:
             self.recorder_failed = rec_status          # it failed on closing the file
         complete = args.record and self.recorder_failed is None and os.path.exists(args.record)
         salvage = None if complete or not args.record else self._salvage()
@@ -488,7 +526,7 @@ class RunSupervisor:
 def run_status(code, summary, who, log):
     """The exit status of a run from its summary (README: exit status), printed when not 0."""
     bad = {n: rc for n, rc in summary.get("exit_codes", {}).items()
-           if rc not in (0, -signal.SIGINT) and n != "recorder"}
+           if rc not in STOPPED and n != "recorder"}
     if bad:
         print(f"{who}: node(s) ended with a status: {bad}", file=log)
         code = code or status.FAILED
@@ -664,18 +702,18 @@ def cross_talk(mon, summary) -> list:
 
 
 def stop_all(procs, timeout=10.0, spin=None):
-    """SIGINT every child (a clean rclpy shutdown: the nodes publish their last diagnostics, which
-    spin() takes in the meantime), then SIGTERM, then SIGKILL if they hang."""
+    """SIGTERM every child: once rclpy is up, a node takes it as SIGINT (a clean shutdown: the
+    nodes publish their last diagnostics, which spin() takes in the meantime); a child still
+    importing ends at once, without a KeyboardInterrupt traceback. Then SIGKILL if they hang."""
     for _, p in procs[::-1]:
         if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for sig, wait in ((signal.SIGTERM, timeout), (signal.SIGKILL, 3.0)):
-        deadline = time.monotonic() + wait
-        while any(p.poll() is None for _, p in procs) and time.monotonic() < deadline:
-            spin() if spin is not None else time.sleep(0.02)
-        for _, p in procs:
-            if p.poll() is None:
-                p.send_signal(sig)
+            p.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + timeout
+    while any(p.poll() is None for _, p in procs) and time.monotonic() < deadline:
+        spin() if spin is not None else time.sleep(0.02)
+    for _, p in procs:
+        if p.poll() is None:
+            p.kill()
     for _, p in procs:
         p.wait()
     if spin is not None:
