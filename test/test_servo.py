@@ -114,13 +114,33 @@ def test_servo_process_takes_its_parameters_and_counts_rejections(paper):
     assert link.get("conflict") == 1 and link.get("too_far") == 1
 
 
+def test_a_resent_horizon_takes_the_inbox_once():
+    """While the loop starts (not reading yet), the planner re-sends its 1 s horizon on every
+    repeated tick: 40 copies of 1000 periods fill no inbox (before: 16 commands dropped, up to
+    381 under load)."""
+    link = servo.ServoLink.create()
+    ks = np.arange(1000)
+    q = np.zeros((1000, 2))
+    for _ in range(40):
+        assert link.put_commands(servo.command_rows(ks, q, q, q)) == 1000
+    assert int(link.ctl[link.c["in_head"]]) == 1000
+
+
 def test_servo_rings_account_for_what_they_cannot_hold():
     link = servo.ServoLink.create()
     rows = np.zeros((servo.N_INBOX + 5, servo.IN_W))
+    rows[:, 0] = np.arange(len(rows))                       # one row per period
     assert link.put_commands(rows) == servo.N_INBOX          # nobody reads: full
-    assert link.put_commands(rows[:1]) == 0
+    assert link.put_commands(rows[:1]) == 1                  # written already: no second write
+    new = rows[:1].copy()
+    new[0, 0] = 10 ** 6
+    assert link.put_commands(new) == 0                       # full for anything new
+    other = rows[:1].copy()
+    other[0, 1] = 0.5
+    assert link.put_commands(other) == 0                     # a conflict needs room too
     link.st[link.s["in_tail"]] = 10
-    assert link.put_commands(rows) == 10
+    assert link.put_commands(rows) == len(rows)              # the 5 that did not fit, now
+    assert int(link.ctl[link.c["in_head"]]) == servo.N_INBOX + 5
     n = servo.N_STATES + 37
     for k in range(n):
         link.states[k % servo.N_STATES, servo.ROW_K] = k

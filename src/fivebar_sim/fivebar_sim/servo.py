@@ -74,6 +74,7 @@ class ServoLink:
         self.text = take(np.uint8, TEXT)
         self.c = {n: i for i, n in enumerate(CTL)}
         self.s = {n: i for i, n in enumerate(ST)}
+        self.sent = {}          # parent side: period -> the row last written for it
 
     @classmethod
     def nbytes(cls):
@@ -99,15 +100,37 @@ class ServoLink:
 
     # --- parent side --------------------------------------------------------------------------
     def put_commands(self, rows: np.ndarray) -> int:
-        """Append command rows (IN_W columns); returns how many fit (the loop reads the inbox
-        every period, so it is full only if the loop has stopped reading)."""
+        """Append command rows (IN_W columns); returns how many were taken. A row equal to the
+        one already written for its period (a re-sent window: the planner re-sends its horizon
+        on every repeated tick while the loop starts) is taken without a write, so the inbox holds
+        each command once and a slow start cannot fill it; a different one (a conflict) is
+        written, for the loop to count. Full only if the loop has stopped reading."""
+        sent = self.sent
+        fresh, before = [], []
+        for j, r in enumerate(rows.tolist()):
+            k = int(r[0])
+            if sent.get(k) != r:
+                before.append((k, sent.get(k)))
+                sent[k] = r
+                fresh.append(j)
+        if len(sent) > 2 * N_INBOX:
+            newest = max(sent)
+            for k in [k for k in sent if k < newest - N_INBOX]:
+                del sent[k]
+        dup = len(rows) - len(fresh)
+        rows = rows[fresh]
         head = int(self.ctl[self.c["in_head"]])
         room = N_INBOX - (head - int(self.get("in_tail")))
         n = min(len(rows), room)
         for j in range(n):
             self.inbox[(head + j) % N_INBOX] = rows[j]
         self.ctl[self.c["in_head"]] = head + n
-        return n
+        for k, prev in reversed(before[n:]):    # not written: the last row written stands
+            if prev is None:
+                sent.pop(k, None)
+            else:
+                sent[k] = prev
+        return n + dup
 
     def read_states(self, since: int):
         """(rows of periods written from `since` on, lost) where lost counts rows overwritten
