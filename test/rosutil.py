@@ -92,3 +92,26 @@ def wait_for(pred, timeout=20.0, step=0.05, spin=None):
             return True
         time.sleep(0 if spin else step)
     return False
+
+
+class Result:
+    """What a command gave: returncode, stdout, stderr (as subprocess.run's result)."""
+
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+def fivebar_in_process(*args):
+    """`fivebar ARGS` through cli.main in this process (no interpreter start, no imports paid
+    again): its exit status and what it printed."""
+    import contextlib
+    import io
+
+    from fivebar_bringup.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as e:         # argparse's own errors
+            code = e.code if isinstance(e.code, int) else 2
+    return Result(code, out.getvalue(), err.getvalue())

@@ -1,18 +1,17 @@
-"""The fivebar command line, offline subcommands, run as a user runs them."""
+"""The fivebar command line, offline subcommands, through cli.main as a user gives them (the
+installed command itself: test_cli_input's smoke tests)."""
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from fivebar_planner.plan import PAPER_COEFFICIENTS
 
+from rosutil import fivebar_in_process
+
 
 def fivebar(*args, check=True):
-    exe = os.path.join(os.path.dirname(sys.executable), "fivebar")
-    r = subprocess.run([exe, *args], capture_output=True, text=True, timeout=120)
+    r = fivebar_in_process(*args)
     if check:
         assert r.returncode == 0, r.stderr
     return r

@@ -1,15 +1,13 @@
 """`fivebar simulate` as a user runs it."""
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 
+from rosutil import fivebar_in_process
+
 
 def fivebar(*args):
-    exe = os.path.join(os.path.dirname(sys.executable), "fivebar")
-    return subprocess.run([exe, *args], capture_output=True, text=True, timeout=300)
+    return fivebar_in_process(*args)
 
 
 def test_simulate_case_D_json_and_files(tmp_path):

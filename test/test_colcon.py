@@ -12,6 +12,8 @@ PACKAGES = ("fivebar_bringup", "fivebar_common", "fivebar_dynamics", "fivebar_pl
             "fivebar_sim")
 COLCON = os.path.join(os.path.dirname(sys.executable), "colcon")
 
+pytestmark = [pytest.mark.slow]
+
 
 def colcon(tmp, *args, timeout=600):
     return subprocess.run([COLCON, "--log-base", str(tmp / "log"), *args, "--base-paths", SRC,

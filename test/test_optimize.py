@@ -12,13 +12,42 @@ from fivebar_dynamics.trajectory import condition_residual
 from fivebar_planner import optimize as op
 from fivebar_planner.plan import build_plan, case_spec
 
+pytestmark = [pytest.mark.slow]      # one optimisation of 20-35 s for the module
+
 P = RobotParams()
 PAPER_PEAK = 7.445  # N m: case D, the paper's law (tested in test_planner)
 
 
 @pytest.fixture(scope="module")
-def peak_optimum():
-    return op.minimize_peak(case_spec("D"), P, extra=2)
+def optimum_file(tmp_path_factory):
+    """`fivebar plan --case D --minimize peak-torque --write-plan F --json` (in-process): the
+    report and the plan file; the one optimisation of this module."""
+    from fivebar_bringup.cli import main
+    f = tmp_path_factory.mktemp("opt") / "opt.yaml"
+    import contextlib
+    import io
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["plan", "--case", "D", "--minimize", "peak-torque", "--write-plan", str(f),
+                     "--json"]) == 0
+    return json.loads(out.getvalue()), f
+
+
+@pytest.fixture(scope="module")
+def peak_optimum(optimum_file):
+    """The optimum as the plan file gives it back: the law solved again from the written
+    conditions, its search-grid and checked peaks."""
+    from types import SimpleNamespace
+
+    import yaml
+    rep, f = optimum_file
+    doc = yaml.safe_load(f.read_text())
+    spec = case_spec("D", **{k: (tuple(tuple(e) for e in v) if k == "crossing_derivatives"
+                                 else tuple(v) if isinstance(v, list) else v)
+                             for k, v in doc.items() if v is not None})
+    plan = build_plan(spec, P)
+    return SimpleNamespace(plan=plan, peak=op.peak_torque(plan, P),
+                           checked_peak=rep["peak_torque"], report=rep)
 
 
 def _fine_peak(plan, rate=20000.0):
@@ -85,6 +114,7 @@ def test_time_scaled_baseline_is_the_papers_law_scaled():
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_minimize_time_under_a_torque_limit(tmp_path):
     """The shortest T under 5 N m: 10 % shorter than the time-scaled paper's law, the limit
     held on a 20 kHz grid, every condition kept; through the suite (lockstep) it crosses as
@@ -114,16 +144,12 @@ def test_minimize_time_under_a_torque_limit(tmp_path):
 
 
 @pytest.mark.ros
-def test_optimised_plan_file_runs_through_the_suite(tmp_path):
+def test_optimised_plan_file_runs_through_the_suite(optimum_file):
     """`fivebar plan --minimize peak-torque --write-plan` then `fivebar run --plan-file`: the
     suite follows the optimised law (lockstep), crosses as planned, tracks within 10 um and its
     commands peak at the optimum's torque."""
     from rosutil import fivebar
-    f = tmp_path / "opt.yaml"
-    r = fivebar("plan", "--case", "D", "--minimize", "peak-torque", "--write-plan", str(f),
-                "--json")
-    assert r.returncode == 0, r.stderr[-3000:]
-    rep = json.loads(r.stdout)
+    rep, f = optimum_file
     assert rep["peak_torque"] <= 0.85 * PAPER_PEAK and rep["degree"] == 14
     r = fivebar("run", "--plan-file", str(f), "--json")
     assert r.returncode == 0, r.stderr[-3000:]

@@ -12,7 +12,7 @@ from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_sim import robustness as rb
 from fivebar_sim.simulate import GAINS, SimConfig, simulate
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 CAT = DriveParams.catalog()
 CONTROLLERS = ["ff", "pd", "link"]
 
