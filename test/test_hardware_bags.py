@@ -113,3 +113,40 @@ def test_the_text_report_names_the_sources(case_d_recording, plan_doc, tmp_path,
     out = capsys.readouterr().out
     assert "  C: joint_states: link encoders (joint_a, joint_e) by forward kinematics" in out
     assert "  plan: --plan" in out and "goal reached" in out
+
+
+def test_a_second_joint_states_source_in_a_recording_is_reported(case_d_recording, tmp_path,
+                                                                 capsys):
+    """A foreign publisher on joint_states during a recorded run: its states share the run's
+    stamps with other values. The count of stamps stays 2001 and only the digest moved; analyze
+    must say so and exit 4, as the run does (before: exit 0, no warning)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from fivebar_common import cdr
+    from fivebar_common.ros_interface import JOINTS
+    src, _ = case_d_recording
+    dst = tmp_path / "foreign.mcap"
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        w = Writer(g)
+        w.start(profile="ros2")
+        schemas, chans, n = {}, {}, 0
+        for schema, channel, m in make_reader(f).iter_messages(log_time_order=True):
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in chans:
+                chans[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                       schemas[schema.id], channel.metadata)
+            w.add_message(chans[channel.id], m.log_time, m.data, m.publish_time)
+            if channel.topic == "/joint_states" and n % 100 == 0:
+                t = cdr.Reader(m.data).time()
+                w.add_message(chans[channel.id], m.log_time, cdr.encode_joint_state(
+                    t, JOINTS, [0.5] * 6, [0.0] * 6, [0.0] * 6), m.publish_time)
+            n += channel.topic == "/joint_states"
+        w.finish()
+    code, res, err = _analyze(capsys, dst)
+    assert code == 4, err
+    assert res["recording_cross_talk"] and "joint_states:" in res["recording_cross_talk"][0]
+    assert "a second source" in err
+    code, res, _ = _analyze(capsys, src)
+    assert code == 0 and res["recording_cross_talk"] == []

@@ -97,6 +97,10 @@ def cmd_analyze(args):
                               f"case {res['case']}:")
     res.pop("series")
     code = status.of_recording(res)
+    if res.get("incomplete"):
+        print(f"fivebar analyze: incomplete: {res['incomplete']}: no verdict", file=sys.stderr)
+    for t in res.get("recording_cross_talk", ()):
+        print(f"fivebar analyze: another source: {t}", file=sys.stderr)
     if args.json:
         dump_json(dict(res, plots=files))
         return code
@@ -135,10 +139,6 @@ def cmd_analyze(args):
         print(f"  energy balance (sampled): {res['energy_balance_rel']:.2e} of the work")
     for f in files:
         print(f"  plot: {f}")
-    if res.get("incomplete"):
-        print(f"  incomplete: {res['incomplete']}: no verdict", file=sys.stderr)
-    for t in res.get("recording_cross_talk", ()):
-        print(f"  another source: {t}", file=sys.stderr)
     return code
 
 
