@@ -197,3 +197,34 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run():
     finally:
         out = run.stop(timeout=30)
     assert "Traceback" not in out, out[-3000:]
+
+
+def test_a_later_p_wins_over_a_node_section_also_under_a_namespace(tmp_path):
+    """`ros2 run ... --params-file fivebar.yaml --params-file suite.yaml -p mode:=realtime -p
+    kp:=[...]` under a namespace: the later -p wins over suite.yaml's /**/joint_sim_node
+    section (rclpy alone keeps the section's lockstep), as `ros2 param get` shows; a typo in a
+    node's section stops it with 2 and the nearest name."""
+    d = domain_id()
+    cfg = os.path.join(os.path.dirname(__file__), "..", "config")
+    base = [ROS2, "run", "fivebar_sim", "joint_sim_node", "--ros-args", "--params-file",
+            os.path.join(cfg, "fivebar.yaml"), "--params-file", os.path.join(cfg, "suite.yaml")]
+    p = subprocess.Popen(base + ["-p", "mode:=realtime", "-p", "kp:=[3.0, 4.0]", "-r",
+                                 "__ns:=/robot1"], env=env(d), stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        assert wait_for(lambda: "/robot1/joint_sim_node" in ros2(d, "node", "list").stdout,
+                        timeout=60)
+        r = ros2(d, "param", "get", "/robot1/joint_sim_node", "mode")
+        assert "String value is: realtime" in r.stdout, r.stdout + r.stderr
+        r = ros2(d, "param", "get", "/robot1/joint_sim_node", "kp")
+        assert "[3.0, 4.0]" in r.stdout, r.stdout + r.stderr
+    finally:
+        os.killpg(p.pid, signal.SIGINT)             # ros2 run and the node it started
+        out = p.communicate(timeout=30)[0]
+    assert "Traceback" not in out, out[-3000:]
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("/robot1/joint_sim_node:\n  ros__parameters:\n    torque_limt: 1.0\n")
+    r = subprocess.run(base + ["--params-file", str(typo), "-r", "__ns:=/robot1"], env=env(d),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "did you mean 'torque_limit'?" in r.stdout + r.stderr
