@@ -108,7 +108,9 @@ def test_future_stamps_and_clock_jumps_move_no_node_for_good(injector, tmp_path)
     status, s, err = injector.run(tmp_path, "--case", "D", "--mode", "realtime", action=act)
     assert status == 4, err[-3000:]
     assert len(sent) > 20
-    assert s["reached_goal"] and s["ee_error_max"] <= 1e-6 and s["assembly_after"] == "right"
+    assert s["reached_goal"] and s["ee_error_max"] <= 1e-6 and s["assembly_after"] == "right", {
+        k: s.get(k) for k in ("goal_distance", "ee_error_max", "assembly_after", "sim",
+                              "dynamics", "final_C")}
     assert int(s["sim"]["underruns"]) == 0 and int(s["sim"]["late_commands"]) == 0
     assert "rejected a message (setpoint from the future)" in err
     assert "rejected a message (clock jump)" in err

@@ -122,24 +122,29 @@ def test_a_resent_horizon_takes_the_inbox_once():
     ks = np.arange(1000)
     q = np.zeros((1000, 2))
     for _ in range(40):
-        assert link.put_commands(servo.command_rows(ks, q, q, q)) == 1000
+        assert link.put_commands(servo.command_rows(ks, q, q, q), (0, 2000)) == 1000
     assert int(link.ctl[link.c["in_head"]]) == 1000
+    # beyond where the loop takes them (too far ahead, refused): written again when re-sent
+    far = servo.command_rows(np.arange(3000, 3010), q[:10], q[:10], q[:10])
+    assert link.put_commands(far, (0, 2000)) == 10 and link.put_commands(far, (0, 2000)) == 10
+    assert int(link.ctl[link.c["in_head"]]) == 1020
 
 
 def test_servo_rings_account_for_what_they_cannot_hold():
     link = servo.ServoLink.create()
     rows = np.zeros((servo.N_INBOX + 5, servo.IN_W))
     rows[:, 0] = np.arange(len(rows))                       # one row per period
-    assert link.put_commands(rows) == servo.N_INBOX          # nobody reads: full
-    assert link.put_commands(rows[:1]) == 1                  # written already: no second write
+    everywhere = (0, 10 ** 7)
+    assert link.put_commands(rows, everywhere) == servo.N_INBOX     # nobody reads: full
+    assert link.put_commands(rows[:1], everywhere) == 1      # written already: no second write
     new = rows[:1].copy()
     new[0, 0] = 10 ** 6
-    assert link.put_commands(new) == 0                       # full for anything new
+    assert link.put_commands(new, everywhere) == 0           # full for anything new
     other = rows[:1].copy()
     other[0, 1] = 0.5
-    assert link.put_commands(other) == 0                     # a conflict needs room too
+    assert link.put_commands(other, everywhere) == 0         # a conflict needs room too
     link.st[link.s["in_tail"]] = 10
-    assert link.put_commands(rows) == len(rows)              # the 5 that did not fit, now
+    assert link.put_commands(rows, everywhere) == len(rows)  # the 5 that did not fit, now
     assert int(link.ctl[link.c["in_head"]]) == servo.N_INBOX + 5
     n = servo.N_STATES + 37
     for k in range(n):

@@ -15,7 +15,8 @@ S = 1_000_000_000
 
 def test_a_single_jump_is_dropped_a_confirmed_one_taken():
     g = ClockGuard(S)
-    assert g.offer(0) and g.offer(10_000_000) and g.offer(10_000_000)      # forward and repeated
+    assert not g.offer(0) and g.offer(0)                    # the first tick, once confirmed
+    assert g.offer(10_000_000) and g.offer(10_000_000)                     # forward and repeated
     # one tick 5 s ahead: held
     assert not g.offer(5 * S)
     # not confirmed: dropped
@@ -27,8 +28,28 @@ def test_a_single_jump_is_dropped_a_confirmed_one_taken():
     assert g.now == 100 * S + 10_000_000 and g.rejected == 1
 
 
+def test_a_foreign_first_tick_cannot_set_the_time():
+    """A node that starts beside a hostile /clock publisher (5 s ahead, then 1 ms ahead, every
+    50 ms) while the drives tick from 0: their time is taken, the foreign ticks never (before:
+    the first tick was taken as it came, 5 s ahead, for good)."""
+    g = ClockGuard(S)
+    taken = []
+    for k in range(20):
+        for t in (5 * S + k * 50_000_000, 1_000_000 + k * 50_000_000):    # foreign
+            if g.offer(t):
+                taken.append(t)
+        for t in (k * 50_000_000, k * 50_000_000 + 10_000_000):            # the drives'
+            if g.offer(t):
+                taken.append(t)
+    # within one step of the drives' time at every instant (1 ms ahead is within it), the 5 s
+    # jumps never
+    assert taken and max(taken) < 5 * S
+    assert g.now == 19 * 50_000_000 + 10_000_000 and g.rejected >= 20
+
+
 def test_a_tick_just_ahead_is_taken_and_cannot_hold_time():
     g = ClockGuard(S)
+    g.offer(S)
     g.offer(S)
     assert g.offer(S + 1_000_000)                      # within the step: taken
     assert not g.offer(S + 500_000)                    # the next real tick is behind it: held ...
@@ -105,7 +126,8 @@ def test_a_clock_drop_says_how_the_tick_differed():
     """10 ms back is 'back in time', not 'further than clock_jump_max'."""
     from fivebar_common.clock_guard import ClockGuard
     g = ClockGuard(1_000_000_000)
-    assert g.offer(20_000_000) and not g.offer(10_000_000) and g.offer(30_000_000)
+    assert not g.offer(20_000_000) and g.offer(20_000_000)
+    assert not g.offer(10_000_000) and g.offer(30_000_000)
     assert g.rejected == 1 and g.dropped_why == "0.01 s back in time"
     assert not g.offer(5_030_000_000) and g.offer(40_000_000)
     assert g.dropped_why == "5 s ahead, more than the 1 s allowed"

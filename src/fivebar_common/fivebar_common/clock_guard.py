@@ -4,10 +4,10 @@ from __future__ import annotations
 
 class ClockGuard:
     """Follows /clock. A tick that goes forward by at most max_step_ns (or repeats) is taken at
-    once. Any other tick (a jump ahead, or back in time: a restarted clock) is only held: the next
-    tick confirms it when it lies within [held, held + max_step_ns], else the held tick is
-    dropped and counted as rejected. A single foreign or corrupt tick is thus never taken, a real
-    restart or jump is taken one tick late."""
+    once. Any other tick (the first one, a jump ahead, or back in time: a restarted clock) is
+    only held: the next tick confirms it when it lies within [held, held + max_step_ns], else the
+    held tick is dropped and counted as rejected. A single foreign or corrupt tick is thus never
+    taken, not even as the first one; a real start, restart or jump is taken one tick late."""
 
     def __init__(self, max_step_ns: int):
         if max_step_ns <= 0:
@@ -23,20 +23,24 @@ class ClockGuard:
     def offer(self, t_ns: int) -> bool:
         """True when t_ns is taken as the new time (then `now` is t_ns)."""
         t_ns = int(t_ns)
-        if self.now is None or 0 <= t_ns - self.now <= self.max_step_ns:
+        if self.now is not None and 0 <= t_ns - self.now <= self.max_step_ns:
             self._drop_held()
             self.now = t_ns
             return True
         if self.held is not None and 0 <= t_ns - self.held <= self.max_step_ns:
-            if t_ns < self.now:
+            if self.now is not None and t_ns < self.now:
                 self.restarts += 1
             self.now, self.held = t_ns, None
             return True
         self._drop_held()
         self.held = t_ns
-        d = (t_ns - self.now) * 1e-9
-        self.held_why = (f"{-d:.6g} s back in time" if d < 0 else
-                         f"{d:.6g} s ahead, more than the {self.max_step_ns * 1e-9:g} s allowed")
+        if self.now is None:
+            self.held_why = "as the first tick"
+        else:
+            d = (t_ns - self.now) * 1e-9
+            self.held_why = (f"{-d:.6g} s back in time" if d < 0 else
+                             f"{d:.6g} s ahead, more than the {self.max_step_ns * 1e-9:g} s "
+                             f"allowed")
         return False
 
     def _drop_held(self):

@@ -237,7 +237,11 @@ class DynamicsNode(Node):
                                            "on all that was served: switching")
                     self._take(match)
         now = self.clock.now
-        if now is not None and t0 > now + self.lead_max_ns:
+        if now is None:         # no time yet to judge the window by: the planner sends it again
+            self.rejects("setpoint before /clock", f"window at {t0 * 1e-9:.6f} s: no /clock "
+                         f"tick confirmed yet")
+            return
+        if t0 > now + self.lead_max_ns:
             self.rejects("setpoint from the future",
                          f"window at {t0 * 1e-9:.6f} s, /clock {now * 1e-9:.6f} s, "
                          f"setpoint_lead_max {self.lead_max_ns * 1e-9:g} s")

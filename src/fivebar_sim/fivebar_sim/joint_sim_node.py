@@ -219,7 +219,7 @@ class JointSimNode(Node):
             v = {f: a[keep] for f, a in v.items()}
         if self.link is not None:
             rows = servo.command_rows(k, v["positions"], v["velocities"], v["effort"])
-            taken = self.link.put_commands(rows)
+            taken = self.link.put_commands(rows, (self.k, self.k + self.drive.buffer.max_ahead))
             if taken < len(rows):
                 self.rejects("servo inbox full", f"{len(rows) - taken} command(s) dropped")
             return

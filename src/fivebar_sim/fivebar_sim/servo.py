@@ -99,20 +99,24 @@ class ServoLink:
             self.ctl[self.c[k]] = v
 
     # --- parent side --------------------------------------------------------------------------
-    def put_commands(self, rows: np.ndarray) -> int:
+    def put_commands(self, rows: np.ndarray, accept=None) -> int:
         """Append command rows (IN_W columns); returns how many were taken. A row equal to the
         one already written for its period (a re-sent window: the planner re-sends its horizon
         on every repeated tick while the loop starts) is taken without a write, so the inbox holds
         each command once and a slow start cannot fill it; a different one (a conflict) is
-        written, for the loop to count. Full only if the loop has stopped reading."""
+        written, for the loop to count. Only rows within accept = (first, last) period, where
+        the loop takes them, are remembered: one it refuses (too far ahead) is written again
+        when re-sent. Full only if the loop has stopped reading."""
         sent = self.sent
+        lo, hi = accept if accept is not None else (-1, -1)
         fresh, before = [], []
         for j, r in enumerate(rows.tolist()):
             k = int(r[0])
             if sent.get(k) != r:
-                before.append((k, sent.get(k)))
-                sent[k] = r
                 fresh.append(j)
+                if lo <= k <= hi:
+                    before.append((k, sent.get(k)))
+                    sent[k] = r
         if len(sent) > 2 * N_INBOX:
             newest = max(sent)
             for k in [k for k in sent if k < newest - N_INBOX]:
@@ -125,11 +129,13 @@ class ServoLink:
         for j in range(n):
             self.inbox[(head + j) % N_INBOX] = rows[j]
         self.ctl[self.c["in_head"]] = head + n
-        for k, prev in reversed(before[n:]):    # not written: the last row written stands
-            if prev is None:
-                sent.pop(k, None)
-            else:
-                sent[k] = prev
+        unwritten = {int(r[0]) for r in rows[n:].tolist()}
+        for k, prev in reversed(before):        # not written: the last row written stands
+            if k in unwritten:
+                if prev is None:
+                    sent.pop(k, None)
+                else:
+                    sent[k] = prev
         return n + dup
 
     def read_states(self, since: int):

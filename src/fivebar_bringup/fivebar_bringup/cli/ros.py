@@ -434,13 +434,14 @@ class RunSupervisor:
                        lambda: self._ended("recorder"))
 
     def _suite_already_there(self) -> dict:
-        """Publishers of another suite on this run's topics, seen within PREFLIGHT_S of
-        discovery (a domain given with --domain-id may hold one: lingering `ros2 run` nodes
-        whose latched 'finished' status would end this run at once)."""
-        topics = ["fivebar/plan", "fivebar/planner_status", "fivebar/setpoint",
-                  "fivebar/joint_command"]
+        """Publishers of another suite, seen within PREFLIGHT_S of discovery (a domain given with
+        --domain-id may hold one: lingering `ros2 run` nodes whose latched 'finished' status
+        would end this run at once): a planner's status, a feedforward's windows, a sim's states
+        (those unless --external-drives). A foreign publisher of plans, setpoints, commands or
+        ticks alone is met during the run (cross-talk, 4), as the suite must ride through it."""
+        topics = ["fivebar/planner_status", "fivebar/feedforward"]
         if not self.args.external_drives:
-            topics += ["/clock", "joint_states", "fivebar/end_effector"]
+            topics += ["joint_states", "fivebar/end_effector"]
         end = time.monotonic() + PREFLIGHT_S
         while time.monotonic() < end:
             _spin_for(self.ex, 0.1)
