@@ -115,3 +115,25 @@ def fivebar_in_process(*args):
         except SystemExit as e:         # argparse's own errors
             code = e.code if isinstance(e.code, int) else 2
     return Result(code, out.getvalue(), err.getvalue())
+
+
+def children(pid):
+    """PIDs of the processes whose parent is `pid` (from /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def cmdline(pid):
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""

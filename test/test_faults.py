@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from rosutil import BIN, domain_id, env, node, wait_for
+from rosutil import BIN, children, cmdline, domain_id, env, node, wait_for
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
@@ -430,28 +430,6 @@ def test_ten_minutes_of_sim_time_keep_memory_flat():
     assert all(g < 2 * 1024 * 1024 for g in growth.values()), growth
 
 
-def _children(pid):
-    """PIDs of the processes whose parent is `pid` (from /proc)."""
-    out = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                with open(f"/proc/{d}/stat") as f:
-                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
-                        out.append(int(d))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
-
-
-def _cmdline(pid):
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return f.read().replace(b"\0", b" ").decode(errors="replace")
-    except OSError:
-        return ""
-
-
 def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
     """The recorder is stopped (SIGSTOP) in a 20 s lockstep plan: the drives wait for it
     (its fivebar/recorder_progress) instead of outrunning it, the file holds every state of the
@@ -465,7 +443,7 @@ def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
                               "--record", str(rec), "--json", "--domain-id", str(d)],
                              stdout=subprocess.PIPE, stderr=fe, text=True, env=env(d))
         assert wait_for(lambda: "1 observer(s) matched" in err.read_text(), 90)
-        recorder = [c for c in _children(p.pid) if "fivebar_bringup.recorder" in _cmdline(c)]
+        recorder = [c for c in children(p.pid) if "fivebar_bringup.recorder" in cmdline(c)]
         assert len(recorder) == 1
         time.sleep(1.0)
         os.kill(recorder[0], signal.SIGSTOP)
@@ -495,7 +473,7 @@ def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
                               str(rec), "--json", "--domain-id", str(d)],
                              stdout=subprocess.PIPE, stderr=fe, text=True, env=env(d))
         assert wait_for(lambda: "1 observer(s) matched" in err.read_text(), 90)
-        recorder = [c for c in _children(p.pid) if "fivebar_bringup.recorder" in _cmdline(c)]
+        recorder = [c for c in children(p.pid) if "fivebar_bringup.recorder" in cmdline(c)]
         os.kill(recorder[0], signal.SIGSTOP)
         try:
             assert wait_for(lambda: "finished at t = 2 s" in err.read_text(), 60)

@@ -6,6 +6,7 @@ of every topic; a namespaced `fivebar run --case B` runs B; the nodes of a `five
 listed and their parameters read."""
 import json
 import os
+import re
 import signal
 import subprocess
 import time
@@ -119,7 +120,8 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
                         f"record:={rec}"], capture_output=True, text=True, timeout=240, env=env(d))
     out = r.stdout + r.stderr
     assert "goal reached; assembly left -> right" in out, out[-4000:]
-    assert "watch ended with status 0" in out or "process has finished cleanly" in out, out[-3000:]
+    assert r.returncode == 0 and re.search(r"watch-\d+ ended: ending the launch", out), \
+        out[-3000:]
     assert rosbag2_rules.mcap_file(rec) == 9
     a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"],
                        capture_output=True, text=True, timeout=120)
@@ -228,3 +230,59 @@ def test_a_later_p_wins_over_a_node_section_also_under_a_namespace(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stdout + r.stderr
     assert "did you mean 'torque_limit'?" in r.stdout + r.stderr
+
+
+def _launch(d, *args, timeout=240, during=None):
+    """`ros2 launch fivebar_bringup fivebar.launch.py ARGS`: (exit status, output); during(p)
+    is called once the launch runs."""
+    p = subprocess.Popen([ROS2, "launch", "fivebar_bringup", "fivebar.launch.py", *args],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env(d))
+    if during is not None:
+        during(p)
+    out = p.communicate(timeout=timeout)[0]
+    return p.returncode, out
+
+
+def test_ros2_launch_fails_honestly():
+    """A node killed mid-run, a bad case or mode: `ros2 launch` exits 1 (launch's only failure
+    status), naming what failed (before: 0 whatever happened)."""
+    from rosutil import children, cmdline
+    d = domain_id()
+
+    def kill_dynamics(p):
+        def dyn():
+            return [c for c in children(p.pid) if "dynamics_node" in cmdline(c)]
+        assert wait_for(lambda: bool(dyn()), 60)
+        time.sleep(3.0)
+        os.kill(dyn()[0], signal.SIGKILL)
+    rc, out = _launch(d, "case:=D", "mode:=realtime", "timeout:=120", during=kill_dynamics)
+    assert rc == 1, out[-3000:]
+    assert "dynamics_node-2 ended with status -9: the run failed" in out or \
+        "ended with status -9" in out, out[-3000:]
+    for bad, needle in (("case:=Z", "launch argument case:='Z': must be one of"),
+                        ("mode:=bogus", "launch argument mode:='bogus': must be one of"),
+                        ("rate:=-5", "launch argument rate:=-5.0")):
+        rc, out = _launch(d, bad, timeout=60)
+        assert rc == 1 and needle in out, out[-3000:]
+
+
+def test_ros2_launch_takes_params_files_a_plan_file_and_the_rate(tmp_path):
+    """params_file (two files, the later winning), plan_file and rate: the recording holds the
+    custom plan at 500 Hz with the drives' gains of the files."""
+    d = domain_id()
+    plan = tmp_path / "plan.yaml"
+    plan.write_text("start: [0.08, 0.36]\ngoal: [-0.07, 0.16]\nduration: 1.7\n")
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    a.write_text("/**/joint_sim_node:\n  ros__parameters:\n    kp: [100.0, 100.0]\n")
+    b.write_text("/**:\n  ros__parameters:\n    kp: [200.0, 200.0]\n")
+    rec = tmp_path / "run.mcap"
+    rc, out = _launch(d, f"plan_file:={plan}", "rate:=500", f"params_file:={a} {b}",
+                      f"record:={rec}")
+    assert rc == 0 and "case custom" in out and "goal reached" in out, out[-3000:]
+    r = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"],
+                       capture_output=True, text=True, timeout=120)
+    s = json.loads(r.stdout)
+    assert s["case"] == "custom" and s["duration"] == 1.7 and s["reached_goal"]
+    js = next(t for t in s["topics"] if t["topic"] == "/joint_states")
+    assert js["rate_hz"] == pytest.approx(500.0, rel=0.01)
+    assert "kp [200.0, 200.0]" in out

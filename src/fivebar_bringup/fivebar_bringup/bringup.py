@@ -45,6 +45,23 @@ def recorder_command(output: str, overwrite: bool, namespace: str) -> list:
     return cmd
 
 
+def plan_parameters(spec) -> dict:
+    """The planner's parameters (fivebar_planner.settings.PLAN) of a plan spec, and the drives'
+    initial position: what `fivebar run` and the launch file give the nodes for a plan."""
+    pl = dict(case=spec.case, start=list(spec.start), goal=list(spec.goal),
+              duration=float(spec.duration), model=spec.model,
+              impose_crossings=bool(spec.impose_crossings))
+    for k in ("crossing_times", "crossing_speeds"):
+        if getattr(spec, k) is not None:
+            pl[k] = [float(v) for v in getattr(spec, k)]
+    if spec.waypoints:
+        pl["waypoints"] = [float(v) for w in spec.waypoints for v in w]
+    if spec.crossing_derivatives:
+        pl["crossing_derivatives"] = [float(v) for e in spec.crossing_derivatives for v in e]
+    return {"planner_node": pl,
+            "joint_sim_node": {"initial_position": [float(v) for v in spec.start]}}
+
+
 def watch_command(namespace: str, timeout: float) -> list:
     return [sys.executable, "-m", "fivebar_bringup.cli", "watch",
             "--namespace", namespace.strip("/"), "--timeout", str(timeout)]

@@ -162,13 +162,25 @@ def _flatten(d, prefix=""):
     return out
 
 
+def _yaml_loader():
+    """A safe YAML loader that also reads `!!python/tuple` as a list: launch_ros writes the
+    parameters of a launch file's Node actions so, and rcl reads them."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+    Loader.add_constructor("tag:yaml.org,2002:python/tuple",
+                           lambda loader, node: loader.construct_sequence(node))
+    return Loader
+
+
 def file_sections(path) -> list:
     """The node sections of a ROS 2 parameter file, in file order; ParameterError when it is not
     one (both `/ns/node:` and nested `/ns: node:` forms)."""
     import yaml
     try:
         with open(path) as f:
-            doc = yaml.safe_load(f) or {}
+            doc = yaml.load(f, Loader=_yaml_loader()) or {}
     except OSError as e:
         raise ParameterError(f"cannot read the parameter file {path}: {e.strerror}") from None
     except yaml.YAMLError as e:

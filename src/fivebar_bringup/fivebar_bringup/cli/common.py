@@ -210,6 +210,15 @@ def spec_from_args(args) -> PlanSpec:
     return PlanSpec(**base)
 
 
+def spec_from_plan_file(path, case=None) -> PlanSpec:
+    """The spec of a plan file (as --plan-file takes it), or of a case with it."""
+    import argparse
+    ns = argparse.Namespace(plan_file=path, case=case, start=None, goal=None, duration=None,
+                            model=None, crossing_times=None, crossing_speeds=None,
+                            no_crossing_condition=False, _default_case="D")
+    return spec_from_args(ns)
+
+
 def plan_from_args(args):
     p = robot_from_args(args)
     return p, build_plan(spec_from_args(args), p)

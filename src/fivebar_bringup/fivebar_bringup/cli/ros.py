@@ -12,7 +12,7 @@ import time
 from fivebar_sim.settings import SETTINGS as DRIVE_HOST
 from fivebar_dynamics.params import ParameterError
 
-from ..bringup import NODES, observers, parameter_files, recorder_command
+from ..bringup import NODES, observers, parameter_files, plan_parameters, recorder_command
 from .common import UsageError, add_plan_args, dump_json, keep_stdout_for_json, spec_from_args
 from . import status
 
@@ -171,18 +171,8 @@ def _overrides(args, spec, given_plan):
     parameter files keep their say on the rest)."""
     sets = {"planner_node": {}, "dynamics_node": {}, "joint_sim_node": {}}
     if given_plan:
-        pl = sets["planner_node"]
-        pl.update(case=spec.case, start=list(spec.start), goal=list(spec.goal),
-                  duration=float(spec.duration),
-                  model=spec.model, impose_crossings=bool(spec.impose_crossings))
-        for k in ("crossing_times", "crossing_speeds"):
-            if getattr(spec, k) is not None:
-                pl[k] = [float(v) for v in getattr(spec, k)]
-        if spec.waypoints:
-            pl["waypoints"] = [float(v) for w in spec.waypoints for v in w]
-        if spec.crossing_derivatives:
-            pl["crossing_derivatives"] = [float(v) for e in spec.crossing_derivatives for v in e]
-        sets["joint_sim_node"]["initial_position"] = [float(v) for v in spec.start]
+        for n, v in plan_parameters(spec).items():
+            sets[n].update(v)
     from ..parameters import node_settings
     for s in RUN_SETTINGS:
         v = getattr(args, s.name)
