@@ -1,6 +1,7 @@
 """Fault injection on real DDS, each in a domain of its own: foreign and future-stamped messages,
 bad plans, a frozen or restarted node, two runs in one domain. Each asserts what the suite does,
 how it reports it and the exit status (README, fault table)."""
+import contextlib
 import json
 import os
 import signal
@@ -430,28 +431,36 @@ def test_ten_minutes_of_sim_time_keep_memory_flat():
     assert all(g < 2 * 1024 * 1024 for g in growth.values()), growth
 
 
+@contextlib.contextmanager
+def _recorded_run(tmp_path, *args):
+    """A recorded `fivebar run ARGS --json` in a domain of its own, once its recorder has
+    matched: (the run's process, the recorder's pid, the run's stderr file)."""
+    d = domain_id()
+    rec, err = tmp_path / "run.mcap", tmp_path / "err.log"
+    with open(err, "w") as fe:
+        p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", *args, "--record", str(rec),
+                              "--json", "--domain-id", str(d)],
+                             stdout=subprocess.PIPE, stderr=fe, text=True, env=env(d))
+        assert wait_for(lambda: "1 observer(s) matched" in err.read_text(), 90)
+        recorder = [c for c in children(p.pid) if "fivebar_bringup.recorder" in cmdline(c)]
+        assert len(recorder) == 1
+        yield p, recorder[0], err
+
+
 def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
     """The recorder is stopped (SIGSTOP) in a 20 s lockstep plan: the drives wait for it
     (its fivebar/recorder_progress) instead of outrunning it, the file holds every state of the
     plan, and the verdict comes from complete data (before: 10565 of 20001 states, 'goal NOT
     reached', exit 3)."""
-    d = domain_id()
-    rec, err = tmp_path / "run.mcap", tmp_path / "err.log"
-    with open(err, "w") as fe:
-        p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--duration",
-                              "20", "--crossing-times", "10", "--crossing-speeds", "0.1",
-                              "--record", str(rec), "--json", "--domain-id", str(d)],
-                             stdout=subprocess.PIPE, stderr=fe, text=True, env=env(d))
-        assert wait_for(lambda: "1 observer(s) matched" in err.read_text(), 90)
-        recorder = [c for c in children(p.pid) if "fivebar_bringup.recorder" in cmdline(c)]
-        assert len(recorder) == 1
+    with _recorded_run(tmp_path, "--case", "D", "--duration", "20", "--crossing-times", "10",
+                       "--crossing-speeds", "0.1") as (p, recorder, err):
         time.sleep(1.0)
-        os.kill(recorder[0], signal.SIGSTOP)
+        os.kill(recorder, signal.SIGSTOP)
         try:            # stopped until the drives are 10000 states ahead of it and wait
             waited = wait_for(lambda: "lockstep waits at t = " in err.read_text(), 60)
             time.sleep(2.0)
         finally:
-            os.kill(recorder[0], signal.SIGCONT)
+            os.kill(recorder, signal.SIGCONT)
         out, _ = p.communicate(timeout=200)
     text = err.read_text()
     assert p.returncode == 0, text[-3000:]
@@ -466,20 +475,13 @@ def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
     """The recorder is stopped for 12 s from the start of case D's 2 s plan: the plan ends
     while it lags, and `fivebar run` waits for it to take the rest before stopping it (before:
     it was stopped at once and its 3 s drain lost the tail)."""
-    d = domain_id()
-    rec, err = tmp_path / "run.mcap", tmp_path / "err.log"
-    with open(err, "w") as fe:
-        p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D", "--record",
-                              str(rec), "--json", "--domain-id", str(d)],
-                             stdout=subprocess.PIPE, stderr=fe, text=True, env=env(d))
-        assert wait_for(lambda: "1 observer(s) matched" in err.read_text(), 90)
-        recorder = [c for c in children(p.pid) if "fivebar_bringup.recorder" in cmdline(c)]
-        os.kill(recorder[0], signal.SIGSTOP)
+    with _recorded_run(tmp_path, "--case", "D") as (p, recorder, err):
+        os.kill(recorder, signal.SIGSTOP)
         try:
             assert wait_for(lambda: "finished at t = 2 s" in err.read_text(), 60)
             time.sleep(12.0)
         finally:
-            os.kill(recorder[0], signal.SIGCONT)
+            os.kill(recorder, signal.SIGCONT)
         out, _ = p.communicate(timeout=200)
     text = err.read_text()
     assert p.returncode == 0, text[-3000:]

@@ -151,12 +151,13 @@ class Section:
     origin: str = ""        # the file, or "-p": sections of one file share it
 
 
-def _flatten(d, prefix=""):
+def flatten(d, prefix=""):
+    """Nested parameter mappings as flat dotted names (drive: {coulomb: ..} -> drive.coulomb)."""
     out = {}
     for k, v in d.items():
         key = f"{prefix}{k}"
         if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
+            out.update(flatten(v, key + "."))
         else:
             out[key] = v
     return out
@@ -197,7 +198,7 @@ def file_sections(path) -> list:
                 if not isinstance(sub, (dict, type(None))):
                     raise ParameterError(f"section {prefix!r} of {path}: ros__parameters must "
                                          f"be a mapping")
-                out.append(Section(prefix, _flatten(sub or {}),
+                out.append(Section(prefix, flatten(sub or {}),
                                    f" (in section '{prefix}' of {path})", str(path)))
             elif isinstance(sub, dict):
                 walk(name.replace("//", "/"), sub)

@@ -5,19 +5,10 @@ import math
 
 import yaml
 
+from fivebar_common.settings import flatten as _flatten
+
 from .harmonic_drive import DriveParams
 from .params import ParameterError, RobotParams
-
-
-def _flatten(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
 
 
 def read_yaml_mapping(path, what: str, error=ParameterError) -> dict:

@@ -34,6 +34,19 @@ def motion_grid(law, samples: int = SAMPLES):
     return np.unique(np.concatenate([t, 0.5 * (t[turn] + t[turn + 1])]))
 
 
+def type1_fault(p, x, y):
+    """(leg, index, kappa_1) of the first sample at a type 1 singularity (abs(kappa_1,i) below
+    TYPE1_MIN, or its sign changed from the first sample's), else None; KinematicsError when a
+    sample is out of reach."""
+    k11, k12 = type1_measures(p, x, y)
+    for leg, k1 in ((1, k11), (2, k12)):
+        bad = (np.abs(k1) < TYPE1_MIN) | (np.sign(k1) != np.sign(k1[0]))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            return leg, i, float(k1[i])
+    return None
+
+
 def check_rest(p, start, goal) -> None:
     """MotionError unless the start and the goal differ and each is clear of type 2 (at rest)."""
     if tuple(start) == tuple(goal):
@@ -58,16 +71,14 @@ def check_motion(p, traj, samples: int = SAMPLES) -> None:
     s = traj.law(t)
     x, y = traj.point(s)
     try:
-        k11, k12 = type1_measures(p, x, y)
+        fault = type1_fault(p, x, y)
     except KinematicsError as e:
         raise MotionError(f"the motion leaves the workspace: {e} (s = {_s_range(s)})") from None
-    for leg, k1 in ((1, k11), (2, k12)):
-        bad = (np.abs(k1) < TYPE1_MIN) | (np.sign(k1) != np.sign(k1[0]))
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise MotionError(f"the motion meets a type 1 singularity of leg {leg} at t = "
-                              f"{t[i]:.6g} s, s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
-                              f"(kappa_1 = {k1[i]:.3g}, limit {TYPE1_MIN})")
+    if fault is not None:
+        leg, i, k1 = fault
+        raise MotionError(f"the motion meets a type 1 singularity of leg {leg} at t = "
+                          f"{t[i]:.6g} s, s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
+                          f"(kappa_1 = {k1:.3g}, limit {TYPE1_MIN})")
     k2 = type2_measure(p, x, y)
     flips = np.flatnonzero(np.sign(k2[:-1]) * np.sign(k2[1:]) < 0)
     declared = [c.t_s for c in getattr(traj, "crossings", ())]

@@ -21,9 +21,9 @@ import numpy as np
 from scipy.optimize import brentq
 
 from fivebar_dynamics.dynamics import wrench_jets
-from fivebar_dynamics.kinematics import KinematicsError, leg_jets, type1_measures, type2_measure
+from fivebar_dynamics.kinematics import KinematicsError, leg_jets, type2_measure
 from fivebar_dynamics.motion_check import (SAMPLES, TYPE1_MIN, MotionError, check_motion,
-                                           check_rest)
+                                           check_rest, type1_fault)
 from fivebar_dynamics.params import RobotParams
 from fivebar_dynamics.trajectory import (CONDITION_TOL, LinePath, PathTrajectory, WaypointPath,
                                          condition_residual)
@@ -143,16 +143,14 @@ def check_segment(p: RobotParams, path, s_lo: float = 0.0, s_hi: float = 1.0,
     s = np.linspace(s_lo, s_hi, samples)
     x, y = path.point(s)
     try:
-        k11, k12 = type1_measures(p, x, y)
+        fault = type1_fault(p, x, y)
     except KinematicsError as e:
         raise PlanError(f"{_describe(path)} leaves the workspace: {e}") from None
-    for leg, k1 in ((1, k11), (2, k12)):
-        bad = (np.abs(k1) < TYPE1_MIN) | (np.sign(k1) != np.sign(k1[0]))
-        if np.any(bad):
-            i = int(np.flatnonzero(bad)[0])
-            raise PlanError(f"{_describe(path)} meets a type 1 singularity of leg "
-                            f"{leg} near s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
-                            f"(kappa_1 = {k1[i]:.3g}, limit {TYPE1_MIN})")
+    if fault is not None:
+        leg, i, k1 = fault
+        raise PlanError(f"{_describe(path)} meets a type 1 singularity of leg "
+                        f"{leg} near s = {s[i]:.6g}, C = ({x[i]:.6g}, {y[i]:.6g}) m "
+                        f"(kappa_1 = {k1:.3g}, limit {TYPE1_MIN})")
     return s, type2_measure(p, x, y)
 
 
