@@ -222,7 +222,13 @@ def test_a_later_p_wins_over_a_node_section_also_under_a_namespace(tmp_path):
         assert "[3.0, 4.0]" in r.stdout, r.stdout + r.stderr
     finally:
         os.killpg(p.pid, signal.SIGINT)             # ros2 run and the node it started
-        out = p.communicate(timeout=30)[0]
+        try:
+            out = p.communicate(timeout=30)[0]
+        finally:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)    # whatever of the group is left
+            except ProcessLookupError:
+                pass
     assert "Traceback" not in out, out[-3000:]
     typo = tmp_path / "typo.yaml"
     typo.write_text("/robot1/joint_sim_node:\n  ros__parameters:\n    torque_limt: 1.0\n")
