@@ -384,6 +384,7 @@ def test_a_killed_run_leaves_no_shared_memory_behind():
     assert not os.path.exists(state)
 
 
+@pytest.mark.soak
 def test_ten_minutes_of_sim_time_keep_memory_flat():
     """10 minutes of sim time in lockstep (600,000 periods: the plan, then its goal held): no
     node's resident memory grows by more than 2 MB between minute 1 and minute 10 (60 B per period,
