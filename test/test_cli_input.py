@@ -97,6 +97,9 @@ CASES = [
     (["simulate", "--sim-time", "1e9"], "gives 1000000000000 periods: at most 10000000"),
     (["simulate", "--substeps", "0"], "--substeps 0 is invalid: must be in [1, 1000]"),
     (["robustness", "--samples", "100000000"], "--samples 100000000 is invalid"),
+    (["plan", "--case", "D", "--duration", "20000", "--crossing-times", "10000",
+      "--crossing-speeds", "0.0001", "--minimize", "peak-torque"],
+     "a duration of 20000 s gives a search grid of 40000001 instants at 2000 Hz: at most"),
     (["robustness", "--workers", "100000"], "--workers 100000 is invalid"),
     (["feedforward", "--plot", "/nonexistent/x.png"], "--plot /nonexistent/x.png"),
     (["analyze", "{exists}", "--plot", "{exists}"], "--plot"),
@@ -223,3 +226,21 @@ def test_sigterm_gives_143_and_sigint_130():
         out, err = p.communicate(timeout=60)
         assert p.returncode == want, err[-3000:]
         assert f"fivebar run: exit status {want}" in err, err[-3000:]
+
+
+def test_crossing_figures_only_where_the_samples_reach_the_crossing():
+    """A recording that ends before t_s gives no 'at the crossing' error (before: the last
+    sample's error, reported as the crossing's)."""
+    import numpy as np
+
+    from fivebar_sim import metrics
+    t = np.arange(0, 801) * 1e-3                        # 0 .. 0.8 s, t_s = 1 s
+    C = np.zeros((len(t), 2))
+    out = metrics.tracking(t, C, C + 1e-6, (0.0, 0.0), 1.0)
+    assert "ee_error_crossing" not in out and "crossing_time" not in out
+    out = metrics.tracking(np.arange(0, 2001) * 1e-3, np.zeros((2001, 2)),
+                           np.zeros((2001, 2)) + 1e-6, (0.0, 0.0), 1.0)
+    assert out["ee_error_crossing"] == pytest.approx(np.hypot(1e-6, 1e-6))
+    cov = metrics.coverage(t, 0.0, 2.0)
+    assert not cov["complete"] and cov["samples_expected"] == 2001 and \
+        cov["samples_missing"] == 1200

@@ -23,6 +23,7 @@ import math
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 
+from fivebar_common.limits import MAX_PERIODS
 from fivebar_dynamics.feedforward import torque_along
 from fivebar_dynamics.params import RobotParams
 
@@ -38,10 +39,20 @@ GRID_SPEED = (0.6, 0.8, 1.0, 1.2, 1.4)
 INFEASIBLE = 1e9                # objective of parameters that give no valid law
 
 
+def _grid_size(T: float, rate: float) -> int:
+    """Samples of a grid of `rate` over [0, T]; PlanError past MAX_PERIODS (a bound checked
+    before the grid is allocated)."""
+    n = int(math.ceil(T * rate)) + 1
+    if n > MAX_PERIODS:
+        raise PlanError(f"a duration of {T:g} s gives a search grid of {n} instants at "
+                        f"{rate:g} Hz: at most {MAX_PERIODS} (a shorter duration)")
+    return n
+
+
 def peak_torque(plan, p: RobotParams, rate: float = SEARCH_RATE, drive=None) -> float:
     """max over both motors of |tau_i(t)| on a grid of the given rate over [0, T], N m; drive:
     the harmonic drives the feedforward knows (None: the paper's linear springs)."""
-    n = max(2, int(math.ceil(plan.T * rate)) + 1)
+    n = max(2, _grid_size(plan.T, rate))
     tau = torque_along(p, plan, np.linspace(0.0, plan.T, n), drive=drive)
     return float(np.max(np.abs(tau)))
 
@@ -49,7 +60,7 @@ def peak_torque(plan, p: RobotParams, rate: float = SEARCH_RATE, drive=None) -> 
 def checked_peak(plan, p: RobotParams, rate: float = CHECK_RATE, drive=None) -> tuple:
     """(peak |tau|, t at the peak): a grid of the given rate, each of its 8 largest local maxima
     refined by a bounded scalar search within one grid step."""
-    n = max(3, int(math.ceil(plan.T * rate)) + 1)
+    n = max(3, _grid_size(plan.T, rate))
     t = np.linspace(0.0, plan.T, n)
     a = np.abs(torque_along(p, plan, t, drive=drive))
     best, t_best = float(a.max()), float(t[np.argmax(a.max(axis=1))])

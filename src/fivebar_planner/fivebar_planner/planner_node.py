@@ -21,6 +21,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from fivebar_common.clock_guard import ClockGuard
+from fivebar_common.limits import MAX_PERIODS
 from fivebar_common.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, sec_to_ns
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for)
@@ -80,6 +81,9 @@ class PlannerNode(Node):
         self.horizon = max(self.window, int(round(horizon * self.rate)))
         self.t_start_ns = sec_to_ns(self.t_start)
         self.n_ticks = int(round(self.plan.T * self.rate))
+        if self.n_ticks > MAX_PERIODS:
+            raise ParameterError(f"the plan's duration {self.plan.T:g} s at rate {self.rate:g} Hz "
+                                 f"gives {self.n_ticks} periods: at most {MAX_PERIODS}")
         self.table = self._setpoint_table()
         doc = plan_document(self.plan, self.t_start, self.rate)
         self.plan_id = doc["plan_id"]
