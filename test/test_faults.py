@@ -180,11 +180,14 @@ def test_a_second_command_source_is_detected(injector, tmp_path):
     assert "2 publishers on fivebar/joint_command" in err and "conflicting drive commands" in err
 
 
-def test_two_runs_in_one_domain_both_fail(tmp_path):
+def test_a_second_run_in_the_domain_starts_nothing(tmp_path):
+    """Two runs given one ROS_DOMAIN_ID: the later one finds the first's suite and starts
+    nothing (4, naming the publishers); the first runs on undisturbed to its goal (before: both
+    failed, the first one's plan stopped by the second's nodes)."""
     d = domain_id()
     cmd = [os.path.join(BIN, "fivebar"), "run", "--mode", "realtime", "--domain-id", str(d)]
-    # run a follows an 8 s law (case D's path), so that b, started 1 s later, overlaps it
-    # however long b takes to start on a loaded host
+    # run a follows an 8 s law (case D's path), so that b, started 1 s later, meets it however
+    # long b takes to start on a loaded host
     a = subprocess.Popen(cmd + ["--duration", "8", "--crossing-times", "4", "--crossing-speeds",
                                 "0.125"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                          text=True, env=env(d))
@@ -192,9 +195,10 @@ def test_two_runs_in_one_domain_both_fail(tmp_path):
     b = subprocess.run(cmd + ["--case", "B"], capture_output=True, text=True, env=env(d),
                        timeout=200)
     err_a = a.communicate(timeout=200)[1]
-    for status, err in ((a.returncode, err_a), (b.returncode, b.stderr)):
-        assert status in (1, 4), err[-3000:]       # 1 when the other run also made this one fail
-        assert "fivebar run: messages from another source" in err
+    assert b.returncode == 4, b.stderr[-3000:]
+    assert f"another suite is already in ROS_DOMAIN_ID={d}" in b.stderr and "nothing started" \
+        in b.stderr
+    assert a.returncode == 0, err_a[-3000:]
 
 
 def test_a_run_picks_a_free_domain():
@@ -385,6 +389,7 @@ def test_a_killed_run_leaves_no_shared_memory_behind():
 
 
 @pytest.mark.soak
+@pytest.mark.timeout(900)       # it waits up to 600 s for the 600 s of sim time
 def test_ten_minutes_of_sim_time_keep_memory_flat():
     """10 minutes of sim time in lockstep (600,000 periods: the plan, then its goal held): no
     node's resident memory grows by more than 2 MB between minute 1 and minute 10 (60 B per period,

@@ -43,7 +43,7 @@ def two_hosts():
         _ip("netns", "del", b)
 
 
-def test_realtime_across_two_network_namespaces(two_hosts, tmp_path):
+def test_realtime_across_two_network_namespaces(two_hosts, tmp_path, case_d_live):
     (ns_a, ip_a), (ns_b, ip_b) = two_hosts
     rec = tmp_path / "two_hosts.mcap"
     # across a network a lost datagram is repaired at the writer's next heartbeat (20 ms with
@@ -84,5 +84,6 @@ def test_realtime_across_two_network_namespaces(two_hosts, tmp_path):
     assert s["reached_goal"] and s["assembly_after"] == "right"
     details = {k: s.get(k) for k in ("samples", "t_first", "t_last", "received", "sim")}
     assert s["samples"] == 2001, details
-    lockstep = 2.4952539650e-07
+    # the same commands applied: the lockstep run's error (this session's, on this host)
+    lockstep = case_d_live["ee_error_max"]
     assert s["ee_error_max"] == pytest.approx(lockstep, abs=1e-9), (details, errors)

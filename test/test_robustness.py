@@ -84,7 +84,10 @@ def test_cli_study_json_plots_and_worst_sample(tmp_path):
     assert set(doc["controllers"]) == set(CONTROLLERS)
     for c in CONTROLLERS:
         s = doc["controllers"][c]
-        assert s["samples"] == 6 and 0.0 <= s["crossed_as_planned"] <= 1.0
+        # a fraction of the 6 plants; pd and link cross as planned on all of 1000 (README)
+        assert s["samples"] == 6 and round(6 * s["crossed_as_planned"], 9) % 1 == 0
+        if c in ("pd", "link"):
+            assert s["crossed_as_planned"] == 1.0
         assert s["error_max_p50"] <= s["error_max_p95"] <= s["error_max_max"]
         assert {x["parameter"] for x in doc["sensitivity"][c]} >= {"m1", "I_a", "stiffness_1"}
     for name in ("error_distribution.png", "sensitivity.png"):

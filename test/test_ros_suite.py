@@ -179,11 +179,8 @@ def test_graph_introspection_and_topic_tools():
              for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
 
     def echo(topic):
-        for _ in range(3):          # the machine is busy with the lockstep loop: allow a retry
-            try:
-                r = fivebar("topic", "echo", topic, "--once", domain=d, timeout=30)
-            except subprocess.TimeoutExpired:
-                continue
+        for _ in range(3):          # a busy machine: an echo may find no message in its wait
+            r = fivebar("topic", "echo", topic, "--once", domain=d, timeout=30)
             if r.returncode == 0:
                 return r
         return r
