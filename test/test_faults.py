@@ -186,15 +186,17 @@ def test_a_second_run_in_the_domain_starts_nothing(tmp_path):
     failed, the first one's plan stopped by the second's nodes)."""
     d = domain_id()
     cmd = [os.path.join(BIN, "fivebar"), "run", "--mode", "realtime", "--domain-id", str(d)]
-    # run a follows an 8 s law (case D's path), so that b, started 1 s later, meets it however
-    # long b takes to start on a loaded host
-    a = subprocess.Popen(cmd + ["--duration", "8", "--crossing-times", "4", "--crossing-speeds",
-                                "0.125"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                         text=True, env=env(d))
-    time.sleep(1.0)
+    # run a follows an 8 s law (case D's path); b starts once a's drives run
+    err_file = tmp_path / "a.log"
+    with open(err_file, "w") as fa:
+        a = subprocess.Popen(cmd + ["--duration", "8", "--crossing-times", "4",
+                                    "--crossing-speeds", "0.125"], stdout=subprocess.DEVNULL,
+                             stderr=fa, text=True, env=env(d))
+    assert wait_for(lambda: "first period at t = " in err_file.read_text(), 90)
     b = subprocess.run(cmd + ["--case", "B"], capture_output=True, text=True, env=env(d),
                        timeout=200)
-    err_a = a.communicate(timeout=200)[1]
+    a.wait(timeout=200)
+    err_a = err_file.read_text()
     assert b.returncode == 4, b.stderr[-3000:]
     assert f"another suite is already in ROS_DOMAIN_ID={d}" in b.stderr and "nothing started" \
         in b.stderr

@@ -248,7 +248,7 @@ def check_run_args(args):
 # exit codes of a child that the run stopped: clean, or ended by the stop while still importing
 STOPPED = (0, -signal.SIGINT, -signal.SIGTERM)
 # s of discovery in which a run in a given domain looks for another suite before it starts
-PREFLIGHT_S = 2.0
+PREFLIGHT_S = 3.0           # first discovery takes 1-3 s
 # s of wall time the run waits, after the plan, for the recorder to take the rest
 RECORDER_CATCH_UP_S = 60.0
 # beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
