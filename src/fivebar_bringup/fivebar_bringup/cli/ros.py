@@ -521,6 +521,9 @@ def run_status(code, summary, who, log):
     if bad:
         print(f"{who}: node(s) ended with a status: {bad}", file=log)
         code = code or status.FAILED
+    if str((summary.get("sim") or {}).get("level")) == "2" and not code:
+        print(f"{who}: the drives report an error: {summary['sim'].get('message')}", file=log)
+        code = status.FAILED                # a latched fault, reported after the plan's end
     if summary.get("cross_talk"):
         print(f"{who}: messages from another source: {'; '.join(summary['cross_talk'])}", file=log)
         code = code or status.FOREIGN
@@ -599,11 +602,11 @@ def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=No
         verdict = check() if check is not None else None
         if verdict is not None:
             return verdict
-        if mon.finished():
-            return 0
-        if mon.sim_diag.get("level") == 2:
+        if mon.sim_diag.get("level") == 2:         # a fault weighs more than a plan's end
             print(f"{who}: the drives report an error: {mon.sim_diag.get('message')}", file=log)
             return status.FAILED
+        if mon.finished():
+            return 0
         if time.monotonic() - t0 > timeout:
             why = mon.sim_diag.get("waiting_for")
             seen = (f"the drives wait for {why}" if why else
