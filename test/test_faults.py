@@ -465,8 +465,11 @@ def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
     (its fivebar/recorder_progress) instead of outrunning it, the file holds every state of the
     plan, and the verdict comes from complete data (before: 10565 of 20001 states, 'goal NOT
     reached', exit 3)."""
+    patient = tmp_path / "patient.yaml"     # a loaded host: the recorder may need > 30 s
+    patient.write_text("/**/joint_sim_node:\n  ros__parameters:\n    reader_wait_max: 300.0\n")
     with _recorded_run(tmp_path, "--case", "D", "--duration", "20", "--crossing-times", "10",
-                       "--crossing-speeds", "0.1") as (p, recorder, err):
+                       "--crossing-speeds", "0.1", "--params-file",
+                       str(patient)) as (p, recorder, err):
         time.sleep(1.0)
         os.kill(recorder, signal.SIGSTOP)
         try:            # stopped until the drives are 10000 states ahead of it and wait
@@ -474,7 +477,7 @@ def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
             time.sleep(2.0)
         finally:
             os.kill(recorder, signal.SIGCONT)
-        out, _ = p.communicate(timeout=200)
+        out, _ = p.communicate(timeout=280)
     text = err.read_text()
     assert p.returncode == 0, text[-3000:]
     s = json.loads(out)

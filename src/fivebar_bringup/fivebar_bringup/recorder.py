@@ -72,7 +72,7 @@ def check_output(opts):
     parent = os.path.dirname(os.path.abspath(target))
     if opts.output and not os.access(parent, os.W_OK):
         raise RecorderError(f"cannot write {target}: {parent} is not a writable directory")
-    if opts.output and not exists:
+    if opts.output and not os.path.exists(target):
         try:            # a real probe: /proc or a read-only mount pass os.access as root
             os.close(os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
             os.unlink(target)
