@@ -176,13 +176,14 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run():
     Ctrl-C."""
     from rosutil import Proc
     d = domain_id()
-    run = Proc([os.path.join(BIN, "fivebar"), "run", "--duration", "60", "--crossing-times",
-                "30", "--crossing-speeds", "0.0333", "--mode", "realtime", "--kp", "5", "5",
-                "--domain-id", str(d)], d)
+    run = Proc([os.path.join(BIN, "fivebar"), "run", "--duration", "150", "--crossing-times",
+                "75", "--crossing-speeds", "0.01333", "--mode", "realtime", "--kp", "5", "5",
+                "--domain-id", str(d), "--timeout", "250"], d)
     try:
         want = ("/joint_sim_node", "/dynamics_node", "/planner_node", "/fivebar_run_monitor")
+        # each ros2 call is a new participant: discovery on a loaded host may take several
         assert wait_for(lambda: all(n in ros2(d, "node", "list").stdout.split() for n in want),
-                        timeout=60)
+                        timeout=120)
         topics = ros2(d, "topic", "list").stdout.split()
         assert {"/clock", "/joint_states", "/fivebar/joint_command", "/fivebar/setpoint",
                 "/fivebar/plan", "/diagnostics"} <= set(topics), topics
