@@ -56,7 +56,7 @@ class Monitor(Node):
                                                        QOS_OBSERVE, raw=True))
         self.armed = False
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
-        self.recorded_until = None      # stamp of the last joint state the recorder has taken
+        self.recorded_until = None      # stamp up to which the recorder has taken the streams
         self.create_subscription(Header, PROGRESS_TOPIC, self._progress, 10)
 
     def _progress(self, m):

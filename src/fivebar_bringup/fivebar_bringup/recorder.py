@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import PROGRESS_TOPIC
+from fivebar_common.ros_interface import PROGRESS_STREAMS, PROGRESS_TOPIC
 from fivebar_common.ros_node import QOS_OBSERVE, main_for
 
 from . import mcap_io
@@ -124,7 +124,7 @@ class Recorder(Node):
         from std_msgs.msg import Header
         self._progress = self.create_publisher(Header, PROGRESS_TOPIC, 10)
         self._progress_msg = Header(frame_id=self.get_fully_qualified_name())
-        self._last_js = None
+        self._last = {}
         self.create_timer(0.1, self.report_progress, clock=wall)
         self.discover()
         self.get_logger().info(f"recording to {self.path} ({opts.compression}, flush every "
@@ -150,9 +150,10 @@ class Recorder(Node):
         return topic not in ("/parameter_events", "/rosout") or self.wanted is not None
 
     def report_progress(self):
-        """The stamp of the last joint state taken, for the drives' flow control in lockstep."""
-        if self._last_js is not None:
-            ns = cdr.Reader(self._last_js).time()
+        """The oldest of the last stamps taken on the recorded PROGRESS_STREAMS, for the drives'
+        flow control in lockstep and the run's wait at the plan's end."""
+        if self._last:
+            ns = min(cdr.Reader(data).time() for data in self._last.values())
             self._progress_msg.stamp.sec, self._progress_msg.stamp.nanosec = divmod(ns, 10 ** 9)
             self._progress.publish(self._progress_msg)
 
@@ -200,13 +201,13 @@ class Recorder(Node):
         counts = self.counts
         counts[topic] = 0
         add = self.w.add_message
-        states = topic.endswith("/joint_states")
+        stream = any(topic.endswith("/" + s) for s in PROGRESS_STREAMS)
 
         def cb(data):
             if self.failed:
                 return
-            if states:
-                self._last_js = data
+            if stream:
+                self._last[topic] = data
             t = clock.now().nanoseconds
             if self.first_ns is None:
                 self.first_ns = t

@@ -42,9 +42,11 @@ SETPOINT_CHANNELS = tuple(
     + [f"joint_a{d}" for d in DERIV_SUFFIX] + [f"joint_e{d}" for d in DERIV_SUFFIX]
     + [f"s{d}" for d in DERIV_SUFFIX])
 FRAME = "base"
-# std_msgs/Header from each recorder, 10 Hz of wall time: stamp = the last joint state it has
-# taken, frame_id = its node's name (lockstep drives do not outrun it: no state is lost)
+# std_msgs/Header from each recorder, 10 Hz of wall time: stamp = the oldest of the last stamps
+# it has taken on each of PROGRESS_STREAMS (topics of different writers arrive out of step),
+# frame_id = its node's name (lockstep drives do not outrun it: no state is lost)
 PROGRESS_TOPIC = "fivebar/recorder_progress"
+PROGRESS_STREAMS = ("joint_states", "fivebar/end_effector")
 
 
 class MessageError(ValueError):

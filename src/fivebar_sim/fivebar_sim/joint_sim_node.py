@@ -408,7 +408,7 @@ class JointSimNode(Node):
             self.diagnostics()
 
     def on_progress(self, msg):
-        """A recorder's report of the last joint state it has taken."""
+        """A recorder's report of how far it has taken the sim's streams (PROGRESS_STREAMS)."""
         if msg.frame_id in self.readers or len(self.readers) < 16:
             self.readers[msg.frame_id] = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
 

@@ -541,7 +541,7 @@ def run_status(code, summary, who, log):
 
 
 def await_recorder(mon, ex, who, log, ended=lambda: False, limit=None):
-    """Wait until the recorder (its fivebar/recorder_progress) has taken the joint states up to
+    """Wait until the recorder (its fivebar/recorder_progress) has taken the sim's streams up to
     the plan's end, at most `limit` s (RECORDER_CATCH_UP_S), or until ended()."""
     limit = RECORDER_CATCH_UP_S if limit is None else limit
     t0 = time.monotonic()
