@@ -460,9 +460,6 @@ def _recorded_run(tmp_path, *args):
         yield p, recorder[0], err
 
 
-@pytest.mark.skip(reason="open: after SIGSTOP/SIGCONT mid-plan the recorder does not always "
-                  "report progress again (passed 2 of 5 runs on 2026-12-16); the drives then wait "
-                  "reader_wait_max and the run ends 1, incomplete")
 def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
     """The recorder is stopped (SIGSTOP) in a 20 s lockstep plan: the drives wait for it
     (its fivebar/recorder_progress) instead of outrunning it, the file holds every state of the

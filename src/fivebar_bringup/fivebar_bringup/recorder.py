@@ -32,6 +32,10 @@ from . import mcap_io
 from .topic_tools import message_class
 
 
+SWEEP_S = 0.5          # s of wall time between direct takes from every reader (see sweep)
+SWEEP_MAX = 20000      # messages per reader and sweep: a writer's whole history
+
+
 class RecorderError(RuntimeError):
     pass
 
@@ -112,6 +116,7 @@ class Recorder(Node):
         self.schemas = {}
         self.counts = {}
         self.subs = []
+        self.swept = 0
         self.first_ns = None
         self.last_ns = 0
         self.failed = None
@@ -126,6 +131,7 @@ class Recorder(Node):
         self._progress_msg = Header(frame_id=self.get_fully_qualified_name())
         self._last = {}
         self.create_timer(0.1, self.report_progress, clock=wall)
+        self.create_timer(SWEEP_S, self.sweep, clock=wall)
         self.discover()
         self.get_logger().info(f"recording to {self.path} ({opts.compression}, flush every "
                                f"{opts.flush_interval:g} s)")
@@ -156,6 +162,19 @@ class Recorder(Node):
             ns = min(cdr.Reader(data).time() for data in self._last.values())
             self._progress_msg.stamp.sec, self._progress_msg.stamp.nanosec = divmod(ns, 10 ** 9)
             self._progress.publish(self._progress_msg)
+
+    def sweep(self):
+        """Take what is waiting in each reader without an executor event. After the process was
+        stopped (SIGSTOP) and continued while its writers kept publishing, the events executor
+        was sometimes never told of new data again: the recorder took nothing more, for good."""
+        for sub, cb in self.subs:
+            for _ in range(SWEEP_MAX):
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                if got is None:
+                    break
+                self.swept += 1
+                cb(got[0])
 
     def discover(self):
         last = self.opts.last and self.resolve_topic_name(self.opts.last)
@@ -193,8 +212,8 @@ class Recorder(Node):
                              else DurabilityPolicy.VOLATILE,
                              reliability=ReliabilityPolicy.RELIABLE if reliable
                              else ReliabilityPolicy.BEST_EFFORT)
-            self.subs.append(self.create_subscription(cls, topic, self._writer_for(topic, cid),
-                                                      qos, raw=True))
+            cb = self._writer_for(topic, cid)
+            self.subs.append((self.create_subscription(cls, topic, cb, qos, raw=True), cb))
 
     def _writer_for(self, topic, cid):
         clock = self.get_clock()
@@ -258,7 +277,8 @@ class Recorder(Node):
         cpu = time.process_time() - self.cpu0
         self.get_logger().info(f"wrote {total} messages on {len(self.channels)} topics to "
                                f"{self.path}; recorder CPU {cpu:.3f} s over {wall:.3f} s "
-                               f"({100 * cpu / wall:.1f}% of one core)")
+                               f"({100 * cpu / wall:.1f}% of one core)"
+                               + (f"; {self.swept} taken by the sweep" if self.swept else ""))
 
 
 def main(argv=None):
