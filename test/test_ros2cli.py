@@ -25,9 +25,9 @@ if not os.path.exists(ROS2):
                "absent (a full ROS 2 install has them natively)")]
 
 
-def ros2(d, verb, cmd, *args, timeout=60):
-    """A ros2cli call without the daemon, waiting up to 3 s for discovery."""
-    return subprocess.run([ROS2, verb, cmd, "--no-daemon", "--spin-time", "3", *args],
+def ros2(d, verb, cmd, *args, timeout=60, spin=3):
+    """A ros2cli call without the daemon, waiting `spin` s for discovery."""
+    return subprocess.run([ROS2, verb, cmd, "--no-daemon", "--spin-time", str(spin), *args],
                           capture_output=True, text=True, timeout=timeout, env=env(d))
 
 
@@ -170,7 +170,7 @@ def test_ros2_topic_echo_of_every_topic():
             p.stop()
 
 
-def test_ros2cli_sees_the_nodes_of_fivebar_run():
+def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
     """The graph of a `fivebar run` (its own ROS_DOMAIN_ID, as it prints) as ros2cli lists it:
     the four nodes, the suite's topics, a parameter read back; the run then ends cleanly on
     Ctrl-C."""
@@ -178,12 +178,17 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run():
     d = domain_id()
     run = Proc([os.path.join(BIN, "fivebar"), "run", "--duration", "150", "--crossing-times",
                 "75", "--crossing-speeds", "0.01333", "--mode", "realtime", "--kp", "5", "5",
-                "--domain-id", str(d), "--timeout", "250"], d)
+                "--domain-id", str(d), "--timeout", "250"], d, log=tmp_path / "run.log")
     try:
         want = ("/joint_sim_node", "/dynamics_node", "/planner_node", "/fivebar_run_monitor")
+        seen = []
+
+        def listed():
+            seen.append(ros2(d, "node", "list", spin=min(3 + 2 * len(seen), 15)).stdout.split())
+            return run.p.poll() is not None or all(n in seen[-1] for n in want)
         # each ros2 call is a new participant: discovery on a loaded host may take several
-        assert wait_for(lambda: all(n in ros2(d, "node", "list").stdout.split() for n in want),
-                        timeout=120)
+        assert wait_for(listed, timeout=120), (seen[-3:], run.output()[-3000:])
+        assert run.p.poll() is None, run.output()[-3000:]
         topics = ros2(d, "topic", "list").stdout.split()
         assert {"/clock", "/joint_states", "/fivebar/joint_command", "/fivebar/setpoint",
                 "/fivebar/plan", "/diagnostics"} <= set(topics), topics
