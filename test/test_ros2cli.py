@@ -195,12 +195,18 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
         got = []
 
         def param_get():
-            # without the daemon each call discovers the graph anew: it may miss the node once
-            r = subprocess.run([ROS2, "param", "get", "--no-daemon", "/joint_sim_node", "kp"],
-                               capture_output=True, text=True, timeout=60, env=env(d))
+            # without the daemon each call discovers the graph anew: it may miss the node, or
+            # wait for its parameter service without end (seen once on a loaded host)
+            try:
+                r = subprocess.run([ROS2, "param", "get", "--no-daemon", "/joint_sim_node",
+                                    "kp"], capture_output=True, text=True, timeout=30,
+                                   env=env(d))
+            except subprocess.TimeoutExpired:
+                got.append("no answer within 30 s")
+                return False
             got.append(r.stdout + r.stderr)
             return "Node not found" not in got[-1]
-        assert wait_for(param_get, timeout=60, step=0.5)
+        assert wait_for(param_get, timeout=120, step=0.5), got
         assert got[-1].strip() == "Double values are: [5.0, 5.0]", got
     finally:
         out = run.stop(timeout=30)

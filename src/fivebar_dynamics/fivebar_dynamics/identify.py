@@ -1,0 +1,881 @@
+"""Identification of the flexible-joint 5R from measured motion: which parameters, how, how well.
+
+Model (sign conventions of params.py and harmonic_drive.py; i = joint 1, 2):
+  link      W_i(q_d, qd_d, qdd_d; m) + s_i = 0                 W: link torque the links need
+  motor     tau_i = I_a qdd_a,i + s_i de_i + tau_f,i(qd_a,i)
+  spring    s_i = T_i(e_i) + T_h,i zeta_i,  e_i = q_d,i + q_a,i/n - eps_i,
+            eps_i = a_i sin 2 q_a,i + b_i cos 2 q_a,i  (A = hypot(a, b), phi = atan2(b, a))
+            de_i = de_i/dq_a,i = 1/n - 2 (a_i cos 2 q_a,i - b_i sin 2 q_a,i)
+  friction  tau_f,i = F_c,i h + (F_s,i - F_c,i) h exp(-(w/w_s)^2) + c_i w,  h = tanh(w/w_eps)
+W is linear in the point masses m = (m_B1, m_C1, m_C2, m_C3, m_D2) of eqs. (9)-(20), which are the
+base (identifiable) combinations of the links' masses, first moments and inertias in the plane:
+a planar body's kinetic energy through two of its points has three coefficients, the links on the
+base one each, and coefficients on a shared joint add. T_i is the drive description's curve
+with its breakpoints and smoothing bands (fixed) and its segment stiffnesses free; zeta_i is the
+Dahl element's normalised state along the measured deflection (its loop width fixed by the
+description, its level T_h,i free). Everything is linear in the unknowns but the kinematic error
+(a, b), which enters through e and de: it starts from a = b = 0 (the row groups link 1, link 2,
+motor 1, motor 2 are weighted by the inverse of their residual rms).
+
+The link rows fix the direction of the link-side parameters, the motor rows their scale (see
+_solve_separable). Standard errors: the delete-one-block jackknife (filtered derivatives make
+neighbouring residuals correlated; the estimator has two stages). A parameter the data
+does not determine (a direction of the column-scaled regressor with a singular value below
+RANK_TOL of the largest, or a relative standard error above SE_MAX for the essential ones) is
+reported by name; `identify` raises IdentificationError naming the essential ones.
+
+Fixed, not identified (they enter nonlinearly or cannot be separated here): the curve's
+breakpoints and lost-motion width, w_s and w_eps of the friction law, the hysteresis loop's
+width, the plant's extra viscous terms c_motor (the same regressor as drive.viscous) and c_link.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import harmonic_drive as hd
+from .harmonic_drive import DriveParams
+from .kinematics import base_points
+from .params import RobotParams
+
+MASSES = ("m_B1", "m_C1", "m_C2", "m_C3", "m_D2")
+ESSENTIAL = MASSES + ("I_a", "stiffness_1", "stiffness_2")
+RANK_TOL = 1e-9
+SE_MAX = 0.1                 # relative standard error above which an essential one is not found
+DEBUG = False
+FAST_CUTOFF = 4.0           # the friction shapes' rates: filtered at this times the cutoff
+KAPPA_MIN = 0.05             # rows closer than this to a type 1 or 2 singularity are left out
+
+
+class IdentificationError(ValueError):
+    """The data cannot determine the parameters named in the message (fit: what was found)."""
+
+    def __init__(self, message, fit=None):
+        super().__init__(message)
+        self.fit = fit
+
+
+@dataclass
+class Signals:
+    """Measured motion, one row per sample (SI units; last axis: joints 1, 2).
+
+    q_d, qd_d, qdd_d: link angles and derivatives (rad, rad/s, rad/s^2); q_a, qd_a, qdd_a: motor
+    angles and derivatives; tau: motor torques (N m); c: C (m), for the chain's vectors."""
+
+    t: np.ndarray
+    q_d: np.ndarray
+    qd_d: np.ndarray
+    qdd_d: np.ndarray
+    q_a: np.ndarray
+    qd_a: np.ndarray
+    qdd_a: np.ndarray
+    tau: np.ndarray
+    c: np.ndarray
+    friction: np.ndarray | None = None   # (N, 2, 2): the filtered friction shapes (see below)
+
+    def __len__(self):
+        return len(self.t)
+
+    def take(self, mask) -> "Signals":
+        return Signals(**{k: (None if getattr(self, k) is None else getattr(self, k)[mask])
+                          for k in self.__dataclass_fields__})
+
+    @classmethod
+    def concat(cls, parts) -> "Signals":
+        if any(x.friction is None for x in parts) and not all(x.friction is None for x in parts):
+            raise ValueError("cannot join filtered and exact signals")
+        return cls(**{k: (None if getattr(parts[0], k) is None else
+                          np.concatenate([getattr(x, k) for x in parts]))
+                      for k in cls.__dataclass_fields__})
+
+
+def friction_shapes(w, drive: DriveParams):
+    """(h, g) of the friction law at motor rates w: tau_f = F_c (h - g) + F_s g + c w with
+    h = tanh(w / w_eps), g = h exp(-(w / w_s)^2)."""
+    h = np.tanh(w / drive.friction_smoothing)
+    return h, h * np.exp(-(w / drive.stribeck_velocity) ** 2)
+
+
+def _cross(u, v):
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _perp(u):
+    return np.stack([-u[..., 1], u[..., 0]], axis=-1)
+
+
+@dataclass
+class Chain:
+    """The chain's vectors and the accelerations of B, C, D per sample (arrays (N, 2))."""
+
+    P: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    S: np.ndarray
+    G_B: np.ndarray
+    G_C: np.ndarray
+    G_D: np.ndarray
+    kappa2: np.ndarray
+    kappa1: np.ndarray
+
+
+def chain(p: RobotParams, s: Signals) -> Chain:
+    """Velocities and accelerations of B, C, D from the link angles' derivatives by the closure
+    |R| = L2, |S| = L3 (differentiated twice): R.(V_C - V_B) = 0, R.(G_C - G_B) = -|V_C - V_B|^2,
+    and likewise for S with D."""
+    (ax, ay), (ex, ey) = base_points(p)
+    q1, q2 = s.q_d[:, 0], s.q_d[:, 1]
+    P = np.column_stack([p.L1 * np.cos(q1), p.L1 * np.sin(q1)])
+    Q = np.column_stack([p.L4 * np.cos(q2), p.L4 * np.sin(q2)])
+    B = P + (ax, ay)
+    D = Q + (ex, ey)
+    R = s.c - B
+    S = s.c - D
+    w1, w2 = s.qd_d[:, :1], s.qd_d[:, 1:]
+    a1, a2 = s.qdd_d[:, :1], s.qdd_d[:, 1:]
+    V_B, V_D = w1 * _perp(P), w2 * _perp(Q)
+    G_B = a1 * _perp(P) - w1 ** 2 * P
+    G_D = a2 * _perp(Q) - w2 ** 2 * Q
+    det = _cross(R, S)
+    M = np.stack([R, S], axis=1)                   # rows R^T, S^T
+    rhs_v = np.stack([np.sum(R * V_B, 1), np.sum(S * V_D, 1)], axis=1)
+    V_C = np.linalg.solve(M, rhs_v[..., None])[..., 0]
+    rhs_a = np.stack([np.sum(R * G_B, 1) - np.sum((V_C - V_B) ** 2, 1),
+                      np.sum(S * G_D, 1) - np.sum((V_C - V_D) ** 2, 1)], axis=1)
+    G_C = np.linalg.solve(M, rhs_a[..., None])[..., 0]
+    k1 = np.minimum(np.abs(_cross(P, R)) / (p.L1 * p.L2), np.abs(_cross(Q, S)) / (p.L4 * p.L3))
+    return Chain(P=P, Q=Q, R=R, S=S, G_B=G_B, G_C=G_C, G_D=G_D,
+                 kappa2=det / (p.L2 * p.L3), kappa1=k1)
+
+
+def link_regressor(ch: Chain) -> np.ndarray:
+    """Y (N, 2, 5): W_i = Y[:, i, :] @ m, m = MASSES, from eqs. (13)-(19):
+    W = (P x F_B + (P x R) nu_1, Q x F_D + (Q x S) nu_2), nu_1 = (W_p x S)/(R x S),
+    nu_2 = (R x W_p)/(R x S), F_B = m_B1 G_B + m_C1 G_C, F_D = m_D2 G_D + m_C3 G_C,
+    W_p = m_C1 G_B + m_C2 G_C + m_C3 G_D."""
+    P, Q, R, S = ch.P, ch.Q, ch.R, ch.S
+    det = _cross(R, S)
+    PxR, QxS = _cross(P, R), _cross(Q, S)
+
+    def through_bars(wp):
+        return np.stack([PxR * _cross(wp, S) / det, QxS * _cross(R, wp) / det], axis=1)
+
+    zero = np.zeros(len(P))
+    Y = np.empty((len(P), 2, 5))
+    Y[:, :, 0] = np.stack([_cross(P, ch.G_B), zero], axis=1)
+    Y[:, :, 1] = np.stack([_cross(P, ch.G_C), zero], axis=1) + through_bars(ch.G_B)
+    Y[:, :, 2] = through_bars(ch.G_C)
+    Y[:, :, 3] = np.stack([zero, _cross(Q, ch.G_C)], axis=1) + through_bars(ch.G_D)
+    Y[:, :, 4] = np.stack([zero, _cross(Q, ch.G_D)], axis=1)
+    return Y
+
+
+def _dahl_steps(decay, sign, z):
+    cur = 0.0
+    for k in range(len(decay)):
+        if sign[k] != 0.0:
+            cur = sign[k] + (cur - sign[k]) * decay[k]
+        z[k + 1] = cur
+    return z
+
+
+try:
+    from numba import njit
+    _dahl_steps = njit(cache=True)(_dahl_steps)
+except ImportError:  # pragma: no cover - numba is in the requirements
+    pass
+
+
+def dahl_state(e, width: float, slope_ratio: float) -> np.ndarray:
+    """zeta = z / T_h of a Dahl element along deflections e (one joint): dzeta/de =
+    (2 slope_ratio / width) (1 - sgn(de) zeta), solved exactly for each straight step of e
+    (the element is rate independent), from zeta = 0."""
+    lam = 2.0 * slope_ratio / width
+    de = np.diff(np.asarray(e, dtype=float))
+    z = np.zeros(len(e))
+    return _dahl_steps(np.exp(-lam * np.abs(de)), np.sign(de), z)
+
+
+@dataclass
+class Layout:
+    """The unknowns: names, nominal values (for scaling and the written file) and columns."""
+
+    names: list
+    nominal: np.ndarray
+    curve_bands: tuple          # per joint: (b, w) of the bands with a free stiffness step
+    hysteresis: tuple           # per joint: True when the Dahl level is free
+    drive: DriveParams
+    p: RobotParams
+
+    def index(self, name) -> int:
+        return self.names.index(name)
+
+
+def layout(p: RobotParams, drive: DriveParams, kinematic_error: bool = True) -> Layout:
+    """Parameter vector for robot p with drive description `drive` (its curve's bands, its
+    hysteresis width and friction law shape fixed)."""
+    m = p.masses
+    names = list(MASSES) + ["I_a"]
+    nominal = [m.m_B1, m.m_C1, m.m_C2, m.m_C3, m.m_D2, p.I_a]
+    bands, hyst = [], []
+    for i in range(2):
+        k0, b, dk, w = drive.curve(p.k, i)
+        used = [j for j in range(len(b)) if dk[j] != 0.0]
+        bands.append((b[used], w[used]))
+        seg = [k0] + list(k0 + np.cumsum(dk[used]))
+        top = len(seg) - 1
+        for j in range(len(seg)):
+            names.append(f"stiffness_{i + 1}" if j == top else f"stiffness_{i + 1}_segment_{j}")
+            nominal.append(seg[j])
+        th, _ = drive.hysteresis_terms(p.k, i)
+        hyst.append(th > 0)
+        if th > 0:
+            names.append(f"hysteresis_torque_{i + 1}")
+            nominal.append(th)
+        names += [f"coulomb_{i + 1}", f"stribeck_{i + 1}", f"viscous_{i + 1}"]
+        nominal += [drive.coulomb[i], drive.stribeck[i] if drive.stribeck[i] > 0 else
+                    drive.coulomb[i], drive.viscous[i]]
+        if kinematic_error:
+            a = drive.kinematic_error[i]
+            ph = drive.kinematic_error_phase[i]
+            names += [f"kinematic_error_cos_{i + 1}", f"kinematic_error_sin_{i + 1}"]
+            nominal += [a * math.cos(ph), a * math.sin(ph)]
+    return Layout(names=names, nominal=np.array(nominal, dtype=float), curve_bands=tuple(bands),
+                  hysteresis=tuple(hyst), drive=drive, p=p)
+
+
+def _segment_basis(bands, e):
+    """phi (N, nseg) with T(e) = phi @ (segment stiffnesses) and its slope dphi/de: a curve with
+    stiffness K_j above band j is K_0 e + sum_j (K_j - K_{j-1}) (band j's smoothed ramp)."""
+    b, w = bands
+    nseg = len(b) + 1
+    ramps, slopes = [e], [np.ones_like(e)]
+    for j in range(len(b)):
+        unit = np.zeros(hd.NB)
+        bb, ww = np.zeros(hd.NB), np.ones(hd.NB)
+        unit[0], bb[0], ww[0] = 1.0, b[j], w[j]
+        d = hd.curve_derivatives((0.0, bb, unit, ww), e)
+        ramps.append(d[0])
+        slopes.append(d[1])
+    ramps, slopes = np.column_stack(ramps), np.column_stack(slopes)
+    # columns in segment stiffnesses K_j (difference form -> cumulative form)
+    A = np.zeros((nseg, nseg))
+    for j in range(nseg):
+        A[j, j] = 1.0
+        if j + 1 < nseg:
+            A[j + 1, j] = -1.0
+    return ramps @ A, slopes @ A
+
+
+@dataclass
+class Fit:
+    """Estimates, standard errors and the residuals per row group."""
+
+    names: list
+    theta: np.ndarray
+    se: np.ndarray
+    nominal: np.ndarray
+    residual_rms: dict
+    residuals: dict
+    rows_used: int
+    rows_total: int
+    singular_ratio: float
+    unidentifiable: list
+    iterations: int
+    ratio_se: np.ndarray | None = None   # relative se of the link-side ratios (NaN elsewhere)
+    scale: float = 1.0                   # alpha: theta_L / (the link rows' solution)
+    scale_se: float = math.nan           # its standard error (relative to it)
+    reference: str = ""                  # the link-side parameter the ratios are taken to
+    fixed: list = field(default_factory=list)
+    layout: Layout | None = None
+
+    def value(self, name) -> float:
+        return float(self.theta[self.names.index(name)])
+
+    def error(self, name) -> float:
+        return float(self.se[self.names.index(name)])
+
+    def relative_se(self) -> np.ndarray:
+        """se relative to the description's value (to the estimate where that is 0)."""
+        scale = np.where(self.nominal != 0, np.abs(self.nominal), np.abs(self.theta))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(scale > 0, self.se / scale, np.inf)
+
+    def table(self) -> list:
+        rel = self.relative_se()
+        rr = self.ratio_se if self.ratio_se is not None else np.full(len(self.names), math.nan)
+        return [{"name": n, "value": float(v), "se": float(s), "nominal": float(m),
+                 "relative_se": float(r), "ratio_relative_se": float(q),
+                 "identified": n not in self.unidentifiable}
+                for n, v, s, m, r, q in zip(self.names, self.theta, self.se, self.nominal, rel,
+                                            rr)]
+
+
+def _model(lay: Layout, s: Signals, Y, theta, hyst_states):
+    """Predictions f (N, 4: link 1, link 2, motor 1, motor 2) and the Jacobian (N, 4, P)."""
+    p = lay.p
+    n = p.n
+    N = len(s)
+    P = len(lay.names)
+    f = np.zeros((N, 4))
+    J = np.zeros((N, 4, P))
+    im = [lay.index(x) for x in MASSES]
+    f[:, 0:2] = Y @ theta[im]
+    J[:, 0:2, im] = Y
+    ia = lay.index("I_a")
+    f[:, 2:4] = theta[ia] * s.qdd_a
+    J[:, 2:4, ia] = s.qdd_a
+    for i in range(2):
+        j = i + 1
+        names = lay.names
+        seg = [k for k, nm in enumerate(names) if nm == f"stiffness_{j}"
+               or nm.startswith(f"stiffness_{j}_segment_")]
+        seg.sort(key=lambda k: (names[k] == f"stiffness_{j}", names[k]))
+        qa = s.q_a[:, i]
+        e = s.q_d[:, i] + qa / n
+        de = np.full(N, 1.0 / n)
+        kc = f"kinematic_error_cos_{j}"
+        has_ke = kc in names
+        if has_ke:
+            ic, is_ = names.index(kc), names.index(f"kinematic_error_sin_{j}")
+            a, b = theta[ic], theta[is_]
+            s2, c2 = np.sin(2 * qa), np.cos(2 * qa)
+            e = e - (a * s2 + b * c2)
+            de = de - 2.0 * (a * c2 - b * s2)
+        phi, dphi = _segment_basis(lay.curve_bands[i], e)
+        K = dphi @ theta[seg]
+        spring = phi @ theta[seg]
+        dspring = {k: phi[:, c] for c, k in enumerate(seg)}
+        ht = f"hysteresis_torque_{j}"
+        if ht in names:
+            ih = names.index(ht)
+            zeta = hyst_states[i]
+            spring = spring + theta[ih] * zeta
+            dspring[ih] = zeta
+        f[:, i] += spring
+        f[:, 2 + i] += spring * de
+        for k, col in dspring.items():
+            J[:, i, k] = col
+            J[:, 2 + i, k] = col * de
+        if has_ke:
+            ds_da, ds_db = -K * s2, -K * c2
+            J[:, i, ic], J[:, i, is_] = ds_da, ds_db
+            J[:, 2 + i, ic] = ds_da * de - 2.0 * spring * c2
+            J[:, 2 + i, is_] = ds_db * de + 2.0 * spring * s2
+        w = s.qd_a[:, i]
+        if s.friction is not None:
+            h, g = s.friction[:, i, 0], s.friction[:, i, 1]
+        else:
+            h, g = friction_shapes(w, lay.drive)
+        icf, isf, ivf = (names.index(f"{x}_{j}") for x in ("coulomb", "stribeck", "viscous"))
+        # F_c h + (F_s - F_c) g + c w = F_c (h - g) + F_s g + c w
+        f[:, 2 + i] += theta[icf] * (h - g) + theta[isf] * g + theta[ivf] * w
+        J[:, 2 + i, icf] = h - g
+        J[:, 2 + i, isf] = g
+        J[:, 2 + i, ivf] = w
+    return f, J
+
+
+def _deflections(lay: Layout, s: Signals, theta):
+    out = []
+    for i in range(2):
+        e = s.q_d[:, i] + s.q_a[:, i] / lay.p.n
+        kc = f"kinematic_error_cos_{i + 1}"
+        if kc in lay.names:
+            a = theta[lay.index(kc)]
+            b = theta[lay.index(f"kinematic_error_sin_{i + 1}")]
+            e = e - (a * np.sin(2 * s.q_a[:, i]) + b * np.cos(2 * s.q_a[:, i]))
+        out.append(e)
+    return out
+
+
+def identify(p: RobotParams, drive: DriveParams, signals, kinematic_error: bool | None = None,
+             iterations: int = 40, blocks: int = 10, progress=None) -> Fit:
+    """Estimate the parameters of `layout(p, drive)` from one or more Signals (recordings).
+
+    p, drive: the nominal description (start values, the curve's band layout, the fixed shapes).
+    kinematic_error: fit a, b per joint (default: when the description has one). Raises
+    IdentificationError naming the essential parameters the data cannot determine."""
+    parts = [signals] if isinstance(signals, Signals) else list(signals)
+    if not parts or sum(len(x) for x in parts) == 0:
+        raise IdentificationError("no samples to identify from")
+    kin = any(a > 0 for a in drive.kinematic_error) if kinematic_error is None else \
+        kinematic_error
+    lay = layout(p, drive, kin)
+    used, chains, total = [], [], 0
+    for x in parts:
+        total += len(x)
+        ch = chain(p, x)
+        keep = (np.abs(ch.kappa2) > KAPPA_MIN) & (ch.kappa1 > KAPPA_MIN)
+        if np.any(keep):
+            used.append(x.take(keep))
+            chains.append(_take_chain(ch, keep))
+    if not used:
+        raise IdentificationError(f"every sample is within kappa {KAPPA_MIN} of a type 1 or "
+                                  "type 2 singularity: no row to identify from")
+    s = Signals.concat(used)
+    Y = np.concatenate([link_regressor(c) for c in chains])
+    bounds = np.cumsum([0] + [len(u) for u in used])
+    target = np.zeros((len(s), 4))
+    target[:, 2:4] = s.tau
+    theta = lay.nominal.copy()
+    theta[[lay.index(x) for x in lay.names if x.startswith("kinematic_error")]] = 0.0
+    ref = _reference(lay, s, Y, bounds, theta)
+    theta, ratios, alpha, it = _estimate(lay, s, Y, target, bounds, theta, ref, iterations,
+                                         progress)
+    hyst = _hyst_states(lay, s, theta, bounds)
+    f, J = _model(lay, s, Y, theta, hyst)
+    r = target - f
+    rms = np.sqrt(np.mean(r ** 2, axis=0))
+    weights = _weights(r, target, f)
+    A = (J * weights[None, :, None]).reshape(-1, len(theta))
+    col = np.linalg.norm(A, axis=0)
+    col = np.where(col > 0, col, 1.0)
+    sv = np.linalg.svd(A / col, compute_uv=False)
+    ratio = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+    se, se_ratios, se_alpha = _jackknife(lay, s, Y, target, bounds, theta, ref, blocks)
+    info = _information_se(J, r, weights)
+    se = np.maximum(se, info)
+    L, _, _ = _groups(lay)
+    rsel = np.full(len(theta), math.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nom = np.where(lay.nominal[L] != 0, np.abs(lay.nominal[L]), np.abs(ratios[L]))
+        rsel[L] = np.maximum(se_ratios[L] / np.abs(ratios[L]), info[L] / nom)
+    scale_se = se_alpha / abs(alpha) if alpha != 0 else math.inf
+    fit = Fit(names=lay.names, theta=theta, se=se, nominal=lay.nominal,
+              residual_rms=dict(zip(("link_1", "link_2", "motor_1", "motor_2"), rms.tolist())),
+              residuals={"t": s.t, "r": r}, rows_used=len(s), rows_total=total,
+              singular_ratio=ratio, unidentifiable=[], iterations=it, ratio_se=rsel,
+              scale=alpha * lay.nominal[ref] / ratios[ref] if ratios[ref] else alpha,
+              scale_se=scale_se, reference=lay.names[ref], fixed=fixed_parameters(drive),
+              layout=lay)
+    fit.unidentifiable = _unidentifiable(A / col, fit)
+    bad = [n for n in fit.unidentifiable if n in ESSENTIAL]
+    if bad:
+        raise IdentificationError(
+            "the data cannot identify " + ", ".join(bad) + _why(fit, bad)
+            + ": use an exciting motion (fivebar plan --excitation)", fit)
+    return fit
+
+
+def _groups(lay: Layout):
+    """Indices of the link-side parameters (they make the homogeneous link rows: masses, curve
+    stiffnesses, hysteresis levels), the motor-only ones (I_a, friction) and the kinematic
+    error's."""
+    kin = [k for k, n in enumerate(lay.names) if n.startswith("kinematic_error")]
+    motor = [k for k, n in enumerate(lay.names) if n == "I_a" or n.split("_")[0] in
+             ("coulomb", "stribeck", "viscous")]
+    link = [k for k in range(len(lay.names)) if k not in kin and k not in motor]
+    return link, motor, kin
+
+
+def _reference(lay, s, Y, bounds, theta) -> int:
+    """The link-side parameter whose column in the link rows is largest (D-scaled): the one the
+    link rows' solution is normalised on."""
+    L, _, _ = _groups(lay)
+    hyst = _hyst_states(lay, s, theta, bounds)
+    _, J = _model(lay, s, Y, theta, hyst)
+    D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
+    cn = np.linalg.norm(J[:, 0:2, L].reshape(-1, len(L)) * D, axis=0)
+    return L[int(np.argmax(cn))]
+
+
+def _stage_link(lay, s, Y, bounds, theta, ref, iterations, progress=None):
+    """The link rows, W + s = 0, are homogeneous in the link-side parameters theta_L: they fix
+    its direction (the ratios of masses, stiffnesses and hysteresis levels), never its scale,
+    and a joint least-squares fit would shrink theta_L towards 0 (every error of those rows
+    shrinks with it). So the best-determined entry `ref` is held and the others, with the
+    kinematic error, are a Gauss-Newton fit of the link rows alone."""
+    L, _, K = _groups(lay)
+    free = [k for k in L if k != ref] + K
+    theta = theta.copy()
+    cost = math.inf
+    it = 0
+    w = None
+    for it in range(1, iterations + 1):
+        hyst = _hyst_states(lay, s, theta, bounds)
+        f, J = _model(lay, s, Y, theta, hyst)
+        if w is None or it == 4:      # weights from the start, then from a settled fit
+            w = 1.0 / np.maximum(np.sqrt(np.mean(f[:, 0:2] ** 2, axis=0)), 1e-300)
+            cost = math.inf
+        A = (J[:, 0:2, :][:, :, free] * w[None, :, None]).reshape(-1, len(free))
+        b = (-f[:, 0:2] * w).ravel()
+        sc = np.linalg.norm(A, axis=0)
+        sc = np.where(sc > 0, sc, 1.0)
+        theta[free] += _solve(A / sc, b) / sc
+        new = float(b @ b)
+        if progress is not None:
+            progress(it, iterations)
+        if DEBUG:
+            print("link", it, new)
+        if abs(cost - new) <= 1e-10 * max(new, 1e-300):
+            break
+        cost = new
+    return theta, it
+
+
+def _stage_motor(lay, s, Y, target, bounds, theta):
+    """The motor rows, linear in the link-side scale alpha (theta_L -> alpha theta_L), I_a and
+    the friction once the link rows have fixed theta_L's direction and the kinematic error:
+    an ordinary weighted least-squares fit. Returns (theta, alpha)."""
+    L, M, _ = _groups(lay)
+    theta = theta.copy()
+    hyst = _hyst_states(lay, s, theta, bounds)
+    f, J = _model(lay, s, Y, theta, hyst)
+    cols = [J[:, 2:4, L] @ theta[L]] + [J[:, 2:4, k] for k in M]
+    A = np.stack([c.ravel() for c in cols], axis=1)
+    base = f[:, 2:4] - cols[0] - sum(J[:, 2:4, k] * theta[k] for k in M)
+    b = (target[:, 2:4] - base).ravel()
+    sc = np.linalg.norm(A, axis=0)
+    sc = np.where(sc > 0, sc, 1.0)
+    x = _solve(A / sc, b) / sc
+    theta[L] *= x[0]
+    theta[M] = x[1:]
+    return theta, float(x[0])
+
+
+def _estimate(lay, s, Y, target, bounds, theta, ref, iterations, progress=None):
+    theta, it = _stage_link(lay, s, Y, bounds, theta, ref, iterations, progress)
+    ratios = theta.copy()
+    theta, alpha = _stage_motor(lay, s, Y, target, bounds, theta)
+    return theta, ratios, alpha, it
+
+
+def _jackknife(lay, s, Y, target, bounds, theta, ref, blocks):
+    """Standard errors of (theta, the link rows' ratios, alpha) by the delete-one-block
+    jackknife over `blocks` contiguous blocks of the samples: it holds for the two-stage
+    estimator and for residuals correlated over the filter's span, which the usual
+    least-squares formula assumes away. The hysteresis state restarts where a block was cut
+    out."""
+    n = len(s)
+    edges = np.linspace(0, n, blocks + 1).astype(int)
+    th_all, ra_all, al_all = [], [], []
+    start = theta.copy()
+    start[ref] = lay.nominal[ref]
+    for b in range(blocks):
+        keep = np.ones(n, dtype=bool)
+        keep[edges[b]:edges[b + 1]] = False
+        sub = s.take(keep)
+        kept = int(keep.sum())
+        starts = [int(np.sum(keep[:x])) for x in list(bounds[1:-1]) + [edges[b]]]
+        bnd = np.array(sorted({0, kept} | {x for x in starts if 0 < x < kept}))
+        th, ra, al, _ = _estimate(lay, sub, Y[keep], target[keep], bnd, start, ref, 10)
+        th_all.append(th)
+        ra_all.append(ra)
+        al_all.append(al)
+
+    def se(x):
+        x = np.asarray(x)
+        return np.sqrt((blocks - 1) / blocks * np.sum((x - x.mean(0)) ** 2, axis=0))
+    return se(th_all), se(ra_all), float(se(al_all))
+
+
+def _correlation_time(r) -> float:
+    """Integrated autocorrelation time (samples) of residual series r (N, G), the largest over
+    the groups: 1 + 2 sum of the autocorrelations up to the first below 0.05."""
+    out = 1.0
+    for g in range(r.shape[1]):
+        x = r[:, g] - r[:, g].mean()
+        v = float(x @ x)
+        if v <= 0:
+            continue
+        f = np.fft.rfft(x, 2 * len(x))
+        ac = np.fft.irfft(f * np.conj(f))[:min(len(x), 2000)] / v
+        below = np.flatnonzero(ac < 0.05)
+        k = int(below[0]) if len(below) else len(ac)
+        out = max(out, 1.0 + 2.0 * float(np.sum(ac[1:k])))
+    return out
+
+
+def _information_se(J, r, weights):
+    """Standard errors from the information the motion carries: the weighted least-squares
+    formula with the residuals' own scale, inflated by their correlation time. A motion that
+    barely moves a parameter's column shows here even when the estimate is stably wrong."""
+    A = (J * weights[None, :, None]).reshape(-1, J.shape[2])
+    rw = (r * weights[None, :]).ravel()
+    dof = max(1, len(rw) - J.shape[2])
+    s2 = float(rw @ rw) / dof * _correlation_time(r)
+    col = np.linalg.norm(A, axis=0)
+    col = np.where(col > 0, col, 1.0)
+    cov = np.linalg.pinv((A / col).T @ (A / col)) / np.outer(col, col)
+    return np.sqrt(np.maximum(np.diag(cov), 0.0) * s2)
+
+
+def _solve(A, b):
+    """Least squares by the normal equations (A is column-scaled: they stay well conditioned
+    for the condition numbers an identifiable design has), with a pseudo-inverse fallback."""
+    M = A.T @ A
+    try:
+        L = np.linalg.cholesky(M)
+        return np.linalg.solve(L.T, np.linalg.solve(L, A.T @ b))
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(M) @ (A.T @ b)
+
+
+def _weights(r, target, f):
+    """Inverse residual rms per row group, floored at 1e-9 of the group's signal (a noise-free
+    fit would otherwise weigh one group without bound)."""
+    rms = np.sqrt(np.mean(r ** 2, axis=0))
+    sig = np.sqrt(np.mean(np.maximum(np.abs(target), np.abs(f)) ** 2, axis=0))
+    return 1.0 / np.maximum(rms, np.maximum(1e-9 * sig, 1e-300))
+
+
+def _why(fit: Fit, names) -> str:
+    rel = fit.relative_se()
+    parts = []
+    for n in names:
+        j = fit.names.index(n)
+        r = fit.ratio_se[j] if np.isfinite(fit.ratio_se[j]) else rel[j]
+        parts.append(f"{n}: relative standard error {r:.3g}" if np.isfinite(r) else
+                     f"{n}: no information")
+    return " (" + "; ".join(parts) + f"; smallest singular value ratio {fit.singular_ratio:.3g})"
+
+
+def _unidentifiable(An, fit: Fit) -> list:
+    """Names in the near-null directions of the column-scaled regressor, and the essential ones
+    the data leave undetermined: a link-side one whose ratio (to the reference) has a relative
+    standard error above SE_MAX, I_a likewise."""
+    names = fit.names
+    _, sv, vt = np.linalg.svd(An, full_matrices=False)
+    out = set()
+    for k in range(len(sv)):
+        if sv[k] < RANK_TOL * sv[0]:
+            out.update(names[j] for j in np.flatnonzero(np.abs(vt[k]) > 0.3))
+    rel = fit.relative_se()
+    for j, n in enumerate(names):
+        r = fit.ratio_se[j] if np.isfinite(fit.ratio_se[j]) else rel[j]
+        if n in ESSENTIAL and n != fit.reference and not r <= SE_MAX:
+            out.add(n)
+    return [n for n in names if n in out]
+
+
+def _take_chain(ch: Chain, keep) -> Chain:
+    return Chain(**{k: getattr(ch, k)[keep] for k in ch.__dataclass_fields__})
+
+
+def _hyst_states(lay: Layout, s: Signals, theta, bounds):
+    """zeta per joint along each recording's deflections (restarted at each recording)."""
+    if not any(lay.hysteresis):
+        return (None, None)
+    es = _deflections(lay, s, theta)
+    out = []
+    for i in range(2):
+        if not lay.hysteresis[i]:
+            out.append(None)
+            continue
+        z = np.empty(len(s))
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            z[a:b] = dahl_state(es[i][a:b], lay.drive.hysteresis[i],
+                                lay.drive.hysteresis_stiffness)
+        out.append(z)
+    return tuple(out)
+
+
+def regressor_condition(p: RobotParams, drive: DriveParams, s: Signals) -> float:
+    """Condition number of the column-scaled regressor at the nominal model along signals s
+    (row groups weighted by the inverse rms of their prediction): what an excitation design
+    minimises."""
+    lay = layout(p, drive, any(a > 0 for a in drive.kinematic_error))
+    ch = chain(p, s)
+    Y = link_regressor(ch)
+    hyst = _hyst_states(lay, s, lay.nominal, np.array([0, len(s)]))
+    f, J = _model(lay, s, Y, lay.nominal, hyst)
+    g = np.sqrt(np.mean(f ** 2, axis=0))
+    A = (J / np.where(g > 0, g, 1.0)[None, :, None]).reshape(-1, len(lay.names))
+    col = np.linalg.norm(A, axis=0)
+    sv = np.linalg.svd(A / np.where(col > 0, col, 1.0), compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+
+
+def predicted_signals(p: RobotParams, traj, t, drive: DriveParams | None = None) -> Signals:
+    """The signals the model predicts along a trajectory (feedforward: exact derivatives)."""
+    from .feedforward import feedforward
+    t = np.asarray(t, dtype=float)
+    ff = feedforward(p, traj, traj.plan_time(t), drive=drive)
+    c = traj.c_jet(traj.plan_time(t), 0)
+    return Signals(t=t, q_d=ff.q[0].T, qd_d=ff.q[1].T, qdd_d=ff.q[2].T, q_a=ff.qa[0].T,
+                   qd_a=ff.qa[1].T, qdd_a=ff.qa[2].T, tau=ff.tau[0].T,
+                   c=np.column_stack([c[0][0], c[1][0]]))
+
+
+def _derivative(x, h):
+    """d/dt of uniformly sampled x (axis 0) by the 5-point central difference (4th order), the
+    two samples at each end by 2nd-order one-sided differences (they are dropped later)."""
+    d = np.empty_like(x)
+    d[2:-2] = (x[:-4] - 8.0 * x[1:-3] + 8.0 * x[3:-1] - x[4:]) / (12.0 * h)
+    d[:2] = (x[1:3] - x[0:2]) / h
+    d[-2:] = (x[-2:] - x[-3:-1]) / h
+    return d
+
+
+def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25.0,
+                         tau_delay: float = 0.0, drive: DriveParams | None = None) -> Signals:
+    """Signals from sampled positions and torques (uniform rate). One zero-phase low-pass filter
+    (Butterworth, 4th order, forward and backward, `cutoff` Hz) is applied to the angles and to
+    the torques alike, and the derivatives are taken of the filtered angles: differentiation
+    commutes with the filter, so the model's linear terms (I_a qdd_a against tau) see the same
+    filter on both sides, and the drive servo's fast content cancels instead of biasing the fit.
+    tau_delay (s) shifts the torques (a torque held over a period and reported as its mean is
+    centred half a period before the sample that ends the period). The first and last 3 /
+    cutoff s are dropped (the filter's transients). C is recomputed from the filtered link angles
+    in the assembly mode of the measured C (c) at each sample. The friction law switches sign
+    within w_eps (drive.friction_smoothing) of rest, far faster than the filter: its shapes are
+    formed from rates filtered at FAST_CUTOFF x cutoff and then filtered like the torque, so
+    that they meet the filtered torque in step (drive: the friction law's shape; its levels are
+    what is identified)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    from .kinematics import dk
+    t = np.asarray(t, dtype=float)
+    if len(t) < 3:
+        raise IdentificationError("fewer than 3 samples")
+    h = float(np.median(np.diff(t)))
+    if not (h > 0) or np.max(np.abs(np.diff(t) - h)) > 0.01 * h:
+        raise IdentificationError("the samples are not evenly spaced in time (a gap or a "
+                                  f"jitter above 1 % of the {h:g} s period)")
+    if not (0 < cutoff < 0.4 / h):
+        raise IdentificationError(f"cutoff = {cutoff!r} Hz is invalid: must lie in (0, "
+                                  f"{0.4 / h:g}) Hz for samples every {h:g} s")
+    edge = int(math.ceil(3.0 / cutoff / h))
+    if len(t) < 4 * edge:
+        raise IdentificationError(f"{len(t)} samples ({t[-1] - t[0]:.3g} s): need at least "
+                                  f"{4 * edge} for a {cutoff:g} Hz filter")
+    sos = butter(4, cutoff, fs=1.0 / h, output="sos")
+
+    def low(x):
+        return sosfiltfilt(sos, np.asarray(x, dtype=float), axis=0)
+
+    tau = np.asarray(tau, dtype=float)
+    if tau_delay:
+        tau = np.column_stack([np.interp(t + tau_delay, t, tau[:, i]) for i in range(2)])
+    qd_f, qa_f = low(q_d), low(q_a)
+    qd_1, qa_1 = _derivative(qd_f, h), _derivative(qa_f, h)
+    cut = slice(edge, len(t) - edge)
+    c = np.asarray(c, dtype=float)
+    (ax, ay), (ex, ey) = base_points(p)
+    q_raw = np.asarray(q_d, dtype=float)
+    B = np.column_stack([ax + p.L1 * np.cos(q_raw[:, 0]), ay + p.L1 * np.sin(q_raw[:, 0])])
+    D = np.column_stack([ex + p.L4 * np.cos(q_raw[:, 1]), ey + p.L4 * np.sin(q_raw[:, 1])])
+    left = _cross(c - B, c - D) > 0
+    branches = [np.column_stack(dk(p, qd_f[:, 0], qd_f[:, 1], m_)) for m_ in ("left", "right")]
+    cf = np.where(left[:, None], branches[0], branches[1])
+    fast = min(FAST_CUTOFF * cutoff, 0.4 / h)
+    w_fast = _derivative(sosfiltfilt(butter(4, fast, fs=1.0 / h, output="sos"),
+                                     np.asarray(q_a, dtype=float), axis=0), h)
+    shapes = np.stack([np.stack(friction_shapes(w_fast[:, i], drive or DriveParams()), -1)
+                       for i in range(2)], axis=1)
+    return Signals(t=t[cut], q_d=qd_f[cut], qd_d=qd_1[cut], qdd_d=_derivative(qd_1, h)[cut],
+                   q_a=qa_f[cut], qd_a=qa_1[cut], qdd_a=_derivative(qa_1, h)[cut],
+                   tau=low(tau)[cut], c=cf[cut], friction=low(shapes)[cut])
+
+
+def fixed_parameters(drive: DriveParams) -> list:
+    """What the fit keeps from the description (enters nonlinearly or is not separable)."""
+    out = ["drive.curve_torques and curve_smoothing (the curve's breakpoints and bands)",
+           "drive.stribeck_velocity, drive.friction_smoothing (the friction law's shape)",
+           "c_motor (the same regressor as drive.viscous), c_link"]
+    if any(x > 0 for x in drive.lost_motion):
+        out.append("drive.lost_motion (the soft zone's width; its stiffness is fitted)")
+    if any(x > 0 for x in drive.hysteresis):
+        out.append("drive.hysteresis_stiffness (the Dahl loop's shape; its level is fitted)")
+    return out
+
+
+def identified_model(fit: Fit) -> tuple:
+    """(RobotParams, DriveParams) of the estimates: the link masses m_i, inertias I_i (r_i and
+    the geometry kept) that reproduce the point masses, I_a, and the drives."""
+    lay = fit.layout
+    p, dr = lay.p, lay.drive
+    m_new = dict(zip(MASSES, (fit.value(x) for x in MASSES)))
+    rp = robot_with_point_masses(p, m_new).replace(I_a=fit.value("I_a"))
+    kw = {}
+    scale, shapes, soft = [], [], []
+    for i in range(2):
+        j = i + 1
+        top = fit.value(f"stiffness_{j}")
+        scale.append(top / p.k)
+        seg = sorted(n for n in fit.names if n.startswith(f"stiffness_{j}_segment_"))
+        vals = [fit.value(n) for n in seg] + [top]
+        if dr.lost_motion[i] > 0 and len(vals) >= 2:
+            soft.append(vals[0] / vals[1])
+            vals = vals[1:]
+        shapes.append(np.array(vals) / top)
+    kw["stiffness_scale"] = tuple(scale)
+    if dr.stiffness_curve == "catalog":
+        shape = np.mean(shapes, axis=0)
+        k3 = dr.curve_stiffness[2]
+        if len(shape) == 3 and 0 < shape[0] <= shape[1] <= 1.0:
+            kw["curve_stiffness"] = (shape[0] * k3, shape[1] * k3, k3)
+    if soft and 0 < np.mean(soft) <= 1.0:
+        kw["lost_motion_stiffness"] = float(np.mean(soft))
+    hyst = list(dr.hysteresis)
+    for i in range(2):
+        n = f"hysteresis_torque_{i + 1}"
+        if n in fit.names:
+            k0, b, dk, w = dr.replace(stiffness_scale=tuple(scale)).curve(p.k, i)
+            k_first = k0 + (dk[0] if dr.lost_motion[i] > 0 else 0.0)
+            hyst[i] = max(0.0, 2.0 * fit.value(n) / k_first)
+    kw["hysteresis"] = tuple(hyst)
+    fc = tuple(max(0.0, fit.value(f"coulomb_{i + 1}")) for i in range(2))
+    fs = tuple(fit.value(f"stribeck_{i + 1}") for i in range(2))
+    kw["coulomb"] = fc
+    kw["stribeck"] = tuple(x if x > c else 0.0 for x, c in zip(fs, fc))
+    kw["viscous"] = tuple(max(0.0, fit.value(f"viscous_{i + 1}")) for i in range(2))
+    if "kinematic_error_cos_1" in fit.names:
+        amp, ph = [], []
+        for i in range(2):
+            a = fit.value(f"kinematic_error_cos_{i + 1}")
+            b = fit.value(f"kinematic_error_sin_{i + 1}")
+            amp.append(math.hypot(a, b))
+            ph.append(math.atan2(b, a))
+        kw["kinematic_error"] = tuple(amp)
+        kw["kinematic_error_phase"] = tuple(ph)
+    return rp, dr.replace(**kw)
+
+
+def robot_with_point_masses(p: RobotParams, m: dict) -> RobotParams:
+    """Link masses and inertias (r_i and lengths kept) whose point masses are m. Five point
+    masses fix five combinations of the eight m_i, I_i: the split keeps link 1's and link 4's
+    inertias about their centres (I1, I4) and the distal links' masses (m2, m3) at the
+    description's values... only where the equations leave them free; see the solution below."""
+    # Point masses (params._point_masses) in terms of the links, with s_i = (m_i1, m_i2, m_i3):
+    #   m_C1 = m_S2 r2 (1 - r2),  m_C3 = m_S3 r3 (1 - r3)
+    #   m_B1 = m_S1 r1^2 + m_13 + m_21 + m_S2 (1 - r2)^2
+    #   m_C2 = m_S2 r2^2 + m_23 + m_33 + m_S3 r3^2
+    #   m_D2 = m_S4 r4^2 + m_D + m_S3 (1 - r3)^2
+    # Keep m2, m3 (and so I2, I3 follow from m_C1, m_C3 through m_S2, m_S3), keep link 1's and
+    # link 4's split shape (scale m1, I1 together; m4, I4 together) to meet m_B1 and m_D2, and
+    # meet m_C2 with the distal links' joint masses through I2, I3 -- five equations, solved
+    # numerically for (m_S2, m_S3, s_1, s_4, t) below.
+    from scipy.optimize import least_squares
+
+    def masses_of(x):
+        m1, m2, m3, m4, i1, i2, i3, i4 = x
+        try:
+            q = p.replace(m1=m1, m2=m2, m3=m3, m4=m4, I1=i1, I2=i2, I3=i3, I4=i4)
+        except ValueError:
+            return None
+        pm = q.masses
+        return np.array([pm.m_B1, pm.m_C1, pm.m_C2, pm.m_C3, pm.m_D2])
+
+    want = np.array([m[x] for x in MASSES])
+    x0 = np.array([p.m1, p.m2, p.m3, p.m4, p.I1, p.I2, p.I3, p.I4])
+
+    def res(z):
+        x = x0 * np.exp(z)
+        got = masses_of(x)
+        if got is None:
+            return np.full(5 + 8, 1e3)
+        return np.concatenate([(got - want) / want, 1e-6 * z])
+
+    sol = least_squares(res, np.zeros(8), xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
+    x = x0 * np.exp(sol.x)
+    out = p.replace(m1=x[0], m2=x[1], m3=x[2], m4=x[3], I1=x[4], I2=x[5], I3=x[6], I4=x[7])
+    got = np.array([getattr(out.masses, n) for n in MASSES])
+    if np.max(np.abs(got - want) / np.abs(want)) > 1e-9:
+        raise IdentificationError(
+            "no link masses and inertias (with the description's r_i and lengths) give the "
+            "identified point masses " + ", ".join(f"{n} = {v:.6g} kg" for n, v in m.items()))
+    return out

@@ -1,0 +1,76 @@
+"""The identification experiment on the simulated machine: run an excitation on a plant with its
+drive servo, read it through the sensors, identify the model from what was read.
+
+What is recorded per control period is what the suite publishes and a bench records: the motor
+and link encoder readings at the period's end and the torque the drive applied over the period
+(its mean). fivebar_dynamics.identify does the estimation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fivebar_dynamics import identify as ident
+from fivebar_dynamics.feedforward import command_table
+from fivebar_dynamics.harmonic_drive import DriveParams
+from fivebar_dynamics.params import RobotParams
+
+from .plant import Plant, PlantError
+from .sensors import Sensors
+from .simulate import Gains, table_refs
+
+
+@dataclass
+class Recording:
+    """Samples at the period ends (t = k period): encoder readings, the mean applied torque of
+    the period that ends there (tau[0]: 0, at rest), and C (exact, for the assembly mode)."""
+
+    t: np.ndarray
+    q_a: np.ndarray
+    q_d: np.ndarray
+    tau: np.ndarray
+    c: np.ndarray
+    period: float
+
+    def signals(self, p: RobotParams, drive: DriveParams, cutoff: float = 25.0
+                ) -> ident.Signals:
+        """Signals for identify (drive: the description, for the friction law's shape): the
+        period-mean torque is centred half a period before the sample that ends the period."""
+        return ident.signals_from_samples(p, self.t, self.q_a, self.q_d, self.tau, self.c,
+                                          cutoff, tau_delay=0.5 * self.period, drive=drive)
+
+
+def run_excitation(p_model: RobotParams, d_model: DriveParams, traj, p_plant: RobotParams,
+                   d_plant: DriveParams, gains: Gains, sensors: Sensors = Sensors(),
+                   period: float = 1e-3, substeps: int = 10, hold: str = "zoh") -> Recording:
+    """The plant (p_plant, d_plant) follows traj under the model's feedforward and motor
+    references (p_model, d_model's invertible part) with the drive gains; read by the sensors."""
+    table = command_table(p_model, traj, period, hold, drive=d_model.model_part())
+    refs = table_refs(table)
+    plant = Plant(p_plant, period, substeps, hold, kp=gains.kp, kd=gains.kd, drive=d_plant,
+                  kp_link=gains.kp_link, kd_link=gains.kd_link)
+    plant.reset_at_rest(*traj.start)
+    n = table["n"]
+    qa = np.empty((n + 1, 2))
+    qd = np.empty((n + 1, 2))
+    c = np.empty((n + 1, 2))
+    tau = np.zeros((n + 1, 2))
+
+    def sample(k):
+        o = plant.joint_outputs()
+        qd[k] = (o["q1"], o["q2"])
+        qa[k] = plant.y[4:6]
+        c[k] = plant.y[0:2]
+    sample(0)
+    for k in range(n):
+        try:
+            plant.step(table["cmd"][k], refs[k], refs[k + 1])
+        except PlantError as e:
+            raise PlantError(f"the excitation failed on this plant at t = {k * period:.3f} s: "
+                             f"{e}") from None
+        tau[k + 1] = plant.applied
+        sample(k + 1)
+    rng = sensors.rng()
+    return Recording(t=np.arange(n + 1) * period, q_a=sensors.motor.read(qa, rng),
+                     q_d=sensors.link.read(qd, rng), tau=tau, c=c, period=period)

@@ -1,0 +1,78 @@
+"""Encoders like the bench's: resolution in counts per revolution and noise in counts.
+
+A reading is round((q + noise) / step) * step with step = 2 pi / counts and noise drawn
+N(0, (noise_counts step)^2) per reading: quantised, noisy angles, as identification meets them on
+hardware. counts = 0 means an exact sensor (the default, so every earlier figure is unchanged).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+COUNTS_MAX = 1 << 32
+
+
+def check_counts(name: str, v) -> int:
+    """Counts per revolution: 0 (exact) or an integer in [16, 2^32]."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer)) or v != int(v) or \
+            not (v == 0 or 16 <= v <= COUNTS_MAX):
+        raise ValueError(f"{name} = {v!r} is invalid: must be 0 (exact) or an integer in "
+                         f"[16, {COUNTS_MAX}] counts per revolution")
+    return int(v)
+
+
+def check_noise(name: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or \
+            not (0.0 <= v <= 1000.0):
+        raise ValueError(f"{name} = {v!r} is invalid: must be a number in [0, 1000] counts")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class Encoder:
+    """One kind of encoder (motor side or link side)."""
+
+    counts: int = 0
+    noise: float = 0.0       # counts, standard deviation
+
+    def __post_init__(self):
+        object.__setattr__(self, "counts", check_counts("counts", self.counts))
+        object.__setattr__(self, "noise", check_noise("noise", self.noise))
+
+    @property
+    def exact(self) -> bool:
+        return self.counts == 0
+
+    @property
+    def step(self) -> float:
+        return 0.0 if self.exact else 2.0 * math.pi / self.counts
+
+    def read(self, q, rng: np.random.Generator):
+        """Readings of angles q (rad, array)."""
+        q = np.asarray(q, dtype=float)
+        if self.exact:
+            return q.copy()
+        x = q / self.step
+        if self.noise > 0:
+            x = x + rng.normal(0.0, self.noise, q.shape)
+        return np.round(x) * self.step
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """The drives' encoders: motor side and link side; seeded noise."""
+
+    motor: Encoder = Encoder()
+    link: Encoder = Encoder()
+    seed: int = 0
+
+    @classmethod
+    def bench(cls, seed: int = 0) -> "Sensors":
+        """The identification study's encoders: 2^17 counts/rev on the motor, 2^20 on the link,
+        noise of one count."""
+        return cls(Encoder(1 << 17, 1.0), Encoder(1 << 20, 1.0), seed)
+
+    def rng(self) -> np.random.Generator:
+        return np.random.default_rng(self.seed)

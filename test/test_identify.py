@@ -1,0 +1,117 @@
+"""Identification: the regressor against the inverse dynamics, exact recovery from the model's
+own signals, an excitation that starts and ends at rest within its margins, the encoders'
+quantisation, and a motion that cannot identify the links saying which parameters."""
+import math
+
+import numpy as np
+import pytest
+
+from fivebar_dynamics import identify as ident
+from fivebar_dynamics.feedforward import feedforward
+from fivebar_dynamics.harmonic_drive import DriveParams
+from fivebar_dynamics.params import RobotParams
+from fivebar_planner import excitation as exm
+
+C0 = (0.1, 0.345)
+
+
+@pytest.fixture(scope="module")
+def motion():
+    p, dr = RobotParams(), DriveParams.catalog()
+    ex, _ = exm.seeded(p, dr, C0, period=2.0, periods=2, seed=3)
+    return p, dr, ex
+
+
+def test_the_regressor_times_the_point_masses_is_the_link_torque(motion):
+    """W = Y m from ident.link_regressor (vector form of eqs. 13-19 by closure) equals the
+    feedforward's W (Taylor jets through fivebar_dynamics.dynamics), sample by sample."""
+    p, dr, ex = motion
+    t = np.linspace(0.0, ex.T, 401)
+    ff = feedforward(p, ex, t)
+    sig = ident.predicted_signals(p, ex, t)
+    Y = ident.link_regressor(ident.chain(p, sig))
+    m = p.masses
+    W = Y @ np.array([m.m_B1, m.m_C1, m.m_C2, m.m_C3, m.m_D2])
+    scale = np.max(np.abs(ff.W[0]))
+    assert scale > 0.05
+    assert np.max(np.abs(W - ff.W[0].T)) < 1e-12 * scale
+
+
+def test_exact_signals_give_back_every_parameter(motion):
+    """From the model's exact signals (catalog curve and friction, no noise) the fit returns
+    the base parameters, I_a, the curve's segment stiffnesses and the friction to 1e-6."""
+    p, dr, ex = motion
+    model = dr.model_part()
+    t = np.arange(0.0, ex.T, 2e-3)
+    truth = RobotParams(m1=3.1, I1=0.023, m3=1.2, I_a=0.071)
+    d_true = model.replace(stiffness_scale=(0.9, 1.15), coulomb=(0.06, 0.04),
+                           stribeck=(0.09, 0.07), viscous=(0.003, 0.0015))
+    sig = ident.predicted_signals(truth, ex, t, d_true)
+    fit = ident.identify(p, model, sig, kinematic_error=False)
+    want = ident.layout(truth, d_true, False).nominal
+    assert fit.names == ident.layout(p, model, False).names
+    rel = np.abs(fit.theta - want) / np.abs(want)
+    assert np.max(rel) < 1e-6, dict(zip(fit.names, rel))
+    assert fit.unidentifiable == []
+    rp, d2 = ident.identified_model(fit)
+    for name in ident.MASSES:
+        assert getattr(rp.masses, name) == pytest.approx(getattr(truth.masses, name), rel=1e-6)
+    assert rp.I_a == pytest.approx(0.071, rel=1e-6)
+    assert d2.stiffness_scale == pytest.approx((0.9, 1.15), rel=1e-6)
+    assert d2.coulomb == pytest.approx((0.06, 0.04), rel=1e-6)
+
+
+def test_the_excitation_starts_and_ends_at_rest_within_its_margins(motion):
+    p, dr, ex = motion
+    for t in (0.0, ex.T):
+        cx, cy = ex.c_jet(t, 5)
+        assert (cx[0], cy[0]) == pytest.approx(C0, abs=1e-15)
+        assert max(abs(v) for v in cx[1:] + cy[1:]) < 1e-9
+    r = exm.assess(p, dr, ex)
+    assert r["ok"] and r["one_mode"]
+    assert r["kappa2_min"] >= exm.MARGIN and r["kappa1_min"] >= exm.MARGIN
+    assert r["torque_peak"] <= exm.TORQUE_MAX and r["speed_peak"] <= exm.SPEED_MAX
+    assert 1.0 < r["condition_number"] < 1e6
+    back = exm.Excitation.from_dict(ex.to_dict())
+    t = np.linspace(0, ex.T, 7)
+    assert np.array_equal(back.c_jet(t, 2)[0][2], ex.c_jet(t, 2)[0][2])
+
+
+def test_encoders_quantise_and_add_noise_of_the_stated_counts():
+    from fivebar_sim.sensors import Encoder, Sensors
+    rng = np.random.default_rng(1)
+    q = rng.uniform(-3.0, 3.0, 20000)
+    e = Encoder(1 << 12)
+    r = e.read(q, rng)
+    step = 2 * math.pi / 4096
+    assert np.allclose(r / step, np.round(r / step), atol=1e-9, rtol=0)
+    assert np.max(np.abs(r - q)) <= 0.5 * step + 1e-15
+    noisy = Encoder(1 << 20, 3.0).read(q, rng)
+    assert np.std((noisy - q) / (2 * math.pi / (1 << 20))) == pytest.approx(3.0, rel=0.05)
+    assert np.array_equal(Sensors().motor.read(q, rng), q)
+    with pytest.raises(ValueError, match="counts"):
+        Encoder(10)
+
+
+def test_a_slow_straight_line_names_what_it_cannot_identify():
+    """A slow straight line read through the bench's encoders: the fit refuses and names the
+    link parameters (the motion barely accelerates the links)."""
+    from fivebar_planner.plan import PlanSpec, build_plan
+    from fivebar_sim.identification import run_excitation
+    from fivebar_sim.sensors import Sensors
+    from fivebar_sim.simulate import GAINS
+    p, dr = RobotParams(), DriveParams()
+    plan = build_plan(PlanSpec(start=C0, goal=(0.09, 0.335), duration=3.0), p)
+    rec = run_excitation(p, dr, plan, p, dr, GAINS["pd"], Sensors.bench(0))
+    with pytest.raises(ident.IdentificationError) as e:
+        ident.identify(p, dr, rec.signals(p, dr))
+    text = str(e.value)
+    assert "cannot identify" in text and "m_C1" in text and "relative standard error" in text
+
+
+def test_uneven_samples_are_refused_with_the_reason():
+    p = RobotParams()
+    t = np.r_[np.arange(0, 1, 1e-3), 1.5 + np.arange(0, 1, 1e-3)]
+    z = np.zeros((len(t), 2))
+    with pytest.raises(ident.IdentificationError, match="not evenly spaced"):
+        ident.signals_from_samples(p, t, z, z, z, z + (0.1, 0.3))
