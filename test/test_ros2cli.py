@@ -157,14 +157,24 @@ def test_ros2_topic_echo_of_every_topic():
     try:
         assert wait_for(lambda: all(t in ros2(d, "topic", "list").stdout for t in topics),
                         timeout=60)
-        for topic, typ in topics.items():
-            latched = topic in ("/fivebar/plan", "/fivebar/planner_status")
-            qos = ["--qos-durability", "transient_local", "--qos-reliability",
-                   "reliable"] if latched else []
-            r = subprocess.run([ROS2, "topic", "echo", "--once", "--no-daemon", *qos, topic, typ],
-                               capture_output=True, text=True, timeout=60, env=env(d))
-            assert r.returncode == 0 and r.stdout.rstrip().endswith("---"), (
-                topic, r.stdout[-500:], r.stderr[-500:])
+        items = list(topics.items())
+        for batch in (items[:5], items[5:]):     # five echo processes at a time
+            echoes = []
+            for topic, typ in batch:
+                latched = topic in ("/fivebar/plan", "/fivebar/planner_status")
+                qos = ["--qos-durability", "transient_local", "--qos-reliability",
+                       "reliable"] if latched else []
+                echoes.append((topic, subprocess.Popen(
+                    [ROS2, "topic", "echo", "--once", "--no-daemon", *qos, topic, typ],
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(d))))
+            for topic, e in echoes:
+                try:
+                    out, err = e.communicate(timeout=60)
+                except subprocess.TimeoutExpired:
+                    e.kill()
+                    out, err = e.communicate()
+                assert e.returncode == 0 and out.rstrip().endswith("---"), (
+                    topic, out[-500:], err[-500:])
     finally:
         for p in procs:
             p.stop()
