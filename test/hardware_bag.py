@@ -45,3 +45,25 @@ def rewrite(src, dst, topics=("/joint_states",), offset_ns=WALL_OFFSET_NS, drop=
                     ts.serialize_cdr(out, typ))
             n += 1
     return n
+
+
+def write_joint_states(dst, t, q_a, q_d, tau, offset_ns=WALL_OFFSET_NS, effort=True):
+    """A bag (rosbags, MCAP) of joint_states alone from arrays: motor and link positions and
+    the motor efforts (none with effort=False), stamped t + offset (wall clock)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    typ = "sensor_msgs/msg/JointState"
+    cls, Time, Header = (ts.types[typ], ts.types["builtin_interfaces/msg/Time"],
+                         ts.types["std_msgs/msg/Header"])
+    names = ["motor_1", "motor_2", "joint_a", "joint_e"]
+    with Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection("/joint_states", typ, typestore=ts)
+        for k in range(len(t)):
+            ns = int(round(t[k] * 1e9)) + offset_ns
+            m = cls(header=Header(stamp=Time(sec=ns // 1_000_000_000,
+                                             nanosec=ns % 1_000_000_000), frame_id=""),
+                    name=names, position=np.array([*q_a[k], *q_d[k]], dtype=float),
+                    velocity=np.zeros(0),
+                    effort=(np.array([*tau[k], 0.0, 0.0]) if effort else np.zeros(0)))
+            w.write(conn, ns, ts.serialize_cdr(m, typ))

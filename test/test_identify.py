@@ -115,3 +115,61 @@ def test_uneven_samples_are_refused_with_the_reason():
     z = np.zeros((len(t), 2))
     with pytest.raises(ident.IdentificationError, match="not evenly spaced"):
         ident.signals_from_samples(p, t, z, z, z, z + (0.1, 0.3))
+
+
+@pytest.fixture(scope="module")
+def bench_bag(tmp_path_factory, motion):
+    """A bench-like bag (another writer, joint_states alone, wall-clock stamps) of the plant
+    (the catalog curve and friction) following the excitation under its motor PD."""
+    from hardware_bag import write_joint_states
+    from fivebar_sim.identification import run_excitation
+    from fivebar_sim.sensors import Sensors
+    from fivebar_sim.simulate import GAINS
+    p, dr, ex = motion
+    rec = run_excitation(p, dr.model_part(), ex, p, dr.model_part(), GAINS["pd"], Sensors())
+    d = tmp_path_factory.mktemp("bench")
+    write_joint_states(d / "excitation", rec.t, rec.q_a, rec.q_d, rec.tau)
+    write_joint_states(d / "no_effort", rec.t, rec.q_a, rec.q_d, rec.tau, effort=False)
+    return d, rec
+
+
+def test_fivebar_identify_writes_a_file_that_robot_takes(bench_bag, tmp_path, capsys):
+    """`fivebar identify BAG --robot D --write F --json` on the bag: every parameter with its
+    standard error; the link side's ratios (to the reference the report names) within 3 of
+    theirs, I_a and the friction within 0.5 % and 2 %; F written, and `fivebar feedforward
+    --robot F` takes it. (The link side's scale is weakly determined: the springs reach the
+    motor torques as T/n, 0.1 % of them; docs/identification.md.)"""
+    import json
+    from fivebar_bringup import cli
+    d, _ = bench_bag
+    robot = tmp_path / "drive.yaml"
+    robot.write_text("/**:\n  ros__parameters:\n    drive.stiffness_curve: catalog\n"
+                     "    drive.coulomb: [0.05, 0.05]\n    drive.stribeck: [0.08, 0.08]\n"
+                     "    drive.viscous: [0.002, 0.002]\n")
+    out = tmp_path / "identified.yaml"
+    code = cli.main(["identify", str(d / "excitation"), "--robot", str(robot), "--write",
+                     str(out), "--json", "--plot", str(tmp_path / "res.png")])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 0, rep["error"]
+    names = {r["name"]: r for r in rep["parameters"]}
+    assert set(ident.ESSENTIAL) <= set(names) and rep["ratios_to"] in names
+    for r in rep["parameters"]:
+        assert r["se"] > 0, r
+        if r["ratio_relative_se"] is not None:
+            ratio = r["value"] / rep["link_scale"]
+            assert abs(ratio / r["nominal"] - 1.0) <= 3 * r["ratio_relative_se"], r
+    assert names["I_a"]["value"] == pytest.approx(0.067, rel=5e-3)
+    for n in ("coulomb_1", "coulomb_2", "stribeck_1", "stribeck_2"):
+        assert names[n]["value"] == pytest.approx(names[n]["nominal"], rel=2e-2), n
+    assert (tmp_path / "res.png").stat().st_size > 10000
+    assert cli.main(["feedforward", "--case", "D", "--robot", str(out), "--json"]) == 0
+    ff = json.loads(capsys.readouterr().out)
+    assert ff
+
+
+def test_a_bag_without_motor_efforts_names_them(bench_bag, capsys):
+    from fivebar_bringup import cli
+    d, _ = bench_bag
+    assert cli.main(["identify", str(d / "no_effort")]) == 2
+    err = capsys.readouterr().err
+    assert "no effort of motor_1, motor_2" in err

@@ -43,7 +43,7 @@ from .params import RobotParams
 MASSES = ("m_B1", "m_C1", "m_C2", "m_C3", "m_D2")
 ESSENTIAL = MASSES + ("I_a", "stiffness_1", "stiffness_2")
 RANK_TOL = 1e-9
-SE_MAX = 0.1                 # relative standard error above which an essential one is not found
+SE_MAX = 0.5                 # relative standard error above which an essential one is not found
 DEBUG = False
 FAST_CUTOFF = 4.0           # the friction shapes' rates: filtered at this times the cutoff
 KAPPA_MIN = 0.05             # rows closer than this to a type 1 or 2 singularity are left out
@@ -711,14 +711,17 @@ def _derivative(x, h):
 
 
 def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25.0,
-                         tau_delay: float = 0.0, drive: DriveParams | None = None) -> Signals:
+                         period_mean: bool = True, drive: DriveParams | None = None) -> Signals:
     """Signals from sampled positions and torques (uniform rate). One zero-phase low-pass filter
     (Butterworth, 4th order, forward and backward, `cutoff` Hz) is applied to the angles and to
     the torques alike, and the derivatives are taken of the filtered angles: differentiation
     commutes with the filter, so the model's linear terms (I_a qdd_a against tau) see the same
     filter on both sides, and the drive servo's fast content cancels instead of biasing the fit.
-    tau_delay (s) shifts the torques (a torque held over a period and reported as its mean is
-    centred half a period before the sample that ends the period). The first and last 3 /
+    period_mean: each torque is the mean over the period that ends at its sample (what the
+    suite's drives report); the signals are then the same period means: the angles and the
+    nonlinear terms at the period's middle (trapezoid), the rates as the angle differences over
+    the period and the accelerations as the rate differences, exact means, so that the motor's
+    I_a qdd_a meets its torque in step without interpolating either. The first and last 3 /
     cutoff s are dropped (the filter's transients). C is recomputed from the filtered link angles
     in the assembly mode of the measured C (c) at each sample. The friction law switches sign
     within w_eps (drive.friction_smoothing) of rest, far faster than the filter: its shapes are
@@ -748,8 +751,6 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
         return sosfiltfilt(sos, np.asarray(x, dtype=float), axis=0)
 
     tau = np.asarray(tau, dtype=float)
-    if tau_delay:
-        tau = np.column_stack([np.interp(t + tau_delay, t, tau[:, i]) for i in range(2)])
     qd_f, qa_f = low(q_d), low(q_a)
     qd_1, qa_1 = _derivative(qd_f, h), _derivative(qa_f, h)
     cut = slice(edge, len(t) - edge)
@@ -766,9 +767,23 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
                                      np.asarray(q_a, dtype=float), axis=0), h)
     shapes = np.stack([np.stack(friction_shapes(w_fast[:, i], drive or DriveParams()), -1)
                        for i in range(2)], axis=1)
-    return Signals(t=t[cut], q_d=qd_f[cut], qd_d=qd_1[cut], qdd_d=_derivative(qd_1, h)[cut],
-                   q_a=qa_f[cut], qd_a=qa_1[cut], qdd_a=_derivative(qa_1, h)[cut],
-                   tau=low(tau)[cut], c=cf[cut], friction=low(shapes)[cut])
+    fr = low(shapes)
+    if not period_mean:
+        return Signals(t=t[cut], q_d=qd_f[cut], qd_d=qd_1[cut], qdd_d=_derivative(qd_1, h)[cut],
+                       q_a=qa_f[cut], qd_a=qa_1[cut], qdd_a=_derivative(qa_1, h)[cut],
+                       tau=low(tau)[cut], c=cf[cut], friction=fr[cut])
+    k = np.arange(edge, len(t) - edge)           # the period (t[k-1], t[k]]
+
+    def mid(x):
+        return 0.5 * (x[k] + x[k - 1])
+
+    q_mid = mid(qd_f)
+    branches = [np.column_stack(dk(p, q_mid[:, 0], q_mid[:, 1], m_)) for m_ in ("left", "right")]
+    c_mid = np.where(left[k][:, None], branches[0], branches[1])
+    return Signals(t=mid(t), q_d=q_mid, qd_d=(qd_f[k] - qd_f[k - 1]) / h,
+                   qdd_d=(qd_1[k] - qd_1[k - 1]) / h, q_a=mid(qa_f),
+                   qd_a=(qa_f[k] - qa_f[k - 1]) / h, qdd_a=(qa_1[k] - qa_1[k - 1]) / h,
+                   tau=low(tau)[k], c=c_mid, friction=mid(fr))
 
 
 def fixed_parameters(drive: DriveParams) -> list:

@@ -35,10 +35,10 @@ class Recording:
 
     def signals(self, p: RobotParams, drive: DriveParams, cutoff: float = 25.0
                 ) -> ident.Signals:
-        """Signals for identify (drive: the description, for the friction law's shape): the
-        period-mean torque is centred half a period before the sample that ends the period."""
+        """Signals for identify (drive: the description, for the friction law's shape); the
+        torques are period means."""
         return ident.signals_from_samples(p, self.t, self.q_a, self.q_d, self.tau, self.c,
-                                          cutoff, tau_delay=0.5 * self.period, drive=drive)
+                                          cutoff, period_mean=True, drive=drive)
 
 
 def run_excitation(p_model: RobotParams, d_model: DriveParams, traj, p_plant: RobotParams,

@@ -12,7 +12,7 @@ from fivebar_dynamics.params import ParameterError
 from fivebar_planner.plan import PlanError
 from fivebar_planner.polylaw import LawError
 
-from . import offline, records, ros, status, study
+from . import identify, offline, records, ros, status, study
 from .common import UsageError
 
 EXPECTED = (UsageError, ParameterError, PlanError, LawError, KinematicsError)
@@ -46,6 +46,7 @@ def build_parser():
     ros.register(sub)
     records.register(sub)
     study.register(sub)
+    identify.register(sub)
     return ap
 
 

@@ -14,7 +14,8 @@ from fivebar_planner.plan import PAPER_COEFFICIENTS
 from ..plots import plot_feedforward
 from . import status
 from .common import (UsageError, add_drive_args, add_plan_args, add_robot_args, drive_from_args,
-                     dump_json, gains_from_args, model_and_plant, plan_from_args, writable)
+                     dump_json, gains_from_args, model_and_plant, plan_from_args,
+                     robot_from_args, spec_from_args, writable)
 
 
 def register(sub):
@@ -33,6 +34,23 @@ def register(sub):
     g.add_argument("--write-plan", metavar="YAML", help="the optimum as a plan file "
                    "(fivebar run --plan-file)")
     g.add_argument("--plot", metavar="PNG", help="torques of the optimum and the paper's law")
+    x = ap.add_argument_group("excitation", "a periodic motion for `fivebar identify` about C0 "
+                              "(--start), rest to rest, optimised for the regressor's condition "
+                              "number within the margins and limits")
+    x.add_argument("--excitation", action="store_true")
+    x.add_argument("--period", type=float, default=4.0, metavar="S", help="default 4 s")
+    x.add_argument("--periods", type=int, default=3, help="default 3")
+    x.add_argument("--margin", type=float, default=0.2, metavar="KAPPA",
+                   help="least |kappa_2| and |kappa_1,i| along the motion (default 0.2)")
+    x.add_argument("--torque-max", type=float, default=8.0, metavar="TAU",
+                   help="peak motor torque of the feedforward, N m (default 8)")
+    x.add_argument("--speed-max", type=float, default=60.0, metavar="W",
+                   help="peak motor speed, rad/s (default 60)")
+    x.add_argument("--evaluations", type=int, default=300,
+                   help="condition-number evaluations of the optimisation (default 300)")
+    x.add_argument("--seed", type=int, default=0)
+    x.add_argument("--csv", metavar="FILE", help="the excitation sampled at 1 kHz: t, C, link "
+                   "and motor angles, feedforward torques (what a bench controller follows)")
     ap.set_defaults(func=cmd_plan)
 
     ap = sub.add_parser("feedforward", help="motor angles and torques along a plan")
@@ -78,6 +96,10 @@ def plan_report(plan) -> dict:
 
 
 def cmd_plan(args):
+    if args.excitation:
+        return cmd_excitation(args)
+    if args.csv is not None:
+        raise UsageError("--csv needs --excitation")
     if args.minimize:
         return cmd_optimize(args)
     for opt in ("torque_limit", "write_plan", "plot"):
@@ -359,3 +381,64 @@ def cmd_simulate(args):
         return code
     _print_simulation(plan.spec.case, s)
     return code
+
+
+def cmd_excitation(args):
+    """`fivebar plan --excitation`: design, report and write an excitation motion."""
+    import json
+
+    from fivebar_planner import excitation as exm
+    if args.minimize:
+        raise UsageError("--excitation and --minimize exclude each other")
+    checks = (("period", args.period > 0, "> 0 s"), ("periods", args.periods >= 1, ">= 1"),
+              ("margin", 0 < args.margin < 1, "in (0, 1)"),
+              ("torque-max", args.torque_max > 0, "> 0 N m"),
+              ("speed-max", args.speed_max > 0, "> 0 rad/s"),
+              ("evaluations", args.evaluations >= 0, ">= 0"))
+    for name, ok, valid in checks:
+        if not ok:
+            raise UsageError(f"--{name} {getattr(args, name.replace('-', '_'))!r} is invalid: "
+                             f"must be {valid}")
+    from fivebar_dynamics.harmonic_drive import DriveParams
+    p = robot_from_args(args)
+    drive = drive_from_args(args) or DriveParams()
+    start = tuple(args.start) if args.start else spec_from_args(args).start
+    t0 = time.monotonic()
+
+    def progress(i, n):
+        print(f"\rexcitation: {i}/{n} evaluations, {time.monotonic() - t0:.1f} s", end="",
+              file=sys.stderr, flush=True)
+    try:
+        ex, rep = exm.design(p, drive, start, args.period, args.periods, margin=args.margin,
+                             torque_max=args.torque_max, speed_max=args.speed_max,
+                             seed=args.seed, evaluations=args.evaluations, progress=progress)
+    except exm.ExcitationError as e:
+        raise UsageError(str(e)) from None
+    print(file=sys.stderr)
+    out = {"excitation": ex.to_dict(), "assessment": rep}
+    if args.write_plan:
+        writable(args.write_plan, "--write-plan")
+        with open(args.write_plan, "w") as f:
+            json.dump(ex.to_dict(), f, indent=1)
+    if args.csv:
+        writable(args.csv, "--csv")
+        _excitation_csv(p, drive, ex, args.csv)
+    if args.json:
+        dump_json(out)
+        return 0
+    print(f"excitation about C0 = {start} m: {args.periods} x {args.period:g} s, "
+          f"{ex.a.shape[1]} harmonics")
+    print(f"regressor condition number {rep['condition_number']:.4g}; least |kappa_2| "
+          f"{rep['kappa2_min']:.3f}, least |kappa_1| {rep['kappa1_min']:.3f} (margin "
+          f"{args.margin:g}); peak torque {rep['torque_peak']:.3f} N m, peak motor speed "
+          f"{rep['speed_peak']:.2f} rad/s")
+    return 0
+
+
+def _excitation_csv(p, drive, ex, path):
+    t = np.arange(0.0, ex.T + 5e-4, 1e-3)
+    ff = feedforward(p, ex, t, drive=drive.model_part())
+    c = ex.c_jet(t, 0)
+    cols = np.column_stack([t, c[0][0], c[1][0], ff.q[0].T, ff.qa[0].T, ff.tau[0].T])
+    np.savetxt(path, cols, delimiter=",", header="t,x,y,q_1,q_2,q_a1,q_a2,tau1,tau2",
+               comments="", fmt="%.12g")
