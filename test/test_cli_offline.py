@@ -77,3 +77,34 @@ def test_bad_robot_file_names_the_parameter(tmp_path):
     f.write_text("/**:\n  ros__parameters:\n    robot:\n      k: -3.0\n")
     r = fivebar("plan", "--robot", str(f), check=False)
     assert r.returncode == 2 and "'k'" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_fivebar_drive_shows_the_description_it_is_given(tmp_path, capsys):
+    """`fivebar drive --robot F --csv C --json`: a linear spring is T = k e with K = k; the
+    catalog curve's top segment has the robot's k times the joint's scale; at 5 rad/s the
+    friction is Coulomb plus viscous (the Stribeck peak gone: exp(-100))."""
+    import json
+    import numpy as np
+    from fivebar_bringup import cli
+    f = tmp_path / "d.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    robot.k: 400.0\n    drive.stiffness_curve: "
+                 "catalog\n    drive.stiffness_scale: [1.0, 1.2]\n    drive.coulomb: [0.05, "
+                 "0.04]\n    drive.stribeck: [0.08, 0.0]\n    drive.viscous: [0.002, 0.003]\n")
+    csv = tmp_path / "c.csv"
+    assert cli.main(["drive", "--robot", str(f), "--csv", str(csv), "--torque-max", "20",
+                     "--json", "--plot", str(tmp_path / "d.png")]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    data = np.genfromtxt(csv, delimiter=",", names=True)
+    assert data["K1"].max() == pytest.approx(400.0, rel=1e-12)
+    assert data["K2"].max() == pytest.approx(480.0, rel=1e-12)
+    top = rep["joints"][1]["at_torque"]["20"]
+    assert top["stiffness"] == pytest.approx(480.0, rel=1e-12)
+    assert data["tau_f1"][-1] == pytest.approx(0.05 + 5 * 0.002, rel=1e-9)
+    assert data["tau_f2"][0] == pytest.approx(-(0.04 + 5 * 0.003), rel=1e-9)
+    assert (tmp_path / "d.png").stat().st_size > 10000
+    g = tmp_path / "lin.yaml"
+    g.write_text("/**:\n  ros__parameters:\n    robot.k: 300.0\n")
+    assert cli.main(["drive", "--robot", str(g), "--csv", str(csv)]) == 0
+    lin = np.genfromtxt(csv, delimiter=",", names=True)
+    assert np.max(np.abs(lin["T1"] - 300.0 * lin["e"])) < 1e-11 * 10   # 12 digits in the CSV
+    assert np.all(lin["K2"] == 300.0)

@@ -335,3 +335,22 @@ def plot_robustness(results, names, rows, summary, sensitivity, out_dir):
     fig.savefig(p2, dpi=110)
     plt.close(fig)
     return [p1, p2]
+
+
+def plot_drive(d, path):
+    """Torque-deflection curve, stiffness and motor friction of both joints."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, 3, figsize=(13, 4))
+    for i, j in enumerate(d["joints"], 1):
+        ax[0].plot(d["e"] * 10800 / np.pi, j["T"], label=f"joint {i}")
+        ax[1].plot(d["e"] * 10800 / np.pi, j["K"], label=f"joint {i}")
+        ax[2].plot(d["w"], j["friction"], label=f"joint {i}")
+    ax[0].set(xlabel="deflection (arcmin)", ylabel="T (N m)", title="torque-deflection")
+    ax[1].set(xlabel="deflection (arcmin)", ylabel="dT/de (N m/rad)", title="stiffness")
+    ax[2].set(xlabel="motor speed (rad/s)", ylabel="tau_f (N m)", title="motor friction")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
