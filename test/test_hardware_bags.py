@@ -150,3 +150,34 @@ def test_a_second_joint_states_source_in_a_recording_is_reported(case_d_recordin
     assert "a second source" in err
     code, res, _ = _analyze(capsys, src)
     assert code == 0 and res["recording_cross_talk"] == []
+
+
+def test_the_drives_encoders_quantise_joint_states(tmp_path):
+    """`fivebar run` with motor_encoder_counts 2^17 and link_encoder_counts 2^20 (no noise):
+    every recorded motor and link angle is a whole number of counts, the rates are the
+    readings' differences over 1 ms, and the run still reaches its goal (the drives' servo uses
+    the exact state)."""
+    import math
+
+    import numpy as np
+
+    from fivebar_bringup.analysis import joint_table, load
+    from rosutil import fivebar
+    enc = tmp_path / "enc.yaml"
+    enc.write_text("/**/joint_sim_node:\n  ros__parameters:\n    motor_encoder_counts: 131072\n"
+                   "    link_encoder_counts: 1048576\n")
+    rec = tmp_path / "enc.mcap"
+    r = fivebar("run", "--case", "D", "--params-file", str(enc), "--record", str(rec), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(r.stdout)["reached_goal"]
+    _, data, _, _ = load(rec)
+    js, _, _ = joint_table(data["joint_states"])
+    keys = sorted(js)
+    pos = np.array([js[k][0] for k in keys])
+    vel = np.array([js[k][1] for k in keys])
+    for cols, counts in (((0, 1), 1 << 17), ((2, 3), 1 << 20)):
+        x = pos[:, cols] / (2 * math.pi / counts)
+        assert np.max(np.abs(x - np.round(x))) < 1e-6
+    dt = np.diff(np.array(keys)) * 1e-9
+    assert np.allclose(vel[1:, :4], np.diff(pos[:, :4], axis=0) / dt[:, None], rtol=1e-9,
+                       atol=1e-9)

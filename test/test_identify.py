@@ -90,7 +90,7 @@ def test_encoders_quantise_and_add_noise_of_the_stated_counts():
     assert np.std((noisy - q) / (2 * math.pi / (1 << 20))) == pytest.approx(3.0, rel=0.05)
     assert np.array_equal(Sensors().motor.read(q, rng), q)
     with pytest.raises(ValueError, match="counts"):
-        Encoder(10)
+        Encoder(2.5)
 
 
 def test_a_slow_straight_line_names_what_it_cannot_identify():

@@ -48,7 +48,7 @@ from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_o
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.robot_parameters import declare_drive, declare_robot
 
-from . import servo
+from . import sensors, servo
 from .drive import Command, LatenessStats
 from .plant import OUT_NAMES, N_STATE, PlantError
 from .settings import SETTINGS
@@ -87,6 +87,10 @@ class JointSimNode(Node):
         self.plant, self.drive, self.start_periods = self._make_drives(c)
         self.clock_every = max(1, int(round(self.rate / c["clock_rate"])))
         self.state_every = max(1, int(round(self.rate / c["state_rate"])))
+        self.state_dt = self.state_every / self.rate
+        self.readout = sensors.Readout(sensors.Sensors(
+            sensors.Encoder(c["motor_encoder_counts"], c["encoder_noise"]),
+            sensors.Encoder(c["link_encoder_counts"], c["encoder_noise"]), c["encoder_seed"]))
         self.markers_period_ns = sec_to_ns(1.0 / c["markers_rate"])
         self.diag_period_ns = sec_to_ns(c["diagnostics_period"])
         self.retry_s = c["retry_period"]
@@ -496,11 +500,13 @@ class JointSimNode(Node):
         if self.k % self.state_every:
             pass
         elif self._js_listened():
+            q, w = self.readout.read(t_ns, (y[4], y[5]), (o["q1"], o["q2"]), (y[6], y[7]),
+                                     (o["qd1"], o["qd2"]), self.state_dt)
             self.pub_js.publish(cdr.encode_joint_state(
                 t_ns, JOINTS,
-                (y[4], y[5], o["q1"], o["q2"], _wrap(o["psi1"] - o["q1"]),
+                (q[0], q[1], q[2], q[3], _wrap(o["psi1"] - o["q1"]),
                  _wrap(o["psi2"] - o["q2"])),
-                (y[6], y[7], o["qd1"], o["qd2"], o["psid1"] - o["qd1"], o["psid2"] - o["qd2"]),
+                (w[0], w[1], w[2], w[3], o["psid1"] - o["qd1"], o["psid2"] - o["qd2"]),
                 (self.applied[0], self.applied[1], o["spring1"], o["spring2"], 0.0, 0.0)))
         if self.k % self.state_every == 0:
             self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))

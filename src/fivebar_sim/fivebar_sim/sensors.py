@@ -15,11 +15,11 @@ COUNTS_MAX = 1 << 32
 
 
 def check_counts(name: str, v) -> int:
-    """Counts per revolution: 0 (exact) or an integer in [16, 2^32]."""
+    """Counts per revolution: 0 (exact) or an integer in [1, 2^32]."""
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer)) or v != int(v) or \
-            not (v == 0 or 16 <= v <= COUNTS_MAX):
+            not (0 <= v <= COUNTS_MAX):
         raise ValueError(f"{name} = {v!r} is invalid: must be 0 (exact) or an integer in "
-                         f"[16, {COUNTS_MAX}] counts per revolution")
+                         f"[1, {COUNTS_MAX}] counts per revolution")
     return int(v)
 
 
@@ -76,3 +76,32 @@ class Sensors:
 
     def rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)
+
+
+class Readout:
+    """What a drive reports of its encoders each state sample: the motor and link readings and
+    rates as the differences of successive readings over the sample interval (the exact rates at
+    the first sample). With exact sensors, the exact values. A sample read again (a state
+    published again at the same stamp) gives the same readings."""
+
+    def __init__(self, sensors: Sensors):
+        self.sensors = sensors
+        self.rng = sensors.rng()
+        self.prev = None
+        self.last = None
+        self.exact = sensors.motor.exact and sensors.link.exact
+
+    def read(self, stamp, q_motor, q_link, w_motor, w_link, dt: float):
+        """(positions, rates) of motor_1, motor_2, joint_a, joint_e at sample `stamp`."""
+        q = np.array([*q_motor, *q_link], dtype=float)
+        w = np.array([*w_motor, *w_link], dtype=float)
+        if self.exact:
+            return q, w
+        if self.last is not None and self.last[0] == stamp:
+            return self.last[1]
+        r = np.concatenate([self.sensors.motor.read(q[:2], self.rng),
+                            self.sensors.link.read(q[2:], self.rng)])
+        rates = w if self.prev is None else (r - self.prev) / dt
+        self.prev = r
+        self.last = (stamp, (r, rates))
+        return r, rates

@@ -81,6 +81,16 @@ SETTINGS = (
       "waited for, at most this long, so that it loses nothing (the writers keep 20000); then "
       "the drives go on without it, with an error (0: never wait)",
       lo=0.0, hi=3600.0, unit="s"),
+    S("motor_encoder_counts", 0, "int",
+      "motor encoders of joint_states: counts per revolution (0: exact angles); with encoders "
+      "the reported rates are the readings' differences; the drives' own servo uses the "
+      "exact state", lo=0, hi=1 << 32, unit="counts/rev"),
+    S("link_encoder_counts", 0, "int",
+      "link (output) encoders of joint_states: counts per revolution (0: exact)", lo=0,
+      hi=1 << 32, unit="counts/rev"),
+    S("encoder_noise", 0.0, "float", "noise of each encoder reading (standard deviation)",
+      lo=0.0, hi=1000.0, unit="counts"),
+    S("encoder_seed", 0, "int", "seed of the encoder noise", lo=0, hi=(1 << 31) - 1),
     S("realtime_priority", 50, "int",
       "realtime: SCHED_FIFO priority of the servo loop (a process of "
       "its own), memory locked (0: normal scheduling); refused by the "
