@@ -208,6 +208,44 @@ def test_two_runs_in_one_domain_do_not_both_pass(tmp_path):
         assert a.returncode == 0, err_a[-3000:]            # refused: the first undisturbed
 
 
+def test_two_robots_side_by_side_in_one_domain(tmp_path):
+    """`fivebar run --namespace robot1 --case D` and `--namespace robot2 --case B` in one domain,
+    both recorded: both reach their goals (0), neither counts the other's /diagnostics as a
+    second source, each file holds only its robot's topics (and /diagnostics), and each
+    summary is its own case (before: both exited 4, '6 publishers on /diagnostics', and the
+    recorders took both robots)."""
+    from fivebar_bringup.analysis import analyze
+    d = domain_id()
+    runs = {}
+    for ns, case in (("robot1", "D"), ("robot2", "B")):
+        rec = tmp_path / f"{ns}.mcap"
+        err = open(tmp_path / f"{ns}.log", "w")
+        runs[ns] = (subprocess.Popen(
+            [os.path.join(BIN, "fivebar"), "run", "--case", case, "--namespace", ns,
+             "--domain-id", str(d), "--record", str(rec), "--json"],
+            stdout=subprocess.PIPE, stderr=err, text=True, env=env(d)), rec, case, err)
+    for ns, (p, rec, case, err) in runs.items():
+        out, _ = p.communicate(timeout=200)
+        err.close()
+        log = (tmp_path / f"{ns}.log").read_text()
+        assert p.returncode == 0, log[-3000:]
+        s = json.loads(out)
+        assert s["case"] == case and s["reached_goal"] and s["cross_talk"] == [], s
+        topics = {t["topic"] for t in analyze(rec)["topics"]}
+        assert all(t.startswith(f"/{ns}/") or t == "/diagnostics" for t in topics), topics
+        assert f"/{ns}/joint_states" in topics and f"/{ns}/clock" in topics
+
+
+def test_a_bag_of_two_robots_needs_a_namespace():
+    from fivebar_bringup.analysis import AnalysisError, _suffix
+    topics = {"/robot1/joint_states": 0, "/robot2/joint_states": 0, "/diagnostics": 0}
+    with pytest.raises(AnalysisError, match="several robots.*/robot1, /robot2.*--namespace"):
+        _suffix(topics, "joint_states")
+    assert _suffix(topics, "joint_states", "robot2") == "/robot2/joint_states"
+    assert _suffix(topics, "diagnostics", "robot2") == "/diagnostics"
+    assert _suffix({"/joint_states": 0}, "joint_states", "") == "/joint_states"
+
+
 def test_a_run_picks_a_free_domain():
     from fivebar_bringup.cli.ros import DOMAINS, default_domain, domain_in_use
     busy = DOMAINS[os.getpid() % len(DOMAINS)]            # where default_domain() starts looking

@@ -36,14 +36,28 @@ def joint_states_digest(raw, end_ns):
     return h.hexdigest(), len(keys)
 
 
-def _suffix(topics, name):
-    """The recorded topic that is `name` in some namespace (/name or /ns/name)."""
+def _suffix(topics, name, namespace=None):
+    """The recorded topic that is `name` in some namespace (/name or /ns/name), or in the given
+    one; AnalysisError when several robots' are recorded and none is given."""
+    if name in ("diagnostics", "clock") and f"/{name}" in topics and namespace is None:
+        return f"/{name}"
+    if namespace is not None:
+        ns = namespace.strip("/")
+        want = f"/{ns}/{name}" if ns else f"/{name}"
+        if name == "diagnostics" and want not in topics:
+            want = "/diagnostics"
+        return want if want in topics else None
     cands = [t for t in topics if t == "/" + name or t.endswith("/" + name)]
+    if len(cands) > 1 and name in SUITE:
+        spaces = sorted({c[: -len(name) - 1] or "/" for c in cands})
+        raise AnalysisError(f"the recording holds {name} of several robots (namespaces "
+                            f"{', '.join(spaces)}): choose one with --namespace")
     return sorted(cands, key=len)[0] if cands else None
 
 
-def load(path, progress=None):
-    """Decode the suite's topics of an MCAP file into arrays; stats for every topic."""
+def load(path, progress=None, namespace=None):
+    """Decode the suite's topics of an MCAP file into arrays; stats for every topic. namespace:
+    the robot's, where the file holds several."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -61,8 +75,8 @@ def load(path, progress=None):
             raise AnalysisError(f"{path} is not a readable MCAP file ({e}); for a killed "
                                 f"recording try `fivebar mcap recover`") from None
         topics = {c.topic: c for c in summary.channels.values()} if summary else {}
-        names = {n: _suffix(topics, n) for n in SUITE + ("fivebar/feedforward", "diagnostics",
-                                                         "clock")}
+        names = {n: _suffix(topics, n, namespace) for n in SUITE + ("fivebar/feedforward",
+                                                                    "diagnostics", "clock")}
         if names["fivebar/end_effector"] is None and names["joint_states"] is None:
             raise AnalysisError(f"{path} holds none of the suite's topics ({', '.join(SUITE)}); "
                                 f"it has: {', '.join(sorted(topics)) or 'no topics'}")
@@ -392,11 +406,14 @@ def seconds_to_ns(text) -> int:
     return int((v * 1_000_000_000).to_integral_value())
 
 
-def analyze(path, progress=None, plan=None, t_start_ns=None) -> dict:
+def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None) -> dict:
     """The run's summary from a recording. plan: a plan document to compare with (else the
     recording's fivebar/plan); t_start_ns: the plan's start on the recording's stamps, integer
-    ns (else the document's t_start: sim time of our own runs)."""
-    names, data, stats, all_counts = load(path, progress)
+    ns (else the document's t_start: sim time of our own runs); namespace: the robot's, where
+    the file holds several."""
+    names, data, stats, all_counts = load(path, progress, namespace)
+    base = "joint_states" if names.get("joint_states") else "fivebar/end_effector"
+    robot_ns = (names.get(base) or "/" + base)[: -len(base) - 1]     # "" or "/robot1"
     plans = {}
     for m in data.get("fivebar/plan", []):
         try:
@@ -411,6 +428,8 @@ def analyze(path, progress=None, plan=None, t_start_ns=None) -> dict:
     diag, followed = {}, None
     for m in data.get("diagnostics", []):
         for st in m.status:
+            if st.name.split(":", 1)[0].rsplit("/", 1)[0] != robot_ns:
+                continue            # another robot's node on the global /diagnostics
             if "harmonic drives" in st.name:
                 diag = {kv.key: kv.value for kv in st.values}
             elif "feedforward" in st.name:

@@ -73,10 +73,25 @@ class Monitor(Node):
                            "joint_states": 1, "fivebar/end_effector": 1, "fivebar/feedforward": 1,
                            "fivebar/markers": 1, "fivebar/planner_status": 1, "/diagnostics": 3}
 
+    def _own_namespace(self) -> str:
+        ns = self.get_namespace()
+        return "" if ns == "/" else ns.rstrip("/")
+
+    def ours(self, fq_name: str) -> bool:
+        """A node of this robot: its fully qualified name is in the monitor's namespace."""
+        return fq_name.rsplit("/", 1)[0] == self._own_namespace()
+
     def check_sources(self):
-        """Publishers on the suite's topics beyond the run's own (graph API): the most seen."""
+        """Publishers on the suite's topics beyond the run's own (graph API): the most seen.
+        /diagnostics is global by convention: only this namespace's publishers count there."""
         for topic, expected in self.EXPECTED_PUBLISHERS.items():
-            n = self.count_publishers(self.resolve_topic_name(topic))
+            name = self.resolve_topic_name(topic)
+            if topic == "/diagnostics":
+                mine = (self._own_namespace() or "/")
+                n = sum(1 for i in self.get_publishers_info_by_topic(name)
+                        if (i.node_namespace.rstrip("/") or "/") == mine)
+            else:
+                n = self.count_publishers(name)
             if n > expected:
                 self.foreign[topic] = max(n, self.foreign.get(topic, 0))
         return self.foreign
@@ -133,6 +148,8 @@ class Monitor(Node):
 
     def _diag(self, m):
         for st in m.status:
+            if not self.ours(st.name.split(":", 1)[0]):
+                continue            # another robot's node on the global /diagnostics
             vals = {kv.key: kv.value for kv in st.values}
             if "harmonic drives" in st.name:
                 d = dict(vals, message=st.message, level=int.from_bytes(st.level, "little")
@@ -180,7 +197,7 @@ def summarize_run(mon: Monitor, recording=None) -> dict:
     mon.decode()
     try:
         if recording is not None:
-            out = analyze(recording)
+            out = analyze(recording, namespace=mon._own_namespace())
             out.pop("topics", None)
             out["sim"] = mon.sim_diag
         else:

@@ -153,7 +153,12 @@ class Recorder(Node):
             return False
         if topic.endswith("/" + PROGRESS_TOPIC):
             return self.wanted is not None
-        return topic not in ("/parameter_events", "/rosout") or self.wanted is not None
+        if self.wanted is not None:
+            return True
+        ns = self.get_namespace()
+        if ns != "/" and not topic.startswith(ns.rstrip("/") + "/") and topic != "/diagnostics":
+            return False        # under a namespace: its robot's topics (and /diagnostics) only
+        return topic not in ("/parameter_events", "/rosout")
 
     def report_progress(self):
         """The oldest of the last stamps taken on the recorded PROGRESS_STREAMS, for the drives'

@@ -122,6 +122,12 @@ class JointSimNode(Node):
         self.servo_seen = {"text_seq": 0, "state": servo.WAITING, "lost": 0,
                            **{r: 0 for r in servo.REASONS}}
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
+        if self.get_namespace() != "/" and self.pub_clock.topic_name == "/clock":
+            self.get_logger().warning(
+                f"under the namespace {self.get_namespace()} the clock is still /clock, shared "
+                "with every robot in the domain: remap it for each node of this robot, -r "
+                f"/clock:={self.get_namespace()}/clock (fivebar run --namespace and the launch "
+                "file do)")
         self.pub_js = self.create_publisher(JointState, "joint_states", QOS_STATES)
         self.pub_ee = self.create_publisher(PointStamped, "fivebar/end_effector", QOS_STATES)
         self.pub_mk = self.create_publisher(MarkerArray, "fivebar/markers", QOS_STREAM)

@@ -29,6 +29,8 @@ def register(sub):
                     "stamps)")
     ap.add_argument("--robot", metavar="YAML", help="robot.* for a --plan file (default: the "
                     "paper's values)")
+    ap.add_argument("--namespace", metavar="NS", help="the robot to analyse, for a recording "
+                    "of several (e.g. robot1; '' or / for the root namespace)")
     ap.set_defaults(func=cmd_analyze)
 
     ap = sub.add_parser("play", help="republish a recording with its timing, like `ros2 bag play`")
@@ -81,7 +83,8 @@ def _analysis(args):
         raise UsageError(f"--t-start {e}") from None
     try:
         plan = None if args.plan is None else plan_from_file(args.plan, robot_from_args(args))
-        return analyze(args.file, progress, plan=plan, t_start_ns=t0)
+        return analyze(args.file, progress, plan=plan, t_start_ns=t0,
+                       namespace=args.namespace)
     except AnalysisError as e:
         raise UsageError(str(e)) from None
 
