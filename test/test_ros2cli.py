@@ -130,6 +130,28 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
             <= 1e-5)
 
 
+def test_two_namespaced_launches_in_one_domain(tmp_path):
+    """`ros2 launch ... namespace:=robot1 case:=D record:=A` and `namespace:=robot2 case:=B
+    record:=B` at once in one domain: both end 0 with their own goal reached, and each file
+    analyses as its own case (before: both watches exited 4, robot1 printed case B's torques)."""
+    d = domain_id()
+    procs = {}
+    for ns, case in (("robot1", "D"), ("robot2", "B")):
+        rec = tmp_path / f"{ns}.mcap"
+        procs[ns] = (subprocess.Popen(
+            [ROS2, "launch", "fivebar_bringup", "fivebar.launch.py", f"case:={case}",
+             f"namespace:={ns}", f"record:={rec}"], stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True, env=env(d)), rec, case)
+    for ns, (p, rec, case) in procs.items():
+        out, _ = p.communicate(timeout=240)
+        assert p.returncode == 0 and "goal reached" in out, out[-4000:]
+        a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"],
+                           capture_output=True, text=True, timeout=120)
+        assert a.returncode == 0, a.stderr[-2000:]
+        s = json.loads(a.stdout)
+        assert s["case"] == case and s["reached_goal"], (ns, s["case"])
+
+
 def test_namespaced_run_really_runs_case_B():
     from rosutil import fivebar
     r = fivebar("run", "--case", "B", "--mode", "realtime", "--namespace", "robot1", "--json")
