@@ -208,12 +208,14 @@ def test_two_runs_in_one_domain_do_not_both_pass(tmp_path):
         assert a.returncode == 0, err_a[-3000:]            # refused: the first undisturbed
 
 
-def test_two_robots_side_by_side_in_one_domain(tmp_path):
-    """`fivebar run --namespace robot1 --case D` and `--namespace robot2 --case B` in one domain,
-    both recorded: both reach their goals (0), neither counts the other's /diagnostics as a
-    second source, each file holds only its robot's topics (and /diagnostics), and each
-    summary is its own case (before: both exited 4, '6 publishers on /diagnostics', and the
-    recorders took both robots)."""
+def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
+    """`fivebar run --namespace robot1 --case D` and `--namespace robot2 --case B` at once in one
+    domain, recorded: both reach their goals (0), neither counts the other's /diagnostics as a
+    second source, each file holds only its robot's topics (and /diagnostics), each summary is
+    its own case, and robot1's joint states are those of case D run alone (digest) (before: both
+    exited 4, '6 publishers on /diagnostics', and the recorders took both robots). Realtime on
+    this 2-core host: docs/measurements.md."""
+    mode = "lockstep"
     from fivebar_bringup.analysis import analyze
     d = domain_id()
     runs = {}
@@ -222,8 +224,9 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path):
         err = open(tmp_path / f"{ns}.log", "w")
         runs[ns] = (subprocess.Popen(
             [os.path.join(BIN, "fivebar"), "run", "--case", case, "--namespace", ns,
-             "--domain-id", str(d), "--record", str(rec), "--json"],
-            stdout=subprocess.PIPE, stderr=err, text=True, env=env(d)), rec, case, err)
+             "--mode", mode, "--domain-id", str(d), "--record", str(rec), "--json",
+             "--digest"], stdout=subprocess.PIPE, stderr=err, text=True, env=env(d)),
+            rec, case, err)
     for ns, (p, rec, case, err) in runs.items():
         out, _ = p.communicate(timeout=200)
         err.close()
@@ -234,6 +237,10 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path):
         topics = {t["topic"] for t in analyze(rec)["topics"]}
         assert all(t.startswith(f"/{ns}/") or t == "/diagnostics" for t in topics), topics
         assert f"/{ns}/joint_states" in topics and f"/{ns}/clock" in topics
+        if case == "D":
+            alone = case_d_recording[1]
+            assert s["joint_states_digest"] == alone["joint_states_digest"]
+            assert s["joint_states_count"] == alone["joint_states_count"] == 2001
 
 
 def test_a_bag_of_two_robots_needs_a_namespace():
