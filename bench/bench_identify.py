@@ -1,0 +1,108 @@
+"""Identification on the robustness study's plants: the same spreads, every drive effect on,
+encoders of 2^17 / 2^20 counts/rev with one count of noise. Per plant: the designed excitation
+under the motor PD, read through the encoders, identified. Prints, per parameter, how often the
+truth lies within 3 standard errors and the p50 / p95 relative error, how often the identified
+model's feedforward on case D is within 2 % (rms over the plan) of the true plant's, and the
+cost per plant against one plan run.
+
+    python bench/bench_identify.py [PLANTS] [WORKERS]
+"""
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from fivebar_dynamics import identify as ident
+from fivebar_dynamics.feedforward import feedforward
+from fivebar_dynamics.harmonic_drive import DriveParams
+from fivebar_dynamics.params import RobotParams
+from fivebar_planner import excitation as exm
+from fivebar_planner.plan import build_plan, case_spec
+from fivebar_sim import robustness as rb
+from fivebar_sim.identification import run_excitation
+from fivebar_sim.sensors import Sensors
+from fivebar_sim.simulate import GAINS
+
+P = RobotParams()
+DRIVE = DriveParams.catalog()
+PLAN = build_plan(case_spec("D"), P)
+T_PLAN = np.linspace(0.0, PLAN.T, 2001)
+
+
+def truth_of(p, d):
+    """The parameter vector identify estimates, of the true plant."""
+    return ident.layout(p, d, True).nominal
+
+
+def one(args):
+    k, row, ex_doc = args
+    ex = exm.Excitation.from_dict(ex_doc)
+    names = rb.parameter_names(rb.DEFAULT_SPREAD, DRIVE)
+    p_true, d_true = rb.plant_of(P, DRIVE, names, row)
+    t0 = time.perf_counter()
+    rec = run_excitation(P, DRIVE, ex, p_true, d_true, GAINS["pd"], Sensors.bench(k))
+    t1 = time.perf_counter()
+    try:
+        fit = ident.identify(P, DRIVE, rec.signals(P, DRIVE))
+        refused = None
+    except ident.IdentificationError as e:
+        fit, refused = e.fit, str(e)
+    t2 = time.perf_counter()
+    want = truth_of(p_true, d_true)
+    z = (fit.theta - want) / np.where(fit.se > 0, fit.se, np.inf)
+    rel = np.abs(fit.theta - want) / np.where(want != 0, np.abs(want), 1.0)
+    ff_true = feedforward(p_true, PLAN, T_PLAN, drive=d_true.model_part()).tau[0]
+    try:
+        rp, dp = ident.identified_model(fit)
+        ff_id = feedforward(rp, PLAN, T_PLAN, drive=dp.model_part()).tau[0]
+        ff_err = float(np.sqrt(np.mean((ff_id - ff_true) ** 2)) / np.sqrt(np.mean(ff_true ** 2)))
+    except (ValueError, ArithmeticError) as e:
+        ff_err = math.inf
+        refused = refused or f"no model: {e}"
+    return {"names": fit.names, "z": z.tolist(), "rel": rel.tolist(), "ff_rel_rms": ff_err,
+            "refused": refused, "t_run": t1 - t0, "t_identify": t2 - t1}
+
+
+def main(plants=20, workers=1):
+    t0 = time.perf_counter()
+    ex, rep = exm.design(P, DRIVE, PLAN.spec.start, evaluations=300)
+    t_design = time.perf_counter() - t0
+    names, rows = rb.draw(rb.DEFAULT_SPREAD, DRIVE, plants, 1)
+    jobs = [(k, rows[k], ex.to_dict()) for k in range(plants)]
+    t1 = time.perf_counter()
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            res = list(pool.map(one, jobs))
+    else:
+        res = [one(j) for j in jobs]
+    wall = time.perf_counter() - t1
+    pnames = res[0]["names"]
+    z = np.array([r["z"] for r in res])
+    rel = np.array([r["rel"] for r in res])
+    print(f"identification on {plants} plants (spreads {rb.DEFAULT_SPREAD}, every drive effect "
+          f"on, encoders 2^17 / 2^20 counts/rev, 1 count noise), {workers} worker(s): "
+          f"{wall:.1f} s; excitation design {t_design:.1f} s (condition number "
+          f"{rep['condition_number']:.3g})")
+    print(f"  per plant: excitation run {np.mean([r['t_run'] for r in res]):.2f} s, "
+          f"identification {np.mean([r['t_identify'] for r in res]):.2f} s")
+    print(f"  refused: {sum(r['refused'] is not None for r in res)} of {plants}")
+    print(f"  {'parameter':28s} {'within 3 se':>11s} {'p50 rel err':>12s} {'p95 rel err':>12s}")
+    for j, n in enumerate(pnames):
+        inside = np.mean(np.abs(z[:, j]) <= 3.0)
+        print(f"  {n:28s} {100 * inside:10.0f}% {np.percentile(rel[:, j], 50):12.3g} "
+              f"{np.percentile(rel[:, j], 95):12.3g}")
+    ff = np.nan_to_num(np.array([r["ff_rel_rms"] for r in res], dtype=float), nan=np.inf)
+    print(f"  feedforward on case D within 2 % rms of the true plant's: "
+          f"{100 * np.mean(ff <= 0.02):.0f} % (p50 {np.percentile(ff, 50):.3g}, p95 "
+          f"{np.percentile(ff, 95):.3g})")
+    if "--json" in sys.argv:
+        print(json.dumps({"results": res}))
+
+
+if __name__ == "__main__":
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    main(int(args[0]) if args else 20, int(args[1]) if len(args) > 1 else os.cpu_count() or 1)
