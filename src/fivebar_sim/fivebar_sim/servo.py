@@ -25,6 +25,8 @@ import time
 
 import numpy as np
 
+from fivebar_common.process import die_with_parent
+
 from .drive import Command, Drive, LatenessStats
 from .plant import N_OUT, N_STATE, Plant, PlantError, outputs
 
@@ -408,16 +410,8 @@ def first_deadline(now_ns: int, period_ns: int) -> int:
     return (now_ns // period_ns + 2) * period_ns
 
 
-def _die_with_parent():
-    try:
-        import ctypes
-        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)     # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
 def main():
-    _die_with_parent()
+    die_with_parent(signal.SIGKILL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)       # the node stops us through `stop`
     fd = int(sys.argv[1])
     config = pickle.loads(sys.stdin.buffer.read())

@@ -9,8 +9,9 @@ import subprocess
 import sys
 import time
 
-from fivebar_sim.settings import SETTINGS as DRIVE_HOST
+from fivebar_common.process import die_with_parent
 from fivebar_dynamics.params import ParameterError
+from fivebar_sim.settings import SETTINGS as DRIVE_HOST
 
 from ..bringup import NODES, observers, parameter_files, plan_parameters, recorder_command
 from .common import UsageError, add_plan_args, dump_json, keep_stdout_for_json, spec_from_args
@@ -42,16 +43,6 @@ def ros_env(domain_id):
     # publish in the caller's thread: lower and steadier loop latency than the asynchronous default
     env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
     return env
-
-
-def _die_with_parent():
-    """In a child: get SIGTERM when `fivebar run` dies, even by SIGKILL (Linux), so no node is
-    left running on its own."""
-    try:
-        import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
 
 
 DOMAINS = range(100, 233)
@@ -398,7 +389,7 @@ class RunSupervisor:
                     return status.FOREIGN
             for name, cmd in self.cmds:
                 p = subprocess.Popen(cmd, env=self.env, stdin=subprocess.DEVNULL,
-                                     start_new_session=True, preexec_fn=_die_with_parent)
+                                     start_new_session=True, preexec_fn=die_with_parent)
                 self.procs.append((name, p))
                 if name == "recorder":
                     time.sleep(0.5)
@@ -732,11 +723,8 @@ def print_run(s):
     if "peak_command" in s:
         print(f"  peak command |tau| = {s['peak_command'][0]:.5g}, {s['peak_command'][1]:.5g} N m "
               f"(over the plan; {s['commands']} commands received)")
-    sim = s.get("sim", {})
-    lat = (f"; clock -> command latency median {float(sim['latency_median_us']):.0f} us, p99 "
-           f"{float(sim['latency_p99_us']):.0f} us" if "latency_median_us" in sim else "")
     rtf = f"{s['real_time_factor']:.2f}x" if s.get("real_time_factor") else "?"
-    print(f"  {s['sim_time']:.3f} s of sim time, {rtf} real time while stepping{lat}")
+    print(f"  {s['sim_time']:.3f} s of sim time, {rtf} real time while stepping")
 
 
 def cmd_topic(args):
