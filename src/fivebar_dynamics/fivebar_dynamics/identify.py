@@ -37,165 +37,16 @@ import numpy as np
 
 from . import harmonic_drive as hd
 from .harmonic_drive import DriveParams
-from .kinematics import base_points
+from .motion_signals import (IdentificationError, Signals, friction_shapes,  # noqa: F401
+                             predicted_signals, signals_from_samples)
 from .params import RobotParams
+from .regressor import Chain, chain, dahl_state, link_regressor, take_chain  # noqa: F401
 
 MASSES = ("m_B1", "m_C1", "m_C2", "m_C3", "m_D2")
 ESSENTIAL = MASSES + ("I_a", "stiffness_1", "stiffness_2")
 RANK_TOL = 1e-9
 SE_MAX = 0.5                 # relative standard error above which an essential one is not found
-DEBUG = False
-FAST_CUTOFF = 4.0           # the friction shapes' rates: filtered at this times the cutoff
 KAPPA_MIN = 0.05             # rows closer than this to a type 1 or 2 singularity are left out
-
-
-class IdentificationError(ValueError):
-    """The data cannot determine the parameters named in the message (fit: what was found)."""
-
-    def __init__(self, message, fit=None):
-        super().__init__(message)
-        self.fit = fit
-
-
-@dataclass
-class Signals:
-    """Measured motion, one row per sample (SI units; last axis: joints 1, 2).
-
-    q_d, qd_d, qdd_d: link angles and derivatives (rad, rad/s, rad/s^2); q_a, qd_a, qdd_a: motor
-    angles and derivatives; tau: motor torques (N m); c: C (m), for the chain's vectors."""
-
-    t: np.ndarray
-    q_d: np.ndarray
-    qd_d: np.ndarray
-    qdd_d: np.ndarray
-    q_a: np.ndarray
-    qd_a: np.ndarray
-    qdd_a: np.ndarray
-    tau: np.ndarray
-    c: np.ndarray
-    friction: np.ndarray | None = None   # (N, 2, 2): the filtered friction shapes (see below)
-
-    def __len__(self):
-        return len(self.t)
-
-    def take(self, mask) -> "Signals":
-        return Signals(**{k: (None if getattr(self, k) is None else getattr(self, k)[mask])
-                          for k in self.__dataclass_fields__})
-
-    @classmethod
-    def concat(cls, parts) -> "Signals":
-        if any(x.friction is None for x in parts) and not all(x.friction is None for x in parts):
-            raise ValueError("cannot join filtered and exact signals")
-        return cls(**{k: (None if getattr(parts[0], k) is None else
-                          np.concatenate([getattr(x, k) for x in parts]))
-                      for k in cls.__dataclass_fields__})
-
-
-def friction_shapes(w, drive: DriveParams):
-    """(h, g) of the friction law at motor rates w: tau_f = F_c (h - g) + F_s g + c w with
-    h = tanh(w / w_eps), g = h exp(-(w / w_s)^2)."""
-    h = np.tanh(w / drive.friction_smoothing)
-    return h, h * np.exp(-(w / drive.stribeck_velocity) ** 2)
-
-
-def _cross(u, v):
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _perp(u):
-    return np.stack([-u[..., 1], u[..., 0]], axis=-1)
-
-
-@dataclass
-class Chain:
-    """The chain's vectors and the accelerations of B, C, D per sample (arrays (N, 2))."""
-
-    P: np.ndarray
-    Q: np.ndarray
-    R: np.ndarray
-    S: np.ndarray
-    G_B: np.ndarray
-    G_C: np.ndarray
-    G_D: np.ndarray
-    kappa2: np.ndarray
-    kappa1: np.ndarray
-
-
-def chain(p: RobotParams, s: Signals) -> Chain:
-    """Velocities and accelerations of B, C, D from the link angles' derivatives by the closure
-    |R| = L2, |S| = L3 (differentiated twice): R.(V_C - V_B) = 0, R.(G_C - G_B) = -|V_C - V_B|^2,
-    and likewise for S with D."""
-    (ax, ay), (ex, ey) = base_points(p)
-    q1, q2 = s.q_d[:, 0], s.q_d[:, 1]
-    P = np.column_stack([p.L1 * np.cos(q1), p.L1 * np.sin(q1)])
-    Q = np.column_stack([p.L4 * np.cos(q2), p.L4 * np.sin(q2)])
-    B = P + (ax, ay)
-    D = Q + (ex, ey)
-    R = s.c - B
-    S = s.c - D
-    w1, w2 = s.qd_d[:, :1], s.qd_d[:, 1:]
-    a1, a2 = s.qdd_d[:, :1], s.qdd_d[:, 1:]
-    V_B, V_D = w1 * _perp(P), w2 * _perp(Q)
-    G_B = a1 * _perp(P) - w1 ** 2 * P
-    G_D = a2 * _perp(Q) - w2 ** 2 * Q
-    det = _cross(R, S)
-    M = np.stack([R, S], axis=1)                   # rows R^T, S^T
-    rhs_v = np.stack([np.sum(R * V_B, 1), np.sum(S * V_D, 1)], axis=1)
-    V_C = np.linalg.solve(M, rhs_v[..., None])[..., 0]
-    rhs_a = np.stack([np.sum(R * G_B, 1) - np.sum((V_C - V_B) ** 2, 1),
-                      np.sum(S * G_D, 1) - np.sum((V_C - V_D) ** 2, 1)], axis=1)
-    G_C = np.linalg.solve(M, rhs_a[..., None])[..., 0]
-    k1 = np.minimum(np.abs(_cross(P, R)) / (p.L1 * p.L2), np.abs(_cross(Q, S)) / (p.L4 * p.L3))
-    return Chain(P=P, Q=Q, R=R, S=S, G_B=G_B, G_C=G_C, G_D=G_D,
-                 kappa2=det / (p.L2 * p.L3), kappa1=k1)
-
-
-def link_regressor(ch: Chain) -> np.ndarray:
-    """Y (N, 2, 5): W_i = Y[:, i, :] @ m, m = MASSES, from eqs. (13)-(19):
-    W = (P x F_B + (P x R) nu_1, Q x F_D + (Q x S) nu_2), nu_1 = (W_p x S)/(R x S),
-    nu_2 = (R x W_p)/(R x S), F_B = m_B1 G_B + m_C1 G_C, F_D = m_D2 G_D + m_C3 G_C,
-    W_p = m_C1 G_B + m_C2 G_C + m_C3 G_D."""
-    P, Q, R, S = ch.P, ch.Q, ch.R, ch.S
-    det = _cross(R, S)
-    PxR, QxS = _cross(P, R), _cross(Q, S)
-
-    def through_bars(wp):
-        return np.stack([PxR * _cross(wp, S) / det, QxS * _cross(R, wp) / det], axis=1)
-
-    zero = np.zeros(len(P))
-    Y = np.empty((len(P), 2, 5))
-    Y[:, :, 0] = np.stack([_cross(P, ch.G_B), zero], axis=1)
-    Y[:, :, 1] = np.stack([_cross(P, ch.G_C), zero], axis=1) + through_bars(ch.G_B)
-    Y[:, :, 2] = through_bars(ch.G_C)
-    Y[:, :, 3] = np.stack([zero, _cross(Q, ch.G_C)], axis=1) + through_bars(ch.G_D)
-    Y[:, :, 4] = np.stack([zero, _cross(Q, ch.G_D)], axis=1)
-    return Y
-
-
-def _dahl_steps(decay, sign, z):
-    cur = 0.0
-    for k in range(len(decay)):
-        if sign[k] != 0.0:
-            cur = sign[k] + (cur - sign[k]) * decay[k]
-        z[k + 1] = cur
-    return z
-
-
-try:
-    from numba import njit
-    _dahl_steps = njit(cache=True)(_dahl_steps)
-except ImportError:  # pragma: no cover - numba is in the requirements
-    pass
-
-
-def dahl_state(e, width: float, slope_ratio: float) -> np.ndarray:
-    """zeta = z / T_h of a Dahl element along deflections e (one joint): dzeta/de =
-    (2 slope_ratio / width) (1 - sgn(de) zeta), solved exactly for each straight step of e
-    (the element is rate independent), from zeta = 0."""
-    lam = 2.0 * slope_ratio / width
-    de = np.diff(np.asarray(e, dtype=float))
-    z = np.zeros(len(e))
-    return _dahl_steps(np.exp(-lam * np.abs(de)), np.sign(de), z)
 
 
 @dataclass
@@ -411,7 +262,7 @@ def identify(p: RobotParams, drive: DriveParams, signals, kinematic_error: bool 
         keep = (np.abs(ch.kappa2) > KAPPA_MIN) & (ch.kappa1 > KAPPA_MIN)
         if np.any(keep):
             used.append(x.take(keep))
-            chains.append(_take_chain(ch, keep))
+            chains.append(take_chain(ch, keep))
     if not used:
         raise IdentificationError(f"every sample is within kappa {KAPPA_MIN} of a type 1 or "
                                   "type 2 singularity: no row to identify from")
@@ -508,8 +359,6 @@ def _stage_link(lay, s, Y, bounds, theta, ref, iterations, progress=None):
         new = float(b @ b)
         if progress is not None:
             progress(it, iterations)
-        if DEBUG:
-            print("link", it, new)
         if abs(cost - new) <= 1e-10 * max(new, 1e-300):
             break
         cost = new
@@ -651,10 +500,6 @@ def _unidentifiable(An, fit: Fit) -> list:
     return [n for n in names if n in out]
 
 
-def _take_chain(ch: Chain, keep) -> Chain:
-    return Chain(**{k: getattr(ch, k)[keep] for k in ch.__dataclass_fields__})
-
-
 def _hyst_states(lay: Layout, s: Signals, theta, bounds):
     """zeta per joint along each recording's deflections (restarted at each recording)."""
     if not any(lay.hysteresis):
@@ -687,103 +532,6 @@ def regressor_condition(p: RobotParams, drive: DriveParams, s: Signals) -> float
     col = np.linalg.norm(A, axis=0)
     sv = np.linalg.svd(A / np.where(col > 0, col, 1.0), compute_uv=False)
     return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
-
-
-def predicted_signals(p: RobotParams, traj, t, drive: DriveParams | None = None) -> Signals:
-    """The signals the model predicts along a trajectory (feedforward: exact derivatives)."""
-    from .feedforward import feedforward
-    t = np.asarray(t, dtype=float)
-    ff = feedforward(p, traj, traj.plan_time(t), drive=drive)
-    c = traj.c_jet(traj.plan_time(t), 0)
-    return Signals(t=t, q_d=ff.q[0].T, qd_d=ff.q[1].T, qdd_d=ff.q[2].T, q_a=ff.qa[0].T,
-                   qd_a=ff.qa[1].T, qdd_a=ff.qa[2].T, tau=ff.tau[0].T,
-                   c=np.column_stack([c[0][0], c[1][0]]))
-
-
-def _derivative(x, h):
-    """d/dt of uniformly sampled x (axis 0) by the 5-point central difference (4th order), the
-    two samples at each end by 2nd-order one-sided differences (they are dropped later)."""
-    d = np.empty_like(x)
-    d[2:-2] = (x[:-4] - 8.0 * x[1:-3] + 8.0 * x[3:-1] - x[4:]) / (12.0 * h)
-    d[:2] = (x[1:3] - x[0:2]) / h
-    d[-2:] = (x[-2:] - x[-3:-1]) / h
-    return d
-
-
-def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25.0,
-                         period_mean: bool = True, drive: DriveParams | None = None) -> Signals:
-    """Signals from sampled positions and torques (uniform rate). One zero-phase low-pass filter
-    (Butterworth, 4th order, forward and backward, `cutoff` Hz) is applied to the angles and to
-    the torques alike, and the derivatives are taken of the filtered angles: differentiation
-    commutes with the filter, so the model's linear terms (I_a qdd_a against tau) see the same
-    filter on both sides, and the drive servo's fast content cancels instead of biasing the fit.
-    period_mean: each torque is the mean over the period that ends at its sample (what the
-    suite's drives report); the signals are then the same period means: the angles and the
-    nonlinear terms at the period's middle (trapezoid), the rates as the angle differences over
-    the period and the accelerations as the rate differences, exact means, so that the motor's
-    I_a qdd_a meets its torque in step without interpolating either. The first and last 3 /
-    cutoff s are dropped (the filter's transients). C is recomputed from the filtered link angles
-    in the assembly mode of the measured C (c) at each sample. The friction law switches sign
-    within w_eps (drive.friction_smoothing) of rest, far faster than the filter: its shapes are
-    formed from rates filtered at FAST_CUTOFF x cutoff and then filtered like the torque, so
-    that they meet the filtered torque in step (drive: the friction law's shape; its levels are
-    what is identified)."""
-    from scipy.signal import butter, sosfiltfilt
-
-    from .kinematics import dk
-    t = np.asarray(t, dtype=float)
-    if len(t) < 3:
-        raise IdentificationError("fewer than 3 samples")
-    h = float(np.median(np.diff(t)))
-    if not (h > 0) or np.max(np.abs(np.diff(t) - h)) > 0.01 * h:
-        raise IdentificationError("the samples are not evenly spaced in time (a gap or a "
-                                  f"jitter above 1 % of the {h:g} s period)")
-    if not (0 < cutoff < 0.4 / h):
-        raise IdentificationError(f"cutoff = {cutoff!r} Hz is invalid: must lie in (0, "
-                                  f"{0.4 / h:g}) Hz for samples every {h:g} s")
-    edge = int(math.ceil(3.0 / cutoff / h))
-    if len(t) < 4 * edge:
-        raise IdentificationError(f"{len(t)} samples ({t[-1] - t[0]:.3g} s): need at least "
-                                  f"{4 * edge} for a {cutoff:g} Hz filter")
-    sos = butter(4, cutoff, fs=1.0 / h, output="sos")
-
-    def low(x):
-        return sosfiltfilt(sos, np.asarray(x, dtype=float), axis=0)
-
-    tau = np.asarray(tau, dtype=float)
-    qd_f, qa_f = low(q_d), low(q_a)
-    qd_1, qa_1 = _derivative(qd_f, h), _derivative(qa_f, h)
-    cut = slice(edge, len(t) - edge)
-    c = np.asarray(c, dtype=float)
-    (ax, ay), (ex, ey) = base_points(p)
-    q_raw = np.asarray(q_d, dtype=float)
-    B = np.column_stack([ax + p.L1 * np.cos(q_raw[:, 0]), ay + p.L1 * np.sin(q_raw[:, 0])])
-    D = np.column_stack([ex + p.L4 * np.cos(q_raw[:, 1]), ey + p.L4 * np.sin(q_raw[:, 1])])
-    left = _cross(c - B, c - D) > 0
-    branches = [np.column_stack(dk(p, qd_f[:, 0], qd_f[:, 1], m_)) for m_ in ("left", "right")]
-    cf = np.where(left[:, None], branches[0], branches[1])
-    fast = min(FAST_CUTOFF * cutoff, 0.4 / h)
-    w_fast = _derivative(sosfiltfilt(butter(4, fast, fs=1.0 / h, output="sos"),
-                                     np.asarray(q_a, dtype=float), axis=0), h)
-    shapes = np.stack([np.stack(friction_shapes(w_fast[:, i], drive or DriveParams()), -1)
-                       for i in range(2)], axis=1)
-    fr = low(shapes)
-    if not period_mean:
-        return Signals(t=t[cut], q_d=qd_f[cut], qd_d=qd_1[cut], qdd_d=_derivative(qd_1, h)[cut],
-                       q_a=qa_f[cut], qd_a=qa_1[cut], qdd_a=_derivative(qa_1, h)[cut],
-                       tau=low(tau)[cut], c=cf[cut], friction=fr[cut])
-    k = np.arange(edge, len(t) - edge)           # the period (t[k-1], t[k]]
-
-    def mid(x):
-        return 0.5 * (x[k] + x[k - 1])
-
-    q_mid = mid(qd_f)
-    branches = [np.column_stack(dk(p, q_mid[:, 0], q_mid[:, 1], m_)) for m_ in ("left", "right")]
-    c_mid = np.where(left[k][:, None], branches[0], branches[1])
-    return Signals(t=mid(t), q_d=q_mid, qd_d=(qd_f[k] - qd_f[k - 1]) / h,
-                   qdd_d=(qd_1[k] - qd_1[k - 1]) / h, q_a=mid(qa_f),
-                   qd_a=(qa_f[k] - qa_f[k - 1]) / h, qdd_a=(qa_1[k] - qa_1[k - 1]) / h,
-                   tau=low(tau)[k], c=c_mid, friction=mid(fr))
 
 
 def fixed_parameters(drive: DriveParams) -> list:
@@ -851,19 +599,11 @@ def identified_model(fit: Fit) -> tuple:
 
 
 def robot_with_point_masses(p: RobotParams, m: dict) -> RobotParams:
-    """Link masses and inertias (r_i and lengths kept) whose point masses are m. Five point
-    masses fix five combinations of the eight m_i, I_i: the split keeps link 1's and link 4's
-    inertias about their centres (I1, I4) and the distal links' masses (m2, m3) at the
-    description's values... only where the equations leave them free; see the solution below."""
-    # Point masses (params._point_masses) in terms of the links, with s_i = (m_i1, m_i2, m_i3):
-    #   m_C1 = m_S2 r2 (1 - r2),  m_C3 = m_S3 r3 (1 - r3)
-    #   m_B1 = m_S1 r1^2 + m_13 + m_21 + m_S2 (1 - r2)^2
-    #   m_C2 = m_S2 r2^2 + m_23 + m_33 + m_S3 r3^2
-    #   m_D2 = m_S4 r4^2 + m_D + m_S3 (1 - r3)^2
-    # Keep m2, m3 (and so I2, I3 follow from m_C1, m_C3 through m_S2, m_S3), keep link 1's and
-    # link 4's split shape (scale m1, I1 together; m4, I4 together) to meet m_B1 and m_D2, and
-    # meet m_C2 with the distal links' joint masses through I2, I3 -- five equations, solved
-    # numerically for (m_S2, m_S3, s_1, s_4, t) below.
+    """Link masses and inertias (r_i and lengths kept) whose point masses are m. The five point
+    masses fix five combinations of the eight m_i, I_i, so the written file takes the smallest
+    change from the description that meets them: least squares on the point masses (relative)
+    with a 1e-6 weight on the log-changes of m_i, I_i; an error when no valid split meets them
+    to 1e-9."""
     from scipy.optimize import least_squares
 
     def masses_of(x):

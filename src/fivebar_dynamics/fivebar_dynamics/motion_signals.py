@@ -1,0 +1,165 @@
+"""Measured motion for identification: per sample the link and motor angles with their first
+two derivatives, the motor torques and C, from sampled encoders and efforts (one zero-phase
+filter on both sides of the equations) or from the model itself. No rclpy."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .harmonic_drive import DriveParams
+from .kinematics import base_points
+from .params import RobotParams
+
+FAST_CUTOFF = 4.0           # the friction shapes' rates: filtered at this times the cutoff
+
+
+class IdentificationError(ValueError):
+    """The data cannot determine the parameters named in the message (fit: what was found)."""
+
+    def __init__(self, message, fit=None):
+        super().__init__(message)
+        self.fit = fit
+
+
+def _cross(u, v):
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+@dataclass
+class Signals:
+    """Measured motion, one row per sample (SI units; last axis: joints 1, 2).
+
+    q_d, qd_d, qdd_d: link angles and derivatives (rad, rad/s, rad/s^2); q_a, qd_a, qdd_a: motor
+    angles and derivatives; tau: motor torques (N m); c: C (m), for the chain's vectors."""
+
+    t: np.ndarray
+    q_d: np.ndarray
+    qd_d: np.ndarray
+    qdd_d: np.ndarray
+    q_a: np.ndarray
+    qd_a: np.ndarray
+    qdd_a: np.ndarray
+    tau: np.ndarray
+    c: np.ndarray
+    friction: np.ndarray | None = None   # (N, 2, 2): the filtered friction shapes (see below)
+
+    def __len__(self):
+        return len(self.t)
+
+    def take(self, mask) -> "Signals":
+        return Signals(**{k: (None if getattr(self, k) is None else getattr(self, k)[mask])
+                          for k in self.__dataclass_fields__})
+
+    @classmethod
+    def concat(cls, parts) -> "Signals":
+        if any(x.friction is None for x in parts) and not all(x.friction is None for x in parts):
+            raise ValueError("cannot join filtered and exact signals")
+        return cls(**{k: (None if getattr(parts[0], k) is None else
+                          np.concatenate([getattr(x, k) for x in parts]))
+                      for k in cls.__dataclass_fields__})
+
+
+def friction_shapes(w, drive: DriveParams):
+    """(h, g) of the friction law at motor rates w: tau_f = F_c (h - g) + F_s g + c w with
+    h = tanh(w / w_eps), g = h exp(-(w / w_s)^2)."""
+    h = np.tanh(w / drive.friction_smoothing)
+    return h, h * np.exp(-(w / drive.stribeck_velocity) ** 2)
+
+
+def predicted_signals(p: RobotParams, traj, t, drive: DriveParams | None = None) -> Signals:
+    """The signals the model predicts along a trajectory (feedforward: exact derivatives)."""
+    from .feedforward import feedforward
+    t = np.asarray(t, dtype=float)
+    ff = feedforward(p, traj, traj.plan_time(t), drive=drive)
+    c = traj.c_jet(traj.plan_time(t), 0)
+    return Signals(t=t, q_d=ff.q[0].T, qd_d=ff.q[1].T, qdd_d=ff.q[2].T, q_a=ff.qa[0].T,
+                   qd_a=ff.qa[1].T, qdd_a=ff.qa[2].T, tau=ff.tau[0].T,
+                   c=np.column_stack([c[0][0], c[1][0]]))
+
+
+def _derivative(x, h):
+    """d/dt of uniformly sampled x (axis 0) by the 5-point central difference (4th order), the
+    two samples at each end by 2nd-order one-sided differences (they are dropped later)."""
+    d = np.empty_like(x)
+    d[2:-2] = (x[:-4] - 8.0 * x[1:-3] + 8.0 * x[3:-1] - x[4:]) / (12.0 * h)
+    d[:2] = (x[1:3] - x[0:2]) / h
+    d[-2:] = (x[-2:] - x[-3:-1]) / h
+    return d
+
+
+def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25.0,
+                         period_mean: bool = True, drive: DriveParams | None = None) -> Signals:
+    """Signals from sampled positions and torques (uniform rate). One zero-phase low-pass filter
+    (Butterworth, 4th order, forward and backward, `cutoff` Hz) is applied to the angles and to
+    the torques alike, and the derivatives are taken of the filtered angles: differentiation
+    commutes with the filter, so the model's linear terms (I_a qdd_a against tau) see the same
+    filter on both sides, and the drive servo's fast content cancels instead of biasing the fit.
+    period_mean: each torque is the mean over the period that ends at its sample (what the
+    suite's drives report); the signals are then the same period means: the angles and the
+    nonlinear terms at the period's middle (trapezoid), the rates as the angle differences over
+    the period and the accelerations as the rate differences, exact means, so that the motor's
+    I_a qdd_a meets its torque in step without interpolating either. The first and last 3 /
+    cutoff s are dropped (the filter's transients). C is recomputed from the filtered link angles
+    in the assembly mode of the measured C (c) at each sample. The friction law switches sign
+    within w_eps (drive.friction_smoothing) of rest, far faster than the filter: its shapes are
+    formed from rates filtered at FAST_CUTOFF x cutoff and then filtered like the torque, so
+    that they meet the filtered torque in step (drive: the friction law's shape; its levels are
+    what is identified)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    from .kinematics import dk
+    t = np.asarray(t, dtype=float)
+    if len(t) < 3:
+        raise IdentificationError("fewer than 3 samples")
+    h = float(np.median(np.diff(t)))
+    if not (h > 0) or np.max(np.abs(np.diff(t) - h)) > 0.01 * h:
+        raise IdentificationError("the samples are not evenly spaced in time (a gap or a "
+                                  f"jitter above 1 % of the {h:g} s period)")
+    if not (0 < cutoff < 0.4 / h):
+        raise IdentificationError(f"cutoff = {cutoff!r} Hz is invalid: must lie in (0, "
+                                  f"{0.4 / h:g}) Hz for samples every {h:g} s")
+    edge = int(math.ceil(3.0 / cutoff / h))
+    if len(t) < 4 * edge:
+        raise IdentificationError(f"{len(t)} samples ({t[-1] - t[0]:.3g} s): need at least "
+                                  f"{4 * edge} for a {cutoff:g} Hz filter")
+    sos = butter(4, cutoff, fs=1.0 / h, output="sos")
+
+    def low(x):
+        return sosfiltfilt(sos, np.asarray(x, dtype=float), axis=0)
+
+    tau = np.asarray(tau, dtype=float)
+    qd_f, qa_f = low(q_d), low(q_a)
+    qd_1, qa_1 = _derivative(qd_f, h), _derivative(qa_f, h)
+    cut = slice(edge, len(t) - edge)
+    c = np.asarray(c, dtype=float)
+    (ax, ay), (ex, ey) = base_points(p)
+    q_raw = np.asarray(q_d, dtype=float)
+    B = np.column_stack([ax + p.L1 * np.cos(q_raw[:, 0]), ay + p.L1 * np.sin(q_raw[:, 0])])
+    D = np.column_stack([ex + p.L4 * np.cos(q_raw[:, 1]), ey + p.L4 * np.sin(q_raw[:, 1])])
+    left = _cross(c - B, c - D) > 0
+    branches = [np.column_stack(dk(p, qd_f[:, 0], qd_f[:, 1], m_)) for m_ in ("left", "right")]
+    cf = np.where(left[:, None], branches[0], branches[1])
+    fast = min(FAST_CUTOFF * cutoff, 0.4 / h)
+    w_fast = _derivative(sosfiltfilt(butter(4, fast, fs=1.0 / h, output="sos"),
+                                     np.asarray(q_a, dtype=float), axis=0), h)
+    shapes = np.stack([np.stack(friction_shapes(w_fast[:, i], drive or DriveParams()), -1)
+                       for i in range(2)], axis=1)
+    fr = low(shapes)
+    if not period_mean:
+        return Signals(t=t[cut], q_d=qd_f[cut], qd_d=qd_1[cut], qdd_d=_derivative(qd_1, h)[cut],
+                       q_a=qa_f[cut], qd_a=qa_1[cut], qdd_a=_derivative(qa_1, h)[cut],
+                       tau=low(tau)[cut], c=cf[cut], friction=fr[cut])
+    k = np.arange(edge, len(t) - edge)           # the period (t[k-1], t[k]]
+
+    def mid(x):
+        return 0.5 * (x[k] + x[k - 1])
+
+    q_mid = mid(qd_f)
+    branches = [np.column_stack(dk(p, q_mid[:, 0], q_mid[:, 1], m_)) for m_ in ("left", "right")]
+    c_mid = np.where(left[k][:, None], branches[0], branches[1])
+    return Signals(t=mid(t), q_d=q_mid, qd_d=(qd_f[k] - qd_f[k - 1]) / h,
+                   qdd_d=(qd_1[k] - qd_1[k - 1]) / h, q_a=mid(qa_f),
+                   qd_a=(qa_f[k] - qa_f[k - 1]) / h, qdd_a=(qa_1[k] - qa_1[k - 1]) / h,
+                   tau=low(tau)[k], c=c_mid, friction=mid(fr))
