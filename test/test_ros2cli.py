@@ -225,20 +225,27 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
         assert {"/clock", "/joint_states", "/fivebar/joint_command", "/fivebar/setpoint",
                 "/fivebar/plan", "/diagnostics"} <= set(topics), topics
         got = []
+        # the daemon (as a ROS user has it) keeps one participant's discovery: without it each
+        # call discovers the graph anew, and on a loaded host `param get` missed the node for
+        # 120 s while `node list` saw it
+        subprocess.run([ROS2, "daemon", "start"], capture_output=True, text=True, timeout=60,
+                       env=env(d))
 
         def param_get():
-            # without the daemon each call discovers the graph anew: it may miss the node, or
-            # wait for its parameter service without end (seen once on a loaded host)
             try:
-                r = subprocess.run([ROS2, "param", "get", "--no-daemon", "/joint_sim_node",
-                                    "kp"], capture_output=True, text=True, timeout=30,
+                r = subprocess.run([ROS2, "param", "get", "--timeout", "10", "/joint_sim_node",
+                                    "kp"], capture_output=True, text=True, timeout=45,
                                    env=env(d))
             except subprocess.TimeoutExpired:
-                got.append("no answer within 30 s")
+                got.append("no answer within 45 s")
                 return False
             got.append(r.stdout + r.stderr)
             return "Node not found" not in got[-1]
-        assert wait_for(param_get, timeout=120, step=0.5), got
+        try:
+            assert wait_for(param_get, timeout=120, step=0.5), got
+        finally:
+            subprocess.run([ROS2, "daemon", "stop"], capture_output=True, text=True, timeout=60,
+                           env=env(d))
         assert got[-1].strip() == "Double values are: [5.0, 5.0]", got
     finally:
         out = run.stop(timeout=30)
