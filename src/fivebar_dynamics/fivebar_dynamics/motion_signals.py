@@ -11,6 +11,7 @@ import numpy as np
 from .harmonic_drive import DriveParams
 from .kinematics import base_points
 from .params import RobotParams
+from .regressor import cross
 
 FAST_CUTOFF = 4.0           # the friction shapes' rates: filtered at this times the cutoff
 
@@ -21,10 +22,6 @@ class IdentificationError(ValueError):
     def __init__(self, message, fit=None):
         super().__init__(message)
         self.fit = fit
-
-
-def _cross(u, v):
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
 @dataclass
@@ -138,7 +135,7 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     q_raw = np.asarray(q_d, dtype=float)
     B = np.column_stack([ax + p.L1 * np.cos(q_raw[:, 0]), ay + p.L1 * np.sin(q_raw[:, 0])])
     D = np.column_stack([ex + p.L4 * np.cos(q_raw[:, 1]), ey + p.L4 * np.sin(q_raw[:, 1])])
-    left = _cross(c - B, c - D) > 0
+    left = cross(c - B, c - D) > 0
     branches = [np.column_stack(dk(p, qd_f[:, 0], qd_f[:, 1], m_)) for m_ in ("left", "right")]
     cf = np.where(left[:, None], branches[0], branches[1])
     fast = min(FAST_CUTOFF * cutoff, 0.4 / h)

@@ -4,15 +4,19 @@ state along a measured deflection. No rclpy."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .kinematics import base_points
-from .motion_signals import Signals
 from .params import RobotParams
 
+if TYPE_CHECKING:
+    from .motion_signals import Signals
 
-def _cross(u, v):
+
+def cross(u, v):
+    """z part of u x v for arrays of planar vectors (last axis)."""
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
@@ -52,14 +56,14 @@ def chain(p: RobotParams, s: Signals) -> Chain:
     V_B, V_D = w1 * _perp(P), w2 * _perp(Q)
     G_B = a1 * _perp(P) - w1 ** 2 * P
     G_D = a2 * _perp(Q) - w2 ** 2 * Q
-    det = _cross(R, S)
+    det = cross(R, S)
     M = np.stack([R, S], axis=1)                   # rows R^T, S^T
     rhs_v = np.stack([np.sum(R * V_B, 1), np.sum(S * V_D, 1)], axis=1)
     V_C = np.linalg.solve(M, rhs_v[..., None])[..., 0]
     rhs_a = np.stack([np.sum(R * G_B, 1) - np.sum((V_C - V_B) ** 2, 1),
                       np.sum(S * G_D, 1) - np.sum((V_C - V_D) ** 2, 1)], axis=1)
     G_C = np.linalg.solve(M, rhs_a[..., None])[..., 0]
-    k1 = np.minimum(np.abs(_cross(P, R)) / (p.L1 * p.L2), np.abs(_cross(Q, S)) / (p.L4 * p.L3))
+    k1 = np.minimum(np.abs(cross(P, R)) / (p.L1 * p.L2), np.abs(cross(Q, S)) / (p.L4 * p.L3))
     return Chain(P=P, Q=Q, R=R, S=S, G_B=G_B, G_C=G_C, G_D=G_D,
                  kappa2=det / (p.L2 * p.L3), kappa1=k1)
 
@@ -70,19 +74,19 @@ def link_regressor(ch: Chain) -> np.ndarray:
     nu_2 = (R x W_p)/(R x S), F_B = m_B1 G_B + m_C1 G_C, F_D = m_D2 G_D + m_C3 G_C,
     W_p = m_C1 G_B + m_C2 G_C + m_C3 G_D."""
     P, Q, R, S = ch.P, ch.Q, ch.R, ch.S
-    det = _cross(R, S)
-    PxR, QxS = _cross(P, R), _cross(Q, S)
+    det = cross(R, S)
+    PxR, QxS = cross(P, R), cross(Q, S)
 
     def through_bars(wp):
-        return np.stack([PxR * _cross(wp, S) / det, QxS * _cross(R, wp) / det], axis=1)
+        return np.stack([PxR * cross(wp, S) / det, QxS * cross(R, wp) / det], axis=1)
 
     zero = np.zeros(len(P))
     Y = np.empty((len(P), 2, 5))
-    Y[:, :, 0] = np.stack([_cross(P, ch.G_B), zero], axis=1)
-    Y[:, :, 1] = np.stack([_cross(P, ch.G_C), zero], axis=1) + through_bars(ch.G_B)
+    Y[:, :, 0] = np.stack([cross(P, ch.G_B), zero], axis=1)
+    Y[:, :, 1] = np.stack([cross(P, ch.G_C), zero], axis=1) + through_bars(ch.G_B)
     Y[:, :, 2] = through_bars(ch.G_C)
-    Y[:, :, 3] = np.stack([zero, _cross(Q, ch.G_C)], axis=1) + through_bars(ch.G_D)
-    Y[:, :, 4] = np.stack([zero, _cross(Q, ch.G_D)], axis=1)
+    Y[:, :, 3] = np.stack([zero, cross(Q, ch.G_C)], axis=1) + through_bars(ch.G_D)
+    Y[:, :, 4] = np.stack([zero, cross(Q, ch.G_D)], axis=1)
     return Y
 
 
