@@ -12,7 +12,7 @@ from collections import defaultdict
 import numpy as np
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import stamp_to_ns, window_stamps
+from fivebar_common.ros_interface import stamp_to_ns, status_namespace, window_stamps
 from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
 from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
 from fivebar_sim import metrics
@@ -428,7 +428,7 @@ def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None) -> 
     diag, followed = {}, None
     for m in data.get("diagnostics", []):
         for st in m.status:
-            if st.name.split(":", 1)[0].rsplit("/", 1)[0] != robot_ns:
+            if status_namespace(st.name) != robot_ns:
                 continue            # another robot's node on the global /diagnostics
             if "harmonic drives" in st.name:
                 diag = {kv.key: kv.value for kv in st.values}

@@ -11,7 +11,7 @@ from trajectory_msgs.msg import JointTrajectory
 from std_msgs.msg import Header, String
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import PROGRESS_TOPIC, stamp_to_ns
+from fivebar_common.ros_interface import PROGRESS_TOPIC, stamp_to_ns, status_namespace
 
 from .analysis import commands_of, joint_states_digest
 from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM
@@ -76,10 +76,6 @@ class Monitor(Node):
     def _own_namespace(self) -> str:
         ns = self.get_namespace()
         return "" if ns == "/" else ns.rstrip("/")
-
-    def ours(self, fq_name: str) -> bool:
-        """A node of this robot: its fully qualified name is in the monitor's namespace."""
-        return fq_name.rsplit("/", 1)[0] == self._own_namespace()
 
     def check_sources(self):
         """Publishers on the suite's topics beyond the run's own (graph API): the most seen.
@@ -148,7 +144,7 @@ class Monitor(Node):
 
     def _diag(self, m):
         for st in m.status:
-            if not self.ours(st.name.split(":", 1)[0]):
+            if status_namespace(st.name) != self._own_namespace():
                 continue            # another robot's node on the global /diagnostics
             vals = {kv.key: kv.value for kv in st.values}
             if "harmonic drives" in st.name:

@@ -49,6 +49,12 @@ PROGRESS_TOPIC = "fivebar/recorder_progress"
 PROGRESS_STREAMS = ("joint_states", "fivebar/end_effector")
 
 
+def status_namespace(status_name: str) -> str:
+    """The namespace ("" for the root) of the node a /diagnostics status names: the suite's
+    statuses are '<node's full name>: what' (/diagnostics is global: robots share it)."""
+    return status_name.split(":", 1)[0].rsplit("/", 1)[0]
+
+
 class MessageError(ValueError):
     """A message that does not follow the interface; the text says what is wrong."""
 
