@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-COUNTS_MAX = 1 << 32
+COUNTS_MAX = 1 << 32         # counts per revolution
+NOISE_MAX = 1000.0           # counts
 
 
 def check_counts(name: str, v) -> int:
@@ -25,8 +26,9 @@ def check_counts(name: str, v) -> int:
 
 def check_noise(name: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or \
-            not (0.0 <= v <= 1000.0):
-        raise ValueError(f"{name} = {v!r} is invalid: must be a number in [0, 1000] counts")
+            not (0.0 <= v <= NOISE_MAX):
+        raise ValueError(f"{name} = {v!r} is invalid: must be a number in [0, {NOISE_MAX:g}] "
+                         "counts")
     return float(v)
 
 
@@ -93,10 +95,10 @@ class Readout:
 
     def read(self, stamp, q_motor, q_link, w_motor, w_link, dt: float):
         """(positions, rates) of motor_1, motor_2, joint_a, joint_e at sample `stamp`."""
+        if self.exact:          # every published state goes through here: nothing to build
+            return (*q_motor, *q_link), (*w_motor, *w_link)
         q = np.array([*q_motor, *q_link], dtype=float)
         w = np.array([*w_motor, *w_link], dtype=float)
-        if self.exact:
-            return q, w
         if self.last is not None and self.last[0] == stamp:
             return self.last[1]
         r = np.concatenate([self.sensors.motor.read(q[:2], self.rng),

@@ -6,6 +6,7 @@ from fivebar_common.limits import HOLDS, RATE_MAX
 from fivebar_common.settings import Setting
 
 from .plant import SERVO_UPDATES
+from .sensors import COUNTS_MAX, NOISE_MAX
 
 
 def S(name, default, kind, description, **kw) -> Setting:
@@ -84,12 +85,12 @@ SETTINGS = (
     S("motor_encoder_counts", 0, "int",
       "motor encoders of joint_states: counts per revolution (0: exact angles); with encoders "
       "the reported rates are the readings' differences; the drives' own servo uses the "
-      "exact state", lo=0, hi=1 << 32, unit="counts/rev"),
+      "exact state", lo=0, hi=COUNTS_MAX, unit="counts/rev"),
     S("link_encoder_counts", 0, "int",
       "link (output) encoders of joint_states: counts per revolution (0: exact)", lo=0,
-      hi=1 << 32, unit="counts/rev"),
+      hi=COUNTS_MAX, unit="counts/rev"),
     S("encoder_noise", 0.0, "float", "noise of each encoder reading (standard deviation)",
-      lo=0.0, hi=1000.0, unit="counts"),
+      lo=0.0, hi=NOISE_MAX, unit="counts"),
     S("encoder_seed", 0, "int", "seed of the encoder noise", lo=0, hi=(1 << 31) - 1),
     S("realtime_priority", 50, "int",
       "realtime: SCHED_FIFO priority of the servo loop (a process of "
