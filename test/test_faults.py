@@ -505,6 +505,20 @@ def _recorded_run(tmp_path, *args):
         yield p, recorder[0], err
 
 
+def _communicate_or_fail(p, timeout, err):
+    """The run's stdout once it has ended; past timeout s it is stopped and the test fails with
+    the tail of its log."""
+    try:
+        return p.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+        pytest.fail(f"the run did not end within {timeout} s:\n{err.read_text()[-4000:]}")
+
+
 def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
     """The recorder is stopped (SIGSTOP) in a 20 s lockstep plan: the drives wait for it
     (its fivebar/recorder_progress) instead of outrunning it, the file holds every state of the
@@ -522,7 +536,7 @@ def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
             time.sleep(2.0)
         finally:
             os.kill(recorder, signal.SIGCONT)
-        out, _ = p.communicate(timeout=280)
+        out = _communicate_or_fail(p, 220, err)
     text = err.read_text()
     assert p.returncode == 0, text[-3000:]
     s = json.loads(out)
@@ -575,22 +589,35 @@ def test_a_stale_suite_in_the_domain_is_another_source(tmp_path):
             p.stop()
 
 
+def _sigint_as_in_a_terminal():
+    """SIGINT at its default, as for a command typed in a terminal: a shell without job control
+    (a CI runner's) starts its background jobs with SIGINT ignored, and the child inherits that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _sigint_ignored():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def test_an_early_stop_leaves_no_traceback():
     """SIGINT just after `fivebar run` has started its nodes, while they are still importing:
-    exit 130, no KeyboardInterrupt traceback from any child; and SIGINT while the command itself
+    exit 130, no KeyboardInterrupt traceback from any child; SIGINT right after its first line
+    when it was started with SIGINT ignored (a background job): 130, nothing started (before:
+    lost until rclpy was up, and the run went on to exit 0); and SIGINT while the command itself
     is still loading: 130, quietly."""
     d = domain_id()
-    for after in ("ROS_DOMAIN_ID=", None):
+    for after, wait, disposition in (("ROS_DOMAIN_ID=", 1.0, _sigint_as_in_a_terminal),
+                                     ("ROS_DOMAIN_ID=", 0.0, _sigint_ignored),
+                                     (None, 0.3, _sigint_as_in_a_terminal)):
         log = open(os.devnull, "w")
         p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D"], stdout=log,
-                             stderr=subprocess.PIPE, text=True, env=env(d))
-        if after is None:
-            time.sleep(0.3)
-        else:           # the nodes are started right after this line; they import for ~2 s
+                             stderr=subprocess.PIPE, text=True, env=env(d),
+                             preexec_fn=disposition)
+        if after is not None:   # the nodes are started right after this line; they import ~2 s
             assert after in p.stderr.readline()
-            time.sleep(1.0)
+        time.sleep(wait)
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
         log.close()
-        assert p.returncode == 130, err[-3000:]
+        assert p.returncode == 130, (after, wait, err[-3000:])
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]

@@ -246,6 +246,30 @@ RECORDER_CATCH_UP_S = 60.0
 TEARDOWN_S = 300.0
 
 
+class Interrupts:
+    """The first SIGINT or SIGTERM since the command began, taken from its first line on (also
+    where the shell left SIGINT ignored, as for a background job): a run that is still starting
+    ends with 130 or 143 as surely as one that is running. Restores the old handlers on exit."""
+
+    def __init__(self):
+        self.signum = 0
+        self._old = {}
+
+    def __enter__(self):
+        self._old = {s: signal.signal(s, self._take) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def _take(self, signum, frame):
+        self.signum = self.signum or signum
+
+    def __call__(self) -> int:
+        return self.signum
+
+
 def _watchdog(timeout):
     """However the run's teardown goes, the process ends: past timeout + TEARDOWN_S every thread's
     traceback goes to stderr and the process exits with status 1."""
@@ -269,6 +293,11 @@ def _run_commands(args, ros, ns):
 
 
 def cmd_run(args):
+    with Interrupts() as interrupted:
+        return _run(args, interrupted)
+
+
+def _run(args, interrupted):
     import tempfile
 
     from fivebar_planner.plan import PlanError
@@ -301,7 +330,7 @@ def cmd_run(args):
           flush=True)
     if args.json:
         keep_stdout_for_json()
-    sup = RunSupervisor(args, cmds, env, domain, ns)
+    sup = RunSupervisor(args, cmds, env, domain, ns, interrupted)
     return sup.finish(sup.run())
 
 
@@ -312,13 +341,13 @@ class RunSupervisor:
 
     WHO = "fivebar run"
 
-    def __init__(self, args, cmds, env, domain, ns):
+    def __init__(self, args, cmds, env, domain, ns, interrupted):
         self.args, self.cmds, self.env, self.domain, self.ns = args, cmds, env, domain, ns
+        self.interrupted = interrupted  # () -> the number of the signal that stops the run
         self.log = sys.stderr
         self.procs = []
         self.started = None             # wall time of the first period the observer saw
         self.recorder_failed = None     # its exit status
-        self.interrupted = 0          # the number of the signal that stops the run
         self.preflight = {}             # another suite's publishers found before the start
         self.t0 = time.monotonic()
         self.wall = 0.0
@@ -361,6 +390,7 @@ class RunSupervisor:
         """Start, observe, drain and stop: the status of the run so far (observe())."""
         import rclpy
         from rclpy.experimental import EventsExecutor
+        from rclpy.signals import SignalHandlerOptions
 
         from .. import monitor as mon_mod
         from .. import shm
@@ -370,10 +400,9 @@ class RunSupervisor:
         segments = shm.RunSegments()
         ns = self.ns
         remap = ["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []
-        rclpy.init(args=["fivebar_run"] + remap)
+        rclpy.init(args=["fivebar_run"] + remap, signal_handler_options=SignalHandlerOptions.NO)
         self.mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=self.args.digest,
                                    commands=self.args.digest, streams=not self.args.record)
-        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         self.ex = EventsExecutor()
         self.ex.add_node(self.mon)
         code = 0
@@ -388,13 +417,15 @@ class RunSupervisor:
                               f"; nothing started")
                     return status.FOREIGN
             for name, cmd in self.cmds:
+                if self.interrupted():
+                    break
                 p = subprocess.Popen(cmd, env=self.env, stdin=subprocess.DEVNULL,
                                      start_new_session=True, preexec_fn=die_with_parent)
                 self.procs.append((name, p))
                 if name == "recorder":
                     time.sleep(0.5)
             code = observe(self.mon, self.ex, self.args.timeout, self.WHO, self.log,
-                           lambda: self.interrupted, self.check,
+                           self.interrupted, self.check,
                            lambda: segments.note([os.getpid()] + self._alive_pids()))
             self.wall = time.monotonic() - (self.started or self.t0)
             drain(self.mon, self.ex, code)
@@ -404,8 +435,6 @@ class RunSupervisor:
             self.mon.check_sources()
             stop_all(self.procs, spin=lambda: self.ex.spin_once(timeout_sec=0.02))
             segments.finish()
-            for s, h in old.items():
-                signal.signal(s, h)
         return code
 
     def _await_recorder(self):
@@ -424,7 +453,7 @@ class RunSupervisor:
         if not self.args.external_drives:
             topics += ["joint_states", "fivebar/end_effector"]
         end = time.monotonic() + PREFLIGHT_S
-        while time.monotonic() < end:
+        while time.monotonic() < end and not self.interrupted():
             _spin_for(self.ex, 0.1)
             names = [self.mon.resolve_topic_name(t) for t in topics]
             found = {t: n for t in names if (n := self.mon.count_publishers(t))}
@@ -450,9 +479,6 @@ class RunSupervisor:
             os.unlink(path)
             return None
         return path
-
-    def _on_signal(self, signum, frame):
-        self.interrupted = signum
 
     def _alive_pids(self):
         return [p.pid for _, p in self.procs if p.poll() is None]
@@ -619,8 +645,14 @@ def drain(mon, ex, code):
 def cmd_watch(args):
     """Observe a running suite until its plan is done (or its drives fail), then summarise it
     with the exit status of `fivebar run`: what the launch file runs beside the nodes."""
+    with Interrupts() as interrupted:
+        return _watch(args, interrupted)
+
+
+def _watch(args, interrupted):
     import rclpy
     from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from .. import monitor as mon_mod
     ns = args.namespace.strip("/")
@@ -630,25 +662,19 @@ def cmd_watch(args):
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if args.json:
         keep_stdout_for_json()
-    rclpy.init(args=["fivebar_watch"] + (["--ros-args", "-r",
-                                          f"/clock:=/{ns}/clock"] if ns else []))
+    remap = ["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []
+    rclpy.init(args=["fivebar_watch"] + remap, signal_handler_options=SignalHandlerOptions.NO)
     mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "")
     ex = EventsExecutor()
     ex.add_node(mon)
-    stop = []
-    old = {sg: signal.signal(sg, lambda signum, _: stop.append(signum))
-           for sg in (signal.SIGINT, signal.SIGTERM)}
     try:
-        code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr,
-                       lambda: stop[0] if stop else 0)
+        code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr, interrupted)
         drain(mon, ex, code)
         if code == 0 and mon.recorded_until is not None:       # a recorder beside the suite
-            await_recorder(mon, ex, "fivebar watch", sys.stderr, lambda: bool(stop))
+            await_recorder(mon, ex, "fivebar watch", sys.stderr, lambda: bool(interrupted()))
         summary = mon_mod.summarize_run(mon)
         summary["cross_talk"] = cross_talk(mon, summary)
     finally:
-        for sg, h in old.items():
-            signal.signal(sg, h)
         _close(ex, mon)
     if not args.json:
         summary.setdefault("sim_time", summary.get("t_last", 0.0))
