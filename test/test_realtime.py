@@ -9,11 +9,6 @@ import pytest
 from rosutil import domain_id, env, fivebar, node, wait_for
 
 
-REALTIME_STOP_AT_1S = (
-    "open bug: under load a realtime run's commands sometimes stop at t = 1.0 s (underrun at "
-    "1.01 s, the run ends 1; 2 of 4 CI runs on 2026-12-16, never in isolation); its cause is "
-    "not found yet (no rejection is logged): see the closing note of 2026-12-16")
-
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 
@@ -118,7 +113,6 @@ def test_lockstep_stall_is_reported_then_resumes():
         sim.stop()
 
 
-@pytest.mark.skip(reason=REALTIME_STOP_AT_1S)
 def test_realtime_applies_exactly_the_lockstep_commands(case_d_live):
     """Streamed ahead, every command is in the drive before its period: the realtime run
     publishes the same joint states as lockstep (gains 0), byte for byte (the digest), with no

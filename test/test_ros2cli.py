@@ -16,11 +16,6 @@ import pytest
 from rosutil import BIN, domain_id, env, node, wait_for
 
 
-REALTIME_STOP_AT_1S = (
-    "open bug: under load a realtime run's commands sometimes stop at t = 1.0 s (underrun at "
-    "1.01 s, the run ends 1; 2 of 4 CI runs on 2026-12-16, never in isolation); its cause is "
-    "not found yet (no rejection is logged): see the closing note of 2026-12-16")
-
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 ROS2 = os.path.join(BIN, "ros2")
 TOOLS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "ros2-tools")
@@ -208,7 +203,6 @@ def test_ros2_topic_echo_of_every_topic():
             p.stop()
 
 
-@pytest.mark.skip(reason=REALTIME_STOP_AT_1S)
 def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
     """The graph of a `fivebar run` (its own ROS_DOMAIN_ID, as it prints) as ros2cli lists it:
     the four nodes, the suite's topics, a parameter read back; the run then ends cleanly on

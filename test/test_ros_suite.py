@@ -261,3 +261,40 @@ def test_a_plant_stop_ends_the_run_with_its_reason():
     assert r.returncode == 1, r.stderr[-3000:]
     assert "the drives report an error: plant stopped: simulation stopped at t = 1.0" in r.stderr
     assert "no end of plan" not in r.stderr
+
+
+def test_the_sweep_takes_what_no_executor_event_announced():
+    """A reader whose executor is never told of new data (the events executor's failure after a
+    stop and continue) still gets every message, in order, typed or raw, from the sweep; and
+    an executor spun afterwards delivers none of them a second time."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from std_msgs.msg import Header
+
+    from fivebar_common.ros_node import QOS_STREAM, sweep_of
+
+    os.environ.update(env(domain_id()))
+    rclpy.init()
+    try:
+        a, b = rclpy.create_node("sweep_writer"), rclpy.create_node("sweep_reader")
+        pub = a.create_publisher(Header, "sweep_test", QOS_STREAM)
+        typed, raw = [], []
+        b.create_subscription(Header, "sweep_test", lambda m: typed.append(m.frame_id), QOS_STREAM)
+        b.create_subscription(Header, "sweep_test", raw.append, QOS_STREAM, raw=True)
+        assert wait_for(lambda: pub.get_subscription_count() == 2, timeout=10)
+        for i in range(50):
+            pub.publish(Header(frame_id=str(i)))
+        sweep = sweep_of(b)
+        assert wait_for(lambda: sweep() or len(typed) == len(raw) == 50, timeout=10)
+        assert typed == [str(i) for i in range(50)] and sweep.count == 100
+        assert all(isinstance(r, bytes) for r in raw)
+        ex = EventsExecutor()
+        ex.add_node(b)
+        for _ in range(20):
+            ex.spin_once(timeout_sec=0.01)
+        assert len(typed) == len(raw) == 50
+        pub.publish(Header(frame_id="50"))
+        assert wait_for(lambda: len(typed) == 51, spin=lambda: ex.spin_once(timeout_sec=0.02))
+        ex.remove_node(b)
+    finally:
+        rclpy.try_shutdown()

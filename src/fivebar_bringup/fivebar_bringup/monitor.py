@@ -14,7 +14,7 @@ from fivebar_common import cdr
 from fivebar_common.ros_interface import PROGRESS_TOPIC, stamp_to_ns, status_namespace
 
 from .analysis import commands_of, joint_states_digest
-from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM
+from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM, sweep_of
 
 
 class Monitor(Node):
@@ -58,6 +58,7 @@ class Monitor(Node):
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, QOS_STREAM)
         self.recorded_until = None      # stamp up to which the recorder has taken the streams
         self.create_subscription(Header, PROGRESS_TOPIC, self._progress, 10)
+        sweep_of(self)
 
     def _progress(self, m):
         t = m.stamp.sec * 1_000_000_000 + m.stamp.nanosec

@@ -26,14 +26,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from fivebar_common import cdr
 from fivebar_common.ros_interface import PROGRESS_STREAMS, PROGRESS_TOPIC
-from fivebar_common.ros_node import QOS_OBSERVE, main_for
+from fivebar_common.ros_node import QOS_OBSERVE, main_for, sweep_of
 
 from . import mcap_io
 from .topic_tools import message_class
-
-
-SWEEP_S = 0.5          # s of wall time between direct takes from every reader (see sweep)
-SWEEP_MAX = 20000      # messages per reader and sweep: a writer's whole history
 
 
 class RecorderError(RuntimeError):
@@ -115,8 +111,6 @@ class Recorder(Node):
         self.channels = {}
         self.schemas = {}
         self.counts = {}
-        self.subs = []
-        self.swept = 0
         self.first_ns = None
         self.last_ns = 0
         self.failed = None
@@ -131,7 +125,7 @@ class Recorder(Node):
         self._progress_msg = Header(frame_id=self.get_fully_qualified_name())
         self._last = {}
         self.create_timer(0.1, self.report_progress, clock=wall)
-        self.create_timer(SWEEP_S, self.sweep, clock=wall)
+        self._sweep = sweep_of(self)
         self.discover()
         self.get_logger().info(f"recording to {self.path} ({opts.compression}, flush every "
                                f"{opts.flush_interval:g} s)")
@@ -167,19 +161,6 @@ class Recorder(Node):
             ns = min(cdr.Reader(data).time() for data in self._last.values())
             self._progress_msg.stamp.sec, self._progress_msg.stamp.nanosec = divmod(ns, 10 ** 9)
             self._progress.publish(self._progress_msg)
-
-    def sweep(self):
-        """Take what is waiting in each reader without an executor event. After the process was
-        stopped (SIGSTOP) and continued while its writers kept publishing, the events executor
-        was sometimes never told of new data again: the recorder took nothing more, for good."""
-        for sub, cb in self.subs:
-            for _ in range(SWEEP_MAX):
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, True)
-                if got is None:
-                    break
-                self.swept += 1
-                cb(got[0])
 
     def discover(self):
         last = self.opts.last and self.resolve_topic_name(self.opts.last)
@@ -218,7 +199,7 @@ class Recorder(Node):
                              reliability=ReliabilityPolicy.RELIABLE if reliable
                              else ReliabilityPolicy.BEST_EFFORT)
             cb = self._writer_for(topic, cid)
-            self.subs.append((self.create_subscription(cls, topic, cb, qos, raw=True), cb))
+            self.create_subscription(cls, topic, cb, qos, raw=True)
 
     def _writer_for(self, topic, cid):
         clock = self.get_clock()
@@ -283,7 +264,8 @@ class Recorder(Node):
         self.get_logger().info(f"wrote {total} messages on {len(self.channels)} topics to "
                                f"{self.path}; recorder CPU {cpu:.3f} s over {wall:.3f} s "
                                f"({100 * cpu / wall:.1f}% of one core)"
-                               + (f"; {self.swept} taken by the sweep" if self.swept else ""))
+                               + (f"; {self._sweep.count} taken by the sweep"
+                                  if self._sweep.count else ""))
 
 
 def main(argv=None):

@@ -1,6 +1,7 @@
 """Shared plumbing of the fivebar nodes (rclpy): QoS, parameters, rejections, the spin loop."""
 from __future__ import annotations
 
+import faulthandler
 import gc
 import math
 import signal
@@ -249,11 +250,57 @@ def guarded(node, rejects, fn):
     return cb
 
 
+SWEEP_S = 0.5          # s of wall time between direct takes from every reader (see Sweep)
+SWEEP_MAX = 20000      # messages per reader and sweep: a writer's whole history
+
+
+class Sweep:
+    """Every SWEEP_S of wall time, take what waits in each of a node's readers without an
+    executor event and hand it to the subscription's callback. The events executor was seen
+    never to be told of new data again on a reader (after its process was stopped and continued
+    while the writers kept publishing): without the sweep such a reader takes nothing more, for
+    good; with it, it lags by at most SWEEP_S. `count` is the number of messages it took."""
+
+    def __init__(self, node):
+        from rclpy.clock import Clock, ClockType
+
+        self.node = node
+        self.count = 0
+        node._fivebar_sweep = self
+        node.create_timer(SWEEP_S, self, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def __call__(self):
+        from rclpy.subscription import Subscription
+
+        for sub in list(self.node.subscriptions):
+            for _ in range(SWEEP_MAX):
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                if got is None:
+                    break
+                self.count += 1
+                if sub._callback_type is Subscription.CallbackType.MessageOnly:
+                    sub.callback(got[0])
+                else:
+                    sub.callback(*got)
+
+
+def sweep_of(node) -> Sweep:
+    """The node's Sweep (made on first use)."""
+    return getattr(node, "_fivebar_sweep", None) or Sweep(node)
+
+
 _STOP = []
 _WAKE = []
+# a node still alive this long after SIGINT/SIGTERM prints every thread's traceback to stderr
+# ("Timeout (0:00:06)!"), so that a shutdown that hangs until fivebar run's SIGKILL (at 10 s) says
+# where it hangs
+STOP_GRACE_S = 6.0
 
 
 def _on_signal(signum, frame):
+    if not _STOP:
+        faulthandler.dump_traceback_later(STOP_GRACE_S)
     _STOP.append(signum)
     for f in _WAKE:
         if not f.done():
@@ -274,6 +321,7 @@ def spin(nodes, should_stop=None):
 
     ex = EventsExecutor()
     for n in nodes:
+        sweep_of(n)
         ex.add_node(n)
     stop = Future()
     _WAKE.append(stop)

@@ -27,7 +27,7 @@ from fivebar_common.clock_guard import ClockGuard
 from fivebar_common.ros_interface import (COMMAND_JOINTS, FRAME, SETPOINT_CHANNELS, MessageError,
                                           sec_to_ns, setpoint_jet, window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects,
-                                     Sources, guarded, main_for)
+                                     Sources, guarded, main_for, sweep_of)
 
 from .feedforward import KAPPA_WINDOW, command_table, feedforward_jets
 from .kinematics import KinematicsError
@@ -362,7 +362,8 @@ class DynamicsNode(Node):
                 "clock_ticks_dropped": str(self.clock.rejected),
                 "plans_refused": str(self.plans_refused),
                 "non_finite_feedforward": str(self.nonfinite),
-                "commands": str(self.commands), "peak_command_1": f"{self.peak[0]:.9g}",
+                "commands": str(self.commands), "swept_messages": str(sweep_of(self).count),
+                "peak_command_1": f"{self.peak[0]:.9g}",
                 "peak_command_2": f"{self.peak[1]:.9g}"}
         if self.traj is not None:
             for i, cr in enumerate(self.traj.crossings, 1):

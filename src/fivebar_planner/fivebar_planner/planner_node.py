@@ -24,7 +24,7 @@ from fivebar_common.clock_guard import ClockGuard
 from fivebar_common.limits import MAX_PERIODS
 from fivebar_common.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, sec_to_ns
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED, QOS_STREAM, Params, Rejects, Sources,
-                                     guarded, main_for)
+                                     guarded, main_for, sweep_of)
 from fivebar_dynamics import jet
 from fivebar_dynamics.kinematics import leg_jets
 from fivebar_dynamics.params import ParameterError
@@ -169,7 +169,8 @@ class PlannerNode(Node):
         vals = {"plan_id": self.plan_id, "status": self.status,
                 "sent_until": f"{self.sent * self.period_ns * 1e-9:.6f}",
                 "clock_ticks_dropped": str(self.clock.rejected),
-                "clock_restarts": str(self.clock.restarts), "rejected": str(self.rejects.total)}
+                "clock_restarts": str(self.clock.restarts), "rejected": str(self.rejects.total),
+                "swept_messages": str(sweep_of(self).count)}
         foreign = self.sources.report(vals)
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: planner",
                               hardware_id="fivebar",

@@ -43,7 +43,7 @@ from fivebar_common import cdr
 from fivebar_common.ros_interface import (FRAME, JOINTS, LINKS, MOTORS, PROGRESS_TOPIC,
                                           MessageError, sec_to_ns, window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
-                                     guarded, main_for)
+                                     guarded, main_for, sweep_of)
 from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.robot_parameters import declare_drive, declare_robot
@@ -619,7 +619,8 @@ class JointSimNode(Node):
             "late_commands": str(dr["late"]), "duplicate_commands": str(dr["duplicates"]),
             "faults": str(dr["faults"]), "stalls": str(self.stalls),
             "buffered_periods": str(dr["buffered"]),
-            "rejected": str(self.rejects.total), "conflicting_commands": str(dr["conflicts"])})
+            "rejected": str(self.rejects.total), "conflicting_commands": str(dr["conflicts"]),
+            "swept_messages": str(sweep_of(self).count)})
         if self.link is not None:
             vals["servo_pid"] = str(self.proc.pid)
             vals["states_lost"] = str(self.servo_seen["lost"])
