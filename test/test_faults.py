@@ -254,7 +254,7 @@ def test_a_bag_of_two_robots_needs_a_namespace():
 
 
 def test_a_run_picks_a_free_domain():
-    from fivebar_bringup.cli.ros import DOMAINS, default_domain, domain_in_use
+    from fivebar_bringup.cli.domains import DOMAINS, default_domain, domain_in_use
     busy = DOMAINS[os.getpid() % len(DOMAINS)]            # where default_domain() starts looking
     p = node("planner_node", domain=busy)
     try:

@@ -1,5 +1,9 @@
-"""Exit statuses of every `fivebar` subcommand (README: exit status), named once."""
+"""Exit statuses of every `fivebar` subcommand (README: exit status), named once, and the policy
+that gives a run, a watch or a recording its status."""
 from __future__ import annotations
+
+import math
+import signal
 
 OK = 0
 FAILED = 1            # the run failed, the plant stopped, a write error
@@ -33,3 +37,67 @@ def of_recording(summary) -> int:
     if summary.get("incomplete"):
         return FAILED
     return of_goal(summary.get("reached_goal"))
+
+
+# exit codes of a child that the run stopped: clean, or ended by the stop while still importing
+STOPPED = (0, -signal.SIGINT, -signal.SIGTERM)
+
+
+def run_status(code, summary, who, log):
+    """The exit status of a run from its summary (README: exit status), printed when not 0."""
+    bad = {n: rc for n, rc in summary.get("exit_codes", {}).items()
+           if rc not in STOPPED and n != "recorder"}
+    if bad:
+        print(f"{who}: node(s) ended with a status: {bad}", file=log)
+        code = code or FAILED
+    if str((summary.get("sim") or {}).get("level")) == "2" and not code:
+        print(f"{who}: the drives report an error: {summary['sim'].get('message')}", file=log)
+        code = FAILED                # a latched fault, reported after the plan's end
+    if summary.get("cross_talk"):
+        print(f"{who}: messages from another source: {'; '.join(summary['cross_talk'])}", file=log)
+        code = code or FOREIGN
+    if summary.get("incomplete"):
+        drives = drives_verdict(summary)
+        print(f"{who}: the observed data is incomplete ({summary['incomplete']}): no verdict "
+              f"from it; {drives['text']}", file=log)
+        summary["drives_verdict"] = drives
+        code = code or FAILED
+    if code == 0 and not summary.get("reached_goal"):
+        code = GOAL_MISSED
+    if code:
+        print(f"{who}: exit status {code} ({TEXT.get(code, 'failed')})", file=log)
+    return code
+
+
+def drives_verdict(summary) -> dict:
+    """The goal judged from the drives' own report at the plan's end (their C), for a run whose
+    observers' data is incomplete."""
+    from fivebar_sim.metrics import GOAL_TOLERANCE
+    sim = summary.get("sim") or {}
+    try:
+        c = (float(sim["c_x"]), float(sim["c_y"]))
+        t = float(sim["sim_time"])
+    except (KeyError, TypeError, ValueError):
+        return {"reached_goal": None, "text": "the drives sent no report of C either"}
+    goal = summary.get("goal")
+    if goal is None or not all(math.isfinite(v) for v in c):
+        return {"reached_goal": None, "text": f"the drives report C = {c} at t = {t:g} s"}
+    d = math.hypot(c[0] - goal[0], c[1] - goal[1])
+    ok = d < GOAL_TOLERANCE
+    return {"reached_goal": ok, "goal_distance": d, "C": list(c), "t": t,
+            "text": f"the drives report C = ({c[0]:.6f}, {c[1]:.6f}) m at t = {t:g} s: goal "
+                    f"{'reached' if ok else 'NOT reached'} (distance {d:.3e} m)"}
+
+
+def cross_talk(mon, summary) -> list:
+    """What says that something besides this run's nodes published on its topics."""
+    out = [f"{n} publishers on {t}" for t, n in mon.check_sources().items()]
+    out += summary.get("recording_cross_talk", [])
+    if mon.bad_messages:
+        out.append(f"{mon.bad_messages} malformed plan or status message(s)")
+    for who, key, what in (("sim", "conflicting_commands", "conflicting drive commands"),
+                           ("dynamics", "plans_refused", "plans refused while one was running")):
+        n = int(summary.get(who, {}).get(key, 0) or 0)
+        if n:
+            out.append(f"{n} {what}")
+    return out

@@ -1,0 +1,53 @@
+"""The ROS_DOMAIN_ID of a run: its processes' environment, and a domain that no participant
+on this host uses."""
+from __future__ import annotations
+
+import os
+import sys
+
+from .common import UsageError
+
+
+def ros_env(domain_id):
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    prefix = sys.prefix
+    paths = env.get("AMENT_PREFIX_PATH", "")
+    if prefix not in paths.split(os.pathsep):
+        env["AMENT_PREFIX_PATH"] = prefix + (os.pathsep + paths if paths else "")
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    # publish in the caller's thread: lower and steadier loop latency than the asynchronous default
+    env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
+    return env
+
+
+DOMAINS = range(100, 233)
+
+
+def domain_in_use(domain: int) -> bool:
+    """A DDS participant of this host is in the domain: a UDP port of the domain's range
+    (7400 + 250 d .. + 249, the RTPS port mapping) is bound (/proc/net/udp, udp6)."""
+    lo, hi = 7400 + 250 * domain, 7400 + 250 * domain + 249
+    for name in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(name) as f:
+                next(f)
+                for line in f:
+                    port = int(line.split()[1].rsplit(":", 1)[1], 16)
+                    if lo <= port <= hi:
+                        return True
+        except (OSError, StopIteration, ValueError, IndexError):
+            continue
+    return False
+
+
+def default_domain():
+    """A domain in 100..232 that no participant on this host uses (first free one from a
+    pid-dependent start); UsageError when all are taken."""
+    start = os.getpid() % len(DOMAINS)
+    for i in range(len(DOMAINS)):
+        d = DOMAINS[(start + i) % len(DOMAINS)]
+        if not domain_in_use(d):
+            return d
+    raise UsageError("no free ROS_DOMAIN_ID in 100..232 on this host: give one with --domain-id")

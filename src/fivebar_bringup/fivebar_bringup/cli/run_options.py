@@ -1,0 +1,134 @@
+"""`fivebar run`'s options: the drive host's settings as options (one table:
+fivebar_sim.settings), the parameter files and command-line overrides given to the nodes, and
+the checks of all of them before anything starts."""
+from __future__ import annotations
+
+import math
+import os
+import re
+
+from fivebar_dynamics.params import ParameterError
+from fivebar_sim.settings import SETTINGS as DRIVE_HOST
+
+from ..bringup import observers, parameter_files, plan_parameters
+from .common import UsageError
+
+
+def config_dir():
+    """The installed config/ (share/fivebar_bringup/config), else the package source's."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        d = os.path.join(get_package_share_directory("fivebar_bringup"), "config")
+        if os.path.isfile(os.path.join(d, "suite.yaml")):
+            return d
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the checkout
+        pass
+    here = os.path.dirname(os.path.abspath(__file__))
+    return os.path.normpath(os.path.join(here, "..", "..", "config"))
+
+
+# the drive host's settings that `fivebar run` takes as options (from fivebar_sim.settings)
+RUN_SETTING_NAMES = ("mode", "rate", "hold", "torque_limit", "kp", "kd", "kp_link", "kd_link")
+RUN_SETTINGS = tuple(s for s in DRIVE_HOST if s.name in RUN_SETTING_NAMES)
+
+
+def option_name(s) -> str:
+    return "--" + s.name.replace("_", "-")
+
+
+def add_setting_option(group, s):
+    """An argparse option for a setting: its type, arity and choices, its doc line, unit and
+    range as help (the value is checked by the setting itself)."""
+    kw = {"help": f"{s.description}" + (f" [{s.unit}]" if s.unit else "")
+          + f"; valid: {s.valid_text()}", "dest": s.name}
+    if s.choices is not None:
+        kw["choices"] = s.choices
+    elif s.kind == "floats":
+        kw.update(nargs=s.length or "+", type=float,
+                  metavar=tuple(f"J{i + 1}" for i in range(s.length)) if s.length else "V")
+    elif s.kind in ("float", "int"):
+        kw["type"] = float if s.kind == "float" else int
+    group.add_argument(option_name(s), **kw)
+
+
+def _shown(v):
+    return " ".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)
+
+
+def overrides(args, spec, given_plan):
+    """{node: {parameter: value}} of what the user gave on the command line (nothing else: the
+    parameter files keep their say on the rest)."""
+    sets = {"planner_node": {}, "dynamics_node": {}, "joint_sim_node": {}}
+    if given_plan:
+        for n, v in plan_parameters(spec).items():
+            sets[n].update(v)
+    from ..parameters import node_settings
+    for s in RUN_SETTINGS:
+        v = getattr(args, s.name)
+        if v is not None:
+            for n in sets:
+                if s.name in node_settings(n):
+                    sets[n][s.name] = list(v) if isinstance(v, tuple) else v
+    sim = sets["joint_sim_node"]
+    sim["wait_for_subscribers"] = observers(bool(args.record), monitor=not args.record)
+    return sets
+
+
+def node_args(args, cfg, overrides_file):
+    ros = ["--ros-args"] + [a for f in parameter_files(cfg) for a in ("--params-file", f)]
+    for f in args.params_file:
+        if not os.path.isfile(f):
+            raise UsageError(f"--params-file {f}: no such file")
+        ros += ["--params-file", f]
+    return ros + ["--params-file", overrides_file]
+
+
+def write_overrides(path, sets):
+    """The command line's settings as a parameter file whose sections match the nodes in any
+    namespace (/**/name), loaded last so that they win."""
+    import yaml
+    doc = {f"/**/{n}": {"ros__parameters": v} for n, v in sets.items() if v}
+    with open(path, "w") as f:
+        yaml.safe_dump(doc, f, sort_keys=True)
+
+
+NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def _finite(name, v, lo, hi=math.inf, lo_open=False):
+    if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+        rng = f"{'>' if lo_open else '>='} {lo:g}" + (f" and <= {hi:g}" if math.isfinite(hi)
+                                                      else "")
+        raise UsageError(f"{name} {v!r} is invalid: must be a finite number {rng}")
+
+
+def check_run_args(args):
+    """The run's own options, before anything starts (the nodes check their parameters again)."""
+    for s in RUN_SETTINGS:
+        v = getattr(args, s.name)
+        if v is not None:
+            try:
+                setattr(args, s.name, s.check(v))
+            except ParameterError:
+                raise UsageError(f"{option_name(s)} {_shown(v)} is invalid: must be "
+                                 f"{s.valid_text()}") from None
+    _finite("--timeout", args.timeout, 0.0, lo_open=True)
+    ns = args.namespace.strip("/")
+    if ns and not NAME.fullmatch(ns):
+        raise UsageError(f"--namespace {args.namespace!r} is invalid: ROS names are letters, "
+                         f"digits and '_' separated by '/', not starting with a digit")
+    if args.record:
+        from types import SimpleNamespace
+
+        from ..recorder import RecorderError, check_output
+        try:
+            check_output(SimpleNamespace(output=args.record, bag_dir=None,
+                                         overwrite=args.overwrite))
+        except RecorderError as e:
+            raise UsageError(f"--record: {e}") from None
+    from ..parameters import check_file
+    for f in args.params_file:
+        try:
+            check_file(f)
+        except ParameterError as e:
+            raise UsageError(f"--params-file {f}: {e}") from None
