@@ -12,7 +12,8 @@ from scipy.integrate import solve_ivp
 
 from fivebar_dynamics.params import RobotParams
 from fivebar_planner.plan import build_plan, case_spec
-from fivebar_sim.plant import N_INPUT, Plant, rhs
+from fivebar_sim.plant import Plant
+from fivebar_sim.plant_kernels import N_INPUT, rhs
 from fivebar_sim.simulate import period_commands, plan_torque
 
 

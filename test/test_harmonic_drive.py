@@ -9,7 +9,8 @@ from fivebar_dynamics import harmonic_drive as hd
 from fivebar_dynamics.feedforward import feedforward
 from fivebar_dynamics.harmonic_drive import ARCMIN, DriveParams
 from fivebar_dynamics.params import ParameterError, RobotParams
-from fivebar_sim.plant import Plant, _spring, pack
+from fivebar_sim.plant import Plant
+from fivebar_sim.plant_kernels import _spring, pack
 from fivebar_sim.simulate import GAINS, SimConfig, simulate
 
 CAT = DriveParams.catalog()

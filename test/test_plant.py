@@ -6,7 +6,8 @@ import pytest
 
 from fivebar_dynamics.feedforward import feedforward
 from fivebar_dynamics.kinematics import KinematicsError, leg_jets
-from fivebar_sim.plant import N_INPUT, N_STATE, Plant, PlantError, integrate, pack, rhs
+from fivebar_sim.plant import Plant, PlantError
+from fivebar_sim.plant_kernels import N_INPUT, N_STATE, integrate, pack, rhs
 from fivebar_sim.simulate import SimConfig, simulate
 
 

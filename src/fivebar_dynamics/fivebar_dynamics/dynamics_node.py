@@ -166,7 +166,7 @@ class DynamicsNode(Node):
         if self.plan_span is None:
             return True
         k = np.unique(np.linspace(*self.plan_span, samples) // self.period_ns).astype(np.int64)
-        ours = self.table["C"][np.clip(k - self.t_start_ns // self.period_ns, 0, self.table["n"])]
+        ours = self.table.C[np.clip(k - self.t_start_ns // self.period_ns, 0, self.table.n)]
         x, y = self._candidate_path(plan_id, k * self.period_ns)
         return bool(np.max(np.hypot(ours[:, 0] - x, ours[:, 1] - y)) <= MATCH_TOL)
 
@@ -195,7 +195,7 @@ class DynamicsNode(Node):
         rigid = self._rigid(traj)
         drive = None if rigid else self.drive_params
         self.table = tb = command_table(self.p, traj, self.period, self.hold, rigid, drive)
-        cmd, n = tb["cmd"], tb["n"]
+        cmd, n = tb.cmd, tb.n
         self.traj = traj
         self.t_start_ns = sec_to_ns(t_start)
         self.plan_id = plan_id
@@ -203,7 +203,7 @@ class DynamicsNode(Node):
         self.plan_span = None
         self._served.clear()
         flags = ("; torques unbounded near a crossing whose condition is not met"
-                 if tb["unbounded"].any() else "")
+                 if tb.unbounded.any() else "")
         finite = cmd[np.isfinite(cmd).all(axis=1)]
         self.get_logger().info(f"following plan {plan_id}: {n} periods, peak |tau| "
                                f"{np.max(np.abs(finite), initial=0.0):.4g} N m{flags}")
@@ -275,9 +275,9 @@ class DynamicsNode(Node):
         if tb is None:
             return np.full(len(stamps), -1)
         rel = stamps - self.t_start_ns
-        k = np.clip(rel // self.period_ns, 0, tb["n"])
+        k = np.clip(rel // self.period_ns, 0, tb.n)
         n = len(SETPOINT_CHANNELS) // 5
-        off_path = np.hypot(values[:, 0] - tb["C"][k, 0], values[:, n] - tb["C"][k, 1])
+        off_path = np.hypot(values[:, 0] - tb.C[k, 0], values[:, n] - tb.C[k, 1])
         on = (rel % self.period_ns == 0) & (off_path <= MATCH_TOL)
         if not on.all() and not quiet:
             bad = int(stamps[np.argmin(on)])
@@ -303,12 +303,12 @@ class DynamicsNode(Node):
                 self.plan_span = (first, last)
             else:
                 self.plan_span = (min(self.plan_span[0], first), max(self.plan_span[1], last))
-            ref[on] = np.hstack([tb["qa"][k], tb["qad"][k], tb["q"][k], tb["qd"][k]])
-            tau[on] = tb["cmd"][k]
-            ffp[on] = np.hstack([tb["qa"][k], tb["q"][k]])
-            ffv[on] = np.hstack([tb["qad"][k], tb["qd"][k]])
-            ffe[on] = np.hstack([tb["tau"][k], tb["W"][k]])
-            self.kappa2 = float(tb["kappa2"][k[-1]])
+            ref[on] = np.hstack([tb.qa[k], tb.qad[k], tb.q[k], tb.qd[k]])
+            tau[on] = tb.cmd[k]
+            ffp[on] = np.hstack([tb.qa[k], tb.q[k]])
+            ffv[on] = np.hstack([tb.qad[k], tb.qd[k]])
+            ffe[on] = np.hstack([tb.tau[k], tb.W[k]])
+            self.kappa2 = float(tb.kappa2[k[-1]])
             self.served["plan"] += int(on.sum())
         for i in np.flatnonzero(~on):
             rigid = self._rigid(None)

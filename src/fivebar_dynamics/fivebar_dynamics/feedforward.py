@@ -21,6 +21,7 @@ values grow without bound as they must: nothing is clamped; those instants are f
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -108,9 +109,29 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | No
     return qa, tau
 
 
+class FeedforwardJets(NamedTuple):
+    """The feedforward at one jet of C (each a pair of jets, one per leg, unless said).
+
+    Attributes
+    ----------
+    q : link angles q_1, q_2 (rad) and their derivatives
+    qa : motor angles q_a (rad), eq. (24a)
+    tau : motor torques (N m), eq. (25)
+    W : link torques (N m)
+    kappa2 : the normalised type 2 measure (R x S) / (L2 L3), value only
+    wrench : the wrench jets (dynamics.wrench_jets) it was computed from
+    """
+    q: tuple
+    qa: tuple
+    tau: tuple
+    W: tuple
+    kappa2: object
+    wrench: object
+
+
 def feedforward_jets(p: RobotParams, c, rigid: bool | None = None, nu_fn=None,
-                     drive: DriveParams | None = None):
-    """Core for one jet of C (floats or arrays): (q, qa, tau, W, kappa2, wrench jets) as jets.
+                     drive: DriveParams | None = None) -> FeedforwardJets:
+    """Core for one jet of C (floats or arrays): the feedforward's jets (FeedforwardJets).
 
     nu_fn(w) may supply the bar ratios (the crossing limit); by default plain division.
     """
@@ -127,7 +148,7 @@ def feedforward_jets(p: RobotParams, c, rigid: bool | None = None, nu_fn=None,
     W = link_torque(w, nu)
     q = (lj.q1, lj.q2)
     qa, tau = torques_from_link(p, q, W, rigid, drive)
-    return q, qa, tau, W, w.Dn[0] / (p.L2 * p.L3), w
+    return FeedforwardJets(q, qa, tau, W, w.Dn[0] / (p.L2 * p.L3), w)
 
 
 def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = None,
@@ -193,20 +214,47 @@ def period_commands(torque_of_t, t_k, period: float, hold: str):
     return acc
 
 
+@dataclass(frozen=True)
+class CommandTable:
+    """What the dynamics node sends per period k = 0..n (rows; later periods use row n, at rest
+    at the goal), each column per motor or joint (1, 2).
+
+    Attributes
+    ----------
+    cmd : (n+1, 2) the period's torque command (N m, per the hold)
+    qa, qad : (n+1, 2) motor reference q_a (rad) and its rate (rad/s) at t_k
+    q, qd : (n+1, 2) link reference q_d (rad) and its rate (rad/s) at t_k
+    tau, W : (n+1, 2) feedforward motor torque and link torque at t_k (N m)
+    kappa2 : (n+1,) the normalised type 2 measure at t_k
+    C : (n+1, 2) the end effector on the plan at t_k (m)
+    n : the plan's periods, T / period
+    unbounded : (n+1,) instants near a crossing whose condition is not met
+    """
+    cmd: np.ndarray
+    qa: np.ndarray
+    qad: np.ndarray
+    tau: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    W: np.ndarray
+    kappa2: np.ndarray
+    C: np.ndarray
+    n: int
+    unbounded: np.ndarray
+
+
 def command_table(p: RobotParams, traj, period: float, hold: str, rigid=None,
-                  drive: DriveParams | None = None) -> dict:
-    """What the dynamics node sends per period k = 0..n (n = T / period; later periods use row
-    n, at rest at the goal): cmd (torque), qa, qad (motor reference), q, qd (link reference) at
-    t_k, and tau, W, kappa2, C of the feedforward there."""
+                  drive: DriveParams | None = None) -> CommandTable:
+    """The CommandTable of a trajectory at the control period (s) and hold ('zoh', 'foh')."""
     n = int(round(traj.T / period))
     tk = np.arange(n + 1) * period
     cmd = period_commands(lambda t: torque_along(p, traj, t, rigid, drive), tk, period, hold)
     ff = feedforward(p, traj, np.minimum(tk, traj.T), rigid=rigid, drive=drive)
     c = traj.c_jet(np.minimum(tk, traj.T), 0)
-    return dict(cmd=cmd, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(), tau=ff.tau[0].T.copy(),
-                q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(), W=ff.W[0].T.copy(),
-                kappa2=ff.kappa2, C=np.column_stack([c[0][0], c[1][0]]), n=n,
-                unbounded=ff.unbounded)
+    return CommandTable(cmd=cmd, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(),
+                        tau=ff.tau[0].T.copy(), q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(),
+                        W=ff.W[0].T.copy(), kappa2=ff.kappa2,
+                        C=np.column_stack([c[0][0], c[1][0]]), n=n, unbounded=ff.unbounded)
 
 
 class FeedforwardEvaluator:

@@ -20,8 +20,8 @@ so the breakpoints stay at the catalog's deflections (T1/K1 = 1.65 arcmin). Lost
 L adds a soft first segment |e| < L/2 of stiffness lost_motion_stiffness x the next one. With
 the linear curve and no lost motion T = k e exactly.
 
-Plain Python (scalar kernels that plant.py compiles with numba) and numpy (the feedforward's
-jets); no rclpy.
+Plain Python (scalar kernels that plant_kernels.py compiles with numba) and numpy (the
+feedforward's jets); no rclpy.
 """
 from __future__ import annotations
 
@@ -214,7 +214,7 @@ def _pair(name, v):
 PAPER = DriveParams()          # the paper's linear springs (the defaults)
 
 
-# --- scalar kernels (plant.py compiles them with numba) -------------------------------------
+# --- scalar kernels (plant_kernels.py compiles them with numba) ----------------------------
 
 def curve_torque(k0, b, dk, w, e):
     """(T(e), V(e), T'(e)): torque, stored energy and stiffness of a curve at deflection e.

@@ -7,6 +7,7 @@ import hashlib
 import json
 import math
 import re
+from typing import NamedTuple
 
 from fivebar_common.limits import MAX_PERIODS, RATE_MAX
 from fivebar_common.ros_interface import MessageError
@@ -102,8 +103,17 @@ def parse_document(text) -> dict:
     return doc
 
 
-def trajectory_from_document(doc, p):
-    """(trajectory, t_start, rate, plan_id) from a plan document, for robot parameters p.
+class PlanTrajectory(NamedTuple):
+    """A plan document made a trajectory: the trajectory (plan time from 0 to its T, s), the
+    sim time its plan time 0 is at (t_start, s), the control rate (Hz) and the plan's id."""
+    traj: object
+    t_start: float
+    rate: float
+    plan_id: str
+
+
+def trajectory_from_document(doc, p) -> PlanTrajectory:
+    """The PlanTrajectory of a plan document, for robot parameters p.
 
     Every field is checked (finite numbers, duration > 0, rate, t_start on the rate's grid, at
     most MAX_PLAN_PERIODS periods, the robot equal to p's); the law is rebuilt from its Chebyshev
@@ -169,7 +179,7 @@ def trajectory_from_document(doc, p):
             check_motion(p, traj)
         except MotionError as e:
             raise MessageError(f"plan motion: {e}") from None
-        return traj, t_start, rate, plan_id
+        return PlanTrajectory(traj, t_start, rate, plan_id)
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         if isinstance(e, MessageError):
             raise

@@ -51,7 +51,7 @@ def run_excitation(p_model: RobotParams, d_model: DriveParams, traj, p_plant: Ro
     plant = Plant(p_plant, period, substeps, hold, kp=gains.kp, kd=gains.kd, drive=d_plant,
                   kp_link=gains.kp_link, kd_link=gains.kd_link)
     plant.reset_at_rest(*traj.start)
-    n = table["n"]
+    n = table.n
     qa = np.empty((n + 1, 2))
     qd = np.empty((n + 1, 2))
     c = np.empty((n + 1, 2))
@@ -65,7 +65,7 @@ def run_excitation(p_model: RobotParams, d_model: DriveParams, traj, p_plant: Ro
     sample(0)
     for k in range(n):
         try:
-            plant.step(table["cmd"][k], refs[k], refs[k + 1])
+            plant.step(table.cmd[k], refs[k], refs[k + 1])
         except PlantError as e:
             raise PlantError(f"the excitation failed on this plant at t = {k * period:.3f} s: "
                              f"{e}") from None

@@ -50,7 +50,8 @@ from fivebar_dynamics.robot_parameters import declare_drive, declare_robot
 
 from . import sensors, servo
 from .drive import Command, LatenessStats
-from .plant import OUT_NAMES, N_STATE, PlantError
+from .plant import PlantError
+from .plant_kernels import N_STATE, OUT_NAMES
 from .settings import SETTINGS
 
 FIELDS = ("positions", "velocities", "effort")

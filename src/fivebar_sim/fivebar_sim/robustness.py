@@ -5,7 +5,7 @@ dynamics node's command table is computed once. Each sample draws a plant: every
 inertia, the motor inertia I_a, each joint's stiffness level and (optionally) friction level
 scaled by independent uniform factors in [1 - s, 1 + s], and the kinematic error's phase of each
 drive uniform in [0, 2 pi). Each run integrates the whole plan in one compiled call
-(plant.run_periods), exactly what Plant.step does period by period in the suite.
+(plant_kernels.run_periods), exactly what Plant.step does period by period in the suite.
 
 The sweep is a map over chunks of samples: local worker processes (concurrent.futures) or an
 existing Dask distributed cluster (a Client); seeded, so both give the same numbers.
@@ -24,7 +24,7 @@ from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
 
 from . import metrics
-from .plant import N_INPUT, STATUS, fill_inputs, run_periods
+from .plant_kernels import N_INPUT, STATUS, fill_inputs, run_periods
 from .simulate import GAINS, Gains, SimConfig, command_table, make_plant, table_refs
 
 GOAL_TOLERANCE = 1e-4      # m: the study's goal counts as reached within 0.1 mm
@@ -113,16 +113,16 @@ def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
                     torque_limit=torque_limit)
     table = command_table(p, plan, period, hold, drive=model_drive)
     refs = table_refs(table)
-    n = table["n"]
+    n = table.n
     U_all = np.empty((n, 2 * substeps + 1, N_INPUT))
     prev = np.zeros(2)
     for k in range(n):
-        fill_inputs(U_all[k], prev, table["cmd"][k], hold == "foh", refs[k], refs[k + 1], True,
+        fill_inputs(U_all[k], prev, table.cmd[k], hold == "foh", refs[k], refs[k + 1], True,
                     period)
-        prev = table["cmd"][k]
+        prev = table.cmd[k]
     return Job(p=p, drive=drive, cfg=cfg, names=parameter_names(spread, drive), gains=gains,
-               U_all=U_all, C_plan=table["C"], goal=tuple(plan.spec.goal),
-               start=tuple(plan.spec.start), planned=metrics.assembly(table["kappa2"]))
+               U_all=U_all, C_plan=table.C, goal=tuple(plan.spec.goal),
+               start=tuple(plan.spec.start), planned=metrics.assembly(table.kappa2))
 
 
 def run_one(job: Job, p_plant: RobotParams, d_plant: DriveParams, gains: Gains) -> dict:

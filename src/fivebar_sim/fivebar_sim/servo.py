@@ -28,7 +28,8 @@ import numpy as np
 from fivebar_common.process import die_with_parent
 
 from .drive import Command, Drive, LatenessStats
-from .plant import N_OUT, N_STATE, Plant, PlantError, outputs
+from .plant import Plant, PlantError
+from .plant_kernels import N_OUT, N_STATE, outputs
 
 # control block (the node writes): requests and the dynamic parameters, applied when gen changes
 CTL = ("go", "stop", "gen", "kp1", "kp2", "kd1", "kd2", "kpl1", "kpl2", "kdl1", "kdl2",

@@ -30,7 +30,8 @@ from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
 
 from . import metrics
-from .plant import OUT_NAMES, Plant
+from .plant import Plant
+from .plant_kernels import OUT_NAMES
 
 CONTROLS = ("feedforward", "none")
 CONTROLLERS = ("ff", "pd", "link")          # the keys of GAINS
@@ -83,7 +84,7 @@ class SimConfig:
 
 def table_refs(table) -> np.ndarray:
     """Per table row the drive reference [q_a1, q_a2, qd_a1, qd_a2, q_d1, q_d2, qd_d1, qd_d2]."""
-    return np.hstack([table["qa"], table["qad"], table["q"], table["qd"]])
+    return np.hstack([table.qa, table.qad, table.q, table.qd])
 
 
 def make_plant(p_plant: RobotParams, cfg: SimConfig) -> Plant:
@@ -179,7 +180,7 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
         stages = torque_of_t((t[:-1, None] + stage[None, :]).ravel()).reshape(n, len(stage), 2)
         applied = stages[:, 0, :]
     elif table is not None:
-        applied = table["cmd"][np.minimum(np.arange(n), table["n"])]
+        applied = table.cmd[np.minimum(np.arange(n), table.n)]
     else:
         applied = period_commands(torque_of_t, t[:-1], cfg.period, cfg.hold)
     motor = np.empty((n, 2))
@@ -188,7 +189,7 @@ def simulate(p: RobotParams, plan, cfg: SimConfig, torque_of_t=None, progress=No
         if cfg.exact:
             plant.step_function(lambda ts, k=k: stages[k])
         elif cfg.gains.servo:
-            plant.step(applied[k], refs[min(k, table["n"])], refs[min(k + 1, table["n"])])
+            plant.step(applied[k], refs[min(k, table.n)], refs[min(k + 1, table.n)])
         else:
             plant.step(applied[k])
         y[k + 1] = plant.y

@@ -300,7 +300,7 @@ def _progress(who, every=2.0):
 
 
 def _write_simulation_csv(path, res):
-    from fivebar_sim.plant import OUT_NAMES
+    from fivebar_sim.plant_kernels import OUT_NAMES
     head = ["t", "x", "y", "xd", "yd", "qa1", "qa2", "qda1", "qda2", "work", "dissipated",
             "z1", "z2", *OUT_NAMES, "tau1", "tau2"]
     tau = np.vstack([res.tau, res.tau[-1:]])
