@@ -105,8 +105,9 @@ def _window(stamp_ns, names, rows, period_ns=1_000_000, fields=("positions", "ve
 
 
 def test_garbage_commands_do_not_disturb_the_sim(paper):
-    """Malformed, off-grid, far-future and stale command windows are rejected and counted; valid
-    ones (names in any order) are applied by stamp, exactly as the offline plant does."""
+    """Malformed, off-grid, far-future and stale command windows, and forward-form commands
+    (malformed, or unstamped in lockstep), are rejected and counted; valid windows (names in any
+    order) are applied by stamp, exactly as the offline plant does."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
@@ -147,6 +148,11 @@ def test_garbage_commands_do_not_disturb_the_sim(paper):
                    _window(5_000_000_000, M, [ok])]                # beyond command_horizon_max
         for g in garbage:
             pub.publish(g)
+        from std_msgs.msg import Float64MultiArray
+        fwd = n.create_publisher(Float64MultiArray, "motor_1_controller/commands", QOS_STREAM)
+        assert wait_for(lambda: fwd.get_subscription_count() > 0, spin=spin)
+        fwd.publish(Float64MultiArray(data=[0.0, 0.0]))        # not [position, velocity, effort]
+        fwd.publish(Float64MultiArray(data=[0.0, 0.0, 1.0]))   # unstamped: not in lockstep
         for _ in range(40):
             spin()
         assert 1_000_000 not in got                       # nothing advanced the sim
@@ -157,7 +163,7 @@ def test_garbage_commands_do_not_disturb_the_sim(paper):
         pub.publish(_window(0, ["motor_2", "motor_1"], w[:2]))
         assert wait_for(lambda: 3_000_000 in got, spin=spin)
         pub.publish(_window(0, M, [ok]))                  # late now: another command for period 0
-        assert wait_for(lambda: int(diag.get("rejected", 0)) >= 8, spin=spin)
+        assert wait_for(lambda: int(diag.get("rejected", 0)) >= 10, spin=spin)
         ref = Plant(paper)
         ref.reset_at_rest(0.1, 0.345)
         for c in cmds:
@@ -169,7 +175,7 @@ def test_garbage_commands_do_not_disturb_the_sim(paper):
     finally:
         rclpy.try_shutdown()
         out = sim.stop()
-    assert "rejected a message" in out
+    assert "rejected a message" in out and "forward command in lockstep" in out
 
 
 def test_graph_introspection_and_topic_tools():

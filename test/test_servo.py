@@ -114,6 +114,28 @@ def test_servo_process_takes_its_parameters_and_counts_rejections(paper):
     assert link.get("conflict") == 1 and link.get("too_far") == 1
 
 
+def test_unstamped_commands_start_the_loop_and_the_latest_wins(paper):
+    """Forward-form commands (no stamp, as ros2_control forwards them): two written before the
+    start, the second wins for period 0, and it alone starts a loop that waits for n periods of
+    stamped commands; with no newer one it is held (an underrun each period, within
+    underrun_hold), and no conflict is counted."""
+    n = 50
+    link, proc = _start(paper, n, ctl=dict(kp1=0.0, kp2=0.0, kd1=0.0, kd2=0.0,
+                                           underrun_hold=n + 10))
+    qa = servo.make_drive(paper, DriveParams(), RATE, CFG)[0].y[4:6]
+    for tau in ((0.5, 0.5), (0.2, -0.1)):
+        row = np.zeros(servo.IN_W)
+        row[:7] = (servo.UNSTAMPED, qa[0], qa[1], 0.0, 0.0, *tau)
+        assert link.put_latest(row)
+    link.set_ctl(go=1)
+    rows = _finish(link, proc, n)
+    # the applied torque is the mean over the period's stages: 0.2 to the last bit or two
+    assert np.allclose(rows[1:, servo.ROW_APPLIED:servo.ROW_APPLIED + 2],
+                       np.tile([0.2, -0.1], (n, 1)), rtol=0.0, atol=1e-15)
+    assert link.get("unstamped") == 2 and link.get("conflict") == 0
+    assert link.get("underruns") == n - 1 and link.get("faults") == 0
+
+
 def test_a_resent_horizon_takes_the_inbox_once():
     """While the loop starts (not reading yet), the planner re-sends its 1 s horizon on every
     repeated tick: 40 copies of 1000 periods fill no inbox (before: 16 commands dropped, up to

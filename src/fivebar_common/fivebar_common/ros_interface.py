@@ -18,6 +18,12 @@ motor reference q_ref (rad), velocities = its rate (rad/s), effort = the feedfor
 plan needs (N m) - what a drive with an output encoder uses (the link law). Drives accept
 windows with the motors alone.
 
+Forward form (ros2_control): per motor, std_msgs/Float64MultiArray on FORWARD_TOPICS, data =
+FORWARD_INTERFACES = [position, velocity, effort] (q_ref rad, qd_ref rad/s, tau_ff N m), as
+forward_command_controller/MultiInterfaceForwardCommandController takes them (one controller
+per motor, interface_names in that order). No stamp: the latest command wins, from the next
+period the drives step (realtime only). Remap the topics to a system's controller names.
+
 Plan (`fivebar/plan`, std_msgs/String, transient local): a JSON document, see
 fivebar_dynamics.plan_document.
 """
@@ -35,6 +41,8 @@ MOTORS = ("motor_1", "motor_2")
 LINKS = ("joint_a", "joint_e")
 COMMAND_JOINTS = MOTORS + LINKS
 JOINTS = ("motor_1", "motor_2", "joint_a", "joint_e", "joint_b", "joint_d")
+FORWARD_TOPICS = ("motor_1_controller/commands", "motor_2_controller/commands")
+FORWARD_INTERFACES = ("position", "velocity", "effort")
 DERIV_SUFFIX = ("", "_d1", "_d2", "_d3", "_d4")
 SETPOINT_ORDER = 4
 SETPOINT_CHANNELS = tuple(
@@ -57,6 +65,17 @@ def status_namespace(status_name: str) -> str:
 
 class MessageError(ValueError):
     """A message that does not follow the interface; the text says what is wrong."""
+
+
+def forward_values(data) -> tuple:
+    """(q_ref, qd_ref, tau_ff) of a forward-form command's data; MessageError unless it holds
+    len(FORWARD_INTERFACES) finite numbers."""
+    v = tuple(float(x) for x in data)
+    if len(v) != len(FORWARD_INTERFACES) or not all(math.isfinite(x) for x in v):
+        raise MessageError(f"{len(v)} value(s) {list(v)[:6]}: a forward command holds "
+                           f"{len(FORWARD_INTERFACES)} finite numbers "
+                           f"[{', '.join(FORWARD_INTERFACES)}]")
+    return v
 
 
 def stamp_to_ns(stamp) -> int:

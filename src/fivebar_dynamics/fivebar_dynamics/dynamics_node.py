@@ -19,13 +19,14 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encode_window
 from fivebar_common.clock_guard import ClockGuard
-from fivebar_common.ros_interface import (COMMAND_JOINTS, FRAME, SETPOINT_CHANNELS, MessageError,
-                                          sec_to_ns, setpoint_jet, window_points)
+from fivebar_common.ros_interface import (COMMAND_JOINTS, FORWARD_TOPICS, FRAME,
+                                          SETPOINT_CHANNELS, MessageError, sec_to_ns,
+                                          setpoint_jet, window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects,
                                      Sources, guarded, main_for, sweep_of)
 
@@ -61,6 +62,18 @@ class DynamicsNode(Node):
         self.clock = ClockGuard(sec_to_ns(c["clock_jump_max"]))
         self.period = 1.0 / self.rate
         self.period_ns = sec_to_ns(self.period)
+        self.form = c["command_form"]
+        lag = c["forward_latency"] * self.rate
+        if abs(lag - round(lag)) > 1e-6:
+            raise ParameterError(f"parameter 'forward_latency' = {c['forward_latency']!r} is "
+                                 f"invalid: must be a whole number of periods (a multiple of "
+                                 f"1/rate = {self.period:g} s), in [0, 1] s")
+        self.lag = int(round(lag))
+        self.fwd = {}               # forward form: period index -> (q_a1, q_a2, qd_a1, qd_a2, tau)
+        self.fwd_low = 0            # periods below are sent or past
+        self.fwd_high = -1          # the last period stored
+        self.fwd_sent = 0
+        self.fwd_missing = 0
         self.traj = None
         self.table = None
         self.plan_id = None
@@ -81,6 +94,8 @@ class DynamicsNode(Node):
         self.pub_cmd = self.create_publisher(JointTrajectory, "fivebar/joint_command", QOS_STREAM)
         self.pub_ff = self.create_publisher(JointTrajectory, "fivebar/feedforward", QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
+        self.pub_fwd = ([self.create_publisher(Float64MultiArray, t, QOS_STREAM)
+                         for t in FORWARD_TOPICS] if self.form == "forward" else [])
         self.create_subscription(String, "fivebar/plan", guarded(self, self.rejects, self.on_plan),
                                  QOS_LATCHED_READER)
         self.create_subscription(JointTrajectory, "fivebar/setpoint",
@@ -93,7 +108,10 @@ class DynamicsNode(Node):
             self.sources.watch(topic)
         pr.arm()
         self.get_logger().info(f"dynamics: {self.hold} commands at "
-                               f"{self.rate:g} Hz, model {self.model}")
+                               f"{self.rate:g} Hz, model {self.model}"
+                               + (f", forward form on {', '.join(FORWARD_TOPICS)} "
+                                  f"({self.lag} period(s) of added latency)"
+                                  if self.pub_fwd else ""))
 
     def _apply(self, name, value):
         if name == "diagnostics_period":
@@ -212,7 +230,8 @@ class DynamicsNode(Node):
         cached = self._served.get(bytes(data)) if self.table is not None else None
         # a window sent again (the drives waited): the same commands
         if cached is not None:
-            self.pub_cmd.publish(cached)
+            if not self.pub_fwd:
+                self.pub_cmd.publish(cached)
             return
         try:
             stamps, v = window_points(data, SETPOINT_CHANNELS, ("positions",), MAX_WINDOW)
@@ -250,7 +269,13 @@ class DynamicsNode(Node):
         cmd = encode_window(t0, FRAME, COMMAND_JOINTS, self.period_ns,
                             np.hstack([ref[:, :2], ref[:, 4:6]]),
                             np.hstack([ref[:, 2:4], ref[:, 6:]]), np.hstack([tau, ff[2][:, 2:]]))
-        self.pub_cmd.publish(cmd)
+        if self.pub_fwd:
+            ks = (stamps // self.period_ns).tolist()
+            self.fwd.update((k, r) for k, r in zip(ks, np.hstack([ref[:, :4], tau]).tolist())
+                            if k >= self.fwd_low)
+            self.fwd_high = max(self.fwd_high, ks[-1])
+        else:
+            self.pub_cmd.publish(cmd)
         if self.table is not None:
             self._served[bytes(data)] = cmd
             while len(self._served) > SERVED_CACHE:
@@ -265,9 +290,28 @@ class DynamicsNode(Node):
 
     def on_clock(self, data):
         try:
-            self.clock.offer(decode_clock(data))
+            taken = self.clock.offer(decode_clock(data))
         except CdrError as e:
             self.rejects("clock", str(e))
+            return
+        if taken and self.pub_fwd:
+            # before period 0 (the first ticks, delayed): the command at the plan's start
+            self._send_forward(max(0, self.clock.now // self.period_ns + 1 - self.lag))
+
+    def _send_forward(self, k):
+        """Forward form, on the tick of period k - 1 + lag: the command of period k, one message
+        per motor (the drives apply it from the period after it arrives)."""
+        for old in range(self.fwd_low, k):
+            self.fwd.pop(old, None)
+        self.fwd_low = max(self.fwd_low, k)
+        row = self.fwd.get(k)
+        if row is None:
+            if 0 <= k <= self.fwd_high:
+                self.fwd_missing += 1
+            return
+        for i, pub in enumerate(self.pub_fwd):
+            pub.publish(Float64MultiArray(data=[row[i], row[2 + i], row[4 + i]]))
+        self.fwd_sent += 1
 
     def _plan_rows(self, stamps, values, quiet=False):
         """Plan table rows of the setpoints (-1 where a setpoint is not on the plan)."""
@@ -363,6 +407,8 @@ class DynamicsNode(Node):
                 "plans_refused": str(self.plans_refused),
                 "non_finite_feedforward": str(self.nonfinite),
                 "commands": str(self.commands), "swept_messages": str(sweep_of(self).count),
+                "command_form": self.form, "forward_sent": str(self.fwd_sent),
+                "forward_missing": str(self.fwd_missing),
                 "peak_command_1": f"{self.peak[0]:.9g}",
                 "peak_command_2": f"{self.peak[1]:.9g}"}
         if self.traj is not None:

@@ -87,6 +87,15 @@ DYNAMICS = (
     Setting("setpoint_lead_max", "float", 2.0, "setpoint windows starting further ahead of "
             "/clock are rejected (at least the planner's horizon)", unit="s", lo=0.0,
             lo_open=True, hi=3600.0, dynamic=True),
+    Setting("command_form", "str", "window", "window: stamped windows on fivebar/joint_command, "
+            "ahead of time; forward: each period's command on motor_1_controller/commands and "
+            "motor_2_controller/commands (std_msgs/Float64MultiArray [position, velocity, "
+            "effort], as ros2_control's MultiInterfaceForwardCommandController takes them), "
+            "sent on each /clock tick (drives in realtime, clock_rate = rate)",
+            choices=("window", "forward")),
+    Setting("forward_latency", "float", 0.0, "forward form: added latency, a whole number of "
+            "periods (the command of period k is sent on the tick of period k - 1 + "
+            "latency * rate)", unit="s", lo=0.0, hi=1.0),
     Setting("clock_jump_max", "float", 1.0, "a /clock tick further than this from the last one "
             "(ahead, or back: a restart) is taken only when the next tick confirms it", unit="s",
             lo=0.0, lo_open=True, hi=3600.0),

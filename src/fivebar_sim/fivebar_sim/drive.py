@@ -70,6 +70,11 @@ class CommandBuffer:
         self.cmds[k] = cmd
         return "conflict" if old is not None and old != cmd else None
 
+    def latest(self, cmd: Command, next_k: int):
+        """An unstamped command (the forward form, as ros2_control forwards it): the command of
+        the next period applied, in place of whatever is buffered there (the latest wins)."""
+        self.cmds[next_k] = cmd
+
     def take(self, k: int):
         """The command of period k (None if absent); older ones are dropped."""
         cmd = self.cmds.pop(k, None)

@@ -35,13 +35,14 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import (FRAME, JOINTS, LINKS, MOTORS, PROGRESS_TOPIC,
-                                          MessageError, sec_to_ns, window_points)
+from fivebar_common.ros_interface import (FORWARD_TOPICS, FRAME, JOINTS, LINKS, MOTORS,
+                                          PROGRESS_TOPIC, MessageError, forward_values,
+                                          sec_to_ns, window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for, sweep_of)
 from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
@@ -136,6 +137,10 @@ class JointSimNode(Node):
         self.create_subscription(JointTrajectory, "fivebar/joint_command",
                                  guarded(self, self.rejects, self.on_command), QOS_STREAM,
                                  raw=True)
+        self.forward = [None, None]         # the latest forward-form command of each motor
+        for i, topic in enumerate(FORWARD_TOPICS):
+            self.create_subscription(Float64MultiArray, topic, guarded(
+                self, self.rejects, lambda m, i=i: self.on_forward(i, m)), QOS_STREAM)
         if self.mode == "lockstep":
             self.create_subscription(Header, PROGRESS_TOPIC, self.on_progress, 10)
         self.sources = Sources(self)
@@ -251,6 +256,28 @@ class JointSimNode(Node):
                 self.rejects(f"{why} command",
                              f"stamp {ki * self.period_ns * 1e-9:.6f} s, "
                              f"now {self.t_ns * 1e-9:.6f} s")
+
+    def on_forward(self, i, msg):
+        """A forward-form command of motor i (ros_interface: FORWARD_TOPICS): with the other
+        motor's latest, the command of the next period the servo loop steps (realtime; lockstep
+        needs stamps)."""
+        try:
+            v = forward_values(msg.data)
+        except MessageError as e:
+            self.rejects("forward command", f"{FORWARD_TOPICS[i]}: {e}")
+            return
+        if self.link is None:
+            self.rejects("forward command in lockstep", "unstamped commands need mode realtime "
+                         "(lockstep steps a period when its stamped command is buffered)")
+            return
+        self.forward[i] = v
+        if None in self.forward:
+            return
+        (q1, v1, t1), (q2, v2, t2) = self.forward
+        row = np.zeros(servo.IN_W)
+        row[:7] = (servo.UNSTAMPED, q1, q2, v1, v2, t1, t2)
+        if not self.link.put_latest(row):
+            self.rejects("servo inbox full", "a forward command dropped")
 
     # --- the loop -----------------------------------------------------------------------------
     def done(self):
@@ -625,6 +652,7 @@ class JointSimNode(Node):
         if self.link is not None:
             vals["servo_pid"] = str(self.proc.pid)
             vals["states_lost"] = str(self.servo_seen["lost"])
+            vals["forward_commands"] = str(int(self.link.get("unstamped")))
         if self.k == 0 and self.wall_first is None:
             vals["waiting_for"] = self._waiting_for()
         elif self.waiting_readers:

@@ -37,15 +37,17 @@ CTL = ("go", "stop", "gen", "kp1", "kp2", "kd1", "kd2", "kpl1", "kpl2", "kdl1", 
 # status block (the loop writes)
 ST = ("state", "k", "wall_first", "wall_last", "underruns", "faults", "saturated", "late",
       "duplicate", "conflict", "too_far", "last_reject_k", "ahead", "in_tail", "st_head",
-      "lat_count", "lat_max", "lat_overruns", "text_seq", "text_len")
+      "lat_count", "lat_max", "lat_overruns", "text_seq", "text_len", "unstamped")
 WAITING, RUNNING, FAULT, STOPPED, ENDED = 0, 1, 2, 3, 4
 STATE_NAMES = {WAITING: "running", RUNNING: "running", FAULT: "fault", STOPPED: "stopped",
                ENDED: "running"}
 REASONS = ("late", "duplicate", "conflict", "too_far")
-# inbox row: k, q_a1, q_a2, qd_a1, qd_a2, tau1, tau2, q_d1, q_d2, qd_d1, qd_d2, has_link
+# inbox row: k, q_a1, q_a2, qd_a1, qd_a2, tau1, tau2, q_d1, q_d2, qd_d1, qd_d2, has_link;
+# k = UNSTAMPED: a forward-form command, for the next period the loop steps (the latest wins)
 IN_W = 12
+UNSTAMPED = -1
 N_INBOX = 1 << 14
-# state row: k, y (N_STATE), applied torques (2), outputs (N_OUT, plant.OUT_NAMES)
+# state row: k, y (N_STATE), applied torques (2), outputs (N_OUT, plant_kernels.OUT_NAMES)
 ROW_K, ROW_Y, ROW_APPLIED, ROW_OUT = 0, 1, 1 + N_STATE, 3 + N_STATE
 ST_W = 3 + N_STATE + N_OUT
 N_STATES = 1 << 13
@@ -141,6 +143,17 @@ class ServoLink:
                     sent[k] = prev
         return n + dup
 
+    def put_latest(self, row) -> bool:
+        """Append one unstamped command row (k = UNSTAMPED); every one is written, also one equal
+        to the last (a command held by its sender is still a new command for its period). False
+        when the inbox is full."""
+        head = int(self.ctl[self.c["in_head"]])
+        if head - int(self.get("in_tail")) >= N_INBOX:
+            return False
+        self.inbox[head % N_INBOX] = row
+        self.ctl[self.c["in_head"]] = head + 1
+        return True
+
     def read_states(self, since: int):
         """(rows of periods written from `since` on, lost) where lost counts rows overwritten
         before they were read."""
@@ -223,6 +236,7 @@ class ServoLoop:
         self.period_ns = config["period_ns"]
         self.k = 0
         self.in_tail = 0
+        self.unstamped = 0          # forward-form commands taken
         self.gen = 0
         self.text_seq = 0
         self.lateness = LatenessStats(link.hist)
@@ -271,6 +285,11 @@ class ServoLoop:
             k = int(r[0])
             cmd = (Command((r[1], r[2]), (r[3], r[4]), (r[5], r[6]), (r[7], r[8]), (r[9], r[10]))
                    if r[11] else Command((r[1], r[2]), (r[3], r[4]), (r[5], r[6])))
+            if k == UNSTAMPED:
+                buf.latest(cmd, self.k)
+                self.unstamped += 1
+                self._set("unstamped", self.unstamped)
+                continue
             why = buf.insert(k, cmd, self.k)
             if why is not None:
                 name = "too_far" if why == "too far ahead" else why
@@ -330,11 +349,14 @@ class ServoLoop:
             if self.take_inbox():
                 ahead = self.drive.buffer.ahead(0)
                 self._set("ahead", ahead)
-            if link.ctl[link.c["go"]] and ahead >= self.cfg["start_periods"]:
+            # forward-form commands fill one period at most: the first one is enough
+            if link.ctl[link.c["go"]] and (ahead >= self.cfg["start_periods"]
+                                           or (self.unstamped and ahead)):
                 break
             time.sleep(0.0005)
         if self._orphaned():
             return
+        self.take_inbox()           # what came between the last look and `go`, for period 0 too
         self.set_priority()
         gc.collect()
         gc.freeze()
