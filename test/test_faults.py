@@ -331,7 +331,7 @@ def test_lockstep_stall_ends_the_run(injector, tmp_path):
 
 
 def test_restarted_nodes_recover_in_lockstep():
-    """Three nodes started by hand, lockstep, a 60 s plan. The dynamics node killed (SIGKILL)
+    """Three nodes started by hand, lockstep, a 20 s plan. The dynamics node killed (SIGKILL)
     before the crossing and started again, then the planner: the drives wait, then go on. The sim
     killed after the plan and
     started again: time goes back to 0 and the plan runs again. Both times the goal is reached."""
@@ -341,12 +341,12 @@ def test_restarted_nodes_recover_in_lockstep():
 
     from fivebar_common.ros_node import QOS_STREAM
     d = domain_id()
-    sim_args = ("-p", "joint_sim_node:max_time:=62.0", "-p",
+    sim_args = ("-p", "joint_sim_node:max_time:=22.0", "-p",
                 "joint_sim_node:diagnostics_period:=0.1",
                 # this test's end-effector reader
                 "-p", "joint_sim_node:wait_for_subscribers:=1")
-    plan = ("-p", "planner_node:duration:=60.0", "-p", "planner_node:crossing_times:=[30.0]",
-            "-p", "planner_node:crossing_speeds:=[0.0333333333333333]")
+    plan = ("-p", "planner_node:duration:=20.0", "-p", "planner_node:crossing_times:=[10.0]",
+            "-p", "planner_node:crossing_speeds:=[0.1]")
     procs = {"sim": node("joint_sim_node", *sim_args, domain=d), "dyn": node("dynamics_node",
                                                                              domain=d),
              "plan": node("planner_node", *plan, domain=d)}
@@ -383,15 +383,15 @@ def test_restarted_nodes_recover_in_lockstep():
         procs["plan"].p.wait()
         planner_stopped_at = t_sim()
         procs["plan"] = node("planner_node", *plan, domain=d)
-        assert wait_for(lambda: t_sim() >= 62.0, spin=spin, timeout=120)
-        assert stopped_at < planner_stopped_at < 60.0 and at_goal(), (stopped_at,
+        assert wait_for(lambda: t_sim() >= 22.0, spin=spin, timeout=120)
+        assert stopped_at < planner_stopped_at < 20.0 and at_goal(), (stopped_at,
                                                                       planner_stopped_at, diag)
         procs["sim"].p.kill()
         procs["sim"].p.wait()
         diag.clear()
         procs["sim"] = node("joint_sim_node", *sim_args, domain=d)
         assert wait_for(lambda: diag and t_sim() < 5.0, spin=spin, timeout=60)
-        assert wait_for(lambda: t_sim() >= 62.0, spin=spin, timeout=120)
+        assert wait_for(lambda: t_sim() >= 22.0, spin=spin, timeout=120)
         assert at_goal()
         assert all(p.p.poll() is None for p in procs.values())
     finally:
