@@ -13,7 +13,7 @@ from fivebar_dynamics.params import RobotParams
 
 from .plant_kernels import (BRAKE_, D0_, DKDL_, DKPL_, KD1_, KD2_, KP1_, KP2_, N_INPUT, N_STATE,
                             NJ, OUT_NAMES, STATUS, TLIM_, advance, fill_inputs, integrate,
-                            outputs, pack, period_step)
+                            link_pd, motor_pd, outputs, pack, period_step)
 
 
 class PlantError(RuntimeError):
@@ -93,6 +93,7 @@ class Plant:
         self._acc = np.empty(4)
         self._U = np.zeros((2 * self.substeps + 1, N_INPUT))
         self._zero8 = np.zeros(8)
+        self._u0 = np.zeros(N_INPUT)          # inputs at the period start (period update)
         self._warm_up()
 
     def _warm_up(self):
@@ -238,9 +239,13 @@ class Plant:
             U = self._U
             fill_inputs(U, self.last_tau, cmd, self.hold == "foh", r, rn, has_next, self.period)
             qa, wa, q, w = self._drive_state()
-            U[:, 0:2] += self.kp * (r[:2] - qa) + self.kd * (r[2:4] - wa)
-            if link:
-                U[:, 0:2] -= self.p.n * (self.kp_link * (r[4:6] - q) + self.kd_link * (r[6:] - w))
+            u = self._u0
+            u[2:] = r
+            for i in range(2):          # the servo's PD from the period's start, held over it
+                U[:, i] += motor_pd(self.kp[i], self.kd[i], u, i, qa[i], wa[i])
+                if link:
+                    U[:, i] -= self.p.n * link_pd(self.kp_link[i], self.kd_link[i], u, i, q[i],
+                                                  w[i])
             st, i = advance(self.prm, y, self.h, self.substeps, U, self._acc, servo, link)
         else:
             st, i = period_step(self.prm, y, self.h, self.substeps, self._U, self._acc,

@@ -198,6 +198,20 @@ def _leg_terms(px, py, rx, ry, vx, vy):
 
 
 @njit(cache=True)
+def motor_pd(kp, kd, u, i, qa, wa):
+    """The drive's PD on motor i's angle: kp (q_ref - q_a) + kd (qd_ref - qd_a), u the inputs
+    (see rhs). The one definition, for the stage and the period update alike."""
+    return kp * (u[2 + i] - qa) + kd * (u[4 + i] - wa)
+
+
+@njit(cache=True)
+def link_pd(kpl, kdl, u, i, q, w):
+    """The link law's PD on link i: kp_link (q_d,ref - q_d) + kd_link (qd_d,ref - qd_d); the drive
+    applies -n times it (the link error in motor coordinates)."""
+    return kpl * (u[6 + i] - q) + kdl * (u[8 + i] - w)
+
+
+@njit(cache=True)
 def _servo(prm, u, i, qa, wa, q, w):
     """Torque demand of drive i (before the limit): feedforward, PD on the motor angle, and the
     link law's PD on the link error in motor coordinates, -n (q_ref - q_d) (see Plant)."""
@@ -205,13 +219,12 @@ def _servo(prm, u, i, qa, wa, q, w):
     kd = prm[KD1_ + i]
     tau = u[i]
     if kp != 0.0 or kd != 0.0:
-        tau += kp * (u[2 + i] - qa) + kd * (u[4 + i] - wa)
+        tau += motor_pd(kp, kd, u, i, qa, wa)
     o = D0_ + NJ * i
     kpl = prm[o + DKPL_]
     kdl = prm[o + DKDL_]
     if kpl != 0.0 or kdl != 0.0:
-        n = prm[N_]
-        tau -= n * (kpl * (u[6 + i] - q) + kdl * (u[8 + i] - w))
+        tau -= prm[N_] * link_pd(kpl, kdl, u, i, q, w)
     return tau
 
 
