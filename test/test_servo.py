@@ -124,9 +124,8 @@ def test_unstamped_commands_start_the_loop_and_the_latest_wins(paper):
                                            underrun_hold=n + 10))
     qa = servo.make_drive(paper, DriveParams(), RATE, CFG)[0].y[4:6]
     for tau in ((0.5, 0.5), (0.2, -0.1)):
-        row = np.zeros(servo.IN_W)
-        row[:7] = (servo.UNSTAMPED, qa[0], qa[1], 0.0, 0.0, *tau)
-        assert link.put_latest(row)
+        assert link.put_latest(servo.command_rows([servo.UNSTAMPED], qa[None], np.zeros((1, 2)),
+                                                  np.array([tau])))
     link.set_ctl(go=1)
     rows = _finish(link, proc, n)
     # the applied torque is the mean over the period's stages: 0.2 to the last bit or two

@@ -227,11 +227,11 @@ class DynamicsNode(Node):
                                f"{np.max(np.abs(finite), initial=0.0):.4g} N m{flags}")
 
     def on_setpoints(self, data):
-        cached = self._served.get(bytes(data)) if self.table is not None else None
-        # a window sent again (the drives waited): the same commands
-        if cached is not None:
+        key = bytes(data) if self.table is not None else None
+        # a window sent again (the drives waited): the same commands (the forward form has them)
+        if key in self._served:
             if not self.pub_fwd:
-                self.pub_cmd.publish(cached)
+                self.pub_cmd.publish(self._served[key])
             return
         try:
             stamps, v = window_points(data, SETPOINT_CHANNELS, ("positions",), MAX_WINDOW)
@@ -266,18 +266,20 @@ class DynamicsNode(Node):
                          f"setpoint_lead_max {self.lead_max_ns * 1e-9:g} s")
             return
         ref, tau, ff = self._serve(stamps, v["positions"])
-        cmd = encode_window(t0, FRAME, COMMAND_JOINTS, self.period_ns,
-                            np.hstack([ref[:, :2], ref[:, 4:6]]),
-                            np.hstack([ref[:, 2:4], ref[:, 6:]]), np.hstack([tau, ff[2][:, 2:]]))
+        cmd = None
         if self.pub_fwd:
             ks = (stamps // self.period_ns).tolist()
             self.fwd.update((k, r) for k, r in zip(ks, np.hstack([ref[:, :4], tau]).tolist())
                             if k >= self.fwd_low)
             self.fwd_high = max(self.fwd_high, ks[-1])
         else:
+            cmd = encode_window(t0, FRAME, COMMAND_JOINTS, self.period_ns,
+                                np.hstack([ref[:, :2], ref[:, 4:6]]),
+                                np.hstack([ref[:, 2:4], ref[:, 6:]]),
+                                np.hstack([tau, ff[2][:, 2:]]))
             self.pub_cmd.publish(cmd)
-        if self.table is not None:
-            self._served[bytes(data)] = cmd
+        if key is not None:
+            self._served[key] = cmd
             while len(self._served) > SERVED_CACHE:
                 self._served.pop(next(iter(self._served)))
         if self.publish_ff and self.pub_ff.get_subscription_count():

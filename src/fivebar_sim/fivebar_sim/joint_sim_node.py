@@ -273,10 +273,9 @@ class JointSimNode(Node):
         self.forward[i] = v
         if None in self.forward:
             return
-        (q1, v1, t1), (q2, v2, t2) = self.forward
-        row = np.zeros(servo.IN_W)
-        row[:7] = (servo.UNSTAMPED, q1, q2, v1, v2, t1, t2)
-        if not self.link.put_latest(row):
+        q, qd, tau = np.array(self.forward).T          # rows per field, a column per motor
+        rows = servo.command_rows([servo.UNSTAMPED], q[None], qd[None], tau[None])
+        if not self.link.put_latest(rows):
             self.rejects("servo inbox full", "a forward command dropped")
 
     # --- the loop -----------------------------------------------------------------------------

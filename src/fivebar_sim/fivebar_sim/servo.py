@@ -128,12 +128,7 @@ class ServoLink:
                 del sent[k]
         dup = len(rows) - len(fresh)
         rows = rows[fresh]
-        head = int(self.ctl[self.c["in_head"]])
-        room = N_INBOX - (head - int(self.get("in_tail")))
-        n = min(len(rows), room)
-        for j in range(n):
-            self.inbox[(head + j) % N_INBOX] = rows[j]
-        self.ctl[self.c["in_head"]] = head + n
+        n = self._append(rows)
         unwritten = {int(r[0]) for r in rows[n:].tolist()}
         for k, prev in reversed(before):        # not written: the last row written stands
             if k in unwritten:
@@ -143,16 +138,20 @@ class ServoLink:
                     sent[k] = prev
         return n + dup
 
-    def put_latest(self, row) -> bool:
-        """Append one unstamped command row (k = UNSTAMPED); every one is written, also one equal
+    def put_latest(self, rows: np.ndarray) -> bool:
+        """Append unstamped command rows (k = UNSTAMPED); every one is written, also one equal
         to the last (a command held by its sender is still a new command for its period). False
         when the inbox is full."""
+        return self._append(rows) == len(rows)
+
+    def _append(self, rows: np.ndarray) -> int:
+        """Write rows at the inbox's head as far as there is room; how many were written."""
         head = int(self.ctl[self.c["in_head"]])
-        if head - int(self.get("in_tail")) >= N_INBOX:
-            return False
-        self.inbox[head % N_INBOX] = row
-        self.ctl[self.c["in_head"]] = head + 1
-        return True
+        n = min(len(rows), N_INBOX - (head - int(self.get("in_tail"))))
+        for j in range(n):
+            self.inbox[(head + j) % N_INBOX] = rows[j]
+        self.ctl[self.c["in_head"]] = head + n
+        return n
 
     def read_states(self, since: int):
         """(rows of periods written from `since` on, lost) where lost counts rows overwritten
