@@ -118,3 +118,24 @@ def test_jet_core_at_rest(paper):
     c = ([0.05, 0, 0, 0, 0], [0.3, 0, 0, 0, 0])
     q, qa, tau, W, kappa2, _ = feedforward_jets(paper, c, rigid=False)
     assert qa[0][0] == pytest.approx(-paper.n * q[0][0], rel=1e-15) and tau[0][0] == 0.0
+
+
+@pytest.mark.parametrize("hold", ["zoh", "foh"])
+def test_periods_before_the_plan_command_the_rest_torque(paper, plans, hold):
+    """Before t_start the robot waits at the start: its command is the static torque (zero for
+    this planar robot at rest), not the plan's first period, which already moves (its mean
+    torque is the integral of tau over that period, checked by quadrature)."""
+    from scipy.integrate import quad
+
+    from fivebar_dynamics.feedforward import command_table, torque_along
+    dt = 1e-3
+    tb = command_table(paper, plans["D"], dt, hold)
+    assert np.max(np.abs(tb.cmd_before)) < 1e-12
+    first = [quad(lambda t, i=i: torque_along(paper, plans["D"], np.array([t]))[0, i], 0.0, dt,
+                  epsabs=1e-16)[0] / dt for i in range(2)]
+    if hold == "zoh":
+        np.testing.assert_allclose(tb.cmd[0], first, rtol=1e-6)
+        assert np.max(np.abs(tb.cmd[0])) > 1e-4
+    else:
+        np.testing.assert_allclose(tb.cmd[0], torque_along(paper, plans["D"], np.array([dt]))[0],
+                                   rtol=1e-12)

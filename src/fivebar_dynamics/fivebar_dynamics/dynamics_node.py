@@ -350,7 +350,8 @@ class DynamicsNode(Node):
             else:
                 self.plan_span = (min(self.plan_span[0], first), max(self.plan_span[1], last))
             ref[on] = np.hstack([tb.qa[k], tb.qad[k], tb.q[k], tb.qd[k]])
-            tau[on] = tb.cmd[k]
+            # before the plan the robot waits at rest: row 0 is the plan's first, moving, period
+            tau[on] = np.where((stamps[on] < self.t_start_ns)[:, None], tb.cmd_before, tb.cmd[k])
             ffp[on] = np.hstack([tb.qa[k], tb.q[k]])
             ffv[on] = np.hstack([tb.qad[k], tb.qd[k]])
             ffe[on] = np.hstack([tb.tau[k], tb.W[k]])

@@ -229,6 +229,8 @@ class CommandTable:
     C : (n+1, 2) the end effector on the plan at t_k (m)
     n : the plan's periods, T / period
     unbounded : (n+1,) instants near a crossing whose condition is not met
+    cmd_before : (2,) the command of every period before the plan (at rest at the start; row 0
+        is the plan's first period, already moving)
     """
     cmd: np.ndarray
     qa: np.ndarray
@@ -241,6 +243,7 @@ class CommandTable:
     C: np.ndarray
     n: int
     unbounded: np.ndarray
+    cmd_before: np.ndarray
 
 
 def command_table(p: RobotParams, traj, period: float, hold: str, rigid=None,
@@ -248,10 +251,14 @@ def command_table(p: RobotParams, traj, period: float, hold: str, rigid=None,
     """The CommandTable of a trajectory at the control period (s) and hold ('zoh', 'foh')."""
     n = int(round(traj.T / period))
     tk = np.arange(n + 1) * period
-    cmd = period_commands(lambda t: torque_along(p, traj, t, rigid, drive), tk, period, hold)
+
+    def torque(t):
+        return torque_along(p, traj, t, rigid, drive)
+    cmd = period_commands(torque, tk, period, hold)
+    before = period_commands(torque, np.array([-period]), period, hold)[0]
     ff = feedforward(p, traj, np.minimum(tk, traj.T), rigid=rigid, drive=drive)
     c = traj.c_jet(np.minimum(tk, traj.T), 0)
-    return CommandTable(cmd=cmd, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(),
+    return CommandTable(cmd=cmd, cmd_before=before, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(),
                         tau=ff.tau[0].T.copy(), q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(),
                         W=ff.W[0].T.copy(), kappa2=ff.kappa2,
                         C=np.column_stack([c[0][0], c[1][0]]), n=n, unbounded=ff.unbounded)
