@@ -141,3 +141,31 @@ def test_polylaw_errors_and_conditioning():
     for c, r in zip(law.conditions, law.residuals):
         scale = max(1.0, np.max(np.abs(law.derivative(grid, c.order))))
         assert abs(r) <= 1e-12 * scale
+
+
+def test_a_goal_is_planned_from_the_last_goal_with_its_crossings(paper, plans):
+    """A goal's motion starts where the current plan ends (its goal), at rest to the flexible
+    model's order, and meets the condition at every type 2 crossing of the new segment: none
+    on D's far side, one back across. With a torque limit it is the shortest that keeps |tau|
+    within it: at the limit (checked peak) and no longer than needed (5 % shorter exceeds)."""
+    from fivebar_planner.goals import plan_to_goal
+    from fivebar_planner.optimize import checked_peak, time_scaled
+    d = plans["D"].spec
+    same = plan_to_goal(d, (-0.05, 0.2), paper, 2.0)
+    back = plan_to_goal(d, (0.1, 0.345), paper, 2.0)
+    assert same.spec.start == d.goal and same.spec.goal == (-0.05, 0.2)
+    assert not same.crossings
+    assert len(back.crossings) == 1 and back.crossings[0].condition_met
+    k2 = [type2_measure(paper, *c) for c in (back.spec.start, back.spec.goal)]
+    assert np.sign(k2[0]) != np.sign(k2[1])
+    for pl in (same, back):
+        for k in range(1, 5):
+            assert np.max(np.abs(pl.law.derivative(np.array([0.0, pl.T]), k))) < 1e-9
+    fast = plan_to_goal(d, (0.1, 0.345), paper, 2.0, torque_limit=10.0)
+    peak = checked_peak(fast, paper)[0]
+    assert 9.99 < peak <= 10.0 and fast.crossings[0].condition_met
+    assert checked_peak(time_scaled(fast.spec, paper, 0.95 * fast.T), paper)[0] > 10.0
+    with pytest.raises(PlanError):
+        plan_to_goal(d, (1.0, 1.0), paper, 2.0)
+    with pytest.raises(PlanError):
+        plan_to_goal(d, (math.nan, 0.2), paper, 2.0)

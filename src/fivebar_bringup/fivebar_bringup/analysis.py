@@ -406,11 +406,12 @@ def seconds_to_ns(text) -> int:
     return int((v * 1_000_000_000).to_integral_value())
 
 
-def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None) -> dict:
+def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None,
+            plan_id=None) -> dict:
     """The run's summary from a recording. plan: a plan document to compare with (else the
-    recording's fivebar/plan); t_start_ns: the plan's start on the recording's stamps, integer
-    ns (else the document's t_start: sim time of our own runs); namespace: the robot's, where
-    the file holds several."""
+    recording's fivebar/plan: the one of plan_id, else the one the dynamics node followed last);
+    t_start_ns: the plan's start on the recording's stamps, integer ns (else the document's
+    t_start: sim time of our own runs); namespace: the robot's, where the file holds several."""
     names, data, stats, all_counts = load(path, progress, namespace)
     base = "joint_states" if names.get("joint_states") else "fivebar/end_effector"
     robot_ns = (names.get(base) or "/" + base)[: -len(base) - 1]     # "" or "/robot1"
@@ -437,6 +438,11 @@ def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None) -> 
     sources = {}
     if plan is not None:
         plan_doc, sources["plan"] = plan, "--plan"
+    elif plan_id is not None:
+        if plan_id not in plans:
+            raise AnalysisError(f"the recording holds no plan {plan_id!r}: it holds "
+                                f"{', '.join(plans) or 'none'}")
+        plan_doc, sources["plan"] = plans[plan_id], f"the recording's fivebar/plan {plan_id}"
     else:
         plan_doc = plans.get(followed, next(iter(plans.values()), None))
         sources["plan"] = "the recording's fivebar/plan"
@@ -486,6 +492,10 @@ def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None) -> 
                                 f"start on them as --t-start") from None
         raise
     out["sources"] = sources
+    out["plans"] = [{"plan_id": k, "t_start": doc.get("t_start"), "duration":
+                     doc.get("spec", {}).get("duration"), "start": doc.get("spec", {}).get(
+                         "start"), "goal": doc.get("spec", {}).get("goal")}
+                    for k, doc in sorted(plans.items(), key=lambda kv: kv[1].get("t_start", 0))]
     out["time_shift_s"] = shift * 1e-9
     talk = []
     for name, stamped in (

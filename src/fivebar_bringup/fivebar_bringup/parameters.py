@@ -8,14 +8,15 @@ import sys
 from fivebar_common.errors import ParameterError
 from fivebar_common.settings import by_name, file_sections, is_specific, is_standard, nearest
 from fivebar_dynamics.settings import DRIVE, DYNAMICS, ROBOT
-from fivebar_planner.settings import PLAN, STREAM
+from fivebar_planner.settings import GOAL, PLAN, STREAM
 from fivebar_sim.settings import SETTINGS as DRIVE_HOST
 
 # node name -> ((table title, settings), ...): what the node declares
 NODE_TABLES = {
     "joint_sim_node": (("the drives", DRIVE_HOST), ("robot.*", ROBOT), ("drive.*", DRIVE)),
     "dynamics_node": (("the feedforward", DYNAMICS), ("robot.*", ROBOT), ("drive.*", DRIVE)),
-    "planner_node": (("the plan", PLAN), ("the setpoint stream", STREAM), ("robot.*", ROBOT)),
+    "planner_node": (("the plan", PLAN), ("the setpoint stream", STREAM),
+                     ("goals at run time", GOAL), ("robot.*", ROBOT)),
 }
 
 

@@ -30,6 +30,11 @@ QOS_LATCHED_READER = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST,
                                 reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CLOCK = QOS_STREAM
+# commands a person or a node sends now and then (fivebar/goal): the ROS default, reliable and
+# volatile, which `ros2 topic pub` matches
+QOS_GOAL = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
 # the drives' per-period states: a reader (a recorder) may lag a fast lockstep loop by 20000
 # states (20 s of sim time at 1 kHz) before the oldest unread ones are overwritten
 QOS_STATES = QoSProfile(depth=20000, history=HistoryPolicy.KEEP_LAST,

@@ -43,4 +43,15 @@ STREAM = (
             lo=0.0, lo_open=True, dynamic=True),
 )
 
-SETTINGS = PLAN + STREAM
+GOAL = (
+    Setting("goal_duration", "float", 2.0, "duration of the motion to a goal taken at run time "
+            "(fivebar/goal)", unit="s", lo=0.0, lo_open=True, hi=3600.0, dynamic=True),
+    Setting("goal_torque_limit", "float", 0.0, "a goal's motion is the shortest that keeps "
+            "|tau| within this (the paper's law time-scaled; 0: goal_duration)", unit="N m",
+            lo=0.0, dynamic=True),
+    Setting("goal_lead", "float", 0.1, "a goal's motion starts this long after the last "
+            "setpoint already sent (the dynamics node has its plan before its first setpoint)",
+            unit="s", lo=0.0, lo_open=True, hi=10.0, dynamic=True),
+)
+
+SETTINGS = PLAN + STREAM + GOAL

@@ -31,6 +31,8 @@ def register(sub):
                     "paper's values)")
     ap.add_argument("--namespace", metavar="NS", help="the robot to analyse, for a recording "
                     "of several (e.g. robot1; '' or / for the root namespace)")
+    ap.add_argument("--plan-id", metavar="ID", help="the recorded plan to analyse, for a "
+                    "recording of several (goals at run time; default: the last one followed)")
     ap.set_defaults(func=cmd_analyze)
 
     ap = sub.add_parser("play", help="republish a recording with its timing, like `ros2 bag play`")
@@ -84,7 +86,7 @@ def _analysis(args):
     try:
         plan = None if args.plan is None else plan_from_file(args.plan, robot_from_args(args))
         return analyze(args.file, progress, plan=plan, t_start_ns=t0,
-                       namespace=args.namespace)
+                       namespace=args.namespace, plan_id=args.plan_id)
     except AnalysisError as e:
         raise UsageError(str(e)) from None
 
@@ -117,6 +119,11 @@ def cmd_analyze(args):
         print(f"  {r['topic']:34s} {r['count']:8d} {rate:>10s} {gap:>12s}")
     cr = ", ".join(f"t_s = {c['t_s']:.6g} s ({'met' if c['condition_met'] else 'NOT met'})" for c
                    in res["crossings"])
+    if len(res["plans"]) > 1:
+        print(f"  {len(res['plans'])} plans recorded (pick one with --plan-id):")
+        for p in res["plans"]:
+            print(f"    {p['plan_id']}  t = {p['t_start']:g} s, {p['start']} -> {p['goal']} m, "
+                  f"T = {p['duration']:g} s")
     print(f"plan {res['plan_id']}: case {res['case']}, {res['model']}, "
           f"degree {res['degree']}, {cr or 'no crossing'}")
     if "peak_command" in res:
@@ -255,7 +262,8 @@ def cmd_reproduce(args):
                             str(args.torque_limit), "--json"], capture_output=True, text=True)
         if r.returncode not in (status.OK, status.GOAL_MISSED):     # 3: case C's result
             raise UsageError(f"case {case}: fivebar run failed:\n{r.stderr[-2000:]}")
-        res = _analysis(argparse.Namespace(file=rec, plan=None, t_start=None, robot=None))
+        res = _analysis(argparse.Namespace(file=rec, plan=None, t_start=None, robot=None,
+                                           namespace=None, plan_id=None))
         t, tau = res["series"]["t_cmd"], res["series"]["tau"]      # the plan's commands
         ratio = res.get("torque_ratio_near_crossing")
         crossing = res["crossings"][0]["t_s"] if res["crossings"] else None
