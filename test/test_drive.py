@@ -186,3 +186,39 @@ def test_lateness_percentiles_and_overruns():
     assert s["periods"] == 101 and s["overruns"] == 1 and s["max_us"] == 2500.0
     assert s["p50_us"] == pytest.approx(51.0, abs=1.0) and s["p99_us"] == pytest.approx(100.0,
                                                                                         abs=1.0)
+
+
+def test_disable_mid_motion_then_enable_and_clear_a_fault(paper):
+    """Disabled mid-motion: torque off, motors locked at once, the links swing on the springs
+    with the energy accounted for; the commands of the periods in between are dropped and the
+    next one is applied on enable. A latched fault is cleared by enable as well."""
+    pl = Plant(paper)
+    pl.reset_at_rest(*C0)
+    dr = Drive(pl, max_ahead=1000, underrun_hold=2)
+    for k in range(600):
+        dr.buffer.insert(k, Command((pl.y[4], pl.y[5]), (0.0, 0.0), (3.0, -2.0 + k * 1e-3)), 0)
+    E0 = pl.energy()
+    for k in range(100):
+        dr.step(k)
+    assert np.abs(pl.y[6:8]).max() > 0.1                 # moving
+    dr.disable()
+    assert dr.state == "inactive" and pl.braked and tuple(pl.y[6:8]) == (0.0, 0.0)
+    for k in range(100, 300):
+        assert dr.step(k) is None
+        assert tuple(pl.applied) == (0.0, 0.0) and tuple(pl.y[6:8]) == (0.0, 0.0)
+    assert abs(pl.energy() - E0 - pl.y[8] + pl.y[9]) <= 1e-9 * max(1.0, abs(pl.y[8]))
+    assert dr.buffer.peek(299) is None and dr.buffer.peek(300) is not None
+    assert dr.enable() and not pl.braked and dr.state == "running"
+    assert not dr.enable()
+    assert dr.step(300).tau_ff == (3.0, -2.0 + 0.3)
+    assert tuple(pl.applied) == pytest.approx((3.0, -1.7))
+    for k in range(301, 600):
+        dr.step(k)
+    for k in range(600, 603):
+        dr.step(k)
+    assert dr.state == "fault" and pl.braked and dr.faults == 1
+    dr.disable()
+    assert dr.state == "inactive" and dr.fault is not None      # the reason is kept
+    dr.buffer.insert(603, Command((pl.y[4], pl.y[5]), (0.0, 0.0), (0.0, 0.0)), 603)
+    assert dr.enable() and dr.fault is None and not pl.braked
+    assert dr.step(603) is not None and dr.state == "running"

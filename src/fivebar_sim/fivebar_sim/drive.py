@@ -108,8 +108,11 @@ class CommandBuffer:
 class Drive:
     """Applies the buffered commands to the plant period by period.
 
-    state: 'running' or 'fault' (latched: torque off, brakes on). step(k) advances the plant over
-    period k and returns the command applied (None in fault or while holding through an underrun).
+    state: 'running', 'fault' (latched: torque off, brakes on) or 'inactive' (disabled: torque
+    off, brakes on, until enabled). step(k) advances the plant over period k and returns the
+    command applied (None in fault, inactive, or while holding through an underrun); in fault and
+    inactive the commands of the periods stepped are taken and dropped, so that the ones buffered
+    ahead are there when the drive runs again.
     """
 
     def __init__(self, plant: Plant, max_ahead: int, underrun_hold: int):
@@ -135,10 +138,31 @@ class Drive:
         self.plant.brake()
         self.buffer.clear()
 
+    def disable(self):
+        """Torque off and brakes on, safely at any point of a motion, until enable(); a latched
+        fault stays latched (its reason kept) and is cleared by enable()."""
+        if self.state == "inactive":
+            return
+        self.state = "inactive"
+        self.plant.brake()
+
+    def enable(self) -> bool:
+        """From inactive or fault: brakes off, the fault cleared, commands applied again from the
+        next period (it needs a command: the underrun hold starts afresh). False if running."""
+        if self.state == "running":
+            return False
+        self.state = "running"
+        self.fault = None
+        self.last = None
+        self.missing = 0
+        self.plant.release()
+        return True
+
     def step(self, k: int):
         """Integrate period k. Raises PlantError when the plant cannot go on."""
         plant = self.plant
-        if self.state == "fault":
+        if self.state != "running":
+            self.buffer.take(k)
             plant.step((0.0, 0.0))
             return None
         cmd = self.buffer.take(k)

@@ -21,6 +21,16 @@ the drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fa
 In realtime the servo loop (buffer, drive, plant, deadlines) runs in a process of its own
 (fivebar_sim.servo) and this node is its host interface: it forwards the commands and publishes
 the states the loop writes, so that no DDS call or callback here can delay a period.
+
+Managed drives (a lifecycle node; autostart: configure and activate at start). configure builds
+the plant at initial_position, the drive and, in realtime, the servo process; activate applies
+the commands (the first period waits for it); deactivate puts the torque off and the brakes on at
+once, mid-motion too, while time goes on (lockstep: at the pace of the commands, which are taken
+and dropped); cleanup and shutdown end the servo process and drop the plant (a new configure
+starts again at t = 0, as a restart). A latched fault is cleared by deactivate then activate, or
+by the `~/reset` service (std_srvs/Trigger), which checks the state first. After a clear, or an
+activate, the drive applies the commands of the periods that follow: the plan's, wherever the
+robot is.
 """
 from __future__ import annotations
 
@@ -32,10 +42,11 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -75,7 +86,7 @@ def declare_parameters(pr: Params):
     return pr.declare_all(SETTINGS)
 
 
-class JointSimNode(Node):
+class JointSimNode(LifecycleNode):
     def __init__(self, **kw):
         super().__init__("joint_sim_node", **kw)
         self.rejects = Rejects(self)
@@ -86,43 +97,19 @@ class JointSimNode(Node):
         self.mode = c["mode"]
         self.rate = c["rate"]
         self.period_ns = sec_to_ns(1.0 / self.rate)
-        self.plant, self.drive, self.start_periods = self._make_drives(c)
         self.clock_every = max(1, int(round(self.rate / c["clock_rate"])))
         self.state_every = max(1, int(round(self.rate / c["state_rate"])))
         self.state_dt = self.state_every / self.rate
-        self.readout = sensors.Readout(sensors.Sensors(
-            sensors.Encoder(c["motor_encoder_counts"], c["encoder_noise"]),
-            sensors.Encoder(c["link_encoder_counts"], c["encoder_noise"]), c["encoder_seed"]))
         self.markers_period_ns = sec_to_ns(1.0 / c["markers_rate"])
         self.diag_period_ns = sec_to_ns(c["diagnostics_period"])
         self.retry_s = c["retry_period"]
         self.max_time_ns = sec_to_ns(c["max_time"])
-        self.y = self.plant.y.copy()
-        self.applied = self.plant.applied.copy()
-        self.outputs = self.plant.joint_outputs()
+        self.plant = self.drive = self.link = self.proc = None
+        self.lifecycle = "unconfigured"
+        self.builds = 0                 # configurations so far: the loop runs on the latest
+        self.teardown = False           # cleanup or shutdown asked: the loop drops the drives
         self.k = 0
-        self.stopped = None
-        self.stalls = 0
-        self.late = 0
-        self.duplicates = 0
-        self.conflicts = 0
-        self.foreign = ""
-        self.stalled = None
-        self.latency = LatenessStats()
-        self.wall_first = None
-        self.wall_last = None
         self.t_pub = None
-        self.next_markers = 0
-        self.next_diag = 0
-        self._ready = False
-        self._matched = None
-        self.link = self.proc = None
-        self._js_subs, self._js_at = 0, 0.0
-        self.readers = {}               # recorder name -> stamp of the last state it took
-        self.waiting_readers = False
-        self.reader_waits_given_up = 0
-        self.servo_seen = {"text_seq": 0, "state": servo.WAITING, "lost": 0,
-                           **{r: 0 for r in servo.REASONS}}
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
         if self.get_namespace() != "/" and self.pub_clock.topic_name == "/clock":
             self.get_logger().warning(
@@ -143,12 +130,57 @@ class JointSimNode(Node):
                 self, self.rejects, lambda m, i=i: self.on_forward(i, m)), QOS_STREAM)
         if self.mode == "lockstep":
             self.create_subscription(Header, PROGRESS_TOPIC, self.on_progress, 10)
+        self.create_service(Trigger, "~/reset", self.on_reset)
         self.sources = Sources(self)
         self.sources.watch("fivebar/joint_command")
         self.sources.watch("/clock")
+        self.params.arm()
+        if c["autostart"]:
+            self._configure_error = None
+            self.trigger_configure()
+            if self._configure_error is not None:
+                raise ParameterError(self._configure_error)
+            self.trigger_activate()
+
+    def _build(self):
+        """configure: the plant at rest at initial_position, the drive on it (inactive), and in
+        realtime the servo process; every count from zero."""
+        c = self.cfg
+        self.plant, self.drive, self.start_periods = self._make_drives(c)
+        self.drive.disable()
+        self.readout = sensors.Readout(sensors.Sensors(
+            sensors.Encoder(c["motor_encoder_counts"], c["encoder_noise"]),
+            sensors.Encoder(c["link_encoder_counts"], c["encoder_noise"]), c["encoder_seed"]))
+        self.y = self.plant.y.copy()
+        self.applied = self.plant.applied.copy()
+        self.outputs = self.plant.joint_outputs()
+        self.k = 0
+        self.stopped = None
+        self.stalls = 0
+        self.late = 0
+        self.duplicates = 0
+        self.conflicts = 0
+        self.resets = 0
+        self.foreign = ""
+        self.stalled = None
+        self.latency = LatenessStats()
+        self.wall_first = None
+        self.wall_last = None
+        self.t_pub = None
+        self.next_markers = 0
+        self.next_diag = 0
+        self._ready = False
+        self._matched = None
+        self.link = self.proc = None
+        self._js_subs, self._js_at = 0, 0.0
+        self.readers = {}               # recorder name -> stamp of the last state it took
+        self.waiting_readers = False
+        self.reader_waits_given_up = 0
+        self.servo_seen = {"text_seq": 0, "state": servo.WAITING, "lost": 0,
+                           **{r: 0 for r in servo.REASONS}}
         if self.mode == "realtime":
             self._start_servo()
-        self.params.arm()
+        self.builds += 1
         limit = c["torque_limit"]
         self.get_logger().info(
             f"harmonic drives: {self.mode} at {self.rate:g} Hz, {c['substeps']} RK4 substeps, "
@@ -158,6 +190,105 @@ class JointSimNode(Node):
             f"torque limit {limit if limit > 0 else 'none'}, "
             f"C0 = ({c['initial_position'][0]}, {c['initial_position'][1]}) m"
             + (f", servo loop in process {self.proc.pid}" if self.proc else ""))
+
+    # --- lifecycle ----------------------------------------------------------------------------
+    def on_configure(self, state):
+        if self.teardown:               # cleaned up, and configured again before the loop ran
+            self._drop_drives()
+        try:
+            self._build()
+        except ParameterError as e:
+            self._configure_error = str(e)
+            self.get_logger().error(f"configure failed: {e}")
+            return TransitionCallbackReturn.FAILURE
+        self.lifecycle = "inactive"
+        return super().on_configure(state)
+
+    def _set_enabled(self, on: bool):
+        self.lifecycle = "active" if on else "inactive"
+        if self.link is not None:
+            self._write_ctl()
+        elif on:
+            self.drive.enable()
+        else:
+            self.drive.disable()
+        self.next_diag = self.t_ns
+
+    def on_activate(self, state):
+        self._set_enabled(True)
+        self.get_logger().info(f"drives active from t = {self.t_ns * 1e-9:.6f} s: the commands "
+                               f"of the periods that follow are applied")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state):
+        self._set_enabled(False)
+        self.get_logger().warning(f"drives deactivated at t = {self.t_ns * 1e-9:.6f} s: torque "
+                                  f"off, brakes on")
+        return super().on_deactivate(state)
+
+    def _ask_teardown(self, what):
+        self.lifecycle = what
+        self.teardown = True
+        if self.drive is not None and self.link is None:
+            self.drive.disable()
+        elif self.link is not None:
+            self._write_ctl()
+
+    def on_cleanup(self, state):
+        self._ask_teardown("unconfigured")
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state):
+        self._ask_teardown("finalized")
+        return super().on_shutdown(state)
+
+    def on_error(self, state):
+        self._ask_teardown("unconfigured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _drop_drives(self):
+        """After cleanup or shutdown (from the loop, not a callback): the servo process ended,
+        the plant dropped."""
+        self.teardown = False
+        self._end_servo()
+        self.plant = self.drive = None
+        self.get_logger().info(f"drives {self.lifecycle}: plant and servo loop dropped")
+        self.diagnostics()
+
+    def on_reset(self, request, response):
+        """~/reset: clear a latched fault, when the drives are active and in fault."""
+        dr = self.drive_status() if self.drive is not None else {"state": self.lifecycle}
+        if self.lifecycle != "active":
+            response.success = False
+            response.message = (f"the drives are {self.lifecycle}: nothing to reset (activate "
+                                f"them: ros2 lifecycle set {self.get_fully_qualified_name()} "
+                                f"activate)")
+        elif self.stopped:
+            response.success = False
+            response.message = (f"{self.stopped}: the plant cannot go on; cleanup and "
+                                f"configure start it again")
+        elif dr["state"] != "fault":
+            response.success = False
+            response.message = f"no fault to clear: the drives are {dr['state']}"
+        else:
+            why = dr["fault"]
+            self.resets += 1
+            if self.link is not None:
+                self.link.set_ctl(reset=self.resets)
+                self._write_ctl()
+                end = time.monotonic() + 1.0
+                while self.link.get("state") == servo.FAULT and time.monotonic() < end:
+                    time.sleep(0.001)
+                ok = self.link.get("state") != servo.FAULT
+            else:
+                ok = self.drive.enable()
+            response.success = bool(ok)
+            response.message = (f"fault cleared ({why}): the commands from t = "
+                                f"{self.t_ns * 1e-9:.6f} s are applied" if ok else
+                                "the servo loop did not take the reset within 1 s")
+            self.get_logger().info(f"~/reset: {response.message}")
+            self.next_diag = self.t_ns
+        return response
 
     def _make_drives(self, c):
         """The plant at rest at initial_position, the drive (servo, command buffer) on it, and
@@ -193,17 +324,20 @@ class JointSimNode(Node):
         self.link.set_ctl(kp1=v["kp"][0], kp2=v["kp"][1], kd1=v["kd"][0], kd2=v["kd"][1],
                           kpl1=v["kp_link"][0], kpl2=v["kp_link"][1], kdl1=v["kd_link"][0],
                           kdl2=v["kd_link"][1], torque_limit=v["torque_limit"],
-                          underrun_hold=v["underrun_hold"])
+                          underrun_hold=v["underrun_hold"],
+                          enable=float(self.lifecycle == "active"))
         self.link.set_ctl(gen=self.link.ctl[self.link.c["gen"]] + 1)
 
     def _apply(self, name, value):
-        """A dynamic parameter set at run time takes effect from the next period."""
-        if self.link is not None and name in ("kp", "kd", "kp_link", "kd_link", "torque_limit",
-                                              "underrun_hold"):
+        """A dynamic parameter set at run time takes effect from the next period (of the
+        drives as configured now, and of those configured later)."""
+        gains = ("kp", "kd", "kp_link", "kd_link")
+        if self.plant is None:
+            pass
+        elif self.link is not None and name in gains + ("torque_limit", "underrun_hold"):
             self._write_ctl(**{name: value})
-        elif name in ("kp", "kd", "kp_link", "kd_link"):
-            g = {k: (value if k == name else self.params.values[k])
-                 for k in ("kp", "kd", "kp_link", "kd_link")}
+        elif name in gains:
+            g = {k: (value if k == name else self.params.values[k]) for k in gains}
             self.plant.set_gains(g["kp"], g["kd"], g["kp_link"], g["kd_link"])
         elif name == "torque_limit":
             self.plant.set_torque_limit(value if value > 0 else None)
@@ -211,7 +345,8 @@ class JointSimNode(Node):
             self.drive.underrun_hold = value
         if name == "diagnostics_period":
             self.diag_period_ns = sec_to_ns(value)
-            self.next_diag = min(self.next_diag, self.t_ns + self.diag_period_ns)
+            if self.plant is not None:
+                self.next_diag = min(self.next_diag, self.t_ns + self.diag_period_ns)
         self.get_logger().info(f"parameter {name} = {value} from t = {self.t_ns * 1e-9:.6f} s")
 
     @property
@@ -220,6 +355,9 @@ class JointSimNode(Node):
 
     # --- commands ---------------------------------------------------------------------------
     def on_command(self, data):
+        if self.drive is None:
+            self.rejects("command while unconfigured", "the drives are not configured")
+            return
         try:
             stamps, v = window_points(data, MOTORS, FIELDS, self.drive.buffer.max_ahead + 1,
                                       optional=LINKS)
@@ -266,6 +404,9 @@ class JointSimNode(Node):
         except MessageError as e:
             self.rejects("forward command", f"{FORWARD_TOPICS[i]}: {e}")
             return
+        if self.drive is None:
+            self.rejects("command while unconfigured", "the drives are not configured")
+            return
         if self.link is None:
             self.rejects("forward command in lockstep", "unstamped commands need mode realtime "
                          "(lockstep steps a period when its stamped command is buffered)")
@@ -288,6 +429,8 @@ class JointSimNode(Node):
         reach observers whose readers the publishers have only just matched)."""
         if self._ready:
             return True
+        if self.lifecycle != "active":
+            return False
         need = self.cfg["wait_for_subscribers"]
         if self._matched is None and self.pub_ee.get_subscription_count() >= need:
             self._matched = time.monotonic()
@@ -301,12 +444,27 @@ class JointSimNode(Node):
         return self._ready
 
     def run(self, ex, keep_going):
-        """The node's own loop (called by ros_node.spin): drives the executor between periods."""
-        self.publish_tick()
-        if self.mode == "realtime":
-            self._run_realtime(ex, keep_going)
-        else:
-            self._run_lockstep(ex, keep_going)
+        """The node's own loop (called by ros_node.spin): drives the executor between periods,
+        on the drives of the latest configure; unconfigured, it serves callbacks only."""
+        while keep_going():
+            if self.plant is None:
+                ex.spin_once(timeout_sec=self.retry_s)
+                if self.t_pub is None or time.monotonic() - self.t_pub > 1.0:
+                    self.t_pub = time.monotonic()
+                    self.diagnostics()
+                continue
+            build = self.builds
+
+            def alive(build=build):
+                return keep_going() and not self.teardown and self.builds == build
+
+            self.publish_tick()
+            if self.mode == "realtime":
+                self._run_realtime(ex, alive)
+            else:
+                self._run_lockstep(ex, alive)
+            if self.teardown:
+                self._drop_drives()
 
     def _idle(self, ex):
         """Stopped or at max_time: serve callbacks, refresh diagnostics on the wall clock."""
@@ -587,6 +745,8 @@ class JointSimNode(Node):
                         buffered=dr.buffer.ahead(self.k), lateness=None)
         g = self.link.get
         state = servo.STATE_NAMES[int(g("state"))]
+        if g("enabled") < 0.5 and state != "stopped":
+            state = "inactive"
         return dict(state=state, fault=self.link.text_message() if state == "fault" else None,
                     underruns=int(g("underruns")), faults=int(g("faults")),
                     saturated=int(g("saturated")), late=int(g("late")),
@@ -599,6 +759,9 @@ class JointSimNode(Node):
             return DiagnosticStatus.ERROR, self.stopped
         if dr["state"] == "fault":
             return DiagnosticStatus.ERROR, f"fault: {dr['fault']}; torque off, brakes on"
+        if dr["state"] == "inactive":
+            return DiagnosticStatus.WARN, (f"inactive ({self.lifecycle}): torque off, brakes on, "
+                                           f"t = {self.t_ns * 1e-9:.3f} s")
         if self.stalled:
             return DiagnosticStatus.ERROR, self.stalled
         msg = f"{self.mode}, t = {self.t_ns * 1e-9:.3f} s"
@@ -618,6 +781,8 @@ class JointSimNode(Node):
     def _waiting_for(self) -> str:
         """What the first period still waits for (so that a run that never starts says why)."""
         need = self.cfg["wait_for_subscribers"]
+        if self.lifecycle != "active":
+            return f"activation (the drives are {self.lifecycle})"
         if self._matched is None:
             return (f"observers: {self.pub_ee.get_subscription_count()} "
                     f"of {need} matched on fivebar/end_effector")
@@ -628,9 +793,17 @@ class JointSimNode(Node):
                 f"buffered")
 
     def diagnostics(self):
-        o = self.outputs
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives",
                               hardware_id="fivebar")
+        if self.plant is None:
+            st.level = DiagnosticStatus.WARN
+            st.message = (f"{self.lifecycle}: no plant (ros2 lifecycle set "
+                          f"{self.get_fully_qualified_name()} configure, then activate)")
+            vals = {"mode": self.mode, "state": self.lifecycle, "lifecycle": self.lifecycle}
+            self.pub_diag.publish(cdr.encode_diagnostics(
+                self.t_ns, [(st.level, st.name, st.message, st.hardware_id, vals)]))
+            return
+        o = self.outputs
         dr = self.drive_status()
         vals = {}
         self.foreign = self.sources.report(vals)
@@ -647,6 +820,7 @@ class JointSimNode(Node):
             "faults": str(dr["faults"]), "stalls": str(self.stalls),
             "buffered_periods": str(dr["buffered"]),
             "rejected": str(self.rejects.total), "conflicting_commands": str(dr["conflicts"]),
+            "lifecycle": self.lifecycle, "resets": str(self.resets),
             "swept_messages": str(sweep_of(self).count)})
         if self.link is not None:
             vals["servo_pid"] = str(self.proc.pid)
@@ -664,17 +838,22 @@ class JointSimNode(Node):
         self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(st.level, st.name, st.message,
                                                                   st.hardware_id, vals)]))
 
+    def _end_servo(self):
+        """Realtime: the servo loop's last states published, its process ended."""
+        if self.link is None:
+            return
+        self._take_states()
+        self.link.set_ctl(stop=1)
+        try:
+            self.proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
     def close(self):
-        if self.link is not None:
-            self._take_states()
-            self.link.set_ctl(stop=1)
-            try:
-                self.proc.wait(timeout=2.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        self._end_servo()
         self.diagnostics()          # the final counts, for whoever watches the run
-        if self.wall_first is None or self.wall_last is None:
+        if self.plant is None or self.wall_first is None or self.wall_last is None:
             return
         dr = self.drive_status()
         lat = dr["lateness"].summary() if dr["lateness"] and dr["lateness"].count else None

@@ -155,6 +155,10 @@ class Plant:
         self.prm[BRAKE_] = 1.0
         self.last_tau = np.zeros(2)
 
+    def release(self):
+        """Release the motor brakes: the motors move again from rest (locked until now)."""
+        self.prm[BRAKE_] = 0.0
+
     def reset_at_rest(self, x: float, y: float, t: float = 0.0):
         """C at (x, y) in the working mode (its assembly mode follows from C), at rest, springs
         unloaded: q_a = -n q_d."""

@@ -32,12 +32,14 @@ from .plant import Plant, PlantError
 from .plant_kernels import N_OUT, N_STATE, outputs
 
 # control block (the node writes): requests and the dynamic parameters, applied when gen changes
+# (enable: the lifecycle's active state, 1, or inactive, 0; reset: a count, each new one clears a
+# latched fault)
 CTL = ("go", "stop", "gen", "kp1", "kp2", "kd1", "kd2", "kpl1", "kpl2", "kdl1", "kdl2",
-       "torque_limit", "underrun_hold", "in_head")
+       "torque_limit", "underrun_hold", "in_head", "enable", "reset")
 # status block (the loop writes)
 ST = ("state", "k", "wall_first", "wall_last", "underruns", "faults", "saturated", "late",
       "duplicate", "conflict", "too_far", "last_reject_k", "ahead", "in_tail", "st_head",
-      "lat_count", "lat_max", "lat_overruns", "text_seq", "text_len", "unstamped")
+      "lat_count", "lat_max", "lat_overruns", "text_seq", "text_len", "unstamped", "enabled")
 WAITING, RUNNING, FAULT, STOPPED, ENDED = 0, 1, 2, 3, 4
 STATE_NAMES = {WAITING: "running", RUNNING: "running", FAULT: "fault", STOPPED: "stopped",
                ENDED: "running"}
@@ -88,9 +90,12 @@ class ServoLink:
 
     @classmethod
     def create(cls):
+        """A new block, zeroed, the drive enabled (the host says otherwise)."""
         fd = os.memfd_create("fivebar_servo", 0)
         os.ftruncate(fd, cls.nbytes())
-        return cls(fd)
+        link = cls(fd)
+        link.set_ctl(enable=1.0)
+        return link
 
     def get(self, name):
         return self.st[self.s[name]]
@@ -237,6 +242,7 @@ class ServoLoop:
         self.in_tail = 0
         self.unstamped = 0          # forward-form commands taken
         self.gen = 0
+        self.resets = 0             # the last reset count acted on
         self.text_seq = 0
         self.lateness = LatenessStats(link.hist)
         self._out = np.zeros(N_OUT)
@@ -309,6 +315,19 @@ class ServoLoop:
         lim = c[i["torque_limit"]]
         self.plant.set_torque_limit(lim if lim > 0 else None)
         self.drive.underrun_hold = int(c[i["underrun_hold"]])
+        d = self.drive
+        if c[i["enable"]] < 0.5:
+            d.disable()
+        elif d.state == "inactive":
+            d.enable()
+        if int(c[i["reset"]]) != self.resets:
+            self.resets = int(c[i["reset"]])
+            if d.state == "fault":
+                d.enable()
+        if self.link.get("state") == FAULT and d.state == "running":
+            self.say("fault cleared")
+            self._set("state", RUNNING)
+        self._set("enabled", float(d.state != "inactive"))
 
     def write_state(self):
         """State row of t_k (after k periods)."""
@@ -345,6 +364,7 @@ class ServoLoop:
         self.write_state()
         ahead = 0
         while not self._orphaned():                     # before the first period
+            self.apply_ctl()
             if self.take_inbox():
                 ahead = self.drive.buffer.ahead(0)
                 self._set("ahead", ahead)

@@ -57,6 +57,9 @@ SETTINGS = (
       "re-publication of a waiting tick (of wall time)", lo=0.0, lo_open=True, unit="s"),
     S("max_time", 0.0, "float", "stop stepping at this sim time (0: never)",
       lo=0.0, unit="s"),
+    S("autostart", True, "bool",
+      "configure and activate the drives (a lifecycle node) at start; false: they wait, "
+      "unconfigured, for `ros2 lifecycle set` (configure, activate)"),
     S("wait_for_subscribers", 0, "int",
       "observers of fivebar/end_effector to wait "
       "for before the first period", lo=0, hi=100),
