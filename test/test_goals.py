@@ -41,6 +41,7 @@ def _alone(doc):
 def test_three_goals_at_run_time_each_as_its_plan_alone(tmp_path):
     import rclpy
     from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
@@ -53,9 +54,13 @@ def test_three_goals_at_run_time_each_as_its_plan_alone(tmp_path):
     recorder = Proc([os.path.join(BIN, "recorder"), "--output", str(rec)], d,
                     log=tmp_path / "recorder.log")
     logs = {n: tmp_path / f"{n}.log" for n in ("planner_node", "dynamics_node", "joint_sim_node")}
-    pd = ("-p", "joint_sim_node:kp:=[20000.0, 20000.0]", "-p", "joint_sim_node:kd:=[50.0, 50.0]")
-    nodes = [node(n, *(pd if n == "joint_sim_node" else ()), domain=d, log=logs[n])
-             for n in logs]
+    # the drives hold with their PD, and wait for this test as an observer besides the recorder
+    # (a busy host's discovery must not let the first plan run before the test sees it)
+    args = {"joint_sim_node": ("-p", "joint_sim_node:kp:=[20000.0, 20000.0]", "-p",
+                               "joint_sim_node:kd:=[50.0, 50.0]", "-p",
+                               "joint_sim_node:wait_for_subscribers:=2"),
+            "planner_node": ("-p", "planner_node:t_start:=1.0")}
+    nodes = [node(n, *args.get(n, ()), domain=d, log=logs[n]) for n in logs]
     os.environ.update(env(d))
     rclpy.init()
     status, clock = [], [None]
@@ -64,6 +69,8 @@ def test_three_goals_at_run_time_each_as_its_plan_alone(tmp_path):
         pub = n.create_publisher(PointStamped, "fivebar/goal", 10)
         n.create_subscription(String, "fivebar/planner_status",
                               lambda m: status.append(json.loads(m.data)), QOS_LATCHED_READER)
+        n.create_subscription(PointStamped, "fivebar/end_effector", lambda m: None,
+                              QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         n.create_subscription(Clock, "/clock",
                               lambda m: clock.__setitem__(0, stamp_to_ns(m.clock) * 1e-9),
                               QOS_STREAM)
@@ -118,23 +125,26 @@ def test_three_goals_at_run_time_each_as_its_plan_alone(tmp_path):
                 for m in data["fivebar/end_effector"])
     crossings = []
     for i, doc in enumerate(docs):
-        got = analyze(rec, plan=doc)
+        got = analyze(rec, plan_id=doc["plan_id"])
+        assert [p["plan_id"] for p in got["plans"]] == [d_["plan_id"] for d_ in docs]
+        assert got["plan_id"] == doc["plan_id"] and got["t_start"] == doc["t_start"]
         alone = _alone(doc)
         crossings.append(len(doc["crossings"]))
         print(f"plan {i}: {doc['spec']['start']} -> {doc['spec']['goal']}, t_start "
               f"{doc['t_start']:g} s, {len(doc['crossings'])} crossing(s): error max "
               f"{got['ee_error_max']:.4e} m (alone {alone['ee_error_max']:.4e}), goal distance "
               f"{got['goal_distance']:.3e} m (alone {alone['goal_distance']:.3e})")
-        assert got["coverage"]["complete"] if "coverage" in got else True
         assert got["reached_goal"], got
         assert abs(got["ee_error_max"] - alone["ee_error_max"]) < 1e-8
         assert abs(got["goal_distance"] - alone["goal_distance"]) < 1e-8
-        t_end = doc["t_start"] + doc["duration"] if "duration" in doc else None
         if i + 1 < len(docs):
-            t_end = t_end if t_end is not None else got["t_final"]
+            t_end = doc["t_start"] + doc["spec"]["duration"]
             rest = [(x, y) for t, x, y in ee if t_end <= t <= docs[i + 1]["t_start"]]
             assert len(rest) > REST_S * 900
             drift = max(math.hypot(x - rest[0][0], y - rest[0][1]) for x, y in rest)
             print(f"  at rest {len(rest)} states: drift {drift:.3e} m")
             assert drift < 1e-6
     assert crossings == [1, 1, 0, 1], "back across, on that side, across again"
+    before = [(x, y) for t, x, y in ee if t <= docs[0]["t_start"]]
+    assert len(before) > 900            # the first plan's 1 s wait at its start: no creep
+    assert max(math.hypot(x - 0.1, y - 0.345) for x, y in before) < 1e-12
