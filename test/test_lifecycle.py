@@ -125,10 +125,14 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
                   for m in load(rec)[1]["joint_states"]])
     s = s[np.unique(s[:, 0], return_index=True)[1]]   # t = 0 is repeated until the start
     assert len(s) > 1000 * (t_on + 0.9), "every state"
-    braked = s[(s[:, 0] > t_off + 1e-3) & (s[:, 0] < t_on - 1e-3)]
-    assert len(braked) > 1000
-    assert np.all(braked[:, 1:5] == 0.0)              # motors locked, no torque
-    moving_before = s[(s[:, 0] > t_off - 0.2) & (s[:, 0] < t_off - 1e-3)]
+    # the transitions as the states show them: the servo loop applies each within a period or
+    # two, the node's diagnostics report them at the last state it has published
+    locked = np.all(s[:, 1:5] == 0.0, axis=1)
+    i0 = int(np.flatnonzero(locked & (s[:, 0] >= t_off - 0.05))[0])
+    i1 = i0 + int(np.flatnonzero(~locked[i0:])[0])
+    assert abs(s[i0, 0] - t_off) < 0.05 and abs(s[i1, 0] - t_on) < 0.05, (s[i0, 0], s[i1, 0])
+    assert s[i1, 0] - s[i0, 0] > 10.0                  # motors locked, no torque, throughout
+    moving_before = s[(s[:, 0] > s[i0, 0] - 0.2) & (s[:, 0] < s[i0, 0])]
     assert np.abs(moving_before[:, 1:3]).max() > 1.0   # it was moving
     after = s[s[:, 0] > t_on + 0.01]
     assert np.abs(after[:, 1:3]).max() > 1e-3          # brakes off: the springs move the motors
