@@ -208,14 +208,14 @@ def test_two_runs_in_one_domain_do_not_both_pass(tmp_path):
         assert a.returncode == 0, err_a[-3000:]            # refused: the first undisturbed
 
 
-def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording, mode):
     """`fivebar run --namespace robot1 --case D` and `--namespace robot2 --case B` at once in one
     domain, recorded: both reach their goals (0), neither counts the other's /diagnostics as a
     second source, each file holds only its robot's topics (and /diagnostics), each summary is
-    its own case, and robot1's joint states are those of case D run alone (digest) (before: both
-    exited 4, '6 publishers on /diagnostics', and the recorders took both robots). Realtime on
-    this 2-core host: docs/measurements.md."""
-    mode = "lockstep"
+    its own case, and robot1's joint states are those of case D run alone in lockstep (digest);
+    in realtime no underrun and no late command (before: both exited 4, '6 publishers on
+    /diagnostics', and the recorders took both robots)."""
     from fivebar_bringup.analysis import analyze
     d = domain_id()
     runs = {}
@@ -237,6 +237,7 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
         topics = {t["topic"] for t in analyze(rec)["topics"]}
         assert all(t.startswith(f"/{ns}/") or t == "/diagnostics" for t in topics), topics
         assert f"/{ns}/joint_states" in topics and f"/{ns}/clock" in topics
+        assert int(s["sim"]["underruns"]) == 0 and int(s["sim"]["late_commands"]) == 0, s["sim"]
         if case == "D":
             alone = case_d_recording[1]
             assert s["joint_states_digest"] == alone["joint_states_digest"]

@@ -131,17 +131,21 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
             <= 1e-5)
 
 
-def test_two_namespaced_launches_in_one_domain(tmp_path):
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_two_namespaced_launches_in_one_domain(tmp_path, mode, paper, plans):
     """`ros2 launch ... namespace:=robot1 case:=D record:=A` and `namespace:=robot2 case:=B
-    record:=B` at once in one domain: both end 0 with their own goal reached, and each file
-    analyses as its own case (before: both watches exited 4, robot1 printed case B's torques)."""
+    record:=B` at once in one domain, lockstep and realtime: both end 0 with their own goal
+    reached, and each file analyses as its own case, with case D's error of lockstep (before:
+    both watches exited 4, robot1 printed case B's torques)."""
+    from fivebar_sim.simulate import SimConfig, simulate
+    alone = simulate(paper, plans["D"], SimConfig()).summary["ee_error_max"]
     d = domain_id()
     procs = {}
     for ns, case in (("robot1", "D"), ("robot2", "B")):
         rec = tmp_path / f"{ns}.mcap"
         procs[ns] = (subprocess.Popen(
             [ROS2, "launch", "fivebar_bringup", "fivebar.launch.py", f"case:={case}",
-             f"namespace:={ns}", f"record:={rec}"], stdout=subprocess.PIPE,
+             f"namespace:={ns}", f"record:={rec}", f"mode:={mode}"], stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True, env=env(d)), rec, case)
     for ns, (p, rec, case) in procs.items():
         out, _ = p.communicate(timeout=240)
@@ -151,6 +155,8 @@ def test_two_namespaced_launches_in_one_domain(tmp_path):
         assert a.returncode == 0, a.stderr[-2000:]
         s = json.loads(a.stdout)
         assert s["case"] == case and s["reached_goal"], (ns, s["case"])
+        if case == "D":             # as the offline plant gives it
+            assert s["ee_error_max"] == pytest.approx(alone, abs=1e-12)
 
 
 def test_namespaced_run_really_runs_case_B():
