@@ -123,6 +123,9 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
     assert "goal reached; assembly left -> right" in out, out[-4000:]
     assert r.returncode == 0 and re.search(r"watch-\d+ ended: ending the launch", out), \
         out[-3000:]
+    # the launch drove the managed drives' transitions (autostart false)
+    assert out.index("the drives are configured: activating them") < out.index(
+        "drives active from t = 0.000000 s")
     assert rosbag2_rules.mcap_file(rec) == 9
     a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"],
                        capture_output=True, text=True, timeout=120)

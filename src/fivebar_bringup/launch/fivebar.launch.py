@@ -7,6 +7,9 @@ config/fivebar.yaml and config/suite.yaml (share/fivebar_bringup/config), then t
 files in order, the recorder when record is given, and `fivebar watch`, which ends the launch
 when the plan is done (or the drives fail), with the run's summary and its exit status.
 
+The drives are a managed (lifecycle) node: the launch starts them with autostart false and
+drives their transitions itself, configure once the node is up, activate once it is inactive.
+
 Exit status: launch returns 1 when an action fails, and only then (launch.LaunchService.run).
 So a failed run fails the launch: when `fivebar watch` ends with a status other than 0 (1 the
 run failed, 3 the goal missed, 4 another source: watch's last lines say which), or a node or the
@@ -20,9 +23,12 @@ from launch import LaunchDescription
 from launch.actions import (DeclareLaunchArgument, EmitEvent, ExecuteProcess, LogInfo,
                             OpaqueFunction, RegisterEventHandler)
 from launch.event_handlers import OnProcessExit
-from launch.events import Shutdown
+from launch.events import Shutdown, matches_action
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
 
 from fivebar_bringup import bringup
 
@@ -35,14 +41,26 @@ def _end_on_exit(action, only_failure):
     def on_exit(event, context):
         rc = event.returncode
         if rc == 0:
-            if only_failure:
-                return None
+            if only_failure or context.is_shutdown:
+                return None             # one Shutdown only: launch_ros's adapter takes one
             return [LogInfo(msg=f"{event.action.name} ended: ending the launch"),
                     EmitEvent(event=Shutdown(reason=f"{event.action.name} ended"))]
         if context.is_shutdown and rc < 0:
             return None                 # stopped by the launch's own shutdown
         raise RunFailed(f"{event.action.name} ended with status {rc}: the run failed")
     return RegisterEventHandler(OnProcessExit(target_action=action, on_exit=on_exit))
+
+
+def _managed(node):
+    """The transitions of a lifecycle node: configure at its start, activate once inactive."""
+    def change(transition):
+        return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
+                                           transition_id=transition))
+    return [RegisterEventHandler(OnStateTransition(
+                target_lifecycle_node=node, start_state="configuring", goal_state="inactive",
+                entities=[LogInfo(msg="the drives are configured: activating them"),
+                          change(Transition.TRANSITION_ACTIVATE)])),
+            change(Transition.TRANSITION_CONFIGURE)]
 
 
 def _checked(name, value, setting):
@@ -98,9 +116,16 @@ def _actions(context):
             overrides[n]["rate"] = rate
     out = []
     for package, executable, _ in bringup.NODES:
-        node = Node(package=package, executable=executable, name=executable, namespace=ns,
-                    output="screen", remappings=bringup.remaps(ns),
-                    parameters=files + [overrides[executable]])
+        if executable == "joint_sim_node":
+            overrides[executable]["autostart"] = False
+            node = LifecycleNode(package=package, executable=executable, name=executable,
+                                 namespace=ns, output="screen", remappings=bringup.remaps(ns),
+                                 parameters=files + [overrides[executable]])
+            out += _managed(node)
+        else:
+            node = Node(package=package, executable=executable, name=executable, namespace=ns,
+                        output="screen", remappings=bringup.remaps(ns),
+                        parameters=files + [overrides[executable]])
         out += [node, _end_on_exit(node, only_failure=False)]
     if record:
         rec = ExecuteProcess(cmd=bringup.recorder_command(record, False, ns), name="recorder",
