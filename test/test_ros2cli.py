@@ -353,3 +353,36 @@ def test_ros2_launch_takes_params_files_a_plan_file_and_the_rate(tmp_path):
     js = next(t for t in s["topics"] if t["topic"] == "/joint_states")
     assert js["rate_hz"] == pytest.approx(500.0, rel=0.01)
     assert "kp [200.0, 200.0]" in out
+
+
+def test_a_goal_from_ros2_topic_pub_moves_the_robot():
+    """The README's commands: after case D (lockstep) a goal from `ros2 topic pub --once` is taken
+    and reached, and `ros2 topic echo` shows the planner's status; `ros2 param set` changes the
+    goal's duration at run time."""
+    d = domain_id()
+    procs = [node(exe, domain=d) for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
+    try:
+        def status():
+            r = ros2(d, "topic", "echo", "/fivebar/planner_status", "--once", "--qos-durability",
+                     "transient_local", "--qos-reliability", "reliable", "--full-length",
+                     "--field", "data", timeout=60)
+            text = r.stdout
+            return json.loads(text[text.index("{"):text.rindex("}") + 1]) if "{" in text else {}
+
+        assert wait_for(lambda: status().get("status") == "finished", 90)
+        r = ros2(d, "param", "set", "/planner_node", "goal_duration", "3.0")
+        assert "Set parameter successful" in r.stdout, r.stdout + r.stderr
+        r = subprocess.run([ROS2, "topic", "pub", "--once", "-w", "1", "/fivebar/goal",
+                            "geometry_msgs/msg/PointStamped",
+                            "{header: {frame_id: base}, point: {x: 0.1, y: 0.345}}"],
+                           capture_output=True, text=True, timeout=60, env=env(d))
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert wait_for(lambda: (lambda s: s.get("goals", {}).get("taken") == 1
+                                 and s["status"] == "finished")(status()), 90)
+        s = status()
+        assert s["goal"] == [0.1, 0.345] and s["start"] == [-0.1, 0.145]
+        assert s["t_end"] - s["t_start"] == pytest.approx(3.0)
+    finally:
+        out = "".join(p.stop() for p in procs)
+    assert "Traceback" not in out, out[-3000:]
+    assert "goal (0.1, 0.345) m: planning" in out
