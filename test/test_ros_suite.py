@@ -87,6 +87,19 @@ def test_bad_parameter_exits_nonzero_with_its_message(exe, arg, needle):
     assert r.returncode == 2 and f"parameter '{needle}" in out and "Traceback" not in out
 
 
+def test_fivebar_run_drives_the_transitions_and_a_refused_configure_is_bad_input(tmp_path):
+    """`fivebar run` starts the drives unconfigured and configures and activates them itself; a
+    setting the drives refuse at configure (start_buffer beyond command_horizon_max) ends the
+    run at once with 2, naming the parameter, before anything moves."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**/joint_sim_node:\n  ros__parameters:\n    start_buffer: 5.0\n")
+    r = fivebar("run", "--case", "D", "--params-file", str(bad))
+    assert r.returncode == 2, r.stderr[-3000:]
+    assert "configure failed: parameter 'start_buffer'" in r.stderr
+    assert "the drives refused to configure" in r.stderr and "Traceback" not in r.stderr
+    assert "first period" not in r.stderr and "drives active" not in r.stderr
+
+
 def _window(stamp_ns, names, rows, period_ns=1_000_000, fields=("positions", "velocities",
                                                                 "effort")):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint

@@ -71,6 +71,7 @@ def overrides(args, spec, given_plan):
                     sets[n][s.name] = list(v) if isinstance(v, tuple) else v
     sim = sets["joint_sim_node"]
     sim["wait_for_subscribers"] = observers(bool(args.record), monitor=not args.record)
+    sim["autostart"] = False            # the run drives the managed drives' transitions
     return sets
 
 

@@ -54,6 +54,46 @@ def watchdog(timeout):
     faulthandler.dump_traceback_later(timeout + TEARDOWN_S, exit=True)
 
 
+class DrivesActivation:
+    """The managed drives' transitions, as the run drives them: configure once their
+    change_state service is up, then activate (lifecycle_msgs/srv/ChangeState)."""
+
+    STEPS = ("configure", "activate")
+
+    def __init__(self, node, name):
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        self.request = ChangeState.Request
+        self.ids = {"configure": Transition.TRANSITION_CONFIGURE,
+                    "activate": Transition.TRANSITION_ACTIVATE}
+        self.client = node.create_client(ChangeState, f"{name}/change_state")
+        self.name = name
+        self.step = 0
+        self.future = None
+        self.failed = None              # the transition the drives refused
+
+    @property
+    def done(self) -> bool:
+        return self.step == len(self.STEPS)
+
+    def poll(self):
+        """Advance when the service is up and the last transition has succeeded."""
+        if self.done or self.failed:
+            return
+        if self.future is None:
+            if self.client.service_is_ready():
+                req = self.request()
+                req.transition.id = self.ids[self.STEPS[self.step]]
+                self.future = self.client.call_async(req)
+            return
+        if self.future.done():
+            res = self.future.result()
+            if res is None or not res.success:
+                self.failed = self.STEPS[self.step]
+            self.step += 1
+            self.future = None
+
+
 class RunSupervisor:
     """`fivebar run` once its input is checked: starts the processes (recorder first), watches
     them and the run's observer until the plan is done or something fails, stops them, and sums
@@ -72,6 +112,7 @@ class RunSupervisor:
         self.t0 = time.monotonic()
         self.wall = 0.0
         self.mon = self.ex = None       # the run's observer and its executor (run())
+        self.activation = None          # the drives' transitions, when the run starts them
 
     def _say(self, text):
         print(f"{self.WHO}: {text}", file=self.log)
@@ -102,6 +143,16 @@ class RunSupervisor:
         if dead:
             self._say(f"{dead[0][0]} exited with status {dead[0][1]}")
             return status.FAILED
+        if self.activation is not None:
+            self.activation.poll()
+            if self.activation.failed == "configure":       # initial_position, drive.*, ...
+                self._say("the drives refused to configure: a parameter their log names; "
+                          "nothing has moved")
+                return status.USAGE
+            if self.activation.failed:
+                self._say(f"the drives refused to {self.activation.failed} (their log says "
+                          f"why): nothing has moved")
+                return status.FAILED
         if self.started is None and self.mon.started():
             self.started = time.monotonic()
         return None
@@ -123,6 +174,9 @@ class RunSupervisor:
         rclpy.init(args=["fivebar_run"] + remap, signal_handler_options=SignalHandlerOptions.NO)
         self.mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=self.args.digest,
                                    commands=self.args.digest, streams=not self.args.record)
+        if any(name in ("joint_sim_node", "composed") for name, _ in self.cmds):
+            self.activation = DrivesActivation(self.mon, f"/{ns}/joint_sim_node" if ns
+                                               else "/joint_sim_node")
         self.ex = EventsExecutor()
         self.ex.add_node(self.mon)
         code = 0
