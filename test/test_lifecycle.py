@@ -87,14 +87,14 @@ def _stop(procs):
 
 
 def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
-    """Realtime (lockstep outruns the tool's discovery), a 20 s motion: deactivated at t > 2 s,
+    """Realtime (lockstep outruns the tool's discovery), a 30 s motion: deactivated at t > 2 s,
     the motors stop at once (rate and torque exactly 0 in every state after) while the links
     swing on the loaded springs; the diagnostics say inactive, torque off, brakes on. Activated
     after the plan's end: the brakes are off (the springs move the motors again) and the holding
     command is applied."""
     d = domain_id()
     plan = ("-p", "planner_node:case:=custom", "-p", "planner_node:start:=[0.1, 0.345]", "-p",
-            "planner_node:goal:=[-0.1, 0.145]", "-p", "planner_node:duration:=20.0")
+            "planner_node:goal:=[-0.1, 0.145]", "-p", "planner_node:duration:=30.0")
     rec = tmp_path / "run.mcap"
     recorder = Proc([os.path.join(BIN, "recorder"), "--output", str(rec)], d,
                     log=tmp_path / "recorder.log")
@@ -108,8 +108,8 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
         assert "torque off, brakes on" in ob.diag["message"] and ob.diag["level"] == 1
         assert "inactive" in lifecycle(d, "get")
         t_off = float(ob.diag["sim_time"])
-        assert t_off < 20.0, "deactivated before the motion's end"
-        assert ob.until(lambda: ob.t is not None and ob.t > 22.0, 60)
+        assert t_off < 30.0, "deactivated before the motion's end"
+        assert ob.until(lambda: ob.t is not None and ob.t > 32.0, 60)
         out = lifecycle(d, "set", "activate")
         assert "Transitioning successful" in out, out
         assert ob.until(lambda: ob.diag.get("state") == "running")
