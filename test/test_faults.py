@@ -549,22 +549,27 @@ def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
 
 
 def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
-    """The recorder is stopped for 12 s from the start of case D's 2 s plan: the plan ends
-    while it lags, and `fivebar run` waits for it to take the rest before stopping it (before:
-    it was stopped at once and its 3 s drain lost the tail)."""
-    with _recorded_run(tmp_path, "--case", "D") as (p, recorder, err):
+    """The recorder is stopped 1 s into the streams of an 8 s plan, until 3 s after the plan has
+    ended: `fivebar run` waits for it to take the rest before stopping it (before: it was stopped
+    at once and its 3 s drain lost the tail). It is stopped once the streams flow: in one CI run
+    a recorder stopped during discovery took nothing more once continued (0 messages in 45 s);
+    the run then ends with 1, the recording incomplete, not with a verdict from it."""
+    with _recorded_run(tmp_path, "--case", "D", "--duration", "8", "--crossing-times", "4",
+                       "--crossing-speeds", "0.1") as (p, recorder, err):
+        assert wait_for(lambda: "following plan" in err.read_text(), 60)
+        time.sleep(1.0)
         os.kill(recorder, signal.SIGSTOP)
         try:
-            assert wait_for(lambda: "finished at t = 2 s" in err.read_text(), 60)
-            time.sleep(12.0)
+            assert wait_for(lambda: "finished at t = 8 s" in err.read_text(), 60)
+            time.sleep(3.0)
         finally:
             os.kill(recorder, signal.SIGCONT)
-        out, _ = p.communicate(timeout=200)
+        out = _communicate_or_fail(p, 200, err)
     text = err.read_text()
     assert p.returncode == 0, text[-3000:]
     assert "waiting for the recorder to take the rest" in text
     s = json.loads(out)
-    assert s["coverage"]["complete"] and s["joint_states_count"] == 2001 and s["reached_goal"]
+    assert s["coverage"]["complete"] and s["joint_states_count"] == 8001 and s["reached_goal"]
 
 
 def test_a_stale_suite_in_the_domain_is_another_source(tmp_path):

@@ -108,6 +108,7 @@ class RunSupervisor:
         self.procs = []
         self.started = None             # wall time of the first period the observer saw
         self.recorder_failed = None     # its exit status
+        self.recorder_behind = None     # what it had not taken when the run gave up waiting
         self.preflight = {}             # another suite's publishers found before the start
         self.t0 = time.monotonic()
         self.wall = 0.0
@@ -214,8 +215,8 @@ class RunSupervisor:
     def _await_recorder(self):
         """Before the recorder is stopped: wait until it has taken the states up to the plan's
         end (it may lag a fast lockstep run by seconds; stopped, it drains 3 s at most)."""
-        await_recorder(self.mon, self.ex, self.WHO, self.log,
-                       lambda: self._ended("recorder"))
+        self.recorder_behind = await_recorder(self.mon, self.ex, self.WHO, self.log,
+                                              lambda: self._ended("recorder"))
 
     def _suite_already_there(self) -> dict:
         """Publishers of another suite, seen within PREFLIGHT_S of discovery (a domain given with
@@ -295,6 +296,13 @@ class RunSupervisor:
                        mode=sim.get("mode", args.mode), composed=args.composed,
                        domain_id=self.domain, exit_codes={n: p.returncode for n, p in self.procs})
         summary["cross_talk"] = cross_talk(self.mon, summary)
+        if self.recorder_behind and self.recorder_failed is None:
+            cov = summary.get("coverage") or {}
+            lost = (f"; {cov['samples_missing']} of {cov['samples_expected']} end-effector "
+                    f"samples of the plan are missing" if cov.get("samples_missing") else "")
+            summary["incomplete"] = (f"the recording {args.record} is incomplete: "
+                                     f"{self.recorder_behind}{lost}")
+            summary["reached_goal"] = None
         if args.record:
             summary.update(record=args.record, recorder_failed=self.recorder_failed is not None)
         close_observer(self.ex, self.mon)
@@ -307,7 +315,8 @@ class RunSupervisor:
 
 def await_recorder(mon, ex, who, log, ended=lambda: False, limit=None):
     """Wait until the recorder (its fivebar/recorder_progress) has taken the sim's streams up to
-    the plan's end, at most `limit` s (RECORDER_CATCH_UP_S), or until ended()."""
+    the plan's end, at most `limit` s (RECORDER_CATCH_UP_S), or until ended(). Returns what it
+    had not taken when the wait was given up ('' when it caught up or ended)."""
     limit = RECORDER_CATCH_UP_S if limit is None else limit
     t0 = time.monotonic()
     said = False
@@ -316,8 +325,16 @@ def await_recorder(mon, ex, who, log, ended=lambda: False, limit=None):
             said = True
             print(f"{who}: the plan is done; waiting for the recorder to take the rest", file=log)
         spin_for(ex, 0.05)
-    if not mon.recorder_done() and not ended():
-        print(f"{who}: the recorder did not reach the plan's end within {limit:g} s", file=log)
+    if mon.recorder_done() or ended():
+        return ""
+    end = mon.t_end_ns()
+    took = ("nothing of the streams" if mon.recorded_until is None else
+            f"the streams up to t = {mon.recorded_until * 1e-9:.3f} s")
+    behind = (f"the recorder took {took} and did not reach the plan's end"
+              f"{'' if end is None else f' (t = {end * 1e-9:.3f} s)'} "
+              f"within {limit:g} s")
+    print(f"{who}: {behind}", file=log)
+    return behind
 
 
 def spin_for(ex, seconds):
