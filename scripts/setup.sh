@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Create .venv (if missing) with the pinned requirements and install the three fivebar packages.
+# Create .venv (if missing) with the pinned requirements and install the five fivebar packages.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-}

@@ -10,10 +10,20 @@ _counter = itertools.count()
 BIN = os.path.dirname(sys.executable)
 
 
+# test domains, apart from 100..232 where `fivebar run` without --domain-id picks a free one
+TEST_DOMAINS = range(1, 100)
+
+
 def domain_id():
-    """A ROS_DOMAIN_ID for one test, not reused within a test session of up to 133 calls (a node
-    that outlives its test cannot cross-talk with a later one): 100..232, away from 0."""
-    return 100 + (os.getpid() * 7 + next(_counter)) % 133
+    """A ROS_DOMAIN_ID for one test. Each pytest-xdist worker takes its own residue class of
+    TEST_DOMAINS, so parallel workers never share a domain, and a worker reuses one only after
+    len(TEST_DOMAINS) / workers calls (a node that outlives its test cannot cross-talk with the
+    next one)."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
+    per = len(TEST_DOMAINS) // workers
+    k = (os.getpid() + next(_counter)) % per
+    return TEST_DOMAINS[worker + workers * k]
 
 
 def env(domain):

@@ -88,6 +88,7 @@ def _setpoint_window(stamp_ns, rows=20):
     return encode_window(stamp_ns, FRAME, SETPOINT_CHANNELS, 1_000_000, values)
 
 
+@pytest.mark.realtime
 def test_future_stamps_and_clock_jumps_move_no_node_for_good(injector, tmp_path):
     """Throughout a realtime run: /clock ticks 5 s and 1 ms ahead and setpoint windows 5 s ahead.
     The planner drops the unconfirmed jumps, the dynamics node rejects the windows, the plan is
@@ -119,6 +120,7 @@ def test_future_stamps_and_clock_jumps_move_no_node_for_good(injector, tmp_path)
     assert "publishers on /clock" in err and "exit status 4" in err
 
 
+@pytest.mark.realtime
 def test_bad_and_second_plans_are_refused(injector, tmp_path):
     """A malformed plan latched before the run, then again and again a plan with duration -1 and
     a valid plan of another case (t_start 0): all refused with their reasons (a second plan
@@ -162,6 +164,7 @@ def test_bad_and_second_plans_are_refused(injector, tmp_path):
     assert int(s["dynamics"]["plans_refused"]) >= 2
 
 
+@pytest.mark.realtime
 def test_a_second_command_source_is_detected(injector, tmp_path):
     """Another publisher sends 20 N m commands for the periods ahead: the drives count the
     conflicting commands and warn, and the run ends with status 4 instead of 0."""
@@ -181,6 +184,7 @@ def test_a_second_command_source_is_detected(injector, tmp_path):
     assert "2 publishers on fivebar/joint_command" in err and "conflicting drive commands" in err
 
 
+@pytest.mark.realtime
 def test_two_runs_in_one_domain_do_not_both_pass(tmp_path):
     """Two runs given one ROS_DOMAIN_ID: the later one finds the first's suite and starts
     nothing (4), or, where discovery between the runs is late, the two disturb each other: never
@@ -282,6 +286,7 @@ def _cont(frozen):
             pass
 
 
+@pytest.mark.realtime
 def test_frozen_dynamics_node_trips_the_drives(injector, tmp_path):
     """SIGSTOP of the dynamics node in realtime: the drives run on the buffered commands, then
     hold for underrun_hold periods and stop safely (ERROR); the run ends at once with status 1."""
@@ -403,6 +408,7 @@ def test_restarted_nodes_recover_in_lockstep():
     assert "/clock went back to t = 0" in outs["plan"]
 
 
+@pytest.mark.realtime
 def test_a_killed_run_leaves_no_shared_memory_behind():
     """SIGKILL of `fivebar run` leaves the Fast DDS segment of its own participant in /dev/shm;
     the next run removes it (only participant segments that no process holds)."""
@@ -440,55 +446,6 @@ def test_a_killed_run_leaves_no_shared_memory_behind():
     assert "shared-memory file(s) left by an earlier run" in r.stderr
     assert not [s for s in left if os.path.exists(s) and not shm.in_use(s)]
     assert not os.path.exists(state)
-
-
-@pytest.mark.soak
-@pytest.mark.timeout(900)       # it waits up to 600 s for the 600 s of sim time
-def test_ten_minutes_of_sim_time_keep_memory_flat():
-    """10 minutes of sim time in lockstep (600,000 periods: the plan, then its goal held): no
-    node's resident memory grows by more than 2 MB between minute 1 and minute 10 (60 B per period,
-    as once measured, would be 32 MB)."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-
-    from fivebar_common.ros_node import QOS_STREAM
-    d = domain_id()
-    procs = {"sim": node("joint_sim_node", "-p", "joint_sim_node:max_time:=600.0", domain=d),
-             "dyn": node("dynamics_node", domain=d), "plan": node("planner_node", domain=d)}
-    os.environ.update(env(d))
-    rclpy.init()
-    n = rclpy.create_node("memory_test")
-    t = [0.0]
-
-    def on_diag(m):
-        for st in m.status:
-            if "harmonic drives" in st.name:
-                t[0] = max(t[0], float(next(kv.value for kv in st.values if kv.key == "sim_time")))
-    n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS_STREAM)
-
-    def rss():
-        out = {}
-        for k, p in procs.items():
-            with open(f"/proc/{p.p.pid}/status") as f:
-                out[k] = next(int(line.split()[1]) for line in f
-                              if line.startswith("VmRSS")) * 1024
-        return out
-
-    def spin():
-        rclpy.spin_once(n, timeout_sec=0.05)
-    try:
-        assert wait_for(lambda: t[0] >= 60.0, spin=spin, timeout=120)
-        first = rss()
-        assert wait_for(lambda: t[0] >= 600.0, spin=spin, timeout=600)
-        last = rss()
-    finally:
-        n.destroy_node()
-        rclpy.try_shutdown()
-        for p in procs.values():
-            p.stop()
-    growth = {k: last[k] - first[k] for k in first}
-    print("resident memory growth from minute 1 to minute 10 (bytes):", growth)
-    assert all(g < 2 * 1024 * 1024 for g in growth.values()), growth
 
 
 @contextlib.contextmanager

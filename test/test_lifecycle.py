@@ -86,6 +86,7 @@ def _stop(procs):
     return out
 
 
+@pytest.mark.realtime
 def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
     """Realtime (lockstep outruns the tool's discovery), a 30 s motion: deactivated at t > 2 s,
     the motors stop at once (rate and torque exactly 0 in every state after) while the links
@@ -139,6 +140,7 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
     assert np.abs(after[:, 3:5]).max() < 1e-9          # the hold at the goal: no torque
 
 
+@pytest.mark.realtime
 def test_underrun_fault_cleared_by_reset_and_by_deactivate_activate(tmp_path):
     """Realtime: the dynamics node frozen (SIGSTOP) for 1 s latches an underrun fault. ~/reset
     clears it once the commands flow again (and says there is nothing to clear otherwise); a

@@ -43,6 +43,7 @@ def two_hosts():
         _ip("netns", "del", b)
 
 
+@pytest.mark.realtime
 def test_realtime_across_two_network_namespaces(two_hosts, tmp_path, case_d_live):
     (ns_a, ip_a), (ns_b, ip_b) = two_hosts
     rec = tmp_path / "two_hosts.mcap"

@@ -1,6 +1,7 @@
 """Law optimisation (fivebar_planner.optimize) against the model: every condition of the
 optimised laws, the time-scaled baseline against its closed form, the optimum against a coarse
-grid, the torque limit on a fine grid, and an optimised plan through the node suite."""
+grid, and an optimised plan through the node suite (the shortest law under a torque limit:
+test_optimize_time)."""
 import json
 
 import numpy as np
@@ -111,36 +112,6 @@ def test_time_scaled_baseline_is_the_papers_law_scaled():
     assert peak <= 5.0
     shorter = op.time_scaled(case_spec("D"), P, T * (1 - 1e-3))
     assert _fine_peak(shorter) > 5.0
-
-
-@pytest.mark.ros
-@pytest.mark.slow
-def test_minimize_time_under_a_torque_limit(tmp_path):
-    """The shortest T under 5 N m: 10 % shorter than the time-scaled paper's law, the limit
-    held on a 20 kHz grid, every condition kept; through the suite (lockstep) it crosses as
-    planned and tracks within 10 um."""
-    import yaml
-    from rosutil import fivebar
-    T, opt, (Tb, _, peak_b) = op.minimize_time(case_spec("D"), P, 5.0, extra=2, rel=1e-2)
-    assert peak_b <= 5.0 and T <= 0.9 * Tb
-    assert opt.plan.T == T and opt.checked_peak <= 5.0
-    assert _fine_peak(opt.plan) <= 5.0
-    assert opt.plan.crossings[0].condition_met
-    assert np.max(np.abs(opt.plan.law.relative_residuals)) <= 1e-9
-    sp = opt.spec
-    f = tmp_path / "fast.yaml"
-    f.write_text(yaml.safe_dump({
-        "start": list(sp.start), "goal": list(sp.goal), "duration": float(sp.duration),
-        "model": sp.model, "crossing_times": list(sp.crossing_times),
-        "crossing_speeds": list(sp.crossing_speeds),
-        "crossing_derivatives": [list(e) for e in sp.crossing_derivatives]}))
-    r = fivebar("run", "--plan-file", str(f), "--json")
-    assert r.returncode == 0, r.stderr[-3000:]
-    s = json.loads(r.stdout)
-    assert s["duration"] == pytest.approx(T, abs=1e-12) and s["crossing_condition_met"]
-    assert (s["assembly_before"], s["assembly_after"]) == ("left", "right")
-    assert s["ee_error_max"] <= 10e-6 and s["reached_goal"]
-    assert max(s["peak_command"]) <= 5.0 + 1e-6
 
 
 @pytest.mark.ros

@@ -57,6 +57,7 @@ class _Client:
         self.rclpy.try_shutdown()
 
 
+@pytest.mark.realtime
 def test_underrun_goes_safe_within_the_hold_and_says_so(paper):
     d = domain_id()
     hold = 5
@@ -113,6 +114,7 @@ def test_lockstep_stall_is_reported_then_resumes():
         sim.stop()
 
 
+@pytest.mark.realtime
 def test_realtime_applies_exactly_the_lockstep_commands(case_d_live):
     """Streamed ahead, every command is in the drive before its period: the realtime run
     publishes the same joint states as lockstep (gains 0), byte for byte (the digest), with no
@@ -129,6 +131,7 @@ def test_realtime_applies_exactly_the_lockstep_commands(case_d_live):
     assert math.isfinite(float(rt["sim"]["period_lateness_p99_us"]))
 
 
+@pytest.mark.realtime
 def test_the_ros2_control_command_form_reaches_the_drives(tmp_path):
     """Case D with the dynamics node streaming each period's command as ros2_control forwards it
     (std_msgs/Float64MultiArray [position, velocity, effort] per motor, on each /clock tick, no

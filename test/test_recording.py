@@ -320,6 +320,7 @@ def test_bag_directory_with_metadata_yaml(tmp_path):
     assert r.returncode == 2 and "none of the suite's topics" in r.stderr and "/probe" in r.stderr
 
 
+@pytest.mark.realtime
 def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
     """The recording's file system fills up mid-run (realtime; a filler file takes what is left
     1.2 s after the drives report their first period): the recorder fails and says so, the robot

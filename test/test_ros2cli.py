@@ -163,6 +163,7 @@ def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans):
             assert s["ee_error_max"] == pytest.approx(alone, abs=1e-12)
 
 
+@pytest.mark.realtime
 def test_namespaced_run_really_runs_case_B():
     from rosutil import fivebar
     r = fivebar("run", "--case", "B", "--mode", "realtime", "--namespace", "robot1", "--json")
@@ -172,6 +173,7 @@ def test_namespaced_run_really_runs_case_B():
     assert float(s["sim"]["real_time_factor"]) == pytest.approx(1.0, abs=0.01)
 
 
+@pytest.mark.realtime
 def test_ros2_topic_echo_of_every_topic():
     d = domain_id()
     procs = [node(exe, "-p", "joint_sim_node:mode:=realtime", "-p", "planner_node:duration:=60.0",
@@ -213,6 +215,7 @@ def test_ros2_topic_echo_of_every_topic():
             p.stop()
 
 
+@pytest.mark.realtime
 def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
     """The graph of a `fivebar run` (its own ROS_DOMAIN_ID, as it prints) as ros2cli lists it:
     the four nodes, the suite's topics, a parameter read back; the run then ends cleanly on
@@ -263,6 +266,7 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
     assert "Traceback" not in out, out[-3000:]
 
 
+@pytest.mark.realtime
 def test_a_later_p_wins_over_a_node_section_also_under_a_namespace(tmp_path):
     """`ros2 run ... --params-file fivebar.yaml --params-file suite.yaml -p mode:=realtime -p
     kp:=[...]` under a namespace: the later -p wins over suite.yaml's /**/joint_sim_node
@@ -311,6 +315,7 @@ def _launch(d, *args, timeout=240, during=None):
     return p.returncode, out
 
 
+@pytest.mark.realtime
 def test_ros2_launch_fails_honestly():
     """A node killed mid-run, a bad case or mode: `ros2 launch` exits 1 (launch's only failure
     status), naming what failed (before: 0 whatever happened)."""

@@ -191,6 +191,7 @@ def test_garbage_commands_do_not_disturb_the_sim(paper):
     assert "rejected a message" in out and "forward command in lockstep" in out
 
 
+@pytest.mark.realtime
 def test_graph_introspection_and_topic_tools():
     d = domain_id()
     procs = [node(exe, "-p", "joint_sim_node:max_time:=60.0", "-p",

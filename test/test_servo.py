@@ -178,6 +178,7 @@ def test_servo_rings_account_for_what_they_cannot_hold():
     link.close()
 
 
+@pytest.mark.realtime
 @pytest.mark.ros
 def test_a_dead_servo_process_stops_the_drives_and_says_so(paper):
     """SIGKILL of the servo loop's process (as a crashed drive): the node reports an ERROR
