@@ -131,6 +131,7 @@ def test_analyze_cli_json_and_plots(recording, tmp_path):
         assert (tmp_path / name).stat().st_size > 10_000
 
 
+@pytest.mark.realtime
 def test_playback_reproduces_messages_and_timing(recording):
     import rclpy
     from geometry_msgs.msg import PointStamped
