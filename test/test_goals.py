@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 # after case D (0.1, 0.345) -> (-0.1, 0.145): back across, then on that side, then across again
 GOALS = ((0.1, 0.345), (0.05, 0.3), (-0.05, 0.2))
-REST_S = 10.0
+REST_S = 3.0
 
 
 def _alone(doc):
