@@ -8,8 +8,9 @@ own (fivebar_sim.servo) keeps the deadlines; the host forwards the commands and 
 and publishes the states the loop writes.
 
 Both offer: put_window, put_forward (unless forward_refused says why not), apply (a dynamic
-parameter), enable, reset, waiting, run, real_time_factor, status, diagnostic_values, close; and
-start_need, stalled, stalls, latency, wall_first, wall_last.
+parameter), enable, reset, waiting, run, real_time_factor, status (one record: the drive's
+state and counters, and `stalled`, the lockstep stall in progress), diagnostic_values (what only
+that host has), close; and start_need, wall_first, wall_last.
 """
 from __future__ import annotations
 
@@ -205,12 +206,15 @@ class LockstepHost:
         return dict(state=dr.state, fault=dr.fault, underruns=dr.underruns, faults=dr.faults,
                     saturated=self.plant.saturated_periods, late=self.late,
                     duplicates=self.duplicates, conflicts=self.conflicts,
-                    buffered=dr.buffer.ahead(self.n.k), lateness=None)
+                    buffered=dr.buffer.ahead(self.n.k), lateness=None, stalled=self.stalled)
 
     def diagnostic_values(self, vals):
         if self.waiting_readers:
             vals["waiting_for"] = f"a recorder, {self.reader_lag()} states behind"
         vals["reader_waits_given_up"] = str(self.reader_waits_given_up)
+        vals["stalls"] = str(self.stalls)
+        if self.latency.count:
+            vals.update({f"wait_{k}": f"{v:.6g}" for k, v in self.latency.summary().items()})
 
     def close(self):
         pass
@@ -221,15 +225,12 @@ class RealtimeHost:
 
     def __init__(self, node, plant, drive):
         self.n, self.plant, self.drive = node, plant, drive
-        self.stalls = 0
-        self.stalled = None
-        self.latency = LatenessStats()
         self.wall_first = self.wall_last = None
         c = node.cfg
         self.start_need = max(1, int(round(c["start_buffer"] * node.rate)))
         self.seen = {"text_seq": 0, "state": servo.WAITING, "lost": 0,
                      **{r: 0 for r in servo.REASONS}}
-        self.resets = 0
+        self.reset_seq = 0          # the CTL's reset field: a new value asks the loop to clear
         self.link = servo.ServoLink.create()
         self.write_ctl(node.params.values)
         self.proc = servo.start(self.link, dict(
@@ -245,7 +246,7 @@ class RealtimeHost:
                           kpl1=v["kp_link"][0], kpl2=v["kp_link"][1], kdl1=v["kd_link"][0],
                           kdl2=v["kd_link"][1], torque_limit=v["torque_limit"],
                           underrun_hold=v["underrun_hold"],
-                          enable=float(self.n.lifecycle == "active"), reset=self.resets)
+                          enable=float(self.n.lifecycle == "active"), reset=self.reset_seq)
         self.link.set_ctl(gen=self.link.ctl[self.link.c["gen"]] + 1)
 
     # --- commands and settings --------------------------------------------------------------
@@ -270,7 +271,7 @@ class RealtimeHost:
 
     def reset(self) -> bool:
         """Asks the loop to clear its fault; True once it has (within 1 s)."""
-        self.resets += 1
+        self.reset_seq += 1
         self.write_ctl(self.n.params.values)
         end = time.monotonic() + 1.0
         while self.link.get("state") == servo.FAULT and time.monotonic() < end:
@@ -372,7 +373,7 @@ class RealtimeHost:
                     underruns=int(g("underruns")), faults=int(g("faults")),
                     saturated=int(g("saturated")), late=int(g("late")),
                     duplicates=int(g("duplicate")), conflicts=int(g("conflict")),
-                    buffered=int(g("ahead")), lateness=self.link.lateness())
+                    buffered=int(g("ahead")), lateness=self.link.lateness(), stalled=None)
 
     def diagnostic_values(self, vals):
         vals["servo_pid"] = str(self.proc.pid)

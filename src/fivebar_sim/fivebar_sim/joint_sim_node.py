@@ -467,8 +467,8 @@ class JointSimNode(LifecycleNode):
         if dr["state"] == "inactive":
             return DiagnosticStatus.WARN, (f"inactive ({self.lifecycle}): torque off, brakes on, "
                                            f"t = {self.t_ns * 1e-9:.3f} s")
-        if self.host.stalled:
-            return DiagnosticStatus.ERROR, self.host.stalled
+        if dr["stalled"]:
+            return DiagnosticStatus.ERROR, dr["stalled"]
         msg = f"{self.mode}, t = {self.t_ns * 1e-9:.3f} s"
         if self.foreign:
             return DiagnosticStatus.WARN, msg + f", {self.foreign}"
@@ -522,7 +522,7 @@ class JointSimNode(LifecycleNode):
             "kappa1_min": f"{min(abs(o['kappa11']), abs(o['kappa12'])):.6g}",
             "saturated_periods": str(dr["saturated"]), "underruns": str(dr["underruns"]),
             "late_commands": str(dr["late"]), "duplicate_commands": str(dr["duplicates"]),
-            "faults": str(dr["faults"]), "stalls": str(host.stalls),
+            "faults": str(dr["faults"]),
             "buffered_periods": str(dr["buffered"]),
             "rejected": str(self.rejects.total), "conflicting_commands": str(dr["conflicts"]),
             "lifecycle": self.lifecycle, "resets": str(self.resets),
@@ -530,9 +530,9 @@ class JointSimNode(LifecycleNode):
         host.diagnostic_values(vals)
         if self.k == 0 and host.wall_first is None:
             vals["waiting_for"] = self._waiting_for()
-        for key, stats in (("period_lateness", dr["lateness"]), ("wait", host.latency)):
-            if stats is not None and stats.count:
-                vals.update({f"{key}_{k}": f"{v:.6g}" for k, v in stats.summary().items()})
+        if dr["lateness"] is not None and dr["lateness"].count:
+            vals.update({f"period_lateness_{k}": f"{v:.6g}"
+                         for k, v in dr["lateness"].summary().items()})
         self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(st.level, st.name, st.message,
                                                                   st.hardware_id, vals)]))
 
