@@ -529,6 +529,31 @@ def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
     assert s["coverage"]["complete"] and s["joint_states_count"] == 8001 and s["reached_goal"]
 
 
+def test_a_recorder_still_behind_after_the_wait_gives_no_verdict(tmp_path):
+    """The recorder is stopped 1 s into the streams of an 8 s plan and continued only once the
+    run has given up waiting for it (--recorder-wait 3): the run ends with 1, says what the
+    recording lacks and judges the goal from the drives' own report, never from the file (before:
+    exit 3, 'goal NOT reached', from a recording of 2 messages)."""
+    with _recorded_run(tmp_path, "--case", "D", "--duration", "8", "--crossing-times", "4",
+                       "--crossing-speeds", "0.1", "--recorder-wait", "3") as (p, recorder, err):
+        assert wait_for(lambda: "following plan" in err.read_text(), 60)
+        time.sleep(1.0)
+        os.kill(recorder, signal.SIGSTOP)
+        try:
+            assert wait_for(lambda: "did not reach the plan's end" in err.read_text(), 90)
+        finally:
+            os.kill(recorder, signal.SIGCONT)
+        out = _communicate_or_fail(p, 200, err)
+    text = err.read_text()
+    assert p.returncode == 1, text[-3000:]
+    s = json.loads(out)
+    assert "is incomplete: the recorder took the streams up to t = " in s["incomplete"], s
+    assert "within 3 s" in s["incomplete"] and s["reached_goal"] is None
+    assert re.search(r"the observed data is incomplete .*: no verdict from it; the drives report "
+                     r"C = .* goal reached", text), text[-3000:]
+    assert "exit status 1" in text
+
+
 def test_a_stale_suite_in_the_domain_is_another_source(tmp_path):
     """Nodes of an earlier suite linger in the domain (`ros2 run`, the plan finished, its status
     latched): `fivebar run --domain-id` there starts nothing and exits 4 naming them (before: it

@@ -10,7 +10,8 @@ from ..bringup import NODES, recorder_command
 from .common import UsageError, add_plan_args, keep_stdout_for_json, spec_from_args
 from .domains import default_domain, ros_env
 from .report import report
-from .run_options import (NAME, RUN_SETTINGS, add_setting_option, check_run_args, config_dir,
+from .run_options import (NAME, RUN_SETTINGS, SUPERVISION, add_setting_option, check_run_args,
+                          check_supervision, config_dir,
                           node_args, overrides, write_overrides)
 from .status import cross_talk, run_status
 from .supervise import (Interrupts, RunSupervisor, await_recorder, close_observer, drain, observe,
@@ -38,7 +39,9 @@ def register(sub):
                     help="ROS_DOMAIN_ID (default: a free one of 100-232; given: "
                     "used as it is, e.g. to meet --external-drives)")
     ap.add_argument("--namespace", default="", help="run the machine under /NAMESPACE")
-    ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
+    for s in SUPERVISION:
+        add_setting_option(ap, s)
+    ap.set_defaults(**{s.name: s.default for s in SUPERVISION})
     ap.add_argument("--digest", action="store_true",
                     help="also take every joint state and report a "
                     "SHA-256 of them (lockstep determinism)")
@@ -49,7 +52,9 @@ def register(sub):
                         help="observe a running suite until its "
                         "plan is done; exit status as `run`")
     ap.add_argument("--namespace", default="", help="the machine's namespace")
-    ap.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
+    for s in SUPERVISION:
+        add_setting_option(ap, s)
+    ap.set_defaults(**{s.name: s.default for s in SUPERVISION})
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_watch)
 
@@ -130,6 +135,7 @@ def _run(args, interrupted):
 def cmd_watch(args):
     """Observe a running suite until its plan is done (or its drives fail), then summarise it
     with the exit status of `fivebar run`: what the launch file runs beside the nodes."""
+    check_supervision(args)
     with Interrupts() as interrupted:
         return _watch(args, interrupted)
 
@@ -156,7 +162,8 @@ def _watch(args, interrupted):
         code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr, interrupted)
         drain(mon, ex, code)
         if code == 0 and mon.recorded_until is not None:       # a recorder beside the suite
-            await_recorder(mon, ex, "fivebar watch", sys.stderr, lambda: bool(interrupted()))
+            await_recorder(mon, ex, "fivebar watch", sys.stderr, lambda: bool(interrupted()),
+                           args.recorder_wait)
         summary = mon_mod.summarize_run(mon)
         summary["cross_talk"] = cross_talk(mon, summary)
     finally:

@@ -3,10 +3,10 @@ fivebar_sim.settings), the parameter files and command-line overrides given to t
 the checks of all of them before anything starts."""
 from __future__ import annotations
 
-import math
 import os
 import re
 
+from fivebar_common.settings import Setting
 from fivebar_dynamics.params import ParameterError
 from fivebar_sim.settings import SETTINGS as DRIVE_HOST
 
@@ -30,6 +30,15 @@ def config_dir():
 # the drive host's settings that `fivebar run` takes as options (from fivebar_sim.settings)
 RUN_SETTING_NAMES = ("mode", "rate", "hold", "torque_limit", "kp", "kd", "kp_link", "kd_link")
 RUN_SETTINGS = tuple(s for s in DRIVE_HOST if s.name in RUN_SETTING_NAMES)
+
+# the supervision of `fivebar run` and `fivebar watch` (options of theirs, no node parameter)
+SUPERVISION = (
+    Setting("timeout", "float", 300.0, "wall-clock limit of the run: past it the run ends with 1",
+            unit="s", lo=0.0, lo_open=True),
+    Setting("recorder_wait", "float", 60.0,
+            "wall time the run waits after the plan for a lagging recorder to take the rest; "
+            "past it the recording is reported incomplete (exit 1)", unit="s", lo=0.0),
+)
 
 
 def option_name(s) -> str:
@@ -96,11 +105,14 @@ def write_overrides(path, sets):
 NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 
-def _finite(name, v, lo, hi=math.inf, lo_open=False):
-    if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
-        rng = f"{'>' if lo_open else '>='} {lo:g}" + (f" and <= {hi:g}" if math.isfinite(hi)
-                                                      else "")
-        raise UsageError(f"{name} {v!r} is invalid: must be a finite number {rng}")
+def check_supervision(args):
+    """The SUPERVISION options of `run` and `watch`, by the table's ranges."""
+    for s in SUPERVISION:
+        try:
+            setattr(args, s.name, s.check(getattr(args, s.name)))
+        except ParameterError:
+            raise UsageError(f"{option_name(s)} {_shown(getattr(args, s.name))} is invalid: "
+                             f"must be {s.valid_text()}") from None
 
 
 def check_run_args(args):
@@ -113,7 +125,7 @@ def check_run_args(args):
             except ParameterError:
                 raise UsageError(f"{option_name(s)} {_shown(v)} is invalid: must be "
                                  f"{s.valid_text()}") from None
-    _finite("--timeout", args.timeout, 0.0, lo_open=True)
+    check_supervision(args)
     ns = args.namespace.strip("/")
     if ns and not NAME.fullmatch(ns):
         raise UsageError(f"--namespace {args.namespace!r} is invalid: ROS names are letters, "

@@ -17,8 +17,6 @@ from .status import STOPPED, cross_talk, run_status
 
 # s of discovery in which a run in a given domain looks for another suite before it starts
 PREFLIGHT_S = 3.0           # first discovery takes 1-3 s
-# s of wall time the run waits, after the plan, for the recorder to take the rest
-RECORDER_CATCH_UP_S = 60.0
 # beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
 TEARDOWN_S = 300.0
 
@@ -216,7 +214,8 @@ class RunSupervisor:
         """Before the recorder is stopped: wait until it has taken the states up to the plan's
         end (it may lag a fast lockstep run by seconds; stopped, it drains 3 s at most)."""
         self.recorder_behind = await_recorder(self.mon, self.ex, self.WHO, self.log,
-                                              lambda: self._ended("recorder"))
+                                              lambda: self._ended("recorder"),
+                                              self.args.recorder_wait)
 
     def _suite_already_there(self) -> dict:
         """Publishers of another suite, seen within PREFLIGHT_S of discovery (a domain given with
@@ -313,11 +312,10 @@ class RunSupervisor:
         return run_status(code, summary, self.WHO, self.log)
 
 
-def await_recorder(mon, ex, who, log, ended=lambda: False, limit=None):
+def await_recorder(mon, ex, who, log, ended, limit):
     """Wait until the recorder (its fivebar/recorder_progress) has taken the sim's streams up to
-    the plan's end, at most `limit` s (RECORDER_CATCH_UP_S), or until ended(). Returns what it
-    had not taken when the wait was given up ('' when it caught up or ended)."""
-    limit = RECORDER_CATCH_UP_S if limit is None else limit
+    the plan's end, at most `limit` s (--recorder-wait), or until ended(). Returns what it had
+    not taken when the wait was given up ('' when it caught up or ended)."""
     t0 = time.monotonic()
     said = False
     while not mon.recorder_done() and time.monotonic() - t0 < limit and not ended():
