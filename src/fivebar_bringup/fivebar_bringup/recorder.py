@@ -19,8 +19,6 @@ import sys
 import time
 
 import yaml
-from rclpy.clock import Clock as RosClock
-from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -117,18 +115,27 @@ class Recorder(Node):
         self.wall0 = time.monotonic()
         self.cpu0 = time.process_time()
         self._guard(lambda: self.w.start(profile="ros2", library="fivebar recorder"))
-        wall = RosClock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.25, self.discover, clock=wall)
-        self.create_timer(opts.flush_interval, self.flush, clock=wall)
         from std_msgs.msg import Header
         self._progress = self.create_publisher(Header, PROGRESS_TOPIC, 10)
         self._progress_msg = Header(frame_id=self.get_fully_qualified_name())
         self._last = {}
-        self.create_timer(0.1, self.report_progress, clock=wall)
+        # (period s, duty, next due): run by poll() from the spinning loop, not by executor
+        # timers (see Sweep.poll: a continued process's executor may dispatch nothing for long)
+        now = time.monotonic()
+        self._duties = [[0.25, self.discover, now], [opts.flush_interval, self.flush, now],
+                        [0.1, self.report_progress, now]]
         self._sweep = sweep_of(self)
         self.discover()
         self.get_logger().info(f"recording to {self.path} ({opts.compression}, flush every "
                                f"{opts.flush_interval:g} s)")
+
+    def poll(self):
+        """The periodic duties that are due: discovery, flush, progress."""
+        now = time.monotonic()
+        for duty in self._duties:
+            if now >= duty[2]:
+                duty[2] = now + duty[0]
+                duty[1]()
 
     def _guard(self, fn):
         if self.failed:

@@ -271,10 +271,19 @@ class Sweep:
 
         self.node = node
         self.count = 0
+        self._at = time.monotonic()
         node._fivebar_sweep = self
         node.create_timer(SWEEP_S, self, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
+    def poll(self):
+        """The sweep from the spinning loop itself, once SWEEP_S has passed since the last one:
+        a stopped and continued process was seen with its executor dispatching no event for
+        tens of seconds, the sweep's own timer included."""
+        if time.monotonic() - self._at >= SWEEP_S:
+            self()
+
     def __call__(self):
+        self._at = time.monotonic()
         from rclpy.subscription import Subscription
 
         for sub in list(self.node.subscriptions):
@@ -316,10 +325,12 @@ def spin(nodes, should_stop=None):
     """Spin an EventsExecutor with a finite timeout until SIGINT/SIGTERM, shutdown or
     should_stop().
 
-    A node with a loop of its own (run(executor, keep_going), the simulated drives) drives the
-    executor instead; keep_going() is false once a signal, a shutdown or should_stop() says so.
-    The signals only set a flag (no exception inside a callback). Once stopped, a node with a
-    drain(executor) method (the recorder) is given the executor to take what is still in flight.
+    Between spins, each node's Sweep and its poll() (the recorder's periodic duties) run from
+    this loop itself. A node with a loop of its own (run(executor, keep_going), the simulated
+    drives) drives the executor instead; keep_going() is false once a signal, a shutdown or
+    should_stop() says so. The signals only set a flag (no exception inside a callback). Once
+    stopped, a node with a drain(executor) method (the recorder) is given the executor to take
+    what is still in flight.
     """
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
@@ -338,8 +349,12 @@ def spin(nodes, should_stop=None):
         if loops:
             loops[0].run(ex, keep_going)
         else:
+            polls = ([sweep_of(n).poll for n in nodes]
+                     + [n.poll for n in nodes if hasattr(n, "poll")])
             while keep_going():
-                ex.spin_until_future_complete(stop, timeout_sec=0.1)
+                ex.spin_until_future_complete(stop, timeout_sec=0.05)
+                for poll in polls:
+                    poll()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
