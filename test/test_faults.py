@@ -505,6 +505,19 @@ def test_a_stopped_recorder_pauses_lockstep_and_loses_nothing(tmp_path):
     assert s["sim"]["reader_waits_given_up"] == "0"
 
 
+@contextlib.contextmanager
+def _stopped_once_the_streams_flow(recorder, err):
+    """The recorder stopped (SIGSTOP) 1 s after the drives run and the dynamics node follows the
+    plan (its streams then flow), continued on leaving."""
+    assert wait_for(lambda: "following plan" in err.read_text(), 60)
+    time.sleep(1.0)
+    os.kill(recorder, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(recorder, signal.SIGCONT)
+
+
 def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
     """The recorder is stopped 1 s into the streams of an 8 s plan, until 3 s after the plan has
     ended: `fivebar run` waits for it to take the rest before stopping it (before: it was stopped
@@ -513,14 +526,9 @@ def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
     the run then ends with 1, the recording incomplete, not with a verdict from it."""
     with _recorded_run(tmp_path, "--case", "D", "--duration", "8", "--crossing-times", "4",
                        "--crossing-speeds", "0.1") as (p, recorder, err):
-        assert wait_for(lambda: "following plan" in err.read_text(), 60)
-        time.sleep(1.0)
-        os.kill(recorder, signal.SIGSTOP)
-        try:
+        with _stopped_once_the_streams_flow(recorder, err):
             assert wait_for(lambda: "finished at t = 8 s" in err.read_text(), 60)
             time.sleep(3.0)
-        finally:
-            os.kill(recorder, signal.SIGCONT)
         out = _communicate_or_fail(p, 200, err)
     text = err.read_text()
     assert p.returncode == 0, text[-3000:]
@@ -536,13 +544,8 @@ def test_a_recorder_still_behind_after_the_wait_gives_no_verdict(tmp_path):
     exit 3, 'goal NOT reached', from a recording of 2 messages)."""
     with _recorded_run(tmp_path, "--case", "D", "--duration", "8", "--crossing-times", "4",
                        "--crossing-speeds", "0.1", "--recorder-wait", "3") as (p, recorder, err):
-        assert wait_for(lambda: "following plan" in err.read_text(), 60)
-        time.sleep(1.0)
-        os.kill(recorder, signal.SIGSTOP)
-        try:
+        with _stopped_once_the_streams_flow(recorder, err):
             assert wait_for(lambda: "did not reach the plan's end" in err.read_text(), 90)
-        finally:
-            os.kill(recorder, signal.SIGCONT)
         out = _communicate_or_fail(p, 200, err)
     text = err.read_text()
     assert p.returncode == 1, text[-3000:]
