@@ -4,7 +4,8 @@
 #                                 two phases: all but `realtime` on parallel workers, then the
 #                                 `realtime` tests one at a time, alone on the host
 #   bash scripts/test.sh --fast   the developer's loop: no node suite, nothing slow (< 2 min)
-# Further arguments go to pytest (e.g. -k name, -m ros) in each phase.
+# Further arguments go to pytest (e.g. -k name) in each phase; a -m of yours replaces each
+# phase's own (pytest keeps the last -m): for a marker selection call pytest directly.
 # FIVEBAR_TEST_WORKERS: workers of the parallel phase (default 3: the node tests wait on
 # discovery and the wall clock about half of the time on 2 cores).
 set -euo pipefail
