@@ -10,9 +10,9 @@ from ..bringup import NODES, recorder_command
 from .common import UsageError, add_plan_args, keep_stdout_for_json, spec_from_args
 from .domains import default_domain, ros_env
 from .report import report
-from .run_options import (NAME, RUN_SETTINGS, SUPERVISION, add_setting_option, check_run_args,
-                          check_supervision, config_dir,
-                          node_args, overrides, write_overrides)
+from .run_options import (NAME, RUN_SETTINGS, add_setting_option, add_supervision_options,
+                          check_run_args, check_supervision, config_dir, node_args, overrides,
+                          write_overrides)
 from .status import cross_talk, run_status
 from .supervise import (Interrupts, RunSupervisor, await_recorder, close_observer, drain, observe,
                         watchdog)
@@ -39,9 +39,7 @@ def register(sub):
                     help="ROS_DOMAIN_ID (default: a free one of 100-232; given: "
                     "used as it is, e.g. to meet --external-drives)")
     ap.add_argument("--namespace", default="", help="run the machine under /NAMESPACE")
-    for s in SUPERVISION:
-        add_setting_option(ap, s)
-    ap.set_defaults(**{s.name: s.default for s in SUPERVISION})
+    add_supervision_options(ap)
     ap.add_argument("--digest", action="store_true",
                     help="also take every joint state and report a "
                     "SHA-256 of them (lockstep determinism)")
@@ -52,9 +50,7 @@ def register(sub):
                         help="observe a running suite until its "
                         "plan is done; exit status as `run`")
     ap.add_argument("--namespace", default="", help="the machine's namespace")
-    for s in SUPERVISION:
-        add_setting_option(ap, s)
-    ap.set_defaults(**{s.name: s.default for s in SUPERVISION})
+    add_supervision_options(ap)
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_watch)
 

@@ -60,6 +60,14 @@ def add_setting_option(group, s):
     group.add_argument(option_name(s), **kw)
 
 
+def add_supervision_options(ap):
+    """The SUPERVISION options, with the table's defaults (the run's own: no parameter file
+    gives them)."""
+    for s in SUPERVISION:
+        add_setting_option(ap, s)
+    ap.set_defaults(**{s.name: s.default for s in SUPERVISION})
+
+
 def _shown(v):
     return " ".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)
 
