@@ -220,7 +220,6 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
     exited 4, '6 publishers on /diagnostics', and the recorders took both robots). Realtime: by
     hand, docs/measurements.md (two realtime suites starting at once on a loaded 2-core host can
     underrun: seen in CI)."""
-    mode = "lockstep"
     from fivebar_bringup.analysis import analyze
     d = domain_id()
     runs = {}
@@ -229,7 +228,7 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
         err = open(tmp_path / f"{ns}.log", "w")
         runs[ns] = (subprocess.Popen(
             [os.path.join(BIN, "fivebar"), "run", "--case", case, "--namespace", ns,
-             "--mode", mode, "--domain-id", str(d), "--record", str(rec), "--json",
+             "--mode", "lockstep", "--domain-id", str(d), "--record", str(rec), "--json",
              "--digest"], stdout=subprocess.PIPE, stderr=err, text=True, env=env(d)),
             rec, case, err)
     for ns, (p, rec, case, err) in runs.items():
@@ -521,9 +520,10 @@ def _stopped_once_the_streams_flow(recorder, err):
 def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
     """The recorder is stopped 1 s into the streams of an 8 s plan, until 3 s after the plan has
     ended: `fivebar run` waits for it to take the rest before stopping it (before: it was stopped
-    at once and its 3 s drain lost the tail). It is stopped once the streams flow: in one CI run
-    a recorder stopped during discovery took nothing more once continued (0 messages in 45 s);
-    the run then ends with 1, the recording incomplete, not with a verdict from it."""
+    at once and its 3 s drain lost the tail). Before the recorder's duties and sweep ran from its
+    spinning loop, a continued recorder was seen taking nothing for 45-57 s (its events executor
+    dispatched no event, timers included): this test failed in 1 of 3 clean CI runs and 1 of 2
+    local runs."""
     with _recorded_run(tmp_path, "--case", "D", "--duration", "8", "--crossing-times", "4",
                        "--crossing-speeds", "0.1") as (p, recorder, err):
         with _stopped_once_the_streams_flow(recorder, err):
