@@ -90,6 +90,25 @@ def test_case_C_grows_without_bound(paper, plans):
     assert np.abs(ff.tau[0]).max() > 100 and ff.unbounded.all()
 
 
+def test_a_plan_fed_forward_with_other_masses_is_unbounded_at_the_crossing(paper, plans):
+    """Case D meets t_s . W_p = 0 for the masses it was solved with only. With link 2 10 %
+    heavier the condition fails, the 0/0 at t_s is not removable, and the feedforward (batch and
+    single-instant alike) grows like 1/h^3 there and flags it, instead of taking the plan's
+    limit series."""
+    plan = plans["D"]
+    ts = plan.crossings[0].t_s
+    heavy = paper.replace(m2=1.1 * paper.m2)
+    hs = np.array([1e-3, 1e-4])
+    ff = feedforward(heavy, plan, ts + hs)
+    mag = np.abs(ff.tau[0]).max(axis=0)
+    assert mag[1] / mag[0] == pytest.approx(1e3, rel=0.05)
+    assert ff.unbounded.all()
+    ev = FeedforwardEvaluator(heavy, plan)
+    assert ev(ts + 1e-4)[2] == pytest.approx(tuple(ff.tau[0][:, 1]), rel=1e-9)
+    own = feedforward(paper, plan, ts + hs)
+    assert not own.unbounded.any() and np.abs(own.tau[0]).max() < 10.0
+
+
 def test_single_instant_equals_batch(paper, plans):
     plan = plans["D"]
     ev = FeedforwardEvaluator(paper, plan)

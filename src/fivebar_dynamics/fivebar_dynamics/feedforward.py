@@ -16,7 +16,8 @@ removable 0/0 (shifted series division of the exact jets at t_s), and re-expande
 of the window (h = t - t_s). Outside the window plain division loses at most about
 eps / kappa_window^3 relative in the second derivative. Where the condition does not hold the
 values grow without bound as they must: nothing is clamped; those instants are flagged
-`unbounded`.
+`unbounded`. Whether it holds is decided for the model p at hand, not taken from the plan: a
+plan solved for one model meets the condition for that model only (condition_holds).
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ from .harmonic_drive import DriveParams
 from .dynamics import bar_ratios, bar_ratios_limit, link_torque, wrench_jets
 from .kinematics import leg_jets
 from .params import RobotParams
+from .trajectory import CONDITION_TOL, condition_residual
 
 KAPPA_WINDOW = 0.02
 SERIES_ORDER = 24
@@ -59,6 +61,16 @@ def _stack(jets):
     """Pair of jets -> array (orders, 2, N) of derivatives."""
     d0, d1 = jet.to_derivatives(jets[0]), jet.to_derivatives(jets[1])
     return np.array([np.broadcast_arrays(a, b) for a, b in zip(d0, d1)], dtype=float)
+
+
+def condition_holds(p: RobotParams, traj, cr) -> bool:
+    """Whether crossing cr of traj meets t_s . W_p = 0 for model p (relative CONDITION_TOL).
+    The plan's own flag is for the model it was solved with; with any other masses the 0/0 at
+    t_s is not removable (measured: a plant 10 % off the plan's masses, the series would have
+    returned 1.5 N m where plain division gives 4.4 N m at kappa_2 = 0.029 and grows)."""
+    if not cr.condition_met:
+        return False
+    return abs(condition_residual(p, traj, cr.t_s)[1]) < CONDITION_TOL
 
 
 class CrossingSeries:
@@ -175,7 +187,7 @@ def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = No
         near = (np.abs(kappa2) < kappa_window) & (np.abs(t - cr.t_s) < 0.25 * traj.T)
         if not np.any(near):
             continue
-        if not cr.condition_met:
+        if not condition_holds(p, traj, cr):
             unbounded |= near
             continue
         series = CrossingSeries(p, traj, cr.t_s).at(t[near] - cr.t_s, len(nu[0]) - 1)
@@ -278,7 +290,7 @@ class FeedforwardEvaluator:
         self.rigid = getattr(traj, "rigid", p.rigid) if rigid is None else rigid
         self.kappa_window = kappa_window
         self.series = [CrossingSeries(p, traj, cr.t_s) for cr in getattr(traj, "crossings", ())
-                       if cr.condition_met]
+                       if condition_holds(p, traj, cr)]
         self.order = 4 if not self.rigid else 2
 
     def jets(self, t: float):

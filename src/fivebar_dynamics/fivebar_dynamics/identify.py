@@ -17,12 +17,13 @@ description, its level T_h,i free). Everything is linear in the unknowns but the
 (a, b), which enters through e and de: it starts from a = b = 0 (the row groups link 1, link 2,
 motor 1, motor 2 are weighted by the inverse of their residual rms).
 
-The link rows fix the direction of the link-side parameters, the motor rows their scale (see
-_solve_separable). Standard errors: the delete-one-block jackknife (filtered derivatives make
-neighbouring residuals correlated; the estimator has two stages). A parameter the data
-does not determine (a direction of the column-scaled regressor with a singular value below
-RANK_TOL of the largest, or a relative standard error above SE_MAX for the essential ones) is
-reported by name; `identify` raises IdentificationError naming the essential ones.
+The link rows fix the direction of the link-side parameters (_stage_link), the motor rows
+their scale (_stage_motor). Standard errors: the delete-one-block jackknife (filtered
+derivatives make neighbouring residuals correlated; the estimator has two stages). A
+parameter the data does not determine (a direction of the column-scaled regressor with a
+singular value below RANK_TOL of the largest, or a relative standard error above SE_MAX for the
+essential ones) is reported by name; `identify` raises IdentificationError naming the
+essential ones.
 
 Fixed, not identified (they enter nonlinearly or cannot be separated here): the curve's
 breakpoints and lost-motion width, w_s and w_eps of the friction law, the hysteresis loop's
@@ -46,6 +47,8 @@ MASSES = ("m_B1", "m_C1", "m_C2", "m_C3", "m_D2")
 ESSENTIAL = MASSES + ("I_a", "stiffness_1", "stiffness_2")
 RANK_TOL = 1e-9
 SE_MAX = 0.5                 # relative standard error above which an essential one is not found
+KE_PROBE = math.radians(1.0 / 60.0)   # rad: the kinematic error's trial amplitude
+START_ITERATIONS = 4
 KAPPA_MIN = 0.05             # rows closer than this to a type 1 or 2 singularity are left out
 
 
@@ -274,8 +277,8 @@ def identify(p: RobotParams, drive: DriveParams, signals, kinematic_error: bool 
     theta = lay.nominal.copy()
     theta[[lay.index(x) for x in lay.names if x.startswith("kinematic_error")]] = 0.0
     ref = _reference(lay, s, Y, bounds, theta)
-    theta, ratios, alpha, it = _estimate(lay, s, Y, target, bounds, theta, ref, iterations,
-                                         progress)
+    theta = _kinematic_error_start(lay, s, Y, bounds, theta)
+    theta, ratios, alpha, it = _estimate(lay, s, Y, target, bounds, theta, iterations, progress)
     hyst = _hyst_states(lay, s, theta, bounds)
     f, J = _model(lay, s, Y, theta, hyst)
     r = target - f
@@ -286,7 +289,7 @@ def identify(p: RobotParams, drive: DriveParams, signals, kinematic_error: bool 
     col = np.where(col > 0, col, 1.0)
     sv = np.linalg.svd(A / col, compute_uv=False)
     ratio = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
-    se, se_ratios, se_alpha = _jackknife(lay, s, Y, target, bounds, theta, ref, blocks)
+    se, se_ratios, se_alpha = _jackknife(lay, s, Y, target, bounds, theta, blocks)
     info = _information_se(J, r, weights)
     se = np.maximum(se, info)
     L, _, _ = _groups(lay)
@@ -333,14 +336,17 @@ def _reference(lay, s, Y, bounds, theta) -> int:
     return L[int(np.argmax(cn))]
 
 
-def _stage_link(lay, s, Y, bounds, theta, ref, iterations, progress=None):
+def _stage_link(lay, s, Y, bounds, theta, iterations, progress=None):
     """The link rows, W + s = 0, are homogeneous in the link-side parameters theta_L: they fix
-    its direction (the ratios of masses, stiffnesses and hysteresis levels), never its scale,
-    and a joint least-squares fit would shrink theta_L towards 0 (every error of those rows
-    shrinks with it). So the best-determined entry `ref` is held and the others, with the
-    kinematic error, are a Gauss-Newton fit of the link rows alone."""
+    its direction (the ratios of masses, stiffnesses and hysteresis levels), never its scale.
+    For a given kinematic error they are linear in theta_L, so theta_L is their direction of
+    least residual: the last right singular vector of the link rows scaled by the description's
+    values D, fitted to the description in scale; Gauss-Newton steps on the kinematic error go
+    between. No entry is held: holding one (the former way) lets the others shrink towards 0
+    when its column is weak (measured: m_D2 held, every other link-side value at 1.4 % of the
+    truth)."""
     L, _, K = _groups(lay)
-    free = [k for k in L if k != ref] + K
+    D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
     theta = theta.copy()
     cost = math.inf
     it = 0
@@ -351,18 +357,62 @@ def _stage_link(lay, s, Y, bounds, theta, ref, iterations, progress=None):
         if w is None or it == 4:      # weights from the start, then from a settled fit
             w = 1.0 / np.maximum(np.sqrt(np.mean(f[:, 0:2] ** 2, axis=0)), 1e-300)
             cost = math.inf
-        A = (J[:, 0:2, :][:, :, free] * w[None, :, None]).reshape(-1, len(free))
-        b = (-f[:, 0:2] * w).ravel()
-        sc = np.linalg.norm(A, axis=0)
-        sc = np.where(sc > 0, sc, 1.0)
-        theta[free] += _solve(A / sc, b) / sc
-        new = float(b @ b)
+        A = (J[:, 0:2, L] * w[None, :, None]).reshape(-1, len(L))
+        col = np.linalg.norm(A, axis=0)
+        col = np.where(col > 0, col, 1.0)
+        _, sv, vt = np.linalg.svd(A / col, full_matrices=False)
+        x = vt[-1] / col
+        theta[L] = x * ((x / D).sum() / ((x / D) @ (x / D)))
+        if K:
+            f, J = _model(lay, s, Y, theta, hyst)
+            AK = (J[:, 0:2, :][:, :, K] * w[None, :, None]).reshape(-1, len(K))
+            sc = np.linalg.norm(AK, axis=0)
+            sc = np.where(sc > 0, sc, 1.0)
+            theta[K] += _solve(AK / sc, (-f[:, 0:2] * w).ravel()) / sc
+        new = float(sv[-1] ** 2)
         if progress is not None:
             progress(it, iterations)
         if abs(cost - new) <= 1e-10 * max(new, 1e-300):
             break
         cost = new
     return theta, it
+
+
+def _link_cost(lay, s, Y, bounds, theta) -> float:
+    """The link rows' mean square, each row relative to its link torque W's: what the start
+    search compares."""
+    f, _ = _model(lay, s, Y, theta, _hyst_states(lay, s, theta, bounds))
+    W = Y @ theta[[lay.index(x) for x in MASSES]]
+    return float(np.sum(np.mean(f[:, 0:2] ** 2, axis=0) /
+                        np.maximum(np.mean(W ** 2, axis=0), 1e-300)))
+
+
+def _kinematic_error_start(lay, s, Y, bounds, theta):
+    """A start for the kinematic error that lies in the truth's basin. The link rows have
+    other minima in (a, b): from a = b = 0 Gauss-Newton's second step can land in one
+    (measured: a wrong phase with twice the truth's residual, and every ratio off by tens of
+    %). So each joint's (a, b) is tried at rest and at four phases of the description's
+    amplitude (KE_PROBE where it has none), a few iterations each, joint after joint; the
+    lowest link residual is kept."""
+    if not any(n.startswith("kinematic_error") for n in lay.names):
+        return theta
+    best = theta.copy()
+    for i in range(2):
+        ic = lay.index(f"kinematic_error_cos_{i + 1}")
+        is_ = lay.index(f"kinematic_error_sin_{i + 1}")
+        amp = lay.drive.kinematic_error[i] or KE_PROBE
+        tried = []
+        for ph in (None, 0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi):
+            th = best.copy()
+            if ph is None:
+                th[ic], th[is_] = 0.0, 0.0
+            else:
+                th[ic], th[is_] = amp * math.cos(ph), amp * math.sin(ph)
+            th, _ = _stage_link(lay, s, Y, bounds, th, START_ITERATIONS)
+            tried.append((_link_cost(lay, s, Y, bounds, th), ph is None, th))
+        th = min(tried, key=lambda x: x[0])[2]
+        best[ic], best[is_] = th[ic], th[is_]
+    return best
 
 
 def _stage_motor(lay, s, Y, target, bounds, theta):
@@ -385,14 +435,14 @@ def _stage_motor(lay, s, Y, target, bounds, theta):
     return theta, float(x[0])
 
 
-def _estimate(lay, s, Y, target, bounds, theta, ref, iterations, progress=None):
-    theta, it = _stage_link(lay, s, Y, bounds, theta, ref, iterations, progress)
+def _estimate(lay, s, Y, target, bounds, theta, iterations, progress=None):
+    theta, it = _stage_link(lay, s, Y, bounds, theta, iterations, progress)
     ratios = theta.copy()
     theta, alpha = _stage_motor(lay, s, Y, target, bounds, theta)
     return theta, ratios, alpha, it
 
 
-def _jackknife(lay, s, Y, target, bounds, theta, ref, blocks):
+def _jackknife(lay, s, Y, target, bounds, theta, blocks):
     """Standard errors of (theta, the link rows' ratios, alpha) by the delete-one-block
     jackknife over `blocks` contiguous blocks of the samples: it holds for the two-stage
     estimator and for residuals correlated over the filter's span, which the usual
@@ -402,7 +452,6 @@ def _jackknife(lay, s, Y, target, bounds, theta, ref, blocks):
     edges = np.linspace(0, n, blocks + 1).astype(int)
     th_all, ra_all, al_all = [], [], []
     start = theta.copy()
-    start[ref] = lay.nominal[ref]
     for b in range(blocks):
         keep = np.ones(n, dtype=bool)
         keep[edges[b]:edges[b + 1]] = False
@@ -410,7 +459,7 @@ def _jackknife(lay, s, Y, target, bounds, theta, ref, blocks):
         kept = int(keep.sum())
         starts = [int(np.sum(keep[:x])) for x in list(bounds[1:-1]) + [edges[b]]]
         bnd = np.array(sorted({0, kept} | {x for x in starts if 0 < x < kept}))
-        th, ra, al, _ = _estimate(lay, sub, Y[keep], target[keep], bnd, start, ref, 10)
+        th, ra, al, _ = _estimate(lay, sub, Y[keep], target[keep], bnd, start, 10)
         th_all.append(th)
         ra_all.append(ra)
         al_all.append(al)
