@@ -5,7 +5,13 @@ truth lies within 3 standard errors and the p50 / p95 relative error, how often 
 model's feedforward on case D is within 2 % (rms over the plan) of the true plant's, and the
 cost per plant against one plan run.
 
-    python bench/bench_identify.py [PLANTS] [WORKERS]
+The true plant's exact feedforward on a plan solved for another model is unbounded at the
+crossing (t_s . W_p != 0 for its masses: 1/h^3), so its rms over the whole plan has no value;
+the feedforward's error is taken over the plan outside the window (|kappa_2| < 0.02) that the
+feedforward flags for the true plant, and the crossing is judged by the true plant's relative
+t_s . W_p on the plan solved with the nominal and with the identified model.
+
+    python bench/bench_identify.py [PLANTS] [WORKERS] [--json]
 """
 import json
 import math
@@ -14,18 +20,20 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
+os.environ.setdefault("OMP_NUM_THREADS", "1")     # the workers are the parallelism
+import numpy as np  # noqa: E402
 
-from fivebar_dynamics import identify as ident
-from fivebar_dynamics.feedforward import feedforward
-from fivebar_dynamics.harmonic_drive import DriveParams
-from fivebar_dynamics.params import RobotParams
-from fivebar_planner import excitation as exm
-from fivebar_planner.plan import build_plan, case_spec
-from fivebar_sim import robustness as rb
-from fivebar_sim.identification import run_excitation
-from fivebar_sim.sensors import Sensors
-from fivebar_sim.simulate import GAINS
+from fivebar_dynamics import identify as ident  # noqa: E402
+from fivebar_dynamics.feedforward import feedforward  # noqa: E402
+from fivebar_dynamics.trajectory import condition_residual  # noqa: E402
+from fivebar_dynamics.harmonic_drive import DriveParams  # noqa: E402
+from fivebar_dynamics.params import RobotParams  # noqa: E402
+from fivebar_planner import excitation as exm  # noqa: E402
+from fivebar_planner.plan import build_plan, case_spec  # noqa: E402
+from fivebar_sim import robustness as rb  # noqa: E402
+from fivebar_sim.identification import run_excitation  # noqa: E402
+from fivebar_sim.sensors import Sensors  # noqa: E402
+from fivebar_sim.simulate import GAINS  # noqa: E402
 
 P = RobotParams()
 DRIVE = DriveParams.catalog()
@@ -55,16 +63,26 @@ def one(args):
     want = truth_of(p_true, d_true)
     z = (fit.theta - want) / np.where(fit.se > 0, fit.se, np.inf)
     rel = np.abs(fit.theta - want) / np.where(want != 0, np.abs(want), 1.0)
-    ff_true = feedforward(p_true, PLAN, T_PLAN, drive=d_true.model_part()).tau[0]
+    true = feedforward(p_true, PLAN, T_PLAN, drive=d_true.model_part())
+    away = ~true.unbounded
+    ff_true = true.tau[0][:, away]
+    cond_nominal = abs(condition_residual(p_true, PLAN, PLAN.crossings[0].t_s)[1])
+    cond_id = math.inf
     try:
         rp, dp = ident.identified_model(fit)
-        ff_id = feedforward(rp, PLAN, T_PLAN, drive=dp.model_part()).tau[0]
+        ff_id = feedforward(rp, PLAN, T_PLAN, drive=dp.model_part()).tau[0][:, away]
         ff_err = float(np.sqrt(np.mean((ff_id - ff_true) ** 2)) / np.sqrt(np.mean(ff_true ** 2)))
+        own = build_plan(case_spec("D"), rp)
+        cond_id = abs(condition_residual(p_true, own, own.crossings[0].t_s)[1])
     except (ValueError, ArithmeticError) as e:
         ff_err = math.inf
         refused = refused or f"no model: {e}"
+    ff_nom = feedforward(P, PLAN, T_PLAN, drive=DRIVE.model_part()).tau[0][:, away]
+    nom_err = float(np.sqrt(np.mean((ff_nom - ff_true) ** 2)) / np.sqrt(np.mean(ff_true ** 2)))
     return {"names": fit.names, "z": z.tolist(), "rel": rel.tolist(), "ff_rel_rms": ff_err,
-            "refused": refused, "t_run": t1 - t0, "t_identify": t2 - t1}
+            "ff_nominal_rel_rms": nom_err, "condition_nominal": cond_nominal,
+            "condition_identified": cond_id, "refused": refused, "t_run": t1 - t0,
+            "t_identify": t2 - t1}
 
 
 def main(plants=20, workers=1):
@@ -96,9 +114,17 @@ def main(plants=20, workers=1):
         print(f"  {n:28s} {100 * inside:10.0f}% {np.percentile(rel[:, j], 50):12.3g} "
               f"{np.percentile(rel[:, j], 95):12.3g}")
     ff = np.nan_to_num(np.array([r["ff_rel_rms"] for r in res], dtype=float), nan=np.inf)
-    print(f"  feedforward on case D within 2 % rms of the true plant's: "
-          f"{100 * np.mean(ff <= 0.02):.0f} % (p50 {np.percentile(ff, 50):.3g}, p95 "
-          f"{np.percentile(ff, 95):.3g})")
+    nom = np.array([r["ff_nominal_rel_rms"] for r in res])
+    print(f"  feedforward on case D (outside the crossing's window) within 2 % rms of the true "
+          f"plant's: {100 * np.mean(ff <= 0.02):.0f} % (p50 {np.percentile(ff, 50):.3g}, p95 "
+          f"{np.percentile(ff, 95):.3g}; the nominal model's p50 {np.percentile(nom, 50):.3g}, "
+          f"p95 {np.percentile(nom, 95):.3g})")
+    cn = np.array([r["condition_nominal"] for r in res])
+    ci = np.nan_to_num(np.array([r["condition_identified"] for r in res], dtype=float),
+                       nan=np.inf)
+    print(f"  the true plant's relative t_s . W_p on case D solved with the nominal model: p50 "
+          f"{np.percentile(cn, 50):.3g}, p95 {np.percentile(cn, 95):.3g}; with the identified "
+          f"model: p50 {np.percentile(ci, 50):.3g}, p95 {np.percentile(ci, 95):.3g}")
     if "--json" in sys.argv:
         print(json.dumps({"results": res}))
 

@@ -101,6 +101,8 @@ CASES = [
       "--crossing-speeds", "0.0001", "--minimize", "peak-torque"],
      "a duration of 20000 s gives a search grid of 40000001 instants at 2000 Hz: at most"),
     (["robustness", "--workers", "100000"], "--workers 100000 is invalid"),
+    (["identify", "{exists}", "--band", "30"], "--band 30.0 is invalid: must be a number in "
+     "(0, --cutoff = 25] Hz"),
     (["feedforward", "--plot", "/nonexistent/x.png"], "--plot /nonexistent/x.png"),
     (["analyze", "{exists}", "--plot", "{exists}"], "--plot"),
     (["mcap", "recover", "{truncated}", "-o", "{exists}"],

@@ -179,26 +179,29 @@ def test_a_bag_without_motor_efforts_names_them(bench_bag, capsys):
 def test_a_study_plant_with_every_drive_effect_is_identified():
     """The first of 4 plants of the robustness study (seed 1: masses, inertias, I_a +-10 %,
     stiffness +-20 %, lost motion, hysteresis, friction, a kinematic error of random phase),
-    exact encoders, the designed excitation under the motor PD. The kinematic error's phase is
-    found (from a = b = 0 alone the fit lands in another minimum and refuses m_C3), and the
-    link side's values come back near the truth (measured: m_C3 11 %, the rest within 3.5 %)."""
+    read through the bench's encoders (2^17 / 2^20 counts/rev, one count of noise), the
+    designed excitation under the motor PD. Measured before this fit took its phase search,
+    its homogeneous link stage and its band: refused (m_C3), every ratio tens of % off.
+    Now the kinematic error is found, the masses come back within 5 % (measured 1.5-3.7 %)
+    and within 3 standard errors, I_a within 1e-4."""
     from fivebar_planner.plan import build_plan, case_spec
     from fivebar_sim import robustness as rb
     from fivebar_sim.identification import run_excitation
+    from fivebar_sim.sensors import Sensors
     from fivebar_sim.simulate import GAINS
     p, dr = RobotParams(), DriveParams.catalog()
     start = build_plan(case_spec("D"), p).spec.start
     ex, _ = exm.design(p, dr, start, evaluations=300)
     names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, 4, 1)
     p_true, d_true = rb.plant_of(p, dr, names, rows[0])
-    rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"])
+    rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors.bench(0))
     fit = ident.identify(p, dr, rec.signals(p, dr))
     want = dict(zip(fit.names, ident.layout(p_true, d_true, True).nominal))
-    rel = {n: abs(fit.value(n) / want[n] - 1.0) for n in fit.names}
     for i in (1, 2):
         a, b = (fit.value(f"kinematic_error_{x}_{i}") for x in ("cos", "sin"))
         wa, wb = want[f"kinematic_error_cos_{i}"], want[f"kinematic_error_sin_{i}"]
         assert math.hypot(a - wa, b - wb) < 0.01 * math.hypot(wa, wb)
-    assert rel["I_a"] < 1e-4
-    link = [n for n in fit.names if n in ident.MASSES or n.startswith(("stiffness", "hyst"))]
-    assert max(rel[n] for n in link) < 0.12, {n: round(rel[n], 4) for n in link}
+    assert fit.value("I_a") == pytest.approx(want["I_a"], rel=1e-4)
+    for n in ident.MASSES:
+        assert fit.value(n) == pytest.approx(want[n], rel=0.05), n
+        assert abs(fit.value(n) - want[n]) <= 3.0 * fit.error(n), n

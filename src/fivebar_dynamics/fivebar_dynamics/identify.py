@@ -31,6 +31,7 @@ width, the plant's extra viscous terms c_motor (the same regressor as drive.visc
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -38,7 +39,7 @@ import numpy as np
 
 from . import harmonic_drive as hd
 from .harmonic_drive import DriveParams
-from .motion_signals import (IdentificationError, Signals, friction_shapes,  # noqa: F401
+from .motion_signals import (BAND, IdentificationError, Signals, friction_shapes,  # noqa: F401
                              predicted_signals, signals_from_samples)
 from .params import RobotParams
 from .regressor import Chain, chain, dahl_state, link_regressor, take_chain  # noqa: F401
@@ -48,7 +49,10 @@ ESSENTIAL = MASSES + ("I_a", "stiffness_1", "stiffness_2")
 RANK_TOL = 1e-9
 SE_MAX = 0.5                 # relative standard error above which an essential one is not found
 KE_PROBE = math.radians(1.0 / 60.0)   # rad: the kinematic error's trial amplitude
-START_ITERATIONS = 4
+START_PHASES = 16
+START_REFINE = 8             # golden-section steps per joint and pass
+JACKKNIFE_ITERATIONS = 3     # each replicate starts from the whole fit's estimate
+EXCITED_TOL = 1e-2           # a link-side column below this of the largest: not reached
 KAPPA_MIN = 0.05             # rows closer than this to a type 1 or 2 singularity are left out
 
 
@@ -144,6 +148,7 @@ class Fit:
     reference: str = ""                  # the link-side parameter the ratios are taken to
     fixed: list = field(default_factory=list)
     layout: Layout | None = None
+    unexcited: list = field(default_factory=list)   # not reached by the motion (see _excited)
 
     def value(self, name) -> float:
         return float(self.theta[self.names.index(name)])
@@ -162,7 +167,8 @@ class Fit:
         rr = self.ratio_se if self.ratio_se is not None else np.full(len(self.names), math.nan)
         return [{"name": n, "value": float(v), "se": float(s), "nominal": float(m),
                  "relative_se": float(r), "ratio_relative_se": float(q),
-                 "identified": n not in self.unidentifiable}
+                 "identified": n not in self.unidentifiable,
+                 "reached": n not in self.unexcited}
                 for n, v, s, m, r, q in zip(self.names, self.theta, self.se, self.nominal, rel,
                                             rr)]
 
@@ -258,29 +264,14 @@ def identify(p: RobotParams, drive: DriveParams, signals, kinematic_error: bool 
     kin = any(a > 0 for a in drive.kinematic_error) if kinematic_error is None else \
         kinematic_error
     lay = layout(p, drive, kin)
-    used, chains, total = [], [], 0
-    for x in parts:
-        total += len(x)
-        ch = chain(p, x)
-        keep = (np.abs(ch.kappa2) > KAPPA_MIN) & (ch.kappa1 > KAPPA_MIN)
-        if np.any(keep):
-            used.append(x.take(keep))
-            chains.append(take_chain(ch, keep))
-    if not used:
-        raise IdentificationError(f"every sample is within kappa {KAPPA_MIN} of a type 1 or "
-                                  "type 2 singularity: no row to identify from")
-    s = Signals.concat(used)
-    Y = np.concatenate([link_regressor(c) for c in chains])
-    bounds = np.cumsum([0] + [len(u) for u in used])
-    target = np.zeros((len(s), 4))
-    target[:, 2:4] = s.tau
+    prob = _problem(lay, parts)
     theta = lay.nominal.copy()
     theta[[lay.index(x) for x in lay.names if x.startswith("kinematic_error")]] = 0.0
-    ref = _reference(lay, s, Y, bounds, theta)
-    theta = _kinematic_error_start(lay, s, Y, bounds, theta)
-    theta, ratios, alpha, it = _estimate(lay, s, Y, target, bounds, theta, iterations, progress)
-    hyst = _hyst_states(lay, s, theta, bounds)
-    f, J = _model(lay, s, Y, theta, hyst)
+    ref = _reference(prob, theta)
+    theta = _kinematic_error_start(prob, theta)
+    theta, ratios, alpha, it = _estimate(prob, theta, iterations, progress)
+    f, J = prob.evaluate(theta)
+    target = prob.target
     r = target - f
     rms = np.sqrt(np.mean(r ** 2, axis=0))
     weights = _weights(r, target, f)
@@ -289,7 +280,7 @@ def identify(p: RobotParams, drive: DriveParams, signals, kinematic_error: bool 
     col = np.where(col > 0, col, 1.0)
     sv = np.linalg.svd(A / col, compute_uv=False)
     ratio = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
-    se, se_ratios, se_alpha = _jackknife(lay, s, Y, target, bounds, theta, blocks)
+    se, se_ratios, se_alpha = _jackknife(prob, theta, blocks)
     info = _information_se(J, r, weights)
     se = np.maximum(se, info)
     L, _, _ = _groups(lay)
@@ -300,18 +291,113 @@ def identify(p: RobotParams, drive: DriveParams, signals, kinematic_error: bool 
     scale_se = se_alpha / abs(alpha) if alpha != 0 else math.inf
     fit = Fit(names=lay.names, theta=theta, se=se, nominal=lay.nominal,
               residual_rms=dict(zip(("link_1", "link_2", "motor_1", "motor_2"), rms.tolist())),
-              residuals={"t": s.t, "r": r}, rows_used=len(s), rows_total=total,
+              residuals={"t": prob.t, "r": r}, rows_used=len(prob.t),
+              rows_total=prob.total,
               singular_ratio=ratio, unidentifiable=[], iterations=it, ratio_se=rsel,
               scale=alpha * lay.nominal[ref] / ratios[ref] if ratios[ref] else alpha,
               scale_se=scale_se, reference=lay.names[ref], fixed=fixed_parameters(drive),
               layout=lay)
+    L, _, _ = _groups(lay)
+    reached = _excited(lay, J, weights[0:2])
+    fit.unexcited = [lay.names[k] for k in L if k not in reached]
+    for n in fit.unexcited:
+        fit.se[lay.index(n)] = math.inf
+        fit.ratio_se[lay.index(n)] = math.inf
     fit.unidentifiable = _unidentifiable(A / col, fit)
-    bad = [n for n in fit.unidentifiable if n in ESSENTIAL]
+    bad = [n for n in fit.unidentifiable if n in ESSENTIAL
+           and not (n in fit.unexcited and n not in MASSES)]
     if bad:
         raise IdentificationError(
             "the data cannot identify " + ", ".join(bad) + _why(fit, bad)
             + ": use an exciting motion (fivebar plan --excitation)", fit)
     return fit
+
+
+@dataclass
+class _Problem:
+    """The recordings as the fit sees them. The model is evaluated on every sample (the
+    hysteresis state runs along each whole recording); its terms are then low-passed at the
+    signals' band (each stretch of samples clear of the singularities on its own, its ends
+    dropped) and taken every `step`-th sample: the fitted rows. mask: a subset of those (the
+    jackknife's)."""
+
+    lay: Layout
+    s: Signals
+    Y: np.ndarray
+    bounds: np.ndarray
+    runs: list                 # (a, b): stretches of samples clear of the singularities
+    sos: np.ndarray | None
+    edge: int
+    step: int
+    total: int
+    mask: np.ndarray | None = None
+    _target: np.ndarray | None = None
+
+    def rows(self, x):
+        """x (one row per sample) at the fitted rows."""
+        from scipy.signal import sosfiltfilt
+        out = []
+        for a, b in self.runs:
+            y = x[a:b] if self.sos is None else sosfiltfilt(self.sos, x[a:b], axis=0)
+            out.append(y[self.edge:b - a - self.edge:self.step])
+        y = np.concatenate(out)
+        return y if self.mask is None else y[self.mask]
+
+    def evaluate(self, theta):
+        """(f, J) of _model at the fitted rows."""
+        f, J = _model(self.lay, self.s, self.Y, theta,
+                      _hyst_states(self.lay, self.s, theta, self.bounds))
+        return self.rows(f), self.rows(J)
+
+    @property
+    def target(self):
+        if self._target is None:
+            tgt = np.zeros((len(self.s), 4))
+            tgt[:, 2:4] = self.s.tau
+            self._target = self.rows(tgt)
+        return self._target
+
+    @property
+    def t(self):
+        return self.rows(self.s.t)
+
+    def subset(self, keep) -> "_Problem":
+        """The same problem on the fitted rows where keep is True."""
+        full = np.ones(len(self.t), dtype=bool) if self.mask is None else self.mask.copy()
+        full[np.flatnonzero(full)] = keep
+        return dataclasses.replace(self, mask=full, _target=None)
+
+
+def _problem(lay: Layout, parts) -> _Problem:
+    """The fit's rows from recordings `parts`: samples within KAPPA_MIN of a type 1 or 2
+    singularity are left out (the regressor divides by kappa_2) and split the recording."""
+    from scipy.signal import butter
+    s = Signals.concat(parts)
+    ch = chain(lay.p, s)
+    ok = (np.abs(ch.kappa2) > KAPPA_MIN) & (ch.kappa1 > KAPPA_MIN)
+    Y = link_regressor(ch)
+    Y[~ok] = 0.0
+    bounds = np.cumsum([0] + [len(x) for x in parts])
+    band, h = s.band, s.period
+    if band is None:
+        sos, edge, step = None, 0, 1
+    else:
+        sos = butter(4, band, fs=1.0 / h, output="sos")
+        edge = int(math.ceil(3.0 / band / h))
+        step = max(1, int(1.0 / (10.0 * band * h)))
+    runs = []
+    for a0, b0 in zip(bounds[:-1], bounds[1:]):
+        edges = np.flatnonzero(np.diff(np.r_[0, ok[a0:b0].astype(int), 0]))
+        for a, b in zip(edges[0::2], edges[1::2]):
+            if b - a > 2 * edge + 8:
+                runs.append((a0 + a, a0 + b))
+    if not runs:
+        raise IdentificationError(
+            f"no stretch of samples clear of kappa {KAPPA_MIN} of a type 1 or type 2 singularity"
+            + (f" and longer than {2 * edge * h:.3g} s (the {band:g} Hz band's ends)"
+               if band else "") + ": no row to identify from")
+    return _Problem(lay=lay, s=s, Y=Y, bounds=bounds, runs=runs, sos=sos, edge=edge,
+                    step=step, total=len(s))
 
 
 def _groups(lay: Layout):
@@ -325,26 +411,28 @@ def _groups(lay: Layout):
     return link, motor, kin
 
 
-def _reference(lay, s, Y, bounds, theta) -> int:
+def _reference(prob, theta) -> int:
     """The link-side parameter whose column in the link rows is largest (D-scaled): the one the
     link rows' solution is normalised on."""
+    lay = prob.lay
     L, _, _ = _groups(lay)
-    hyst = _hyst_states(lay, s, theta, bounds)
-    _, J = _model(lay, s, Y, theta, hyst)
+    _, J = prob.evaluate(theta)
     D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
     cn = np.linalg.norm(J[:, 0:2, L].reshape(-1, len(L)) * D, axis=0)
     return L[int(np.argmax(cn))]
 
 
-def _stage_link(lay, s, Y, bounds, theta, iterations, progress=None):
+def _stage_link(prob, theta, iterations, progress=None):
     """The link rows, W + s = 0, are homogeneous in the link-side parameters theta_L: they fix
     its direction (the ratios of masses, stiffnesses and hysteresis levels), never its scale.
     For a given kinematic error they are linear in theta_L, so theta_L is their direction of
-    least residual: the last right singular vector of the link rows scaled by the description's
-    values D, fitted to the description in scale; Gauss-Newton steps on the kinematic error go
-    between. No entry is held: holding one (the former way) lets the others shrink towards 0
-    when its column is weak (measured: m_D2 held, every other link-side value at 1.4 % of the
-    truth)."""
+    least residual: the last right singular vector of the column-scaled link rows, over the
+    parameters the motion reaches (_excited; the others follow the description at the same
+    scale), fitted in scale to the description's values D, each weighted by how strongly its
+    column is seen. Gauss-Newton steps on the kinematic error go between. No entry is held:
+    holding one (the former way) lets the others shrink towards 0 when its column is weak
+    (measured: m_D2 held, every other link-side value at 1.4 % of the truth)."""
+    lay = prob.lay
     L, _, K = _groups(lay)
     D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
     theta = theta.copy()
@@ -352,19 +440,23 @@ def _stage_link(lay, s, Y, bounds, theta, iterations, progress=None):
     it = 0
     w = None
     for it in range(1, iterations + 1):
-        hyst = _hyst_states(lay, s, theta, bounds)
-        f, J = _model(lay, s, Y, theta, hyst)
+        f, J = prob.evaluate(theta)
         if w is None or it == 4:      # weights from the start, then from a settled fit
             w = 1.0 / np.maximum(np.sqrt(np.mean(f[:, 0:2] ** 2, axis=0)), 1e-300)
             cost = math.inf
-        A = (J[:, 0:2, L] * w[None, :, None]).reshape(-1, len(L))
+        on = np.isin(L, _excited(lay, J, w))
+        Lx, Dx = np.asarray(L)[on], D[on]
+        A = (J[:, 0:2, Lx] * w[None, :, None]).reshape(-1, len(Lx))
         col = np.linalg.norm(A, axis=0)
-        col = np.where(col > 0, col, 1.0)
         _, sv, vt = np.linalg.svd(A / col, full_matrices=False)
         x = vt[-1] / col
-        theta[L] = x * ((x / D).sum() / ((x / D) @ (x / D)))
+        g = (col * Dx) ** 2             # how strongly each is seen: the scale's weights
+        r = x / Dx
+        c = (g @ r) / (g @ r ** 2)
+        theta[L] = lay.nominal[L] * c * (g @ r) / g.sum()
+        theta[Lx] = x * c
         if K:
-            f, J = _model(lay, s, Y, theta, hyst)
+            f, J = prob.evaluate(theta)
             AK = (J[:, 0:2, :][:, :, K] * w[None, :, None]).reshape(-1, len(K))
             sc = np.linalg.norm(AK, axis=0)
             sc = np.where(sc > 0, sc, 1.0)
@@ -378,51 +470,99 @@ def _stage_link(lay, s, Y, bounds, theta, iterations, progress=None):
     return theta, it
 
 
-def _link_cost(lay, s, Y, bounds, theta) -> float:
-    """The link rows' mean square, each row relative to its link torque W's: what the start
-    search compares."""
-    f, _ = _model(lay, s, Y, theta, _hyst_states(lay, s, theta, bounds))
-    W = Y @ theta[[lay.index(x) for x in MASSES]]
-    return float(np.sum(np.mean(f[:, 0:2] ** 2, axis=0) /
-                        np.maximum(np.mean(W ** 2, axis=0), 1e-300)))
+def _excited(lay, J, w) -> list:
+    """The link-side parameters the motion reaches: whose column in the (weighted) link rows,
+    times the description's value, is at least EXCITED_TOL of the largest. A curve segment the
+    deflection never enters has a zero column, an exact null direction of the homogeneous
+    rows besides the truth's (measured: the top segment, above 12 N m, on plants whose motion
+    stays below it): it cannot be identified and must not take part."""
+    L, _, _ = _groups(lay)
+    D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
+    c = np.linalg.norm((J[:, 0:2, L] * w[None, :, None]).reshape(-1, len(L)), axis=0) * D
+    return [k for k, v in zip(L, c) if v > 0 and v >= EXCITED_TOL * c.max()]
 
 
-def _kinematic_error_start(lay, s, Y, bounds, theta):
-    """A start for the kinematic error that lies in the truth's basin. The link rows have
-    other minima in (a, b): from a = b = 0 Gauss-Newton's second step can land in one
-    (measured: a wrong phase with twice the truth's residual, and every ratio off by tens of
-    %). So each joint's (a, b) is tried at rest and at four phases of the description's
-    amplitude (KE_PROBE where it has none), a few iterations each, joint after joint; the
-    lowest link residual is kept."""
+def _kinematic_error_start(prob, theta):
+    """A start for the kinematic error inside the truth's basin, which is narrow: about
+    +-pi/8 in phase (the deflection it shifts is a quarter of the whole here, and it moves
+    where the deflection meets the lost motion's soft zone). From a = b = 0 Gauss-Newton
+    landed in another minimum; a linear fit with one stiffness per joint gets the phase within
+    0.3 rad only. So each joint's phase is scanned (START_PHASES values at the description's
+    amplitude, KE_PROBE where it has none) with the other joint at rest, each candidate scored
+    by the link rows' residual with the link side solved for it; then each joint's phase is
+    refined within a grid step (golden section) with the other's in place, twice (measured: a
+    scan alone picked phases 0.15-0.22 rad off on 2 plants of 20, outside the basin)."""
+    lay = prob.lay
     if not any(n.startswith("kinematic_error") for n in lay.names):
         return theta
     best = theta.copy()
+    idx = [(lay.index(f"kinematic_error_cos_{i + 1}"), lay.index(f"kinematic_error_sin_{i + 1}"))
+           for i in range(2)]
+    amps = [lay.drive.kinematic_error[i] or KE_PROBE for i in range(2)]
+
+    def cost(th, i, ph):
+        th = th.copy()
+        th[idx[i][0]], th[idx[i][1]] = amps[i] * math.cos(ph), amps[i] * math.sin(ph)
+        return _solved_link_cost(prob, th)
+
+    phases = []
     for i in range(2):
-        ic = lay.index(f"kinematic_error_cos_{i + 1}")
-        is_ = lay.index(f"kinematic_error_sin_{i + 1}")
-        amp = lay.drive.kinematic_error[i] or KE_PROBE
-        tried = []
-        for ph in (None, 0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi):
-            th = best.copy()
-            if ph is None:
-                th[ic], th[is_] = 0.0, 0.0
-            else:
-                th[ic], th[is_] = amp * math.cos(ph), amp * math.sin(ph)
-            th, _ = _stage_link(lay, s, Y, bounds, th, START_ITERATIONS)
-            tried.append((_link_cost(lay, s, Y, bounds, th), ph is None, th))
-        th = min(tried, key=lambda x: x[0])[2]
-        best[ic], best[is_] = th[ic], th[is_]
+        grid = np.arange(START_PHASES) * (2.0 * math.pi / START_PHASES)
+        phases.append(min((cost(theta, i, ph), ph) for ph in grid)[1])
+    for _ in range(2):                  # each joint's phase refined with the other's in place
+        for i in range(2):
+            for j in range(2):
+                best[idx[j][0]] = amps[j] * math.cos(phases[j])
+                best[idx[j][1]] = amps[j] * math.sin(phases[j])
+            phases[i] = _golden(lambda ph: cost(best, i, ph), phases[i] - math.pi / START_PHASES,
+                                phases[i] + math.pi / START_PHASES, START_REFINE)
+    for i in range(2):
+        best[idx[i][0]] = amps[i] * math.cos(phases[i])
+        best[idx[i][1]] = amps[i] * math.sin(phases[i])
     return best
 
 
-def _stage_motor(lay, s, Y, target, bounds, theta):
+def _golden(fn, a, b, n):
+    """The minimiser of fn on [a, b] by n golden-section steps."""
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = fn(c), fn(d)
+    for _ in range(n):
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = fn(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = fn(d)
+    return c if fc < fd else d
+
+
+def _solved_link_cost(prob, theta) -> float:
+    """The link rows' residual relative to the link torque W, with the link side solved for
+    theta's kinematic error: one evaluation, as the rows are linear in the link side there."""
+    lay = prob.lay
+    _, J = prob.evaluate(theta)
+    im = [lay.index(x) for x in MASSES]
+    w = 1.0 / np.maximum(np.sqrt(np.mean((J[:, 0:2, im] @ theta[im]) ** 2, axis=0)), 1e-300)
+    Lx = _excited(lay, J, w)
+    A = (J[:, 0:2, Lx] * w[None, :, None]).reshape(-1, len(Lx))
+    col = np.linalg.norm(A, axis=0)
+    x = np.linalg.svd(A / col, full_matrices=False)[2][-1] / col
+    masses = [j for j, k in enumerate(Lx) if k in im]
+    W = np.linalg.norm(A[:, masses] @ x[masses])
+    return float(np.linalg.norm(A @ x) ** 2 / W ** 2) if W > 0 else math.inf
+
+
+def _stage_motor(prob, theta):
     """The motor rows, linear in the link-side scale alpha (theta_L -> alpha theta_L), I_a and
     the friction once the link rows have fixed theta_L's direction and the kinematic error:
     an ordinary weighted least-squares fit. Returns (theta, alpha)."""
-    L, M, _ = _groups(lay)
+    L, M, _ = _groups(prob.lay)
     theta = theta.copy()
-    hyst = _hyst_states(lay, s, theta, bounds)
-    f, J = _model(lay, s, Y, theta, hyst)
+    f, J = prob.evaluate(theta)
+    target = prob.target
     cols = [J[:, 2:4, L] @ theta[L]] + [J[:, 2:4, k] for k in M]
     A = np.stack([c.ravel() for c in cols], axis=1)
     base = f[:, 2:4] - cols[0] - sum(J[:, 2:4, k] * theta[k] for k in M)
@@ -435,31 +575,25 @@ def _stage_motor(lay, s, Y, target, bounds, theta):
     return theta, float(x[0])
 
 
-def _estimate(lay, s, Y, target, bounds, theta, iterations, progress=None):
-    theta, it = _stage_link(lay, s, Y, bounds, theta, iterations, progress)
+def _estimate(prob, theta, iterations, progress=None):
+    theta, it = _stage_link(prob, theta, iterations, progress)
     ratios = theta.copy()
-    theta, alpha = _stage_motor(lay, s, Y, target, bounds, theta)
+    theta, alpha = _stage_motor(prob, theta)
     return theta, ratios, alpha, it
 
 
-def _jackknife(lay, s, Y, target, bounds, theta, blocks):
+def _jackknife(prob, theta, blocks):
     """Standard errors of (theta, the link rows' ratios, alpha) by the delete-one-block
-    jackknife over `blocks` contiguous blocks of the samples: it holds for the two-stage
-    estimator and for residuals correlated over the filter's span, which the usual
-    least-squares formula assumes away. The hysteresis state restarts where a block was cut
-    out."""
-    n = len(s)
+    jackknife over `blocks` contiguous blocks of the fitted rows: it holds for the two-stage
+    estimator and for residuals correlated over the filters' span, which the usual
+    least-squares formula assumes away."""
+    n = len(prob.t)
     edges = np.linspace(0, n, blocks + 1).astype(int)
     th_all, ra_all, al_all = [], [], []
-    start = theta.copy()
     for b in range(blocks):
         keep = np.ones(n, dtype=bool)
         keep[edges[b]:edges[b + 1]] = False
-        sub = s.take(keep)
-        kept = int(keep.sum())
-        starts = [int(np.sum(keep[:x])) for x in list(bounds[1:-1]) + [edges[b]]]
-        bnd = np.array(sorted({0, kept} | {x for x in starts if 0 < x < kept}))
-        th, ra, al, _ = _estimate(lay, sub, Y[keep], target[keep], bnd, start, 10)
+        th, ra, al, _ = _estimate(prob.subset(keep), theta, JACKKNIFE_ITERATIONS)
         th_all.append(th)
         ra_all.append(ra)
         al_all.append(al)
@@ -541,6 +675,7 @@ def _unidentifiable(An, fit: Fit) -> list:
     for k in range(len(sv)):
         if sv[k] < RANK_TOL * sv[0]:
             out.update(names[j] for j in np.flatnonzero(np.abs(vt[k]) > 0.3))
+    out.update(fit.unexcited)
     rel = fit.relative_se()
     for j, n in enumerate(names):
         r = fit.ratio_se[j] if np.isfinite(fit.ratio_se[j]) else rel[j]

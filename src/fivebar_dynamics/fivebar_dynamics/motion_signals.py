@@ -14,6 +14,8 @@ from .params import RobotParams
 from .regressor import cross
 
 FAST_CUTOFF = 4.0           # the friction shapes' rates: filtered at this times the cutoff
+BAND = 8.0                  # Hz: the equations' own low-pass (see Signals.band)
+RATE_OVER_CUTOFF = 8.0      # the signals are kept at no less than this times the cutoff
 
 
 class IdentificationError(ValueError):
@@ -41,20 +43,27 @@ class Signals:
     tau: np.ndarray
     c: np.ndarray
     friction: np.ndarray | None = None   # (N, 2, 2): the filtered friction shapes (see below)
+    band: float | None = None            # Hz: low-pass applied to every term of the equations
+
+    @property
+    def period(self) -> float:
+        return float(np.median(np.diff(self.t))) if len(self.t) > 1 else math.nan
 
     def __len__(self):
         return len(self.t)
 
     def take(self, mask) -> "Signals":
-        return Signals(**{k: (None if getattr(self, k) is None else getattr(self, k)[mask])
-                          for k in self.__dataclass_fields__})
+        return Signals(**{k: (getattr(self, k) if k == "band" or getattr(self, k) is None
+                              else getattr(self, k)[mask]) for k in self.__dataclass_fields__})
 
     @classmethod
     def concat(cls, parts) -> "Signals":
         if any(x.friction is None for x in parts) and not all(x.friction is None for x in parts):
             raise ValueError("cannot join filtered and exact signals")
-        return cls(**{k: (None if getattr(parts[0], k) is None else
-                          np.concatenate([getattr(x, k) for x in parts]))
+        if len({x.band for x in parts}) > 1:
+            raise ValueError("cannot join signals of different bands")
+        return cls(**{k: (parts[0].band if k == "band" else None if getattr(parts[0], k) is None
+                          else np.concatenate([getattr(x, k) for x in parts]))
                       for k in cls.__dataclass_fields__})
 
 
@@ -87,7 +96,8 @@ def _derivative(x, h):
 
 
 def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25.0,
-                         period_mean: bool = True, drive: DriveParams | None = None) -> Signals:
+                         period_mean: bool = True, drive: DriveParams | None = None,
+                         band: float | None = BAND) -> Signals:
     """Signals from sampled positions and torques (uniform rate). One zero-phase low-pass filter
     (Butterworth, 4th order, forward and backward, `cutoff` Hz) is applied to the angles and to
     the torques alike, and the derivatives are taken of the filtered angles: differentiation
@@ -103,7 +113,17 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     within w_eps (drive.friction_smoothing) of rest, far faster than the filter: its shapes are
     formed from rates filtered at FAST_CUTOFF x cutoff and then filtered like the torque, so
     that they meet the filtered torque in step (drive: the friction law's shape; its levels are
-    what is identified)."""
+    what is identified).
+    band: a second, lower low-pass (Hz, None: none) that identify applies to every term of the
+    equations after forming them from these signals, and to the torques (parallel filtering):
+    the equations are linear in the parameters, so each filtered term is exact where filtering
+    the angles first is not (measured, exact encoders: m_C3 11 % off at 25 Hz alone, 0.7 % with
+    band 8 Hz), and the narrow band cuts the encoder noise that the link accelerations carry
+    into the regressor, whose errors-in-variables pull the weakest mass towards 0 (bench
+    encoders: m_C3 at 0.22-0.66 of the truth at 25 Hz alone, 0.88-0.98 with band 8 Hz).
+    The motion must lie within the band (an excitation of 4 s periods, 6 harmonics: 1.5 Hz).
+    The signals are kept every m-th sample, at no less than RATE_OVER_CUTOFF x cutoff (1 kHz
+    samples, 25 Hz: every 5th), which holds all the filtered content and costs the fit a fifth."""
     from scipy.signal import butter, sosfiltfilt
 
     from .kinematics import dk
@@ -117,6 +137,9 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     if not (0 < cutoff < 0.4 / h):
         raise IdentificationError(f"cutoff = {cutoff!r} Hz is invalid: must lie in (0, "
                                   f"{0.4 / h:g}) Hz for samples every {h:g} s")
+    if band is not None and not (0 < band <= cutoff):
+        raise IdentificationError(f"band = {band!r} Hz is invalid: must lie in (0, cutoff = "
+                                  f"{cutoff:g}] Hz")
     edge = int(math.ceil(3.0 / cutoff / h))
     if len(t) < 4 * edge:
         raise IdentificationError(f"{len(t)} samples ({t[-1] - t[0]:.3g} s): need at least "
@@ -129,7 +152,8 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     tau = np.asarray(tau, dtype=float)
     qd_f, qa_f = low(q_d), low(q_a)
     qd_1, qa_1 = _derivative(qd_f, h), _derivative(qa_f, h)
-    cut = slice(edge, len(t) - edge)
+    m = max(1, int(1.0 / (RATE_OVER_CUTOFF * cutoff * h)))
+    cut = slice(edge, len(t) - edge, m)
     c = np.asarray(c, dtype=float)
     (ax, ay), (ex, ey) = base_points(p)
     q_raw = np.asarray(q_d, dtype=float)
@@ -147,8 +171,8 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     if not period_mean:
         return Signals(t=t[cut], q_d=qd_f[cut], qd_d=qd_1[cut], qdd_d=_derivative(qd_1, h)[cut],
                        q_a=qa_f[cut], qd_a=qa_1[cut], qdd_a=_derivative(qa_1, h)[cut],
-                       tau=low(tau)[cut], c=cf[cut], friction=fr[cut])
-    k = np.arange(edge, len(t) - edge)           # the period (t[k-1], t[k]]
+                       tau=low(tau)[cut], c=cf[cut], friction=fr[cut], band=band)
+    k = np.arange(edge, len(t) - edge, m)        # the period (t[k-1], t[k]]
 
     def mid(x):
         return 0.5 * (x[k] + x[k - 1])
@@ -159,4 +183,4 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     return Signals(t=mid(t), q_d=q_mid, qd_d=(qd_f[k] - qd_f[k - 1]) / h,
                    qdd_d=(qd_1[k] - qd_1[k - 1]) / h, q_a=mid(qa_f),
                    qd_a=(qa_f[k] - qa_f[k - 1]) / h, qdd_a=(qa_1[k] - qa_1[k - 1]) / h,
-                   tau=low(tau)[k], c=c_mid, friction=mid(fr))
+                   tau=low(tau)[k], c=c_mid, friction=mid(fr), band=band)

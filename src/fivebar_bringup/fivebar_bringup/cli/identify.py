@@ -7,6 +7,7 @@ import sys
 import time
 
 import numpy as np
+from fivebar_dynamics.motion_signals import BAND
 
 from . import status
 from .common import UsageError, add_robot_args, drive_from_args, dump_json, robot_from_args, \
@@ -25,6 +26,9 @@ def register(sub):
                     "as a ROS 2 parameter file")
     ap.add_argument("--cutoff", type=float, default=25.0, metavar="HZ",
                     help="the zero-phase low-pass filter of angles and torques (default 25 Hz)")
+    ap.add_argument("--band", type=float, default=BAND, metavar="HZ",
+                    help="the second low-pass, of every term of the equations and the torques "
+                    f"(parallel filtering; at most --cutoff; default {BAND:g} Hz)")
     ap.add_argument("--instant-efforts", action="store_true",
                     help="the recorded motor efforts are the torques at their stamps (default: "
                     "each is the mean over the period that ends at its stamp, as the suite's "
@@ -78,6 +82,9 @@ def cmd_identify(args):
         writable(args.write, "--write")
     if not (math.isfinite(args.cutoff) and args.cutoff > 0):
         raise UsageError(f"--cutoff {args.cutoff!r} is invalid: must be a number > 0 Hz")
+    if not (math.isfinite(args.band) and 0 < args.band <= args.cutoff):
+        raise UsageError(f"--band {args.band!r} is invalid: must be a number in (0, --cutoff = "
+                         f"{args.cutoff:g}] Hz")
     started = time.monotonic()
     parts = []
     for path in args.files:
@@ -85,7 +92,8 @@ def cmd_identify(args):
         try:
             parts.append(ident.signals_from_samples(p, s["t"], s["q_a"], s["q_d"], s["tau"],
                                                     s["c"], args.cutoff,
-                                                    not args.instant_efforts, drive))
+                                                    not args.instant_efforts, drive,
+                                                    args.band))
         except ident.IdentificationError as e:
             raise UsageError(f"{path}: {e}") from None
         print(f"identify: {path}: {len(s['t'])} samples over {s['t'][-1]:.3f} s", file=sys.stderr)
