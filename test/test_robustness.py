@@ -98,6 +98,31 @@ def test_cli_study_json_plots_and_worst_sample(tmp_path):
     assert bad.returncode == 2 and "spread mass = 1.5 is invalid" in bad.stderr
 
 
+def test_a_study_that_identifies_each_plant_crosses_with_what_it_identified(paper, plans):
+    """`fivebar robustness --identify` on 4 plants: each identified from its excitation read
+    through the bench's encoders; the plan solved with the identified masses meets the true
+    plant's crossing condition better than the nominal plan does (the true plant's relative
+    t_s . W_p, computed here independently, on the nominal plan), and the feedforward alone
+    then crosses as planned on every plant. The identification's figures come with it."""
+    from fivebar_dynamics.trajectory import condition_residual
+    r = fivebar("robustness", "--identify", "--samples", "4", "--workers", "2", "--chunk", "2",
+                "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads(r.stdout)
+    ident = doc["identification"]
+    assert ident["samples"] == 4 and ident["identified"] == 4
+    names, rows = rb.draw(rb.DEFAULT_SPREAD, CAT, 4, 1)
+    plan = plans["D"]
+    nominal = [abs(condition_residual(rb.plant_of(paper, CAT, names, row)[0], plan,
+                                      plan.crossings[0].t_s)[1]) for row in rows]
+    assert ident["condition_p50"] < np.median(nominal)
+    assert doc["controllers"]["ff"]["crossed_as_planned"] == 1.0
+    masses = {x["name"]: x for x in ident["parameters"] if x["name"].startswith("m_")}
+    # measured over 40 plants (docs/identification.md): p95 6-8 %, m_C3 16 %
+    assert len(masses) == 5 and all(x["relative_error_p95"] < 0.2 for x in masses.values())
+    assert all(x["within_3_se"] >= 0.75 for x in masses.values())
+
+
 @pytest.mark.ros
 def test_suite_run_of_an_extreme_sample_equals_the_offline_plant(tmp_path, paper, plans):
     """The study's worst plant for the link law, through the node suite (fivebar run with its

@@ -24,6 +24,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- the robustness study's Dask engine (optional: local processes without it) -->
   <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-threadpoolctl</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-flake8</test_depend>

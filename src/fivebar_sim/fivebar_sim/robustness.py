@@ -150,12 +150,115 @@ def run_one(job: Job, p_plant: RobotParams, d_plant: DriveParams, gains: Gains) 
             "saturated": saturated, "final_C": C[-1].tolist()}
 
 
-def run_chunk(job: Job, rows) -> list:
+@dataclass
+class IdentifyJob:
+    """A study in which each plant is first identified (fivebar_dynamics.identify) from the
+    excitation read through the bench's encoders (Sensors.bench, seeded per sample), then the
+    plan is solved and fed forward with the identified model: what a user with that machine
+    would run. plan_for(spec, p) solves the plan (the planner's build_plan)."""
+
+    p: RobotParams
+    drive: DriveParams
+    controllers: list
+    spread: dict
+    excitation: object
+    spec: object
+    plan_for: object
+    gains: dict
+    torque_limit: float | None = None
+    seed: int = 1
+
+    @property
+    def names(self):
+        return parameter_names(self.spread, self.drive)
+
+
+def _failed(why: str) -> dict:
+    return {"ok": False, "stopped": why, "crossed": False, "reached": False,
+            "error_max": math.inf, "goal_distance": math.inf, "peak_torque": math.nan,
+            "saturated": False}
+
+
+def run_identified(job: IdentifyJob, i: int, row) -> dict:
+    """One plant: identified, then every controller with the identified model's plan and
+    feedforward; "identification": the estimates against the plant's truth (relative error,
+    z = error / standard error), the true plant's relative t_s . W_p on that plan, and the
+    identified feedforward against the true plant's exact one (rms relative, outside the
+    window the true one is unbounded in)."""
+    from fivebar_dynamics import identify as ident
+    from fivebar_dynamics.feedforward import feedforward
+    from fivebar_dynamics.trajectory import condition_residual
+
+    from .identification import run_excitation
+    from .sensors import Sensors
+    p_true, d_true = plant_of(job.p, job.drive, job.names, row)
+    try:
+        rec = run_excitation(job.p, job.drive, job.excitation, p_true, d_true, GAINS["pd"],
+                             Sensors.bench(job.seed * 100003 + i))
+        fit = ident.identify(job.p, job.drive, rec.signals(job.p, job.drive))
+        rp, dp = ident.identified_model(fit)
+        plan = job.plan_for(job.spec, rp)
+    except (ValueError, ArithmeticError, RuntimeError) as e:
+        out = {c: _failed(f"not identified: {e}") for c in job.controllers}
+        out["identification"] = {"identified": False, "error": str(e)}
+        return out
+    run = prepare(rp, plan, dp, job.controllers, job.spread, job.gains,
+                  torque_limit=job.torque_limit)
+    out = {c: run_one(run, p_true, d_true, g) for c, g in run.gains.items()}
+    want = ident.layout(p_true, d_true, "kinematic_error_cos_1" in fit.names).nominal
+    t = np.linspace(0.0, plan.T, 2001)
+    true = feedforward(p_true, plan, t, drive=d_true.model_part())
+    mine = feedforward(rp, plan, t, drive=dp.model_part())
+    away = ~true.unbounded
+    d = mine.tau[0][:, away] - true.tau[0][:, away]
+    cond = [abs(condition_residual(p_true, plan, c.t_s)[1]) for c in plan.crossings]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["identification"] = {
+            "identified": True, "names": fit.names,
+            "relative_error": (np.abs(fit.theta - want) / np.abs(want)).tolist(),
+            "z": ((fit.theta - want) / fit.se).tolist(),
+            "condition": max(cond) if cond else 0.0,
+            "feedforward_error": float(np.sqrt(np.mean(d ** 2)) /
+                                       np.sqrt(np.mean(true.tau[0][:, away] ** 2)))}
+    return out
+
+
+def run_chunk(job, rows) -> list:
     """Every controller on each sample of `rows` (index, factors)."""
     out = []
+    if isinstance(job, IdentifyJob):
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(1):        # the workers are the parallelism (measured: 2
+            for i, row in rows:           # workers of 2 BLAS threads each, 12x slower)
+                out.append((i, run_identified(job, i, row)))
+        return out
     for i, row in rows:
         rp, dp = plant_of(job.p, job.drive, job.names, row)
         out.append((i, {c: run_one(job, rp, dp, g) for c, g in job.gains.items()}))
+    return out
+
+
+def identification_summary(results) -> dict:
+    """Over the samples of an IdentifyJob study: how many were identified, per parameter the
+    fraction whose truth lies within 3 standard errors and the p50 / p95 relative error, and
+    p50 / p95 of the crossing's condition and of the feedforward's error; the samples refused
+    with the reason."""
+    ok = [r["identification"] for r in results if r["identification"]["identified"]]
+    out = {"samples": len(results), "identified": len(ok),
+           "refused": [{"sample": k, "error": r["identification"]["error"]}
+                       for k, r in enumerate(results) if not r["identification"]["identified"]]}
+    if not ok:
+        return out
+    rel = np.array([x["relative_error"] for x in ok])
+    z = np.array([x["z"] for x in ok])
+    out["parameters"] = [{"name": n, "within_3_se": float(np.mean(np.abs(z[:, j]) <= 3.0)),
+                          "relative_error_p50": float(np.percentile(rel[:, j], 50)),
+                          "relative_error_p95": float(np.percentile(rel[:, j], 95))}
+                         for j, n in enumerate(ok[0]["names"])]
+    for key in ("condition", "feedforward_error"):
+        v = np.array([x[key] for x in ok])
+        out[f"{key}_p50"] = float(np.percentile(v, 50))
+        out[f"{key}_p95"] = float(np.percentile(v, 95))
     return out
 
 
@@ -218,6 +321,7 @@ def summary(results, controllers) -> dict:
         r = [res[c] for res in results]
         e = np.array([x["error_max"] for x in r])
         pk = np.array([x["peak_torque"] for x in r])
+        pk = pk[np.isfinite(pk)] if np.isfinite(pk).any() else np.zeros(1)
         out[c] = {"samples": len(r),
                   "crossed_as_planned": float(np.mean([x["crossed"] for x in r])),
                   "reached_goal": float(np.mean([x["reached"] for x in r])),

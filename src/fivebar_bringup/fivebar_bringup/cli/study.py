@@ -1,6 +1,7 @@
 """`fivebar robustness`: the Monte Carlo study of the controllers over plant parameters."""
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -54,6 +55,11 @@ def register(sub):
     ap.add_argument("--export-worst", metavar="YAML",
                     help="write the parameter file of the last controller's worst sample (to "
                     "run it through the suite: fivebar run --params-file YAML)")
+    ap.add_argument("--identify", action="store_true",
+                    help="identify each plant first (the designed excitation read through "
+                    "bench encoders, 2^17 / 2^20 counts/rev with one count of noise), then plan "
+                    "and feed forward with the identified model; adds the identification's "
+                    "errors to the report")
     ap.set_defaults(func=cmd_robustness, drive_effects="on")
 
 
@@ -114,7 +120,20 @@ def cmd_robustness(args):
         raise UsageError("--plant-robot: the study draws the plants around the model "
                          "(--robot); give the plant's drive.* there or in --drive-effects")
     started = time.monotonic()
-    job = rb.prepare(p, plan, drive, args.controller, spread, torque_limit=args.torque_limit)
+    if args.identify:
+        from fivebar_planner import excitation as exm
+        from fivebar_planner.plan import build_plan
+        try:
+            ex, _ = exm.design(p, drive, plan.spec.start, evaluations=300)
+        except exm.ExcitationError as e:
+            raise UsageError(f"--identify: {e}") from None
+        job = rb.IdentifyJob(p=p, drive=drive, controllers=list(args.controller), spread=spread,
+                             excitation=ex, spec=plan.spec, plan_for=build_plan,
+                             gains={c: rb.GAINS[c] for c in args.controller},
+                             torque_limit=args.torque_limit, seed=args.seed)
+    else:
+        job = rb.prepare(p, plan, drive, args.controller, spread,
+                         torque_limit=args.torque_limit)
     names, rows = rb.draw(spread, drive, args.samples, args.seed)
     client, cluster = _client(args)
     try:
@@ -136,6 +155,8 @@ def cmd_robustness(args):
               "sensitivity": {c: [{"parameter": n, "spearman": r} for n, r in v]
                               for c, v in sens.items()},
               "elapsed_s": elapsed, "engine": "dask" if args.dask else "processes"}
+    if args.identify:
+        report["identification"] = rb.identification_summary(results)
     if args.export_worst:
         c = args.controller[-1]
         worst = int(np.argmax([r[c]["error_max"] for r in results]))
@@ -172,5 +193,18 @@ def _print(r):
     for c, v in r["sensitivity"].items():
         top = ", ".join(f"{x['parameter']} {x['spearman']:+.2f}" for x in v[:4])
         print(f"  {c}: parameters that matter most (Spearman rho with the error): {top}")
+    if "identification" in r:
+        i = r["identification"]
+        print(f"identified: {i['identified']} of {i['samples']} plants; the crossing's "
+              "condition (the true plant's relative t_s . W_p on the identified plan) p50 "
+              f"{i.get('condition_p50', math.nan):.3g}, p95 {i.get('condition_p95', math.nan):.3g}"
+              "; feedforward error against the true plant's (rms, outside the crossing's "
+              f"window) p50 {i.get('feedforward_error_p50', math.nan):.3g}, p95 "
+              f"{i.get('feedforward_error_p95', math.nan):.3g}")
+        for x in i["refused"]:
+            print(f"  sample {x['sample']} not identified: {x['error']}")
+        for x in i.get("parameters", []):
+            print(f"  {x['name']:28s} within 3 se {100 * x['within_3_se']:5.1f}%  relative "
+                  f"error p50 {x['relative_error_p50']:.3g}, p95 {x['relative_error_p95']:.3g}")
     for path in r.get("plots", []):
         print(f"  plot: {path}")
