@@ -30,13 +30,15 @@ def _commands(plant, n):
     return q, qd, tau
 
 
-def _start(paper, n, ctl=None, spin_ns=0):
+def _start(paper, n, ctl=None, spin_ns=0, params=None, drive=None):
+    params = params or CFG
     link = servo.ServoLink.create()
-    link.set_ctl(**dict(dict(kp1=CFG["kp"][0], kp2=CFG["kp"][1], kd1=CFG["kd"][0],
-                             kd2=CFG["kd"][1], underrun_hold=CFG["underrun_hold"]), **(ctl or {})))
+    link.set_ctl(**dict(dict(kp1=params["kp"][0], kp2=params["kp"][1], kd1=params["kd"][0],
+                             kd2=params["kd"][1], underrun_hold=params["underrun_hold"]),
+                        **(ctl or {})))
     link.set_ctl(gen=1)
-    proc = servo.start(link, dict(robot=paper, drive=DriveParams(), rate=RATE,
-                                  period_ns=int(1e9 / RATE), params=CFG, start_periods=n,
+    proc = servo.start(link, dict(robot=paper, drive=drive or DriveParams(), rate=RATE,
+                                  period_ns=int(1e9 / RATE), params=params, start_periods=n,
                                   priority=0, max_periods=n, spin_ns=spin_ns))
     return link, proc
 
@@ -82,6 +84,31 @@ def test_servo_process_follows_the_local_drive_bit_for_bit(paper, spin_ns):
     assert int(link.get("wall_first")) % round(1e9 / RATE) == 0
     lat = link.lateness()
     assert lat.count == n and lat.summary()["periods"] == n
+
+
+def test_the_warm_up_holds_the_plant_at_rest_under_the_studys_motor_gains(paper):
+    """The servo's warm-up commands (rest_commands) reference the plant's own angles: four
+    periods under the recommended motor PD (kp 20000 N m/rad) leave the plant exactly at rest
+    with no torque. (References 0 made the first torque kp n q_d, about 1e6 N m: with the
+    catalog drives the realtime drives died before their first period whenever the motor gains
+    were on.) Then a servo process with those gains and drives runs its commands to the end."""
+    from fivebar_sim.drive import Drive
+    pd = dict(CFG, kp=[20000.0, 20000.0], kd=[50.0, 50.0])
+    plant, _ = servo.make_drive(paper, DriveParams(), RATE, pd)
+    y0 = plant.y.copy()
+    drive = Drive(plant, 4, 1)
+    for k, cmd in enumerate(servo.rest_commands(plant)):
+        drive.buffer.insert(k, cmd, 0)
+    for k in range(4):
+        drive.step(k)
+        assert np.array_equal(plant.applied, [0.0, 0.0])
+    assert np.max(np.abs(plant.y - y0)) == 0.0
+    n = 100
+    q, qd, tau = _commands(plant, n)
+    link, proc = _start(paper, n, params=pd, drive=DriveParams.catalog())
+    assert link.put_commands(servo.command_rows(np.arange(n + 1), q, qd, tau)) == n + 1
+    link.set_ctl(go=1)
+    _finish(link, proc, n)
 
 
 def test_first_deadline_is_a_multiple_of_the_period_at_least_a_period_ahead():

@@ -228,6 +228,15 @@ def command_rows(stamps_k, q, qd, tau) -> np.ndarray:
     return rows
 
 
+def rest_commands(plant) -> tuple:
+    """Two commands that hold `plant` where it rests (references its own motor and link
+    angles, no feedforward), the first with a link reference, the second without: the code
+    paths of a period, with the servo's feedback at 0."""
+    qa, _, q, _ = plant._drive_state()
+    qa, q, zero = tuple(map(float, qa)), tuple(map(float, q)), (0.0, 0.0)
+    return Command(qa, zero, zero, q, zero), Command(qa, zero, zero)
+
+
 class ServoLoop:
     """The child's loop: takes the inbox into the drive's buffer, waits for `go` and start_periods
     of commands, then steps period k at t0 + k * period on the monotonic clock."""
@@ -251,13 +260,14 @@ class ServoLoop:
 
     def warm_up(self):
         """Every compiled kernel and code path of a period run once on a copy of the drive, so
-        that no first period loads or compiles code."""
+        that no first period loads or compiles code. Its commands hold the plant where it rests
+        (references 0 made the motor PD's first torque kp n q_d, about 1e6 N m: a realtime run
+        with motor gains died before its first period)."""
         import copy
         plant = copy.deepcopy(self.plant)
         drive = Drive(plant, 4, 1)
-        drive.buffer.insert(0, Command((0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0),
-                                       (0.0, 0.0)), 0)
-        drive.buffer.insert(1, Command((0.0, 0.0), (0.0, 0.0), (0.0, 0.0)), 0)
+        for k, cmd in enumerate(rest_commands(plant)):
+            drive.buffer.insert(k, cmd, 0)
         for k in range(4):
             drive.step(k)
             outputs(plant.prm, plant.y, self._out)
