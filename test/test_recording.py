@@ -118,6 +118,7 @@ def test_analyze_agrees_with_the_offline_simulation(recording, paper, plans):
     assert (a["assembly_before"], a["assembly_after"]) == (s["assembly_before"],
                                                            s["assembly_after"])
     assert a["energy_balance_rel"] < 1e-4
+    assert a["off_command_periods"] == 0        # the feedforward alone: applied as commanded
 
 
 def test_analyze_cli_json_and_plots(recording, tmp_path):

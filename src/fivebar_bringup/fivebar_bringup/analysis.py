@@ -203,8 +203,10 @@ def _command_metrics(cmd, traj, t_start, series) -> dict:
 
 
 def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
-    """From joint states within the plan: peak applied torque, saturated periods, link and motor
-    errors against the feedforward's, and the energy balance (flexible joints)."""
+    """From joint states within the plan: peak applied torque, the periods whose applied torque
+    is not the commanded feedforward (the drives' feedback or a torque limit: a recording does
+    not say which), link and motor errors against the feedforward's, and the energy balance
+    (flexible joints)."""
     keys = np.array(sorted(js), dtype=np.int64)
     jk = keys[metrics.plan_mask(keys * 1e-9, t_start, traj.T)].tolist()
     if not jk:
@@ -219,7 +221,7 @@ def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
         demand = np.array([cmd.get(k - period, (np.nan, np.nan))[:2] for k in jk[1:]],
                           dtype=float).reshape(-1, 2)
         sat = np.abs(demand - eff[1:, :2]) > 1e-9 * np.maximum(1.0, np.abs(demand))
-        out["saturated_periods"] = int(np.sum(np.any(sat & np.isfinite(demand), axis=1)))
+        out["off_command_periods"] = int(np.sum(np.any(sat & np.isfinite(demand), axis=1)))
     try:
         from fivebar_dynamics.feedforward import feedforward
         ffp = feedforward(p, traj, traj.plan_time(tj - t_start))

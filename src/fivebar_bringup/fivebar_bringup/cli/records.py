@@ -143,8 +143,9 @@ def cmd_analyze(args):
           f"(distance {res['goal_distance']:.3e} m)")
     print(f"  time near type 2 (|kappa_2| < 0.05): {res['time_near_type2_s']:.3f} s, near type 1: "
           f"{res['time_near_type1_s']:.3f} s")
-    if "saturated_periods" in res:
-        print(f"  torque saturation in {res['saturated_periods']} period(s)")
+    if "off_command_periods" in res:
+        print(f"  applied torque differs from the commanded feedforward in "
+              f"{res['off_command_periods']} period(s) (the drives' feedback or a torque limit)")
     if "energy_balance_rel" in res:
         print(f"  energy balance (sampled): {res['energy_balance_rel']:.2e} of the work")
     for f in files:
