@@ -109,6 +109,31 @@ def test_a_slow_straight_line_names_what_it_cannot_identify():
     assert "cannot identify" in text and "m_C1" in text and "relative standard error" in text
 
 
+def test_the_excitation_run_is_the_plants_period_by_period(motion):
+    """run_excitation's one compiled call records bit for bit what Plant.step gives period by
+    period (a plant with every drive effect and the motor PD)."""
+    from fivebar_dynamics.feedforward import command_table
+    from fivebar_sim.identification import run_excitation
+    from fivebar_sim.plant import Plant
+    from fivebar_sim.simulate import GAINS, table_refs
+    p, dr, ex = motion
+    plant_p = p.replace(m2=1.5, I_a=0.07)
+    g = GAINS["pd"]
+    rec = run_excitation(p, dr, ex, plant_p, dr, g)
+    table = command_table(p, ex, 1e-3, "zoh", drive=dr.model_part())
+    refs = table_refs(table)
+    plant = Plant(plant_p, 1e-3, 10, "zoh", kp=g.kp, kd=g.kd, drive=dr, kp_link=g.kp_link,
+                  kd_link=g.kd_link)
+    plant.reset_at_rest(*ex.start)
+    for k in range(table.n):
+        plant.step(table.cmd[k], refs[k], refs[k + 1])
+        o = plant.joint_outputs()
+        assert np.array_equal(rec.q_a[k + 1], plant.y[4:6]), k
+        assert np.array_equal(rec.q_d[k + 1], [o["q1"], o["q2"]]), k
+        assert np.array_equal(rec.tau[k + 1], plant.applied), k
+        assert np.array_equal(rec.c[k + 1], plant.y[0:2]), k
+
+
 def test_uneven_samples_are_refused_with_the_reason():
     p = RobotParams()
     t = np.r_[np.arange(0, 1, 1e-3), 1.5 + np.arange(0, 1, 1e-3)]

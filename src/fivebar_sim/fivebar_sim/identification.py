@@ -17,8 +17,9 @@ from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
 
 from .plant import Plant, PlantError
+from .plant_kernels import STATUS, record_periods
 from .sensors import Sensors
-from .simulate import Gains, table_refs
+from .simulate import Gains, stage_inputs
 
 
 @dataclass
@@ -45,32 +46,24 @@ def run_excitation(p_model: RobotParams, d_model: DriveParams, traj, p_plant: Ro
                    d_plant: DriveParams, gains: Gains, sensors: Sensors = Sensors(),
                    period: float = 1e-3, substeps: int = 10, hold: str = "zoh") -> Recording:
     """The plant (p_plant, d_plant) follows traj under the model's feedforward and motor
-    references (p_model, d_model's invertible part) with the drive gains; read by the sensors."""
+    references (p_model, d_model's invertible part) with the drive gains; read by the sensors.
+    One compiled call over the run (plant_kernels.record_periods), what Plant.step does period
+    by period (test)."""
     table = command_table(p_model, traj, period, hold, drive=d_model.model_part())
-    refs = table_refs(table)
     plant = Plant(p_plant, period, substeps, hold, kp=gains.kp, kd=gains.kd, drive=d_plant,
                   kp_link=gains.kp_link, kd_link=gains.kd_link)
     plant.reset_at_rest(*traj.start)
     n = table.n
-    qa = np.empty((n + 1, 2))
-    qd = np.empty((n + 1, 2))
-    c = np.empty((n + 1, 2))
+    S = np.empty((n + 1, 6))
     tau = np.zeros((n + 1, 2))
-
-    def sample(k):
-        o = plant.joint_outputs()
-        qd[k] = (o["q1"], o["q2"])
-        qa[k] = plant.y[4:6]
-        c[k] = plant.y[0:2]
-    sample(0)
-    for k in range(n):
-        try:
-            plant.step(table.cmd[k], refs[k], refs[k + 1])
-        except PlantError as e:
-            raise PlantError(f"the excitation failed on this plant at t = {k * period:.3f} s: "
-                             f"{e}") from None
-        tau[k + 1] = plant.applied
-        sample(k + 1)
+    st, done = record_periods(plant.prm, plant.y.copy(), plant.h, plant.substeps,
+                              stage_inputs(table, hold, substeps, period), S, tau)
+    if st != 0:
+        raise PlantError(f"the excitation failed on this plant at t = {done * period:.3f} s: "
+                         f"{STATUS[st]}")
+    if p_plant.rigid:
+        S[:, 2:4] = -p_plant.n * S[:, 4:6]
     rng = sensors.rng()
-    return Recording(t=np.arange(n + 1) * period, q_a=sensors.motor.read(qa, rng),
-                     q_d=sensors.link.read(qd, rng), tau=tau, c=c, period=period)
+    return Recording(t=np.arange(n + 1) * period, q_a=sensors.motor.read(S[:, 2:4], rng),
+                     q_d=sensors.link.read(S[:, 4:6], rng), tau=tau, c=S[:, 0:2].copy(),
+                     period=period)

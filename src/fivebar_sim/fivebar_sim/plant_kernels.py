@@ -472,6 +472,33 @@ def run_periods(prm, y, h, nsub, U_all, C, kappa2):
 
 
 @njit(cache=True)
+def record_periods(prm, y, h, nsub, U_all, S, T):
+    """run_periods that records what a bench records: after each period k, S[k + 1] = [x, y,
+    q_a1, q_a2, q_d1, q_d2] (C, the motor and the link angles) and T[k + 1] the period's mean
+    applied torques (row 0: the initial state, no torque). Returns (status, periods done)."""
+    acc = np.empty(4)
+    out = np.empty(N_OUT)
+    outputs(prm, y, out)
+    S[0, 0], S[0, 1], S[0, 2], S[0, 3], S[0, 4], S[0, 5] = y[0], y[1], y[4], y[5], out[0], out[1]
+    T[0, 0] = 0.0
+    T[0, 1] = 0.0
+    for k in range(U_all.shape[0]):
+        st, _ = integrate(prm, y, h, nsub, U_all[k], acc)
+        if st != 0:
+            return st, k
+        outputs(prm, y, out)
+        S[k + 1, 0] = y[0]
+        S[k + 1, 1] = y[1]
+        S[k + 1, 2] = y[4]
+        S[k + 1, 3] = y[5]
+        S[k + 1, 4] = out[0]
+        S[k + 1, 5] = out[1]
+        T[k + 1, 0] = acc[0]
+        T[k + 1, 1] = acc[1]
+    return 0, U_all.shape[0]
+
+
+@njit(cache=True)
 def fill_inputs(U, tau_prev, tau, ramp, ref0, ref1, has_ref1, period):
     """Drive inputs at the 2 nsub + 1 stage instants of a period into U (see rhs): the feedforward
     held (ramp false) or ramped from tau_prev to tau; the references (ref = [q_a1, q_a2, qd_a1,

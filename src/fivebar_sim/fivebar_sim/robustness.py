@@ -24,8 +24,8 @@ from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
 
 from . import metrics
-from .plant_kernels import N_INPUT, STATUS, fill_inputs, run_periods
-from .simulate import GAINS, Gains, SimConfig, command_table, make_plant, table_refs
+from .plant_kernels import STATUS, run_periods
+from .simulate import GAINS, Gains, SimConfig, command_table, make_plant, stage_inputs
 
 GOAL_TOLERANCE = 1e-4      # m: the study's goal counts as reached within 0.1 mm
 SPREAD_KEYS = ("mass", "inertia", "motor", "stiffness", "friction")
@@ -112,14 +112,7 @@ def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
     cfg = SimConfig(period=period, substeps=substeps, hold=hold, model_drive=model_drive,
                     torque_limit=torque_limit)
     table = command_table(p, plan, period, hold, drive=model_drive)
-    refs = table_refs(table)
-    n = table.n
-    U_all = np.empty((n, 2 * substeps + 1, N_INPUT))
-    prev = np.zeros(2)
-    for k in range(n):
-        fill_inputs(U_all[k], prev, table.cmd[k], hold == "foh", refs[k], refs[k + 1], True,
-                    period)
-        prev = table.cmd[k]
+    U_all = stage_inputs(table, hold, substeps, period)
     return Job(p=p, drive=drive, cfg=cfg, names=parameter_names(spread, drive), gains=gains,
                U_all=U_all, C_plan=table.C, goal=tuple(plan.spec.goal),
                start=tuple(plan.spec.start), planned=metrics.assembly(table.kappa2))

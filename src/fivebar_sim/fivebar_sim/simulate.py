@@ -87,6 +87,21 @@ def table_refs(table) -> np.ndarray:
     return np.hstack([table.qa, table.qad, table.q, table.qd])
 
 
+def stage_inputs(table, hold: str, substeps: int, period: float) -> np.ndarray:
+    """The drive inputs at the stage instants of every period of a command table (n, 2 substeps
+    + 1, N_INPUT): what Plant.step builds period by period, for one compiled call over a run."""
+    from .plant_kernels import N_INPUT, fill_inputs
+    refs = table_refs(table)
+    n = table.n
+    U_all = np.empty((n, 2 * substeps + 1, N_INPUT))
+    prev = np.zeros(2)
+    for k in range(n):
+        fill_inputs(U_all[k], prev, table.cmd[k], hold == "foh", refs[k], refs[k + 1], True,
+                    period)
+        prev = table.cmd[k]
+    return U_all
+
+
 def make_plant(p_plant: RobotParams, cfg: SimConfig) -> Plant:
     g = cfg.gains
     return Plant(p_plant, cfg.period, cfg.substeps, cfg.hold, cfg.torque_limit, cfg.c_motor,
