@@ -10,6 +10,7 @@ from fivebar_dynamics.feedforward import feedforward
 from fivebar_dynamics.harmonic_drive import ARCMIN, DriveParams
 from fivebar_dynamics.params import ParameterError, RobotParams
 from fivebar_sim.plant import Plant
+from fivebar_sim import plant_kernels as pk
 from fivebar_sim.plant_kernels import _spring, pack
 from fivebar_sim.simulate import GAINS, SimConfig, simulate
 
@@ -161,3 +162,56 @@ def test_controllers_on_the_issues_plant(paper, plans):
     for c in ("pd", "link"):
         s = simulate(paper, plans["D"], SimConfig(gains=GAINS[c]), plant=plant).summary
         assert s["reached_goal"] and s["ee_error_max"] <= 0.3e-3, c
+
+
+KE_ONLY = DriveParams.catalog(lost_motion=(0.0, 0.0), hysteresis=(0.0, 0.0))
+
+
+def test_a_known_kinematic_error_is_fed_forward(paper, plans):
+    """The catalog drive without its history effects (curve, friction, 1 arcmin of kinematic
+    error): fed forward with the kinematic error known, the independent plant follows case D as
+    closely as the paper's springs do (2.5e-7 m); without it, by about 1 mm."""
+    err = {}
+    for known in (False, True):
+        model = KE_ONLY.replace(kinematic_error_known=known).model_part()
+        s = simulate(paper, plans["D"], SimConfig(drive=KE_ONLY, model_drive=model)).summary
+        err[known] = s["ee_error_max"]
+    assert err[True] < 1e-6 < 1e-4 < err[False]
+
+
+def test_a_plant_with_a_kinematic_error_rests_with_its_springs_unloaded(paper):
+    """At rest the deflection q_d + q_a/n - A sin(2 q_a + phi) is 0: no spring torque, and with no
+    torque the plant stays where it is."""
+    plant = Plant(paper, drive=KE_ONLY)
+    plant.reset_at_rest(0.03, 0.27)
+    qa, _, q, _ = plant._drive_state()
+    for i in range(2):
+        A, ph = KE_ONLY.kinematic_error[i], KE_ONLY.kinematic_error_phase[i]
+        assert abs(q[i] + qa[i] / paper.n - A * math.sin(2 * qa[i] + ph)) < 1e-15
+        assert abs(qa[i] + paper.n * q[i]) > 0.1 * paper.n * A      # not the rest without it
+    assert np.abs(plant.spring_torques()).max() < 1e-9
+    y0 = plant.y.copy()
+    for _ in range(100):
+        plant.step((0.0, 0.0))
+    assert np.abs(plant.y[:2] - y0[:2]).max() < 1e-12
+
+
+def test_the_drives_start_from_where_they_stand(paper, plans):
+    """A model that does not know the kinematic error believes the motor at rest at -n q_d: the
+    drive re-bases its reference at the first period by the motor's offset n A sin(2 q_a + phi)
+    (homing), so the motor PD starts at 0 instead of kp n A (about 150 N m here); without a
+    kinematic error nothing is offset."""
+    from fivebar_sim.simulate import command_table, table_refs
+    for dp, offset in ((KE_ONLY, True), (KE_ONLY.replace(kinematic_error=(0.0, 0.0)), False)):
+        plant = Plant(paper, drive=dp, kp=GAINS["pd"].kp, kd=GAINS["pd"].kd)
+        plant.reset_at_rest(*plans["D"].spec.start)
+        table = command_table(paper, plans["D"], plant.period, "zoh", drive=dp.model_part())
+        refs = table_refs(table)
+        qa = plant.y[4:6].copy()
+        plant.step(table.cmd[0], refs[0], refs[1])
+        off = plant.prm[[pk.D0_ + pk.DQO_, pk.D0_ + pk.NJ + pk.DQO_]]
+        want = [paper.n * dp.kinematic_error[i]
+                * math.sin(2 * qa[i] + dp.kinematic_error_phase[i]) for i in range(2)]
+        assert off == pytest.approx(want, abs=1e-12)
+        assert (np.abs(off).min() > 1e-3) == offset
+        assert np.abs(plant.applied - table.cmd[0]).max() < 0.05

@@ -207,8 +207,9 @@ def test_a_study_plant_with_every_drive_effect_is_identified():
     read through the bench's encoders (2^17 / 2^20 counts/rev, one count of noise), the
     designed excitation under the motor PD. Measured before this fit took its phase search,
     its homogeneous link stage and its band: refused (m_C3), every ratio tens of % off.
-    Now the kinematic error is found, the masses come back within 5 % (measured 1.5-3.7 %)
-    and within 3 standard errors, I_a within 1e-4."""
+    Now the kinematic error is found, the masses come back within 8 % (measured 1.7-6.3 %,
+    with the plant at rest with its springs unloaded; 1.3-4.3 % when it started preloaded by
+    the kinematic error) and within 3 standard errors, I_a within 1e-4."""
     from fivebar_planner.plan import build_plan, case_spec
     from fivebar_sim import robustness as rb
     from fivebar_sim.identification import run_excitation
@@ -228,5 +229,5 @@ def test_a_study_plant_with_every_drive_effect_is_identified():
         assert math.hypot(a - wa, b - wb) < 0.01 * math.hypot(wa, wb)
     assert fit.value("I_a") == pytest.approx(want["I_a"], rel=1e-4)
     for n in ident.MASSES:
-        assert fit.value(n) == pytest.approx(want[n], rel=0.05), n
+        assert fit.value(n) == pytest.approx(want[n], rel=0.08), n
         assert abs(fit.value(n) - want[n]) <= 3.0 * fit.error(n), n

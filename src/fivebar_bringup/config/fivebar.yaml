@@ -47,3 +47,4 @@
       friction_smoothing: 0.01             # rad/s: sgn(w) ~ tanh(w / w_eps)
       kinematic_error: [0.0, 0.0]          # rad amplitude at the output, at twice the wave-generator frequency
       kinematic_error_phase: [0.0, 0.0]    # rad
+      kinematic_error_known: false         # true: its phase is measured (fivebar identify), the feedforward compensates it

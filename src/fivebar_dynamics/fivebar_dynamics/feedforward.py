@@ -110,15 +110,46 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | No
         for i in range(2):
             delta = jet.compose(hd.inverse_derivatives(drive.curve(p.k, i), W[i][0]), W[i])
             qa_i = jet.scale(jet.add(q[i], delta), -p.n)
+            reaction = jet.scale(W[i], 1.0 / p.n)
+            A = drive.kinematic_error[i]
+            if A > 0:
+                qa_i, de = _with_kinematic_error(qa_i, A, drive.kinematic_error_phase[i], p.n)
+                reaction = jet.mul(W[i], de)
             qad = jet.deriv(qa_i)
             qadd = jet.deriv(qad)
             order = max(0, len(qadd) - 1)
             fric = jet.compose(hd.friction_derivatives(drive, i, qad[0], min(order, 3)), qad)
-            tau_i = jet.add(jet.sub(jet.scale(qadd, p.I_a), jet.scale(W[i], 1.0 / p.n)), fric)
+            tau_i = jet.add(jet.sub(jet.scale(qadd, p.I_a), reaction), fric)
             qa.append(qa_i)
             tau.append(tau_i)
         qa, tau = tuple(qa), tuple(tau)
     return qa, tau
+
+
+KE_ITERATIONS = 14
+
+
+def _with_kinematic_error(base, A, phase, n):
+    """(q_a, de/dq_a) jets with a kinematic error eps = A sin(2 q_a + phase): the deflection
+    e = q_d + q_a/n - eps must stay the curve's, so q_a = base + n eps(q_a) with base the
+    motor angle without it, solved by fixed-point iteration (it contracts by 2 n A, 0.03 for
+    1 arcmin and n = 50); the motor then meets the spring through de = 1/n - 2 A cos(...)."""
+    qa = base
+    for _ in range(KE_ITERATIONS):
+        x = jet.scale(qa, 2.0)
+        x[0] = x[0] + phase
+        qa = jet.add(base, jet.scale(jet.compose(_sin_derivatives(x[0], len(x)), x), n * A))
+    x = jet.scale(qa, 2.0)
+    x[0] = x[0] + phase
+    cos = jet.compose(_sin_derivatives(x[0] + 0.5 * np.pi, len(x)), x)
+    de = jet.sub(jet.const(1.0 / n + 0.0 * x[0], len(x) - 1), jet.scale(cos, 2.0 * A))
+    return qa, de
+
+
+def _sin_derivatives(x, count):
+    """[sin x, sin' x, ...] (count of them)."""
+    s, c = np.sin(x), np.cos(x)
+    return [(s, c, -s, -c)[j % 4] for j in range(count)]
 
 
 class FeedforwardJets(NamedTuple):

@@ -64,6 +64,7 @@ class DriveParams:
     friction_smoothing: float = 0.01           # rad/s: tanh(w / w_eps) for sgn(w)
     kinematic_error: tuple = (0.0, 0.0)        # rad at the output, amplitude
     kinematic_error_phase: tuple = (0.0, 0.0)  # rad
+    kinematic_error_known: bool = False        # its phase is measured: the feedforward has it
 
     def __post_init__(self):
         for name in PER_JOINT:
@@ -100,6 +101,8 @@ class DriveParams:
                     _in(name, v, 0.0, math.inf, "> 0", lo_open=True)
                 else:
                     _in(name, v, 0.0, math.inf, ">= 0")
+        if not isinstance(self.kinematic_error_known, bool):
+            _fail("kinematic_error_known", self.kinematic_error_known, "must be true or false")
         for i in range(2):
             if 0 < self.stribeck[i] < self.coulomb[i]:
                 _fail("stribeck", self.stribeck, "each must be 0 (none) or >= coulomb")
@@ -137,11 +140,13 @@ class DriveParams:
         return cls(**kw)
 
     def model_part(self) -> "DriveParams":
-        """What a feedforward can invert from the plan: the curve and the friction. Lost motion,
-        hysteresis and kinematic error are set to 0: they depend on the drive's history and
-        its wave generator's phase, and are what feedback is for."""
+        """What a feedforward can invert from the plan: the curve, the friction and, when its
+        phase is known (kinematic_error_known: measured, as `fivebar identify` does), the
+        kinematic error. Lost motion and hysteresis are set to 0 (they depend on the drive's
+        history), and so is a kinematic error of unknown phase: what feedback is for."""
         return self.replace(lost_motion=(0.0, 0.0), hysteresis=(0.0, 0.0),
-                            kinematic_error=(0.0, 0.0))
+                            kinematic_error=self.kinematic_error if self.kinematic_error_known
+                            else (0.0, 0.0))
 
     def curve(self, k: float, i: int):
         """(K_0, b[NB], dK[NB], w[NB]) of joint i for robot stiffness k (N m/rad); unused bands

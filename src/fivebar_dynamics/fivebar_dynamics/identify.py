@@ -779,6 +779,7 @@ def identified_model(fit: Fit) -> tuple:
             ph.append(math.atan2(b, a))
         kw["kinematic_error"] = tuple(amp)
         kw["kinematic_error_phase"] = tuple(ph)
+        kw["kinematic_error_known"] = True
     return rp, dr.replace(**kw)
 
 

@@ -49,6 +49,8 @@ _DRIVE_DOC = {
     "kinematic_error": ("per joint: transmission error amplitude at the output (0: none)",
                         "rad"),
     "kinematic_error_phase": ("per joint: phase of the transmission error", "rad"),
+    "kinematic_error_known": ("the kinematic error's phase is measured (fivebar identify): "
+                              "the feedforward compensates it; false: left to feedback", ""),
 }
 
 
@@ -59,6 +61,8 @@ def _drive():
         name = f"drive.{k}"
         if k == "stiffness_curve":
             out.append(Setting(name, "str", v, doc, choices=CURVES))
+        elif isinstance(v, bool):
+            out.append(Setting(name, "bool", v, doc))
         elif isinstance(v, list):
             kw = {} if k == "kinematic_error_phase" else {"lo": 0.0}
             out.append(Setting(name, "floats", [float(x) for x in v], doc, unit=unit,

@@ -53,11 +53,12 @@ def run_excitation(p_model: RobotParams, d_model: DriveParams, traj, p_plant: Ro
     plant = Plant(p_plant, period, substeps, hold, kp=gains.kp, kd=gains.kd, drive=d_plant,
                   kp_link=gains.kp_link, kd_link=gains.kd_link)
     plant.reset_at_rest(*traj.start)
+    U_all = stage_inputs(table, hold, substeps, period)
+    plant.rebase(U_all[0, 0, 2:4])
     n = table.n
     S = np.empty((n + 1, 6))
     tau = np.zeros((n + 1, 2))
-    st, done = record_periods(plant.prm, plant.y.copy(), plant.h, plant.substeps,
-                              stage_inputs(table, hold, substeps, period), S, tau)
+    st, done = record_periods(plant.prm, plant.y.copy(), plant.h, plant.substeps, U_all, S, tau)
     if st != 0:
         raise PlantError(f"the excitation failed on this plant at t = {done * period:.3f} s: "
                          f"{STATUS[st]}")

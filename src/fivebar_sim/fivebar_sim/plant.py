@@ -11,9 +11,18 @@ from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.kinematics import assembly_mode, dk, ik
 from fivebar_dynamics.params import RobotParams
 
-from .plant_kernels import (BRAKE_, D0_, DKDL_, DKPL_, KD1_, KD2_, KP1_, KP2_, N_INPUT, N_STATE,
-                            NJ, OUT_NAMES, STATUS, TLIM_, advance, fill_inputs, integrate,
+from .plant_kernels import (BRAKE_, D0_, DKDL_, DKPL_, DQO_, KD1_, KD2_, KP1_, KP2_, N_INPUT,
+                            N_STATE, NJ, OUT_NAMES, STATUS, TLIM_, advance, fill_inputs, integrate,
                             link_pd, motor_pd, outputs, pack, period_step)
+
+
+def _unloaded(n: float, q: float, A: float, phase: float) -> float:
+    """The motor angle that leaves the spring of a joint at link angle q unloaded."""
+    qa = -n * q
+    if A > 0 and not math.isinf(n):
+        for _ in range(60):
+            qa = -n * (q - A * math.sin(2.0 * qa + phase))
+    return qa
 
 
 class PlantError(RuntimeError):
@@ -94,6 +103,7 @@ class Plant:
         self._U = np.zeros((2 * self.substeps + 1, N_INPUT))
         self._zero8 = np.zeros(8)
         self._u0 = np.zeros(N_INPUT)          # inputs at the period start (period update)
+        self.rebase_pending = True
         self._warm_up()
 
     def _warm_up(self):
@@ -161,9 +171,13 @@ class Plant:
 
     def reset_at_rest(self, x: float, y: float, t: float = 0.0):
         """C at (x, y) in the working mode (its assembly mode follows from C), at rest, springs
-        unloaded: q_a = -n q_d."""
+        unloaded: the deflection q_d + q_a/n - eps(q_a) is 0, so q_a = -n q_d without a
+        kinematic error and q_a = -n (q_d - A sin(2 q_a + phi)) with one (fixed point: it
+        contracts by 2 n A)."""
         q1, q2 = ik(self.p, x, y)
-        self.set_state([x, y, 0.0, 0.0, -self.p.n * q1, -self.p.n * q2, 0.0, 0.0], t)
+        qa = [_unloaded(self.p.n, q, self.drive.kinematic_error[i],
+                        self.drive.kinematic_error_phase[i]) for i, q in enumerate((q1, q2))]
+        self.set_state([x, y, 0.0, 0.0, qa[0], qa[1], 0.0, 0.0], t)
 
     def reset_from_joints(self, q1: float, q2: float, assembly: str, t: float = 0.0):
         """Link angles (q_1, q_2) in assembly mode 'left'/'right', at rest, springs unloaded."""
@@ -183,6 +197,26 @@ class Plant:
         self._sync_rigid()
         self.t = float(t)
         self.last_tau = np.zeros(2)
+        for j in range(2):
+            self.prm[D0_ + NJ * j + DQO_] = 0.0
+        self.rebase_pending = True
+
+    def rebase(self, ref) -> np.ndarray:
+        """Re-base the motor references at the drive's start (the first period with a reference
+        after a reset): each is offset by the motor's distance from it, up to the span of its
+        joint's transmission error, 2 n A (rad). This is the motor encoder homed against the
+        link encoder at rest: a model that does not know the kinematic error (or knows it only
+        approximately) believes the motor at rest at -n q_d, where the unloaded spring holds it
+        at -n (q_d - eps); the drive starts from where it stands, with no kick. Without a
+        kinematic error the offset is 0. Returns the offsets (rad)."""
+        self.rebase_pending = False
+        off = np.zeros(2)
+        if not self.p.rigid:
+            for j in range(2):
+                span = 2.0 * self.p.n * self.drive.kinematic_error[j]
+                off[j] = min(span, max(-span, self.y[4 + j] - ref[j]))
+                self.prm[D0_ + NJ * j + DQO_] = off[j]
+        return off
 
     def _sync_rigid(self):
         if self.p.rigid:
@@ -235,6 +269,8 @@ class Plant:
         servo = r is not None
         if r is None:
             r = self._zero8
+        elif self.rebase_pending:
+            self.rebase(r)
         has_next = rn is not None
         if not has_next:
             rn = self._zero8
@@ -246,7 +282,8 @@ class Plant:
             u = self._u0
             u[2:] = r
             for i in range(2):          # the servo's PD from the period's start, held over it
-                U[:, i] += motor_pd(self.kp[i], self.kd[i], u, i, qa[i], wa[i])
+                U[:, i] += motor_pd(self.kp[i], self.kd[i], u, i, qa[i], wa[i],
+                                    self.prm[D0_ + NJ * i + DQO_])
                 if link:
                     U[:, i] -= self.p.n * link_pd(self.kp_link[i], self.kd_link[i], u, i, q[i],
                                                   w[i])

@@ -64,10 +64,11 @@ IA_, K_, N_, SIG1_, SIG2_ = 10, 11, 12, 13, 14
 CM_, CL_, RIGID_, T1STOP_ = 15, 16, 17, 18
 KP1_, KP2_, KD1_, KD2_, TLIM_, BRAKE_ = 19, 20, 21, 22, 23, 24
 # per joint j, from D0_ + NJ * j: curve K_0, b[3], dK[3], w[3]; hysteresis T_h, sigma;
-# friction F_c, F_s, w_s, w_eps, c; kinematic error A, phi; link-law gains kp_link, kd_link
-D0_, NJ = 25, 21
-DB_, DDK_, DW_, DTH_, DSIG_, DFC_, DFS_, DWS_, DWE_, DCV_, DKA_, DKP_, DKPL_, DKDL_ = (
-    1, 4, 7, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20)
+# friction F_c, F_s, w_s, w_eps, c; kinematic error A, phi; link-law gains kp_link, kd_link;
+# the motor reference's offset from the drive's start (Plant.rebase)
+D0_, NJ = 25, 22
+DB_, DDK_, DW_, DTH_, DSIG_, DFC_, DFS_, DWS_, DWE_, DCV_, DKA_, DKP_, DKPL_, DKDL_, DQO_ = (
+    1, 4, 7, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21)
 N_PRM = D0_ + 2 * NJ
 
 
@@ -198,10 +199,11 @@ def _leg_terms(px, py, rx, ry, vx, vy):
 
 
 @njit(cache=True)
-def motor_pd(kp, kd, u, i, qa, wa):
-    """The drive's PD on motor i's angle: kp (q_ref - q_a) + kd (qd_ref - qd_a), u the inputs
-    (see rhs). The one definition, for the stage and the period update alike."""
-    return kp * (u[2 + i] - qa) + kd * (u[4 + i] - wa)
+def motor_pd(kp, kd, u, i, qa, wa, offset):
+    """The drive's PD on motor i's angle: kp (q_ref + offset - q_a) + kd (qd_ref - qd_a), u the
+    inputs (see rhs), offset the reference's re-basing at the drive's start (Plant.rebase). The
+    one definition, for the stage and the period update alike."""
+    return kp * (u[2 + i] + offset - qa) + kd * (u[4 + i] - wa)
 
 
 @njit(cache=True)
@@ -218,9 +220,9 @@ def _servo(prm, u, i, qa, wa, q, w):
     kp = prm[KP1_ + i]
     kd = prm[KD1_ + i]
     tau = u[i]
-    if kp != 0.0 or kd != 0.0:
-        tau += motor_pd(kp, kd, u, i, qa, wa)
     o = D0_ + NJ * i
+    if kp != 0.0 or kd != 0.0:
+        tau += motor_pd(kp, kd, u, i, qa, wa, prm[o + DQO_])
     kpl = prm[o + DKPL_]
     kdl = prm[o + DKDL_]
     if kpl != 0.0 or kdl != 0.0:

@@ -103,9 +103,9 @@ class Job:
 def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
             gains: dict | None = None, period: float = 1e-3, substeps: int = 10,
             hold: str = "zoh", torque_limit: float | None = None) -> Job:
-    """The study's shared inputs; the feedforward knows drive.model_part() (not the hysteresis,
-    lost motion and kinematic error), the plants have `drive` with the sample's factors and
-    motors saturated at torque_limit (N m, None: none)."""
+    """The study's shared inputs; the feedforward knows drive.model_part() (not the hysteresis
+    and lost motion, the kinematic error only where it is known), the plants have `drive` with
+    the sample's factors and motors saturated at torque_limit (N m, None: none)."""
     given = gains or {}
     gains = {c: given[c] if c in given else GAINS[c] for c in controllers}
     model_drive = drive.model_part()
@@ -123,6 +123,7 @@ def run_one(job: Job, p_plant: RobotParams, d_plant: DriveParams, gains: Gains) 
     cfg = job.cfg
     plant = make_plant(p_plant, dataclasses.replace(cfg, gains=gains, drive=d_plant))
     plant.reset_at_rest(*job.start)
+    plant.rebase(job.U_all[0, 0, 2:4])
     n = job.U_all.shape[0]
     C = np.full((n + 1, 2), np.nan)
     kappa2 = np.full(n + 1, np.nan)
@@ -200,7 +201,8 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
     out = {c: run_one(run, p_true, d_true, g) for c, g in run.gains.items()}
     want = ident.layout(p_true, d_true, "kinematic_error_cos_1" in fit.names).nominal
     t = np.linspace(0.0, plan.T, 2001)
-    true = feedforward(p_true, plan, t, drive=d_true.model_part())
+    true = feedforward(p_true, plan, t,
+                       drive=d_true.replace(kinematic_error_known=True).model_part())
     mine = feedforward(rp, plan, t, drive=dp.model_part())
     away = ~true.unbounded
     d = mine.tau[0][:, away] - true.tau[0][:, away]

@@ -166,7 +166,7 @@ def _write(path, rp, dp, sources):
     def plain(v):
         if isinstance(v, (list, tuple)):
             return [float(x) for x in v]
-        return v if isinstance(v, str) else float(v)
+        return v if isinstance(v, (str, bool)) else float(v)
     robot = {f"robot.{k}": plain(v) for k, v in rp.to_dict().items()}
     drive = {f"drive.{k}": plain(v) for k, v in dp.to_dict().items()}
     doc = {"/**": {"ros__parameters": {**robot, **drive}}}
