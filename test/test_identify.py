@@ -1,6 +1,7 @@
 """Identification: the regressor against the inverse dynamics, exact recovery from the model's
 own signals, an excitation that starts and ends at rest within its margins, the encoders'
 quantisation, and a motion that cannot identify the links saying which parameters."""
+import dataclasses
 import math
 
 import numpy as np
@@ -231,3 +232,25 @@ def test_a_study_plant_with_every_drive_effect_is_identified():
     for n in ident.MASSES:
         assert fit.value(n) == pytest.approx(want[n], rel=0.08), n
         assert abs(fit.value(n) - want[n]) <= 3.0 * fit.error(n), n
+
+
+def test_the_fits_filtering_is_scipys_zero_phase_filter(motion):
+    """The fit filters its rows hundreds of times, with the filter's state computed once and only
+    the theta-dependent Jacobian entries filtered again: the same rows as scipy's sosfiltfilt of
+    the whole Jacobian, at another theta too."""
+    from scipy.signal import sosfiltfilt
+    p, dr, ex = motion
+    t = np.arange(0.0, ex.T, 1e-3)
+    sig = dataclasses.replace(ident.predicted_signals(p, ex, t, dr.model_part()), band=8.0)
+    lay = ident.layout(p, dr, True)
+    prob = ident._problem(lay, [sig])
+    assert prob.sos is not None
+    for scale in (1.0, 1.03):
+        th = lay.nominal * scale
+        _, J = ident._model(lay, prob.s, prob.Y, th,
+                            ident._hyst_states(lay, prob.s, th, prob.bounds))
+        a, b = prob.runs[0]
+        ref = sosfiltfilt(prob.sos, J[a:b], axis=0)
+        assert np.allclose(ident._zero_phase(prob.sos, prob.zi, J[a:b]), ref, rtol=0,
+                           atol=1e-12 * np.abs(ref).max())
+        assert np.array_equal(prob.jacobian_rows(J), prob.rows(J))

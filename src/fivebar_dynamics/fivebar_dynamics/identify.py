@@ -33,11 +33,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import harmonic_drive as hd
 from .harmonic_drive import DriveParams
 from .motion_signals import (BAND, IdentificationError, Signals, friction_shapes,  # noqa: F401
                              predicted_signals, signals_from_samples)
@@ -110,13 +110,15 @@ def _segment_basis(bands, e):
     b, w = bands
     nseg = len(b) + 1
     ramps, slopes = [e], [np.ones_like(e)]
+    sg = np.where(e >= 0, 1.0, -1.0)
+    a = np.abs(e)
     for j in range(len(b)):
-        unit = np.zeros(hd.NB)
-        bb, ww = np.zeros(hd.NB), np.ones(hd.NB)
-        unit[0], bb[0], ww[0] = 1.0, b[j], w[j]
-        d = hd.curve_derivatives((0.0, bb, unit, ww), e)
-        ramps.append(d[0])
-        slopes.append(d[1])
+        # hd.curve_derivatives of a unit stiffness step at band j, its T and T' only
+        s = (a - b[j]) / w[j] + 0.5
+        si = np.clip(s, 0.0, 1.0)
+        ramps.append(sg * (w[j] * np.where(s >= 1, s - 0.5, si ** 5 * (
+            7 - 14 * si + 10 * si ** 2 - 2.5 * si ** 3))))
+        slopes.append(si ** 4 * (35 - 84 * si + 70 * si ** 2 - 20 * si ** 3))
     ramps, slopes = np.column_stack(ramps), np.column_stack(slopes)
     # columns in segment stiffnesses K_j (difference form -> cumulative form)
     A = np.zeros((nseg, nseg))
@@ -330,24 +332,43 @@ class _Problem:
     edge: int
     step: int
     total: int
+    zi: np.ndarray | None = None            # the filter's unit-step state (sosfilt_zi)
     mask: np.ndarray | None = None
     _target: np.ndarray | None = None
+    _fixed_J: np.ndarray | None = None      # the theta-independent Jacobian, filtered once
+
+    def _filtered(self, x):
+        out = []
+        for a, b in self.runs:
+            y = x[a:b] if self.sos is None else _zero_phase(self.sos, self.zi, x[a:b])
+            out.append(y[self.edge:b - a - self.edge:self.step])
+        return np.concatenate(out)
 
     def rows(self, x):
         """x (one row per sample) at the fitted rows."""
-        from scipy.signal import sosfiltfilt
-        out = []
-        for a, b in self.runs:
-            y = x[a:b] if self.sos is None else sosfiltfilt(self.sos, x[a:b], axis=0)
-            out.append(y[self.edge:b - a - self.edge:self.step])
-        y = np.concatenate(out)
+        y = self._filtered(x)
+        return y if self.mask is None else y[self.mask]
+
+    def jacobian_rows(self, J):
+        """rows(J) of a _model Jacobian, filtering only its theta-dependent entries (_varying):
+        the rest (masses, I_a, friction, and the zeros) is the data's, filtered once. The
+        filter acts on each column alone, so this is rows(J) exactly."""
+        N, R, P = J.shape
+        var = _varying(self.lay)
+        if self._fixed_J is None:
+            fixed = J.reshape(N, R * P).copy()
+            fixed[:, var] = 0.0
+            self._fixed_J = self._filtered(fixed)
+        y = self._fixed_J.copy()
+        y[:, var] = self._filtered(J.reshape(N, R * P)[:, var])
+        y = y.reshape(-1, R, P)
         return y if self.mask is None else y[self.mask]
 
     def evaluate(self, theta):
         """(f, J) of _model at the fitted rows."""
         f, J = _model(self.lay, self.s, self.Y, theta,
                       _hyst_states(self.lay, self.s, theta, self.bounds))
-        return self.rows(f), self.rows(J)
+        return self.rows(f), self.jacobian_rows(J)
 
     @property
     def target(self):
@@ -366,6 +387,37 @@ class _Problem:
         full = np.ones(len(self.t), dtype=bool) if self.mask is None else self.mask.copy()
         full[np.flatnonzero(full)] = keep
         return dataclasses.replace(self, mask=full, _target=None)
+
+
+def _zero_phase(sos, zi, x):
+    """scipy.signal.sosfiltfilt(sos, x, axis=0) (odd extension by 3 (2 sections + 1) samples,
+    forward and backward from the steady state zi of each end), with zi computed once: the fit
+    filters hundreds of times."""
+    from scipy.signal import sosfilt
+    n = 3 * (2 * len(sos) + 1)
+    x = np.asarray(x)
+    if len(x) <= n:
+        raise ValueError(f"{len(x)} samples are too few for the {n}-sample padding")
+    ext = np.concatenate([2 * x[0] - x[n:0:-1], x, 2 * x[-1] - x[-2:-(n + 2):-1]])
+    z = zi.reshape((len(sos), 2) + (1,) * (x.ndim - 1))
+    y, _ = sosfilt(sos, ext, axis=0, zi=z * ext[0])
+    y, _ = sosfilt(sos, y[::-1], axis=0, zi=z * y[-1])
+    return y[::-1][n:-n]
+
+
+def _varying(lay: Layout) -> np.ndarray:
+    """Flat indices (row * P + parameter) of the _model Jacobian's entries that depend on theta:
+    joint j's curve segments, hysteresis level and kinematic error, in its link and motor rows
+    (through the deflection and its hysteresis state)."""
+    P = len(lay.names)
+    out = []
+    for k, name in enumerate(lay.names):
+        m = re.match(r"(stiffness|hysteresis_torque|kinematic_error_cos|kinematic_error_sin)_"
+                     r"(\d)", name)
+        if m:
+            j = int(m.group(2))
+            out += [(j - 1) * P + k, (j + 1) * P + k]
+    return np.array(sorted(out), dtype=int)
 
 
 def _problem(lay: Layout, parts) -> _Problem:
@@ -396,8 +448,9 @@ def _problem(lay: Layout, parts) -> _Problem:
             f"no stretch of samples clear of kappa {KAPPA_MIN} of a type 1 or type 2 singularity"
             + (f" and longer than {2 * edge * h:.3g} s (the {band:g} Hz band's ends)"
                if band else "") + ": no row to identify from")
+    from scipy.signal import sosfilt_zi
     return _Problem(lay=lay, s=s, Y=Y, bounds=bounds, runs=runs, sos=sos, edge=edge,
-                    step=step, total=len(s))
+                    step=step, total=len(s), zi=None if sos is None else sosfilt_zi(sos))
 
 
 def _groups(lay: Layout):
