@@ -215,3 +215,14 @@ def test_the_drives_start_from_where_they_stand(paper, plans):
         assert off == pytest.approx(want, abs=1e-12)
         assert (np.abs(off).min() > 1e-3) == offset
         assert np.abs(plant.applied - table.cmd[0]).max() < 0.05
+
+
+def test_a_kinematic_error_that_makes_the_transmission_fold_back_is_refused(paper, plans):
+    """q_a/n - A sin(2 q_a + phi) is monotonic only for 2 n A < 1 (n = 50: A < 0.01 rad); the
+    plant and the feedforward name the parameter and the bound."""
+    bad = KE_ONLY.replace(kinematic_error=(0.011, 0.0), kinematic_error_known=True)
+    with pytest.raises(ParameterError, match=r"drive.kinematic_error.*< 1 / \(2 robot.n\) = 0.01"):
+        Plant(paper, drive=bad)
+    with pytest.raises(ParameterError, match="drive.kinematic_error"):
+        feedforward(paper, plans["D"], np.array([0.5]), drive=bad)
+    Plant(paper, drive=bad.replace(kinematic_error=(0.0099, 0.0)))

@@ -106,6 +106,7 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | No
                                                                  1.0 / p.n)) for i in range(2))
     else:
         drive = drive.model_part()
+        hd.check_kinematic_error(drive, p.n)
         qa, tau = [], []
         for i in range(2):
             delta = jet.compose(hd.inverse_derivatives(drive.curve(p.k, i), W[i][0]), W[i])
@@ -126,19 +127,25 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | No
     return qa, tau
 
 
-KE_ITERATIONS = 14
+KE_ITERATIONS = 40           # at most (hd.check_kinematic_error: 2 n A < 1); 0.03 takes ~11
 
 
 def _with_kinematic_error(base, A, phase, n):
     """(q_a, de/dq_a) jets with a kinematic error eps = A sin(2 q_a + phase): the deflection
     e = q_d + q_a/n - eps must stay the curve's, so q_a = base + n eps(q_a) with base the
-    motor angle without it, solved by fixed-point iteration (it contracts by 2 n A, 0.03 for
-    1 arcmin and n = 50); the motor then meets the spring through de = 1/n - 2 A cos(...)."""
+    motor angle without it, solved by fixed-point iteration until no jet entry moves by more
+    than 1e-15 of its size (it contracts by 2 n A, 0.03 for 1 arcmin and n = 50); the motor
+    then meets the spring through de = 1/n - 2 A cos(...)."""
     qa = base
     for _ in range(KE_ITERATIONS):
         x = jet.scale(qa, 2.0)
         x[0] = x[0] + phase
-        qa = jet.add(base, jet.scale(jet.compose(_sin_derivatives(x[0], len(x)), x), n * A))
+        new = jet.add(base, jet.scale(jet.compose(_sin_derivatives(x[0], len(x)), x), n * A))
+        moved = max(float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(a))))
+                    for a, b in zip(new, qa))
+        qa = new
+        if moved <= 1e-15:
+            break
     x = jet.scale(qa, 2.0)
     x[0] = x[0] + phase
     cos = jet.compose(_sin_derivatives(x[0] + 0.5 * np.pi, len(x)), x)

@@ -187,6 +187,18 @@ class DriveParams:
         return 0.5 * k_first * h, self.hysteresis_stiffness * k_first
 
 
+def check_kinematic_error(drive: DriveParams, n: float):
+    """The transmission q_a/n - A sin(2 q_a + phi) is monotonic, so that each output angle has
+    one motor angle, only for 2 n A < 1: the robot's ratio n bounds the kinematic error."""
+    if math.isinf(n):
+        return
+    for A in drive.kinematic_error:
+        if 2.0 * n * A >= 1.0:
+            _fail("kinematic_error", drive.kinematic_error,
+                  f"each must be < 1 / (2 robot.n) = {0.5 / n:.6g} rad (the transmission "
+                  f"q_a/n - A sin(2 q_a + phi) must be monotonic)")
+
+
 def _fail(name, value, valid):
     raise ParameterError(f"parameter 'drive.{name}' = {value!r} is invalid: {valid}")
 

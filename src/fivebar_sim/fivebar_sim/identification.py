@@ -42,20 +42,30 @@ class Recording:
                                           cutoff, period_mean=True, drive=drive)
 
 
+def excitation_inputs(p_model: RobotParams, d_model: DriveParams, traj, period: float = 1e-3,
+                      substeps: int = 10, hold: str = "zoh") -> np.ndarray:
+    """The drive inputs of an excitation under the model's feedforward and references
+    (simulate.stage_inputs of its command table): the same for every plant excited with one
+    model, so a study computes them once (run_excitation's inputs)."""
+    table = command_table(p_model, traj, period, hold, drive=d_model.model_part())
+    return stage_inputs(table, hold, substeps, period)
+
+
 def run_excitation(p_model: RobotParams, d_model: DriveParams, traj, p_plant: RobotParams,
                    d_plant: DriveParams, gains: Gains, sensors: Sensors = Sensors(),
-                   period: float = 1e-3, substeps: int = 10, hold: str = "zoh") -> Recording:
+                   period: float = 1e-3, substeps: int = 10, hold: str = "zoh",
+                   inputs: np.ndarray | None = None) -> Recording:
     """The plant (p_plant, d_plant) follows traj under the model's feedforward and motor
     references (p_model, d_model's invertible part) with the drive gains; read by the sensors.
     One compiled call over the run (plant_kernels.record_periods), what Plant.step does period
-    by period (test)."""
-    table = command_table(p_model, traj, period, hold, drive=d_model.model_part())
+    by period (test). inputs: excitation_inputs of the same arguments, when computed already."""
+    U_all = (excitation_inputs(p_model, d_model, traj, period, substeps, hold)
+             if inputs is None else inputs)
     plant = Plant(p_plant, period, substeps, hold, kp=gains.kp, kd=gains.kd, drive=d_plant,
                   kp_link=gains.kp_link, kd_link=gains.kd_link)
     plant.reset_at_rest(*traj.start)
-    U_all = stage_inputs(table, hold, substeps, period)
     plant.rebase(U_all[0, 0, 2:4])
-    n = table.n
+    n = U_all.shape[0]
     S = np.empty((n + 1, 6))
     tau = np.zeros((n + 1, 2))
     st, done = record_periods(plant.prm, plant.y.copy(), plant.h, plant.substeps, U_all, S, tau)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from fivebar_common.limits import HOLDS
-from fivebar_dynamics.harmonic_drive import DriveParams
+from fivebar_dynamics.harmonic_drive import DriveParams, check_kinematic_error
 from fivebar_dynamics.kinematics import assembly_mode, dk, ik
 from fivebar_dynamics.params import RobotParams
 
@@ -81,6 +81,7 @@ class Plant:
         drive = drive or DriveParams()
         if p.rigid and not drive.linear:
             raise ValueError("harmonic-drive effects need flexible joints (finite robot.k)")
+        check_kinematic_error(drive, p.n)
         self.p = p
         self.drive = drive
         self.prm = pack(p, c_motor, c_link, drive)

@@ -161,10 +161,18 @@ class IdentifyJob:
     gains: dict
     torque_limit: float | None = None
     seed: int = 1
+    _inputs: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def names(self):
         return parameter_names(self.spread, self.drive)
+
+    def excitation_inputs(self) -> np.ndarray:
+        """The excitation's drive inputs under the nominal model: one for every plant."""
+        if self._inputs is None:
+            from .identification import excitation_inputs
+            self._inputs = excitation_inputs(self.p, self.drive, self.excitation)
+        return self._inputs
 
 
 def _failed(why: str) -> dict:
@@ -188,7 +196,8 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
     p_true, d_true = plant_of(job.p, job.drive, job.names, row)
     try:
         rec = run_excitation(job.p, job.drive, job.excitation, p_true, d_true, GAINS["pd"],
-                             Sensors.bench(job.seed * 100003 + i))
+                             Sensors.bench(job.seed * 100003 + i),
+                             inputs=job.excitation_inputs())
         fit = ident.identify(job.p, job.drive, rec.signals(job.p, job.drive))
         rp, dp = ident.identified_model(fit)
         plan = job.plan_for(job.spec, rp)
