@@ -495,7 +495,7 @@ def _stage_link(prob, theta, iterations, progress=None):
     for it in range(1, iterations + 1):
         f, J = prob.evaluate(theta)
         if w is None or it == 4:      # weights from the start, then from a settled fit
-            w = 1.0 / np.maximum(np.sqrt(np.mean(f[:, 0:2] ** 2, axis=0)), 1e-300)
+            w = _link_weights(lay, J, theta)
             cost = math.inf
         on = np.isin(L, _excited(lay, J, w))
         Lx, Dx = np.asarray(L)[on], D[on]
@@ -521,6 +521,16 @@ def _stage_link(prob, theta, iterations, progress=None):
             break
         cost = new
     return theta, it
+
+
+def _link_weights(lay, J, theta):
+    """Each link row's weight: 1 / the rms of its link torque W (the masses' part). Weights
+    from the rows' residual instead (the former way) can differ by orders of magnitude where
+    the start happens to fit one leg: the other leg's spring columns then fall below
+    EXCITED_TOL and its link rows lose their spring (measured: a study plant, joint 2's
+    stiffness left out and m_D2 identified at -0.94 kg for 1.47)."""
+    im = [lay.index(x) for x in MASSES]
+    return 1.0 / np.maximum(np.sqrt(np.mean((J[:, 0:2, im] @ theta[im]) ** 2, axis=0)), 1e-300)
 
 
 def _excited(lay, J, w) -> list:
@@ -559,9 +569,14 @@ def _kinematic_error_start(prob, theta):
         return _solved_link_cost(prob, th)
 
     phases = []
+    grid = np.arange(START_PHASES) * (2.0 * math.pi / START_PHASES)
     for i in range(2):
-        grid = np.arange(START_PHASES) * (2.0 * math.pi / START_PHASES)
         phases.append(min((cost(theta, i, ph), ph) for ph in grid)[1])
+    for i in range(2):                  # the scan again with the other joint's phase in place
+        j = 1 - i
+        best[idx[j][0]] = amps[j] * math.cos(phases[j])
+        best[idx[j][1]] = amps[j] * math.sin(phases[j])
+        phases[i] = min((cost(best, i, ph), ph) for ph in grid)[1]
     for _ in range(2):                  # each joint's phase refined with the other's in place
         for i in range(2):
             for j in range(2):
@@ -598,7 +613,7 @@ def _solved_link_cost(prob, theta) -> float:
     lay = prob.lay
     _, J = prob.evaluate(theta)
     im = [lay.index(x) for x in MASSES]
-    w = 1.0 / np.maximum(np.sqrt(np.mean((J[:, 0:2, im] @ theta[im]) ** 2, axis=0)), 1e-300)
+    w = _link_weights(lay, J, theta)
     Lx = _excited(lay, J, w)
     A = (J[:, 0:2, Lx] * w[None, :, None]).reshape(-1, len(Lx))
     col = np.linalg.norm(A, axis=0)
