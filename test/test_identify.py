@@ -254,3 +254,31 @@ def test_the_fits_filtering_is_scipys_zero_phase_filter(motion):
         assert np.allclose(ident._zero_phase(prob.sos, prob.zi, J[a:b]), ref, rtol=0,
                            atol=1e-12 * np.abs(ref).max())
         assert np.array_equal(prob.jacobian_rows(J), prob.rows(J))
+
+
+@pytest.mark.slow
+def test_a_plant_whose_start_fits_one_leg_keeps_the_other_legs_spring():
+    """Plant 42 of the study's draw: at the start the residual of one leg's link rows was small,
+    and weighting the rows by it left the other leg's spring columns under the excitation
+    threshold; the fit then gave every mass about -1 times the truth (m_D2 -0.94 kg for
+    1.47 kg). Weighted by the link torque, the masses come back within 3 standard errors and
+    the kinematic error's phase within 0.01 rad."""
+    from fivebar_planner.plan import build_plan, case_spec
+    from fivebar_sim import robustness as rb
+    from fivebar_sim.identification import run_excitation
+    from fivebar_sim.sensors import Sensors
+    from fivebar_sim.simulate import GAINS
+    p, dr = RobotParams(), DriveParams.catalog()
+    ex, _ = exm.design(p, dr, build_plan(case_spec("D"), p).spec.start, evaluations=300)
+    names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, 100, 1)
+    p_true, d_true = rb.plant_of(p, dr, names, rows[42])
+    rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors.bench(100003 + 42))
+    fit = ident.identify(p, dr, rec.signals(p, dr))
+    want = dict(zip(fit.names, ident.layout(p_true, d_true, True).nominal))
+    for n in ident.MASSES:
+        assert abs(fit.value(n) - want[n]) <= 3.0 * fit.error(n), n
+        assert fit.value(n) == pytest.approx(want[n], rel=0.15), n
+    for i in (1, 2):
+        a, b = (fit.value(f"kinematic_error_{x}_{i}") for x in ("cos", "sin"))
+        wa, wb = want[f"kinematic_error_cos_{i}"], want[f"kinematic_error_sin_{i}"]
+        assert abs(math.remainder(math.atan2(b, a) - math.atan2(wb, wa), 2 * math.pi)) < 0.01
