@@ -36,6 +36,7 @@ POLL_S = 0.001              # realtime: the node takes the servo loop's new stat
 class LockstepHost:
     start_need = 1          # periods of commands the first period needs
     # why forward-form (unstamped) commands are refused
+    takes_progress = True       # it steps at the pace of the observers' progress (PROGRESS_TOPIC)
     forward_refused = ("unstamped commands need mode realtime (lockstep steps a period when its "
                        "stamped command is buffered)")
 
@@ -221,6 +222,7 @@ class LockstepHost:
 
 
 class RealtimeHost:
+    takes_progress = False
     forward_refused = None
 
     def __init__(self, node, plant, drive):

@@ -1,47 +1,22 @@
-"""joint_sim_node: the simulated harmonic drives. Owns sim time (/clock), integrates the plant
-one control period at a time with the command buffered for that period, publishes joint states,
-the end-effector position, markers of the linkage and diagnostics.
+"""joint_sim_node: the simulated harmonic drives, a lifecycle node. Owns sim time (/clock),
+integrates the plant one control period at a time with the command buffered for that period, and
+publishes joint states, the end-effector position, markers of the linkage and diagnostics.
 
-Commands arrive ahead of time as windows (fivebar/joint_command, trajectory_msgs/JointTrajectory)
-and are buffered by stamp; each drive applies tau = tau_ff + kp (q_ref - q_a) + kd (qd_ref - qd_a)
-from its own state (fivebar_sim.plant, fivebar_sim.drive).
-
-/clock is published every 1/clock_rate of sim time and whenever the drives wait for a command,
-joint states and the end effector every 1/state_rate (every message carries its own stamp;
-clock_rate = state_rate = rate gives all of them every period).
-
-Modes. lockstep: period k is integrated as soon as its command is buffered, waiting only when the
-buffer is empty (the tick is re-published every retry_period of wall time while it waits), so a
-run is deterministic and as fast as the pipeline allows. realtime: period k starts at the
-absolute deadline t0 + k / rate on the monotonic clock (no drift; after a stall the loop catches
-up and counts overruns); it starts once start_buffer seconds of commands are buffered. A period
-without a command is an underrun: the last command is held for at most underrun_hold periods, then
-the drives stop safely (torque off, brakes on, an ERROR diagnostic, a latched fault).
-
-The node is the ROS shell: parameters, topics, the lifecycle, the states' publication and the
-diagnostics. The drives and the loop that steps them are its host (fivebar_sim.drive_hosts): in
-lockstep the drive in this process; in realtime the servo loop (buffer, drive, plant, deadlines)
-in a process of its own (fivebar_sim.servo), so that no DDS call or callback here can delay a
-period.
-
-Managed drives (a lifecycle node; autostart: configure and activate at start). configure builds
-the plant at initial_position, the drive and, in realtime, the servo process; activate applies
-the commands (the first period waits for it); deactivate puts the torque off and the brakes on at
-once, mid-motion too, while time goes on (lockstep: at the pace of the commands, which are taken
-and dropped); cleanup and shutdown end the servo process and drop the plant (a new configure
-starts again at t = 0, as a restart). A latched fault is cleared by deactivate then activate, or
-by the `~/reset` service (std_srvs/Trigger), which checks the state first. After a clear, or an
-activate, the drive applies the commands of the periods that follow: the plan's, wherever the
-robot is.
+This is the ROS shell: parameters, topics, services, the lifecycle and the states' publication.
+The drives and the loop that steps them are its host (fivebar_sim.drive_hosts): lockstep steps
+the drive in this process as soon as a period's command is buffered; realtime runs the servo
+loop (buffer, drive, plant, absolute deadlines) in a process of its own (fivebar_sim.servo). The
+messages' content comes from fivebar_sim.drive_report. Modes, commands, underruns, the lifecycle
+(configure builds the plant at initial_position, deactivate puts the torque off and the brakes
+on, ~/reset clears a latched fault): docs/interface.md.
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock
@@ -49,18 +24,18 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import (FORWARD_TOPICS, FRAME, JOINTS, LINKS, MOTORS,
-                                          PROGRESS_TOPIC, MessageError, forward_values,
-                                          sec_to_ns, window_points)
+from fivebar_common.ros_interface import (FORWARD_TOPICS, FRAME, LINKS, MOTORS, PROGRESS_TOPIC,
+                                          MessageError, forward_values, sec_to_ns,
+                                          window_points)
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_STATES, QOS_STREAM, Params, Rejects, Sources,
                                      guarded, main_for, sweep_of)
-from fivebar_dynamics.kinematics import KinematicsError, joint_positions, mode_of
 from fivebar_dynamics.params import ParameterError
 from fivebar_dynamics.robot_parameters import declare_drive, declare_robot
 
+from . import drive_report as report
 from . import sensors, servo
 from .drive_hosts import LockstepHost, RealtimeHost
 from .plant import PlantError
@@ -71,10 +46,6 @@ FIELDS = ("positions", "velocities", "effort")
 # re-published tick makes the planner send its horizon again
 UNMATCHED_TICK_S = 0.5
 HOSTS = {"lockstep": LockstepHost, "realtime": RealtimeHost}
-
-
-def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def declare_parameters(pr: Params):
@@ -126,7 +97,7 @@ class JointSimNode(LifecycleNode):
         for i, topic in enumerate(FORWARD_TOPICS):
             self.create_subscription(Float64MultiArray, topic, guarded(
                 self, self.rejects, lambda m, i=i: self.on_forward(i, m)), QOS_STREAM)
-        if self.mode == "lockstep":
+        if HOSTS[self.mode].takes_progress:
             self.create_subscription(Header, PROGRESS_TOPIC, self.on_progress, 10)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.sources = Sources(self)
@@ -149,7 +120,7 @@ class JointSimNode(LifecycleNode):
         """configure: the plant at rest at initial_position, the drive on it (inactive) and its
         host (realtime: the servo process); every count from zero."""
         c = self.cfg
-        plant, drive = self._make_drives(c)
+        plant, drive = servo.configured_drive(self.p, self.drive_params, self.rate, c)
         drive.disable()
         self.readout = sensors.Readout(sensors.Sensors(
             sensors.Encoder(c["motor_encoder_counts"], c["encoder_noise"]),
@@ -161,37 +132,14 @@ class JointSimNode(LifecycleNode):
         self.foreign = ""
         self.t_pub = None
         self.next_markers = self.next_diag = 0
-        self._ready = False
-        self._matched = None
+        self.gate = report.StartGate(c["wait_for_subscribers"], c["start_settle"])
         self._js_subs, self._js_at = 0, 0.0
         self.host = HOSTS[self.mode](self, plant, drive)
         self.builds += 1
-        limit = c["torque_limit"]
         proc = getattr(self.host, "proc", None)
-        self.get_logger().info(
-            f"harmonic drives: {self.mode} at {self.rate:g} Hz, {c['substeps']} RK4 substeps, "
-            f"{c['hold']}, servo kp {list(c['kp'])} kd {list(c['kd'])} kp_link "
-            f"{list(c['kp_link'])} kd_link {list(c['kd_link'])} ({c['servo_update']}), "
-            f"drives {'linear springs' if self.drive_params.linear else 'with effects'}, "
-            f"torque limit {limit if limit > 0 else 'none'}, "
-            f"C0 = ({c['initial_position'][0]}, {c['initial_position'][1]}) m"
-            + (f", servo loop in process {proc.pid}" if proc else ""))
-
-    def _make_drives(self, c):
-        """The plant at rest at initial_position and the drive (servo, command buffer) on it;
-        ParameterError names what is wrong."""
-        try:
-            plant, drive = servo.make_drive(self.p, self.drive_params, self.rate, c)
-        except KinematicsError as e:            # a ValueError too: first
-            raise ParameterError(f"parameter 'initial_position' = "
-                                 f"{list(c['initial_position'])}: {e}") from None
-        except ValueError as e:
-            raise ParameterError(f"parameters 'drive.*': {e}") from None
-        if max(1, int(round(c["start_buffer"] * self.rate))) > drive.buffer.max_ahead:
-            raise ParameterError(f"parameter 'start_buffer' = {c['start_buffer']!r} is invalid: "
-                                 f"must be <= command_horizon_max = "
-                                 f"{c['command_horizon_max']!r} s")
-        return plant, drive
+        self.get_logger().info(report.configured_line(c, self.mode, self.rate,
+                                                      self.drive_params.linear,
+                                                      proc.pid if proc else None))
 
     def on_configure(self, state):
         if self.teardown:               # cleaned up, and configured again before the loop ran
@@ -223,19 +171,21 @@ class JointSimNode(LifecycleNode):
                                   f"off, brakes on")
         return super().on_deactivate(state)
 
-    def on_cleanup(self, state):
-        self._set_lifecycle("unconfigured")
+    def _end(self, lifecycle):
+        """cleanup, shutdown, error: the loop drops the drives (not a callback's job)."""
+        self._set_lifecycle(lifecycle)
         self.teardown = True
+
+    def on_cleanup(self, state):
+        self._end("unconfigured")
         return super().on_cleanup(state)
 
     def on_shutdown(self, state):
-        self._set_lifecycle("finalized")
-        self.teardown = True
+        self._end("finalized")
         return super().on_shutdown(state)
 
     def on_error(self, state):
-        self._set_lifecycle("unconfigured")
-        self.teardown = True
+        self._end("unconfigured")
         return TransitionCallbackReturn.SUCCESS
 
     def _drop_drives(self):
@@ -250,15 +200,10 @@ class JointSimNode(LifecycleNode):
     def on_reset(self, request, response):
         """~/reset: clear a latched fault, when the drives are active and in fault."""
         dr = self.host.status() if self.host is not None else {"state": self.lifecycle}
+        msg = report.reset_refusal(self.lifecycle, self.stopped, dr["state"],
+                                   self.get_fully_qualified_name())
         ok = False
-        if self.lifecycle != "active":
-            msg = (f"the drives are {self.lifecycle}: nothing to reset (activate them: ros2 "
-                   f"lifecycle set {self.get_fully_qualified_name()} activate)")
-        elif self.stopped:
-            msg = f"{self.stopped}: the plant cannot go on; cleanup and configure start it again"
-        elif dr["state"] != "fault":
-            msg = f"no fault to clear: the drives are {dr['state']}"
-        else:
+        if msg is None:
             self.resets += 1
             ok = self.host.reset()
             msg = (f"fault cleared ({dr['fault']}): the commands from t = "
@@ -335,24 +280,15 @@ class JointSimNode(LifecycleNode):
         self.diagnostics()
 
     def ready(self):
-        """The first period waits for activation, for wait_for_subscribers observers of the
-        states, then for start_settle of wall time (the tick repeated meanwhile, so the command
-        streams, re-sent, reach observers whose readers the publishers have only just matched)."""
-        if self._ready:
-            return True
-        if self.lifecycle != "active":
-            return False
-        need = self.cfg["wait_for_subscribers"]
-        if self._matched is None and self.pub_ee.get_subscription_count() >= need:
-            self._matched = time.monotonic()
-            if need:
-                self.get_logger().info(f"{need} observer(s) matched")
-        if self._matched is not None and (not need or time.monotonic() - self._matched
-                                          >= self.cfg["start_settle"]):
-            self._ready = True
-            if need:
-                self.publish_tick()             # the observers get the first state too
-        return self._ready
+        """The first period's conditions (report.StartGate) hold."""
+        is_open, matched, opened = self.gate.update(self.lifecycle == "active",
+                                                    self.pub_ee.get_subscription_count())
+        need = self.gate.need
+        if matched and need:
+            self.get_logger().info(f"{need} observer(s) matched")
+        if opened and need:
+            self.publish_tick()             # the observers get the first state too
+        return is_open
 
     def run(self, ex, keep_going):
         """The node's own loop (called by ros_node.spin): the host's loop on the drives of the
@@ -383,7 +319,8 @@ class JointSimNode(LifecycleNode):
         """Waiting for commands: serve callbacks; re-publish the tick every retry_period (every
         UNMATCHED_TICK_S while the observers the first period waits for are not matched)."""
         ex.spin_once(timeout_sec=self.retry_s / 2 if timeout is None else timeout)
-        every = self.retry_s if self._matched is not None else max(self.retry_s, UNMATCHED_TICK_S)
+        every = self.retry_s if self.gate.matched is not None else max(self.retry_s,
+                                                                       UNMATCHED_TICK_S)
         if time.monotonic() - self.t_pub > every:
             self.next_diag = self.t_ns
             self.publish_tick()
@@ -427,129 +364,50 @@ class JointSimNode(LifecycleNode):
         elif self._js_listened():
             q, w = self.readout.read(t_ns, (y[4], y[5]), (o["q1"], o["q2"]), (y[6], y[7]),
                                      (o["qd1"], o["qd2"]), self.state_dt)
-            self.pub_js.publish(cdr.encode_joint_state(
-                t_ns, JOINTS,
-                (q[0], q[1], q[2], q[3], _wrap(o["psi1"] - o["q1"]),
-                 _wrap(o["psi2"] - o["q2"])),
-                (w[0], w[1], w[2], w[3], o["psid1"] - o["qd1"], o["psid2"] - o["qd2"]),
-                (self.applied[0], self.applied[1], o["spring1"], o["spring2"], 0.0, 0.0)))
+            self.pub_js.publish(report.joint_states(t_ns, q, w, o, self.applied))
         if self.k % self.state_every == 0:
             self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))
         if t_ns >= self.next_markers:
             self.next_markers = t_ns + self.markers_period_ns
-            self.pub_mk.publish(self.markers(t_ns))
+            self.pub_mk.publish(report.linkage_markers(self.p, y[0], y[1], o["kappa2"], t_ns))
         if t_ns >= self.next_diag:
             self.next_diag = t_ns + self.diag_period_ns
             self.diagnostics()
 
-    def markers(self, t_ns) -> bytes:
-        """The linkage as a visualization_msgs/MarkerArray (CDR): the bars A-B-C-D-E (line strip),
-        the joints (spheres, red near a type 2 singularity) and the base A-E."""
-        pts = np.zeros((5, 3))
-        pts[:, :2] = joint_positions(self.p, float(self.y[0]), float(self.y[1]))
-        near = abs(self.outputs["kappa2"]) < 0.05
-        common = dict(stamp_ns=t_ns, frame_id=FRAME, ns="fivebar", action=Marker.ADD,
-                      pose=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
-        return cdr.encode_marker_array([
-            dict(common, id=0, type=Marker.LINE_STRIP, scale=(0.012, 0.0, 0.0),
-                 color=(0.2, 0.4, 0.9, 1.0), points=pts),
-            dict(common, id=1, type=Marker.SPHERE_LIST, scale=(0.025, 0.025, 0.025),
-                 color=(1.0, 0.3 if near else 0.8, 0.1, 1.0), points=pts),
-            dict(common, id=2, type=Marker.LINE_LIST, scale=(0.006, 0.0, 0.0),
-                 color=(0.4, 0.4, 0.4, 1.0), points=pts[[0, 4]])])
-
-    def status(self, dr):
-        """(level, message) of the drives."""
-        if self.stopped:
-            return DiagnosticStatus.ERROR, self.stopped
-        if dr["state"] == "fault":
-            return DiagnosticStatus.ERROR, f"fault: {dr['fault']}; torque off, brakes on"
-        if dr["state"] == "inactive":
-            return DiagnosticStatus.WARN, (f"inactive ({self.lifecycle}): torque off, brakes on, "
-                                           f"t = {self.t_ns * 1e-9:.3f} s")
-        if dr["stalled"]:
-            return DiagnosticStatus.ERROR, dr["stalled"]
-        msg = f"{self.mode}, t = {self.t_ns * 1e-9:.3f} s"
-        if self.foreign:
-            return DiagnosticStatus.WARN, msg + f", {self.foreign}"
-        if dr["conflicts"]:
-            return DiagnosticStatus.WARN, msg + (f", {dr['conflicts']} conflicting "
-                                                 f"command(s): two commands for the "
-                                                 f"same period (a second source?)")
-        if dr["underruns"]:
-            return DiagnosticStatus.WARN, msg + f", {dr['underruns']} command underrun(s)"
-        if dr["saturated"]:
-            return (DiagnosticStatus.WARN,
-                    msg + f", torque saturated in {dr['saturated']} periods")
-        return DiagnosticStatus.OK, msg
-
-    def _waiting_for(self) -> str:
-        """What the first period still waits for (so that a run that never starts says why)."""
-        need = self.cfg["wait_for_subscribers"]
-        if self.lifecycle != "active":
-            return f"activation (the drives are {self.lifecycle})"
-        if self._matched is None:
-            return (f"observers: {self.pub_ee.get_subscription_count()} "
-                    f"of {need} matched on fivebar/end_effector")
-        if not self._ready:
-            return "the start_settle after the observers matched"
-        return (f"commands: {self.host.status()['buffered']} of {self.host.start_need} "
-                f"period(s) buffered")
-
     def diagnostics(self):
-        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: harmonic drives",
-                              hardware_id="fivebar")
+        name = f"{self.get_fully_qualified_name()}: harmonic drives"
         host = self.host
         if host is None:
-            st.level = DiagnosticStatus.WARN
-            st.message = (f"{self.lifecycle}: no plant (ros2 lifecycle set "
-                          f"{self.get_fully_qualified_name()} configure, then activate)")
+            msg = (f"{self.lifecycle}: no plant (ros2 lifecycle set "
+                   f"{self.get_fully_qualified_name()} configure, then activate)")
             vals = {"mode": self.mode, "state": self.lifecycle, "lifecycle": self.lifecycle}
             self.pub_diag.publish(cdr.encode_diagnostics(
-                self.t_ns, [(st.level, st.name, st.message, st.hardware_id, vals)]))
+                self.t_ns, [(report.WARN, name, msg, "fivebar", vals)]))
             return
-        o = self.outputs
         dr = host.status()
         vals = {}
         self.foreign = self.sources.report(vals)
-        st.level, st.message = self.status(dr)
-        vals.update({
-            "mode": self.mode, "rate": f"{self.rate:g}", "sim_time": f"{self.t_ns * 1e-9:.6f}",
-            "real_time_factor": f"{host.real_time_factor():.5f}",
-            "state": "stopped" if self.stopped else dr["state"], "kappa2": f"{o['kappa2']:.6g}",
-            "c_x": f"{self.y[0]:.9f}", "c_y": f"{self.y[1]:.9f}",
-            "assembly_mode": mode_of(o["kappa2"]),
-            "kappa1_min": f"{min(abs(o['kappa11']), abs(o['kappa12'])):.6g}",
-            "saturated_periods": str(dr["saturated"]), "underruns": str(dr["underruns"]),
-            "late_commands": str(dr["late"]), "duplicate_commands": str(dr["duplicates"]),
-            "faults": str(dr["faults"]),
-            "buffered_periods": str(dr["buffered"]),
-            "rejected": str(self.rejects.total), "conflicting_commands": str(dr["conflicts"]),
-            "lifecycle": self.lifecycle, "resets": str(self.resets),
-            "swept_messages": str(sweep_of(self).count)})
+        t_s = self.t_ns * 1e-9
+        level, msg = report.status(dr, self.stopped, self.lifecycle, self.mode, t_s, self.foreign)
+        vals.update(report.values(dr, self.mode, self.rate, t_s, host.real_time_factor(),
+                                  self.stopped, self.y, self.outputs, self.rejects.total,
+                                  self.lifecycle, self.resets, sweep_of(self).count))
         host.diagnostic_values(vals)
         if self.k == 0 and host.wall_first is None:
-            vals["waiting_for"] = self._waiting_for()
-        if dr["lateness"] is not None and dr["lateness"].count:
-            vals.update({f"period_lateness_{k}": f"{v:.6g}"
-                         for k, v in dr["lateness"].summary().items()})
-        self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(st.level, st.name, st.message,
-                                                                  st.hardware_id, vals)]))
+            vals["waiting_for"] = self.gate.waiting_for(
+                self.lifecycle, self.pub_ee.get_subscription_count(), dr["buffered"],
+                host.start_need)
+        self.pub_diag.publish(cdr.encode_diagnostics(self.t_ns, [(level, name, msg, "fivebar",
+                                                                  vals)]))
 
     def close(self):
         host = self.host
         if host is not None:
             host.close()
         self.diagnostics()          # the final counts, for whoever watches the run
-        if host is None or host.wall_first is None or host.wall_last is None:
-            return
-        dr = host.status()
-        lat = dr["lateness"].summary() if dr["lateness"] and dr["lateness"].count else None
-        extra = (f"; period lateness p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
-                 f"{lat['max_us']:.0f} us, {lat['overruns']} overrun(s)" if lat else "")
-        self.get_logger().info(f"{self.k} periods in {host.wall_last - host.wall_first:.3f} s of "
-                               f"wall time ({host.real_time_factor():.4f}x real time), "
-                               f"{dr['underruns']} underrun(s){extra}")
+        line = report.run_line(self.k, host) if host is not None else None
+        if line:
+            self.get_logger().info(line)
 
 
 def main(args=None):

@@ -212,6 +212,24 @@ def make_drive(robot, drive_params, rate, cfg):
     return plant, Drive(plant, max_ahead, cfg["underrun_hold"])
 
 
+def configured_drive(robot, drive_params, rate, cfg):
+    """make_drive for a node's configure: ParameterError names the parameter that is wrong
+    (initial_position out of reach, drive.*, a start_buffer beyond command_horizon_max)."""
+    from fivebar_dynamics.kinematics import KinematicsError
+    from fivebar_dynamics.params import ParameterError
+    try:
+        plant, drive = make_drive(robot, drive_params, rate, cfg)
+    except KinematicsError as e:            # a ValueError too: first
+        raise ParameterError(f"parameter 'initial_position' = "
+                             f"{list(cfg['initial_position'])}: {e}") from None
+    except ValueError as e:
+        raise ParameterError(f"parameters 'drive.*': {e}") from None
+    if max(1, int(round(cfg["start_buffer"] * rate))) > drive.buffer.max_ahead:
+        raise ParameterError(f"parameter 'start_buffer' = {cfg['start_buffer']!r} is invalid: "
+                             f"must be <= command_horizon_max = {cfg['command_horizon_max']!r} s")
+    return plant, drive
+
+
 def command_rows(stamps_k, q, qd, tau) -> np.ndarray:
     """Inbox rows from a decoded window: period indices, positions/velocities/efforts per point
     (2 motor columns, optionally then 2 link columns)."""
