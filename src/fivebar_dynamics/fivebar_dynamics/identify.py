@@ -335,7 +335,8 @@ class _Problem:
     zi: np.ndarray | None = None            # the filter's unit-step state (sosfilt_zi)
     mask: np.ndarray | None = None
     _target: np.ndarray | None = None
-    _fixed_J: np.ndarray | None = None      # the theta-independent Jacobian, filtered once
+    _fixed_J: dict = field(default_factory=dict)  # rows -> the theta-independent Jacobian,
+    #                                               filtered once
 
     def _filtered(self, x):
         out = []
@@ -349,26 +350,32 @@ class _Problem:
         y = self._filtered(x)
         return y if self.mask is None else y[self.mask]
 
-    def jacobian_rows(self, J):
-        """rows(J) of a _model Jacobian, filtering only its theta-dependent entries (_varying):
-        the rest (masses, I_a, friction, and the zeros) is the data's, filtered once. The
-        filter acts on each column alone, so this is rows(J) exactly."""
+    def jacobian_rows(self, J, first: int = 0):
+        """rows(J) of a _model Jacobian (or of its rows first, first + 1, ...), filtering only
+        its theta-dependent entries (_varying): the rest (masses, I_a, friction, and the zeros)
+        is the data's, filtered once. The filter acts on each column alone, so this is rows(J)
+        exactly."""
         N, R, P = J.shape
-        var = _varying(self.lay)
-        if self._fixed_J is None:
+        var = _varying(self.lay) - first * P
+        var = var[(var >= 0) & (var < R * P)]
+        if (first, R) not in self._fixed_J:
             fixed = J.reshape(N, R * P).copy()
             fixed[:, var] = 0.0
-            self._fixed_J = self._filtered(fixed)
-        y = self._fixed_J.copy()
+            self._fixed_J[first, R] = self._filtered(fixed)
+        y = self._fixed_J[first, R].copy()
         y[:, var] = self._filtered(J.reshape(N, R * P)[:, var])
         y = y.reshape(-1, R, P)
         return y if self.mask is None else y[self.mask]
 
-    def evaluate(self, theta):
-        """(f, J) of _model at the fitted rows."""
+    def evaluate(self, theta, part: str = "all"):
+        """(f, J) of _model at the fitted rows; part 'link' or 'motor': of those rows alone
+        (f (n, 2), J (n, 2, P)), what each stage needs, at half the filtering."""
         f, J = _model(self.lay, self.s, self.Y, theta,
                       _hyst_states(self.lay, self.s, theta, self.bounds))
-        return self.rows(f), self.jacobian_rows(J)
+        if part == "all":
+            return self.rows(f), self.jacobian_rows(J)
+        a = {"link": 0, "motor": 2}[part]
+        return self.rows(f[:, a:a + 2]), self.jacobian_rows(J[:, a:a + 2, :], a)
 
     @property
     def target(self):
@@ -469,7 +476,7 @@ def _reference(prob, theta) -> int:
     link rows' solution is normalised on."""
     lay = prob.lay
     L, _, _ = _groups(lay)
-    _, J = prob.evaluate(theta)
+    _, J = prob.evaluate(theta, "link")
     D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
     cn = np.linalg.norm(J[:, 0:2, L].reshape(-1, len(L)) * D, axis=0)
     return L[int(np.argmax(cn))]
@@ -493,7 +500,7 @@ def _stage_link(prob, theta, iterations, progress=None):
     it = 0
     w = None
     for it in range(1, iterations + 1):
-        f, J = prob.evaluate(theta)
+        f, J = prob.evaluate(theta, "link")
         if w is None or it == 4:      # weights from the start, then from a settled fit
             w = _link_weights(lay, J, theta)
             cost = math.inf
@@ -509,7 +516,7 @@ def _stage_link(prob, theta, iterations, progress=None):
         theta[L] = lay.nominal[L] * c * (g @ r) / g.sum()
         theta[Lx] = x * c
         if K:
-            f, J = prob.evaluate(theta)
+            f, J = prob.evaluate(theta, "link")
             AK = (J[:, 0:2, :][:, :, K] * w[None, :, None]).reshape(-1, len(K))
             sc = np.linalg.norm(AK, axis=0)
             sc = np.where(sc > 0, sc, 1.0)
@@ -572,11 +579,6 @@ def _kinematic_error_start(prob, theta):
     grid = np.arange(START_PHASES) * (2.0 * math.pi / START_PHASES)
     for i in range(2):
         phases.append(min((cost(theta, i, ph), ph) for ph in grid)[1])
-    for i in range(2):                  # the scan again with the other joint's phase in place
-        j = 1 - i
-        best[idx[j][0]] = amps[j] * math.cos(phases[j])
-        best[idx[j][1]] = amps[j] * math.sin(phases[j])
-        phases[i] = min((cost(best, i, ph), ph) for ph in grid)[1]
     for _ in range(2):                  # each joint's phase refined with the other's in place
         for i in range(2):
             for j in range(2):
@@ -611,7 +613,7 @@ def _solved_link_cost(prob, theta) -> float:
     """The link rows' residual relative to the link torque W, with the link side solved for
     theta's kinematic error: one evaluation, as the rows are linear in the link side there."""
     lay = prob.lay
-    _, J = prob.evaluate(theta)
+    _, J = prob.evaluate(theta, "link")
     im = [lay.index(x) for x in MASSES]
     w = _link_weights(lay, J, theta)
     Lx = _excited(lay, J, w)
@@ -629,11 +631,11 @@ def _stage_motor(prob, theta):
     an ordinary weighted least-squares fit. Returns (theta, alpha)."""
     L, M, _ = _groups(prob.lay)
     theta = theta.copy()
-    f, J = prob.evaluate(theta)
+    f, J = prob.evaluate(theta, "motor")
     target = prob.target
-    cols = [J[:, 2:4, L] @ theta[L]] + [J[:, 2:4, k] for k in M]
+    cols = [J[:, :, L] @ theta[L]] + [J[:, :, k] for k in M]
     A = np.stack([c.ravel() for c in cols], axis=1)
-    base = f[:, 2:4] - cols[0] - sum(J[:, 2:4, k] * theta[k] for k in M)
+    base = f - cols[0] - sum(J[:, :, k] * theta[k] for k in M)
     b = (target[:, 2:4] - base).ravel()
     sc = np.linalg.norm(A, axis=0)
     sc = np.where(sc > 0, sc, 1.0)
