@@ -257,12 +257,16 @@ def test_the_fits_filtering_is_scipys_zero_phase_filter(motion):
 
 
 @pytest.mark.slow
-def test_a_plant_whose_start_fits_one_leg_keeps_the_other_legs_spring():
-    """Plant 42 of the study's draw: at the start the residual of one leg's link rows was small,
-    and weighting the rows by it left the other leg's spring columns under the excitation
-    threshold; the fit then gave every mass about -1 times the truth (m_D2 -0.94 kg for
-    1.47 kg). Weighted by the link torque, the masses come back within 3 standard errors and
-    the kinematic error's phase within 0.01 rad."""
+@pytest.mark.parametrize("samples, plant", [(100, 42), (1000, 453)])
+def test_the_study_plants_the_fit_once_lost_are_identified(samples, plant):
+    """Two plants of the study (seed 1; the draw depends on its size: plant 42 of 100, 453 of
+    1000) that the fit once lost, not the data: on 42, the
+    residual of one leg's link rows was small at the start, and weighting the rows by it left
+    the other leg's spring columns under the excitation threshold (every mass about -1 times
+    the truth, m_D2 -0.94 kg for 1.47 kg); on 453, joint 1's phase scan, with joint 2's error
+    left out, picked 1.3 rad off and the whole link side was refused. Weighted by the link
+    torque, each joint scanned again with the other's phase in place, the masses come back
+    within 3 standard errors and the kinematic error's phase within 0.01 rad."""
     from fivebar_planner.plan import build_plan, case_spec
     from fivebar_sim import robustness as rb
     from fivebar_sim.identification import run_excitation
@@ -270,9 +274,9 @@ def test_a_plant_whose_start_fits_one_leg_keeps_the_other_legs_spring():
     from fivebar_sim.simulate import GAINS
     p, dr = RobotParams(), DriveParams.catalog()
     ex, _ = exm.design(p, dr, build_plan(case_spec("D"), p).spec.start, evaluations=300)
-    names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, 100, 1)
-    p_true, d_true = rb.plant_of(p, dr, names, rows[42])
-    rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors.bench(100003 + 42))
+    names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, samples, 1)
+    p_true, d_true = rb.plant_of(p, dr, names, rows[plant])
+    rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors.bench(100003 + plant))
     fit = ident.identify(p, dr, rec.signals(p, dr))
     want = dict(zip(fit.names, ident.layout(p_true, d_true, True).nominal))
     for n in ident.MASSES:

@@ -561,7 +561,10 @@ def _kinematic_error_start(prob, theta):
     amplitude, KE_PROBE where it has none) with the other joint at rest, each candidate scored
     by the link rows' residual with the link side solved for it; then each joint's phase is
     refined within a grid step (golden section) with the other's in place, twice (measured: a
-    scan alone picked phases 0.15-0.22 rad off on 2 plants of 20, outside the basin)."""
+    scan alone picked phases 0.15-0.22 rad off on 2 plants of 20, outside the basin). Each
+    joint is scanned a second time with the other's phase in place: with the other's error
+    left out, one joint's basin can vanish (measured: plants 453 and 977 of the study's 1000,
+    joint 1 picked 1.3-1.5 rad off, and the link side refused)."""
     lay = prob.lay
     if not any(n.startswith("kinematic_error") for n in lay.names):
         return theta
@@ -579,6 +582,11 @@ def _kinematic_error_start(prob, theta):
     grid = np.arange(START_PHASES) * (2.0 * math.pi / START_PHASES)
     for i in range(2):
         phases.append(min((cost(theta, i, ph), ph) for ph in grid)[1])
+    for i in range(2):                  # the scan again with the other joint's phase in place
+        j = 1 - i
+        best[idx[j][0]] = amps[j] * math.cos(phases[j])
+        best[idx[j][1]] = amps[j] * math.sin(phases[j])
+        phases[i] = min((cost(best, i, ph), ph) for ph in grid)[1]
     for _ in range(2):                  # each joint's phase refined with the other's in place
         for i in range(2):
             for j in range(2):
