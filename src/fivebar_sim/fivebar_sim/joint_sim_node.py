@@ -280,7 +280,10 @@ class JointSimNode(LifecycleNode):
         self.diagnostics()
 
     def ready(self):
-        """The first period's conditions (report.StartGate) hold."""
+        """The first period's conditions (report.StartGate) hold. Once they have, no graph
+        query: the lockstep host asks every period."""
+        if self.gate.open:
+            return True
         is_open, matched, opened = self.gate.update(self.lifecycle == "active",
                                                     self.pub_ee.get_subscription_count())
         need = self.gate.need
