@@ -14,8 +14,10 @@ base one each, and coefficients on a shared joint add. T_i is the drive descript
 with its breakpoints and smoothing bands (fixed) and its segment stiffnesses free; zeta_i is the
 Dahl element's normalised state along the measured deflection (its loop width fixed by the
 description, its level T_h,i free). Everything is linear in the unknowns but the kinematic error
-(a, b), which enters through e and de: it starts from a = b = 0 (the row groups link 1, link 2,
-motor 1, motor 2 are weighted by the inverse of their residual rms).
+(a, b), which enters through e and de: its phase is searched first (_kinematic_error_start).
+Every term is low-passed at the signals' band after it is formed (_Problem); the link rows are
+weighted by their link torque, the row groups of the final residuals and standard errors by the
+inverse of their residual rms.
 
 The link rows fix the direction of the link-side parameters (_stage_link), the motor rows
 their scale (_stage_motor). Standard errors: the delete-one-block jackknife (filtered
@@ -299,7 +301,6 @@ def identify(p: RobotParams, drive: DriveParams, signals, kinematic_error: bool 
               scale=alpha * lay.nominal[ref] / ratios[ref] if ratios[ref] else alpha,
               scale_se=scale_se, reference=lay.names[ref], fixed=fixed_parameters(drive),
               layout=lay)
-    L, _, _ = _groups(lay)
     reached = _excited(lay, J, weights[0:2])
     fit.unexcited = [lay.names[k] for k in L if k not in reached]
     for n in fit.unexcited:
@@ -333,6 +334,7 @@ class _Problem:
     step: int
     total: int
     zi: np.ndarray | None = None            # the filter's unit-step state (sosfilt_zi)
+    varying: np.ndarray | None = None       # _varying(lay)
     mask: np.ndarray | None = None
     _target: np.ndarray | None = None
     _fixed_J: dict = field(default_factory=dict)  # rows -> the theta-independent Jacobian,
@@ -356,7 +358,7 @@ class _Problem:
         is the data's, filtered once. The filter acts on each column alone, so this is rows(J)
         exactly."""
         N, R, P = J.shape
-        var = _varying(self.lay) - first * P
+        var = self.varying - first * P
         var = var[(var >= 0) & (var < R * P)]
         if (first, R) not in self._fixed_J:
             fixed = J.reshape(N, R * P).copy()
@@ -430,7 +432,7 @@ def _varying(lay: Layout) -> np.ndarray:
 def _problem(lay: Layout, parts) -> _Problem:
     """The fit's rows from recordings `parts`: samples within KAPPA_MIN of a type 1 or 2
     singularity are left out (the regressor divides by kappa_2) and split the recording."""
-    from scipy.signal import butter
+    from scipy.signal import butter, sosfilt_zi
     s = Signals.concat(parts)
     ch = chain(lay.p, s)
     ok = (np.abs(ch.kappa2) > KAPPA_MIN) & (ch.kappa1 > KAPPA_MIN)
@@ -455,9 +457,9 @@ def _problem(lay: Layout, parts) -> _Problem:
             f"no stretch of samples clear of kappa {KAPPA_MIN} of a type 1 or type 2 singularity"
             + (f" and longer than {2 * edge * h:.3g} s (the {band:g} Hz band's ends)"
                if band else "") + ": no row to identify from")
-    from scipy.signal import sosfilt_zi
     return _Problem(lay=lay, s=s, Y=Y, bounds=bounds, runs=runs, sos=sos, edge=edge,
-                    step=step, total=len(s), zi=None if sos is None else sosfilt_zi(sos))
+                    step=step, total=len(s), zi=None if sos is None else sosfilt_zi(sos),
+                    varying=_varying(lay))
 
 
 def _groups(lay: Layout):
@@ -573,9 +575,12 @@ def _kinematic_error_start(prob, theta):
            for i in range(2)]
     amps = [lay.drive.kinematic_error[i] or KE_PROBE for i in range(2)]
 
+    def put(th, i, ph):
+        th[idx[i][0]], th[idx[i][1]] = amps[i] * math.cos(ph), amps[i] * math.sin(ph)
+
     def cost(th, i, ph):
         th = th.copy()
-        th[idx[i][0]], th[idx[i][1]] = amps[i] * math.cos(ph), amps[i] * math.sin(ph)
+        put(th, i, ph)
         return _solved_link_cost(prob, th)
 
     phases = []
@@ -583,20 +588,15 @@ def _kinematic_error_start(prob, theta):
     for i in range(2):
         phases.append(min((cost(theta, i, ph), ph) for ph in grid)[1])
     for i in range(2):                  # the scan again with the other joint's phase in place
-        j = 1 - i
-        best[idx[j][0]] = amps[j] * math.cos(phases[j])
-        best[idx[j][1]] = amps[j] * math.sin(phases[j])
+        put(best, 1 - i, phases[1 - i])
         phases[i] = min((cost(best, i, ph), ph) for ph in grid)[1]
     for _ in range(2):                  # each joint's phase refined with the other's in place
         for i in range(2):
-            for j in range(2):
-                best[idx[j][0]] = amps[j] * math.cos(phases[j])
-                best[idx[j][1]] = amps[j] * math.sin(phases[j])
+            put(best, 1 - i, phases[1 - i])
             phases[i] = _golden(lambda ph: cost(best, i, ph), phases[i] - math.pi / START_PHASES,
                                 phases[i] + math.pi / START_PHASES, START_REFINE)
     for i in range(2):
-        best[idx[i][0]] = amps[i] * math.cos(phases[i])
-        best[idx[i][1]] = amps[i] * math.sin(phases[i])
+        put(best, i, phases[i])
     return best
 
 
