@@ -226,3 +226,26 @@ def test_a_kinematic_error_that_makes_the_transmission_fold_back_is_refused(pape
     with pytest.raises(ParameterError, match="drive.kinematic_error"):
         feedforward(paper, plans["D"], np.array([0.5]), drive=bad)
     Plant(paper, drive=bad.replace(kinematic_error=(0.0099, 0.0)))
+
+
+def test_the_unloaded_rest_and_the_feedforward_converge_near_the_kinematic_errors_bound(paper):
+    """2 n A = 0.9 (A = 0.009 rad, n = 50): the fixed points contract slowly; the rest still
+    leaves the springs unloaded and the feedforward's motor angle meets its deflection (60 and
+    40 steps, the former counts, left errors of about 1e-4 rad)."""
+    dp = DriveParams(kinematic_error=(0.009, 0.009), kinematic_error_phase=(0.4, -1.1),
+                     kinematic_error_known=True)
+    plant = Plant(paper, drive=dp)
+    plant.reset_at_rest(0.03, 0.27)
+    qa, _, q, _ = plant._drive_state()
+    for i in range(2):
+        A, ph = dp.kinematic_error[i], dp.kinematic_error_phase[i]
+        assert abs(q[i] + qa[i] / paper.n - A * math.sin(2 * qa[i] + ph)) < 1e-14
+    from fivebar_planner.plan import build_plan, case_spec
+    plan = build_plan(case_spec("D"), paper)
+    ff = feedforward(paper, plan, np.array([0.3, 1.4]), drive=dp)
+    lin = feedforward(paper, plan, np.array([0.3, 1.4]))
+    for i in range(2):      # the linear spring's deflection is the drive's: e = q + q_a/n - eps
+        eps = 0.009 * np.sin(2 * ff.qa[0][i] + dp.kinematic_error_phase[i])
+        e = ff.q[0][i] + ff.qa[0][i] / paper.n - eps
+        e_lin = lin.q[0][i] + lin.qa[0][i] / paper.n
+        assert np.abs(e - e_lin).max() < 1e-13

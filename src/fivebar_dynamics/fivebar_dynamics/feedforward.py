@@ -127,7 +127,7 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | No
     return qa, tau
 
 
-KE_ITERATIONS = 40           # at most (hd.check_kinematic_error: 2 n A < 1); 0.03 takes ~11
+KE_ITERATIONS = 40           # at most, unless the contraction 2 n A needs more (about 11 at 0.03)
 
 
 def _with_kinematic_error(base, A, phase, n):
@@ -137,7 +137,7 @@ def _with_kinematic_error(base, A, phase, n):
     than 1e-15 of its size (it contracts by 2 n A, 0.03 for 1 arcmin and n = 50); the motor
     then meets the spring through de = 1/n - 2 A cos(...)."""
     qa = base
-    for _ in range(KE_ITERATIONS):
+    for _ in range(hd.kinematic_error_steps(n, A, KE_ITERATIONS)):
         x = jet.scale(qa, 2.0)
         x[0] = x[0] + phase
         new = jet.add(base, jet.scale(jet.compose(_sin_derivatives(x[0], len(x)), x), n * A))

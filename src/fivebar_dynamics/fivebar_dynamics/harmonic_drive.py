@@ -199,6 +199,16 @@ def check_kinematic_error(drive: DriveParams, n: float):
                   f"q_a/n - A sin(2 q_a + phi) must be monotonic)")
 
 
+def kinematic_error_steps(n: float, A: float, floor: int) -> int:
+    """Fixed-point steps for q_a = base + n A sin(2 q_a + phi): at least `floor`, and enough
+    for the contraction 2 n A (< 1, check_kinematic_error) to bring the first error, n A, below
+    1e-17 rad."""
+    c = 2.0 * n * A
+    if not 0.0 < c < 1.0:
+        return floor
+    return max(floor, int(math.ceil(math.log(1e-17) / math.log(c))) + 1)
+
+
 def _fail(name, value, valid):
     raise ParameterError(f"parameter 'drive.{name}' = {value!r} is invalid: {valid}")
 

@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from fivebar_common.limits import HOLDS
-from fivebar_dynamics.harmonic_drive import DriveParams, check_kinematic_error
+from fivebar_dynamics.harmonic_drive import (DriveParams, check_kinematic_error,
+                                             kinematic_error_steps)
 from fivebar_dynamics.kinematics import assembly_mode, dk, ik
 from fivebar_dynamics.params import RobotParams
 
@@ -17,10 +18,11 @@ from .plant_kernels import (BRAKE_, D0_, DKDL_, DKPL_, DQO_, KD1_, KD2_, KP1_, K
 
 
 def _unloaded(n: float, q: float, A: float, phase: float) -> float:
-    """The motor angle that leaves the spring of a joint at link angle q unloaded."""
+    """The motor angle that leaves the spring of a joint at link angle q unloaded (60 steps of
+    the fixed point, more where its contraction 2 n A is slow)."""
     qa = -n * q
     if A > 0 and not math.isinf(n):
-        for _ in range(60):
+        for _ in range(kinematic_error_steps(n, A, 60)):
             qa = -n * (q - A * math.sin(2.0 * qa + phase))
     return qa
 
