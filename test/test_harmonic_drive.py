@@ -179,16 +179,24 @@ def test_a_known_kinematic_error_is_fed_forward(paper, plans):
     assert err[True] < 1e-6 < 1e-4 < err[False]
 
 
+def _at_rest(p, dp):
+    """A plant with drives dp reset at rest at C = (0.03, 0.27) m, and the largest deflection
+    q_d + q_a/n - A sin(2 q_a + phi) of its joints there (rad)."""
+    plant = Plant(p, drive=dp)
+    plant.reset_at_rest(0.03, 0.27)
+    qa, _, q, _ = plant._drive_state()
+    return plant, max(abs(q[i] + qa[i] / p.n - dp.kinematic_error[i]
+                          * math.sin(2 * qa[i] + dp.kinematic_error_phase[i])) for i in range(2))
+
+
 def test_a_plant_with_a_kinematic_error_rests_with_its_springs_unloaded(paper):
     """At rest the deflection q_d + q_a/n - A sin(2 q_a + phi) is 0: no spring torque, and with no
     torque the plant stays where it is."""
-    plant = Plant(paper, drive=KE_ONLY)
-    plant.reset_at_rest(0.03, 0.27)
+    plant, deflection = _at_rest(paper, KE_ONLY)
+    assert deflection < 1e-15
     qa, _, q, _ = plant._drive_state()
-    for i in range(2):
-        A, ph = KE_ONLY.kinematic_error[i], KE_ONLY.kinematic_error_phase[i]
-        assert abs(q[i] + qa[i] / paper.n - A * math.sin(2 * qa[i] + ph)) < 1e-15
-        assert abs(qa[i] + paper.n * q[i]) > 0.1 * paper.n * A      # not the rest without it
+    for i in range(2):                                              # not the rest without it
+        assert abs(qa[i] + paper.n * q[i]) > 0.1 * paper.n * KE_ONLY.kinematic_error[i]
     assert np.abs(plant.spring_torques()).max() < 1e-9
     y0 = plant.y.copy()
     for _ in range(100):
@@ -234,12 +242,7 @@ def test_the_unloaded_rest_and_the_feedforward_converge_near_the_kinematic_error
     40 steps, the former counts, left errors of about 1e-4 rad)."""
     dp = DriveParams(kinematic_error=(0.009, 0.009), kinematic_error_phase=(0.4, -1.1),
                      kinematic_error_known=True)
-    plant = Plant(paper, drive=dp)
-    plant.reset_at_rest(0.03, 0.27)
-    qa, _, q, _ = plant._drive_state()
-    for i in range(2):
-        A, ph = dp.kinematic_error[i], dp.kinematic_error_phase[i]
-        assert abs(q[i] + qa[i] / paper.n - A * math.sin(2 * qa[i] + ph)) < 1e-14
+    assert _at_rest(paper, dp)[1] < 1e-14
     from fivebar_planner.plan import build_plan, case_spec
     plan = build_plan(case_spec("D"), paper)
     ff = feedforward(paper, plan, np.array([0.3, 1.4]), drive=dp)
