@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from fivebar_dynamics import identify as ident
+from fivebar_dynamics import identify_model, identify_rows
 from fivebar_dynamics.feedforward import feedforward
 from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
@@ -243,15 +244,16 @@ def test_the_fits_filtering_is_scipys_zero_phase_filter(motion):
     t = np.arange(0.0, ex.T, 1e-3)
     sig = dataclasses.replace(ident.predicted_signals(p, ex, t, dr.model_part()), band=8.0)
     lay = ident.layout(p, dr, True)
-    prob = ident._problem(lay, [sig])
+    prob = identify_rows.problem(lay, [sig])
     assert prob.sos is not None
     for scale in (1.0, 1.03):
         th = lay.nominal * scale
-        _, J = ident._model(lay, prob.s, prob.Y, th,
-                            ident._hyst_states(lay, prob.s, th, prob.bounds))
+        _, J = identify_model.predict(lay, prob.s, prob.Y, th,
+                                      identify_model.hysteresis_states(lay, prob.s, th,
+                                                                       prob.bounds))
         a, b = prob.runs[0]
         ref = sosfiltfilt(prob.sos, J[a:b], axis=0)
-        assert np.allclose(ident._zero_phase(prob.sos, prob.zi, J[a:b]), ref, rtol=0,
+        assert np.allclose(identify_rows.zero_phase(prob.sos, prob.zi, J[a:b]), ref, rtol=0,
                            atol=1e-12 * np.abs(ref).max())
         assert np.array_equal(prob.jacobian_rows(J), prob.rows(J))
 
