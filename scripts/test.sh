@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Set up .venv and run the tests.
 #   bash scripts/test.sh          every test (CI, README): offline, ros, slow and soak tiers, in
-#                                 two phases: all but `realtime` on parallel workers, then the
-#                                 `realtime` tests one at a time, alone on the host
+#                                 two phases: the node-suite tests but `realtime` on parallel
+#                                 workers; then the `realtime` tests one at a time, and beside
+#                                 them the offline tests (no DDS, no wall clock) in the SCHED_IDLE
+#                                 class, which runs only on what the realtime ones leave idle
 #   bash scripts/test.sh --fast   the developer's loop: no node suite, nothing slow (< 2 min)
-# Further arguments go to pytest (e.g. -k name) in each phase; a -m of yours replaces each
-# phase's own (pytest keeps the last -m): for a marker selection call pytest directly.
-# FIVEBAR_TEST_WORKERS: workers of the parallel phase (default 3: the node tests wait on
+# Further arguments go to pytest (e.g. -k name) in each lane; a -m of yours replaces each
+# lane's own (pytest keeps the last -m): for a marker selection call pytest directly.
+# FIVEBAR_TEST_WORKERS: workers of the first phase (default 3: the node tests wait on
 # discovery and the wall clock about half of the time on 2 cores).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,15 +20,29 @@ if [ "${1:-}" = "--fast" ]; then
   exec "${py[@]}" -m "not ros and not slow and not soak" test "$@"
 fi
 workers=${FIVEBAR_TEST_WORKERS:-3}
+if chrt --idle 0 true 2>/dev/null; then idle=(chrt --idle 0); else idle=(nice -n 19); fi
+offline_log=$(mktemp)
+trap 'rm -f "$offline_log"' EXIT
 set +e
-"${py[@]}" -n "$workers" --dist loadfile -m "not realtime" test "$@"
+"${py[@]}" -n "$workers" --dist loadfile -m "ros and not realtime" test "$@"
 rc1=$?
+"${idle[@]}" "${py[@]}" -n 2 --dist loadfile -m "not ros and not realtime" test "$@" \
+  >"$offline_log" 2>&1 &
+offline=$!
 "${py[@]}" -m realtime test "$@"
 rc2=$?
+wait $offline
+rc3=$?
 set -e
-# 5: the phase selected no test (a -k that matches only in the other phase); both 5: a run that
-# tested nothing is no pass
-if [ $rc1 -eq 5 ] && [ $rc2 -eq 5 ]; then exit 5; fi
-[ $rc1 -eq 5 ] && rc1=0
-[ $rc2 -eq 5 ] && rc2=0
-exit $(( rc1 > rc2 ? rc1 : rc2 ))
+echo "--- the offline tests (beside the realtime ones, in ${idle[*]}):"
+cat "$offline_log"
+# 5: the lane selected no test (a -k that matches only in another); all 5: a run that tested
+# nothing is no pass
+rcs=($rc1 $rc2 $rc3)
+if [ "${rcs[*]}" = "5 5 5" ]; then exit 5; fi
+worst=0
+for rc in "${rcs[@]}"; do
+  [ "$rc" -eq 5 ] && rc=0
+  [ "$rc" -gt "$worst" ] && worst=$rc
+done
+exit $worst
