@@ -27,10 +27,11 @@ def ros2(d, *args, timeout=60):
 
 
 def lifecycle(d, verb, *args):
-    """`ros2 lifecycle VERB /joint_sim_node ARGS`, tried again while a busy host's discovery has
-    not found the node within the tool's spin time."""
-    for _ in range(3):
-        out = ros2(d, "lifecycle", verb, "--no-daemon", "--spin-time", "3", SIM, *args)
+    """`ros2 lifecycle VERB /joint_sim_node ARGS`, tried again, with a longer spin time, while a
+    busy host's discovery has not found the node within the tool's spin time (which it always
+    spins through before it acts)."""
+    for spin in (1, 3, 6):
+        out = ros2(d, "lifecycle", verb, "--no-daemon", "--spin-time", str(spin), SIM, *args)
         if "Node not found" not in out:
             break
     return out
@@ -88,14 +89,14 @@ def _stop(procs):
 
 @pytest.mark.realtime
 def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
-    """Realtime (lockstep outruns the tool's discovery), a 30 s motion: deactivated at t > 2 s,
+    """Realtime (lockstep outruns the tool's discovery), a 15 s motion: deactivated at t > 2 s,
     the motors stop at once (rate and torque exactly 0 in every state after) while the links
     swing on the loaded springs; the diagnostics say inactive, torque off, brakes on. Activated
     after the plan's end: the brakes are off (the springs move the motors again) and the holding
     command is applied."""
     d = domain_id()
     plan = ("-p", "planner_node:case:=custom", "-p", "planner_node:start:=[0.1, 0.345]", "-p",
-            "planner_node:goal:=[-0.1, 0.145]", "-p", "planner_node:duration:=30.0")
+            "planner_node:goal:=[-0.1, 0.145]", "-p", "planner_node:duration:=15.0")
     rec = tmp_path / "run.mcap"
     recorder = Proc([os.path.join(BIN, "recorder"), "--output", str(rec)], d,
                     log=tmp_path / "recorder.log")
@@ -109,8 +110,8 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
         assert "torque off, brakes on" in ob.diag["message"] and ob.diag["level"] == 1
         assert "inactive" in lifecycle(d, "get")
         t_off = float(ob.diag["sim_time"])
-        assert t_off < 30.0, "deactivated before the motion's end"
-        assert ob.until(lambda: ob.t is not None and ob.t > 32.0, 60)
+        assert t_off < 15.0, "deactivated before the motion's end"
+        assert ob.until(lambda: ob.t is not None and ob.t > 17.0, 60)
         out = lifecycle(d, "set", "activate")
         assert "Transitioning successful" in out, out
         assert ob.until(lambda: ob.diag.get("state") == "running")
@@ -132,7 +133,7 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
     i0 = int(np.flatnonzero(locked & (s[:, 0] >= t_off - 0.05))[0])
     i1 = i0 + int(np.flatnonzero(~locked[i0:])[0])
     assert abs(s[i0, 0] - t_off) < 0.05 and abs(s[i1, 0] - t_on) < 0.05, (s[i0, 0], s[i1, 0])
-    assert s[i1, 0] - s[i0, 0] > 10.0                  # motors locked, no torque, throughout
+    assert s[i1, 0] - s[i0, 0] > 17.0 - t_off          # motors locked, no torque, throughout
     moving_before = s[(s[:, 0] > s[i0, 0] - 0.2) & (s[:, 0] < s[i0, 0])]
     assert np.abs(moving_before[:, 1:3]).max() > 1.0   # it was moving
     after = s[s[:, 0] > t_on + 0.01]
