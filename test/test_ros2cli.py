@@ -26,10 +26,18 @@ if not os.path.exists(ROS2):
                "absent (a full ROS 2 install has them natively)")]
 
 
-def ros2(d, verb, cmd, *args, timeout=60, spin=3):
-    """A ros2cli call without the daemon, waiting `spin` s for discovery."""
-    return subprocess.run([ROS2, verb, cmd, "--no-daemon", "--spin-time", str(spin), *args],
-                          capture_output=True, text=True, timeout=timeout, env=env(d))
+def ros2(d, verb, cmd, *args, timeout=60, spin=None):
+    """A ros2cli call without the daemon, waiting `spin` s for discovery (ros2cli's direct node
+    spins its whole --spin-time before it acts). By default 3 s; a `param` verb, which needs only
+    its node, starts at 1 s and is tried again at 3 and 6 s while the tool says the node is not
+    found (a busy host's discovery is late): the output of the last try."""
+    spins = (spin,) if spin is not None else (1, 3, 6) if verb == "param" else (3,)
+    for s in spins:
+        r = subprocess.run([ROS2, verb, cmd, "--no-daemon", "--spin-time", str(s), *args],
+                           capture_output=True, text=True, timeout=timeout, env=env(d))
+        if "Node not found" not in r.stdout + r.stderr:
+            break
+    return r
 
 
 @pytest.fixture
@@ -150,17 +158,33 @@ def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans):
         procs[ns] = (subprocess.Popen(
             [ROS2, "launch", "fivebar_bringup", "fivebar.launch.py", f"case:={case}",
              f"namespace:={ns}", f"record:={rec}", f"mode:={mode}"], stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True, env=env(d)), rec, case)
-    for ns, (p, rec, case) in procs.items():
-        out, _ = p.communicate(timeout=240)
-        assert p.returncode == 0 and "goal reached" in out, out[-4000:]
-        a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"],
-                           capture_output=True, text=True, timeout=120)
-        assert a.returncode == 0, a.stderr[-2000:]
-        s = json.loads(a.stdout)
-        assert s["case"] == case and s["reached_goal"], (ns, s["case"])
-        if case == "D":             # as the offline plant gives it
-            assert s["ee_error_max"] == pytest.approx(alone, abs=1e-12)
+            stderr=subprocess.STDOUT, text=True, env=env(d), start_new_session=True), rec, case)
+    try:
+        for ns, (p, rec, case) in procs.items():
+            try:
+                out, _ = p.communicate(timeout=240)
+            except subprocess.TimeoutExpired as e:
+                out = e.output.decode(errors="replace") if isinstance(e.output, bytes) else (
+                    e.output or "")
+                raise AssertionError(f"{ns}'s launch still running after 240 s:\n"
+                                     f"{out[-4000:]}") from None
+            assert p.returncode == 0 and "goal reached" in out, out[-4000:]
+            a = subprocess.run([os.path.join(BIN, "fivebar"), "analyze", str(rec), "--json"],
+                               capture_output=True, text=True, timeout=120)
+            assert a.returncode == 0, a.stderr[-2000:]
+            s = json.loads(a.stdout)
+            assert s["case"] == case and s["reached_goal"], (ns, s["case"])
+            if case == "D":             # as the offline plant gives it
+                assert s["ee_error_max"] == pytest.approx(alone, abs=1e-12)
+    finally:
+        for p, _, _ in procs.values():      # a launch that did not end, with its nodes
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
 
 
 @pytest.mark.realtime
@@ -368,12 +392,17 @@ def test_a_goal_from_ros2_topic_pub_moves_the_robot():
     d = domain_id()
     procs = [node(exe, domain=d) for exe in ("joint_sim_node", "dynamics_node", "planner_node")]
     try:
+        last = [{}]
+
         def status():
-            r = ros2(d, "topic", "echo", "/fivebar/planner_status", "--once", "--qos-durability",
-                     "transient_local", "--qos-reliability", "reliable", "--full-length",
-                     "--field", "data", timeout=60)
+            """The latched status as `ros2 topic echo` shows it ({} when this echo got none)."""
+            r = ros2(d, "topic", "echo", "/fivebar/planner_status", "std_msgs/msg/String",
+                     "--once", "--qos-durability", "transient_local", "--qos-reliability",
+                     "reliable", "--full-length", "--field", "data", timeout=60)
             text = r.stdout
-            return json.loads(text[text.index("{"):text.rindex("}") + 1]) if "{" in text else {}
+            last[0] = json.loads(text[text.index("{"):text.rindex("}") + 1]) if "{" in text \
+                else {}
+            return last[0]
 
         assert wait_for(lambda: status().get("status") == "finished", 90)
         r = ros2(d, "param", "set", "/planner_node", "goal_duration", "3.0")
@@ -385,7 +414,7 @@ def test_a_goal_from_ros2_topic_pub_moves_the_robot():
         assert r.returncode == 0, r.stdout + r.stderr
         assert wait_for(lambda: (lambda s: s.get("goals", {}).get("taken") == 1
                                  and s["status"] == "finished")(status()), 90)
-        s = status()
+        s = last[0]
         assert s["goal"] == [0.1, 0.345] and s["start"] == [-0.1, 0.145]
         assert s["t_end"] - s["t_start"] == pytest.approx(3.0)
     finally:
