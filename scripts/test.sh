@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # Set up .venv and run the tests.
 #   bash scripts/test.sh          every test (CI, README): offline, ros, slow and soak tiers, in
-#                                 two phases: the node-suite tests but `realtime` on parallel
-#                                 workers; then the `realtime` tests one at a time, and beside
-#                                 them the offline tests (no DDS, no wall clock) in the SCHED_IDLE
-#                                 class, which runs only on what the realtime ones leave idle
+#                                 two phases: the node-suite tests but `realtime` and `soak` on
+#                                 parallel workers; then the `realtime` tests one at a time, and
+#                                 beside them the offline tests and the soak (no wall clock in
+#                                 their verdicts) in the SCHED_IDLE class, which runs only on what
+#                                 the realtime ones leave idle; the realtime tests marked `alone`
+#                                 last, once that lane has ended (the two CPUs of a VM may share a
+#                                 core: even an idle-class neighbour slows a 1 kHz Python loop)
 #   bash scripts/test.sh --fast   the developer's loop: no node suite, nothing slow (< 2 min)
 # Further arguments go to pytest (e.g. -k name) in each lane; a -m of yours replaces each
 # lane's own (pytest keeps the last -m): for a marker selection call pytest directly.
@@ -24,22 +27,25 @@ if chrt --idle 0 true 2>/dev/null; then idle=(chrt --idle 0); else idle=(nice -n
 offline_log=$(mktemp)
 trap 'rm -f "$offline_log"' EXIT
 set +e
-"${py[@]}" -n "$workers" --dist loadfile -m "ros and not realtime" test "$@"
+"${py[@]}" -n "$workers" --dist loadfile -m "ros and not realtime and not soak" test "$@"
 rc1=$?
-"${idle[@]}" "${py[@]}" -n 2 --dist loadfile -m "not ros and not realtime" test "$@" \
+"${idle[@]}" "${py[@]}" -n 2 --dist loadfile -m "(not ros or soak) and not realtime" test "$@" \
   >"$offline_log" 2>&1 &
 offline=$!
-"${py[@]}" -m realtime test "$@"
+"${py[@]}" -m "realtime and not alone" test "$@"
 rc2=$?
 wait $offline
 rc3=$?
-set -e
-echo "--- the offline tests (beside the realtime ones, in ${idle[*]}):"
+echo "--- the offline tests and the soak (beside the realtime ones, in ${idle[*]}):"
 cat "$offline_log"
+echo "--- the realtime tests that run alone:"
+"${py[@]}" -m "realtime and alone" test "$@"
+rc4=$?
+set -e
 # 5: the lane selected no test (a -k that matches only in another); all 5: a run that tested
 # nothing is no pass
-rcs=($rc1 $rc2 $rc3)
-if [ "${rcs[*]}" = "5 5 5" ]; then exit 5; fi
+rcs=($rc1 $rc2 $rc3 $rc4)
+if [ "${rcs[*]}" = "5 5 5 5" ]; then exit 5; fi
 worst=0
 for rc in "${rcs[@]}"; do
   [ "$rc" -eq 5 ] && rc=0

@@ -51,3 +51,14 @@ def case_d_composed():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20100301)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Modules with a slow or soak test first, in their order (the rest after, in theirs):
+    pytest-xdist hands out modules in this order, so the longest start at once instead of
+    making a phase's tail."""
+    def long(item):
+        return any(item.get_closest_marker(m) for m in ("slow", "soak"))
+    first = {item.module for item in items if long(item)}
+    items[:] = ([i for i in items if i.module in first]
+                + [i for i in items if i.module not in first])

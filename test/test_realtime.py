@@ -132,6 +132,7 @@ def test_realtime_applies_exactly_the_lockstep_commands(case_d_live):
 
 
 @pytest.mark.realtime
+@pytest.mark.alone
 def test_the_ros2_control_command_form_reaches_the_drives(tmp_path):
     """Case D with the dynamics node streaming each period's command as ros2_control forwards it
     (std_msgs/Float64MultiArray [position, velocity, effort] per motor, on each /clock tick, no

@@ -133,6 +133,7 @@ def test_analyze_cli_json_and_plots(recording, tmp_path):
 
 
 @pytest.mark.realtime
+@pytest.mark.alone
 def test_playback_reproduces_messages_and_timing(recording):
     import rclpy
     from geometry_msgs.msg import PointStamped
