@@ -12,7 +12,7 @@ from fivebar_dynamics.params import ParameterError
 from fivebar_planner.plan import PlanError
 from fivebar_planner.polylaw import LawError
 
-from . import identify, offline, records, ros, status, study
+from . import drive, identify, offline, plan, records, ros, status, study
 from .common import UsageError
 
 EXPECTED = (UsageError, ParameterError, PlanError, LawError, KinematicsError)
@@ -42,6 +42,8 @@ def build_parser():
     ap = Parser(prog="fivebar", description="Planning, feedforward and simulation of a "
                 "flexible-joint 5R parallel manipulator through type 2 singularities.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    plan.register(sub)
+    drive.register(sub)
     offline.register(sub)
     ros.register(sub)
     records.register(sub)
