@@ -4,6 +4,7 @@ takes effect on a dynamic parameter and is refused on a read-only one without ki
 node from the README set-up; `ros2 launch` of case D, recorded, ends by itself; `ros2 topic echo`
 of every topic; a namespaced `fivebar run --case B` runs B; the nodes of a `fivebar run` are
 listed and their parameters read."""
+import contextlib
 import json
 import os
 import re
@@ -38,6 +39,20 @@ def ros2(d, verb, cmd, *args, timeout=60, spin=None):
         if "Node not found" not in r.stdout + r.stderr:
             break
     return r
+
+
+@contextlib.contextmanager
+def ros2_daemon(d):
+    """The ros2 daemon of domain d while the block runs, as a ROS user has it: one participant
+    that keeps the graph's discovery, where each --no-daemon call discovers the graph anew (on a
+    loaded host `param get` once missed the node for 120 s while `node list` saw it)."""
+    subprocess.run([ROS2, "daemon", "start"], capture_output=True, text=True, timeout=60,
+                   env=env(d))
+    try:
+        yield
+    finally:
+        subprocess.run([ROS2, "daemon", "stop"], capture_output=True, text=True, timeout=60,
+                       env=env(d))
 
 
 @pytest.fixture
@@ -213,9 +228,14 @@ def test_ros2_topic_echo_of_every_topic():
               "/fivebar/plan": "std_msgs/msg/String",
               "/fivebar/planner_status": "std_msgs/msg/String",
               "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+
+    def listed():
+        r = subprocess.run([ROS2, "topic", "list"], capture_output=True, text=True, timeout=60,
+                           env=env(d))
+        return all(t in r.stdout for t in topics)
     try:
-        assert wait_for(lambda: all(t in ros2(d, "topic", "list").stdout for t in topics),
-                        timeout=60)
+        with ros2_daemon(d):
+            assert wait_for(listed, timeout=60)
         items = list(topics.items())
         for batch in (items[:5], items[5:]):     # five echo processes at a time
             echoes = []
@@ -263,11 +283,6 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
         assert {"/clock", "/joint_states", "/fivebar/joint_command", "/fivebar/setpoint",
                 "/fivebar/plan", "/diagnostics"} <= set(topics), topics
         got = []
-        # the daemon (as a ROS user has it) keeps one participant's discovery: without it each
-        # call discovers the graph anew, and on a loaded host `param get` missed the node for
-        # 120 s while `node list` saw it
-        subprocess.run([ROS2, "daemon", "start"], capture_output=True, text=True, timeout=60,
-                       env=env(d))
 
         def param_get():
             try:
@@ -279,11 +294,8 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
                 return False
             got.append(r.stdout + r.stderr)
             return "Node not found" not in got[-1]
-        try:
+        with ros2_daemon(d):
             assert wait_for(param_get, timeout=120, step=0.5), got
-        finally:
-            subprocess.run([ROS2, "daemon", "stop"], capture_output=True, text=True, timeout=60,
-                           env=env(d))
         assert got[-1].strip() == "Double values are: [5.0, 5.0]", got
     finally:
         out = run.stop(timeout=30)
