@@ -1,14 +1,20 @@
 """The `fivebar` console script: a Ctrl-C (or SIGTERM) while the command is still loading its
-modules ends it quietly with 130 (143), as it would once running."""
+modules ends it quietly with 130 (143), as it would once running.
+
+While the modules load, both signals are only noted: raised as an exception inside an import,
+KeyboardInterrupt can be turned into another error by the module being imported (measured:
+inside numpy's, exit 1 with a traceback) or lost, and the run then went on to exit 0."""
 import signal
 import sys
 
 
 def main():
-    signal.signal(signal.SIGTERM, lambda *a: sys.exit(128 + signal.SIGTERM))
-    try:
-        from .cli import main as cli_main
-    except KeyboardInterrupt:
-        sys.exit(128 + signal.SIGINT)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    got = []
+    old = {s: signal.signal(s, lambda signum, frame: got.append(signum))
+           for s in (signal.SIGINT, signal.SIGTERM)}
+    from .cli import main as cli_main
+    for s, h in old.items():
+        signal.signal(s, h)
+    if got:                 # noted before the old handlers were back
+        sys.exit(128 + got[0])
     sys.exit(cli_main())
