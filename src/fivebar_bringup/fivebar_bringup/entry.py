@@ -3,7 +3,8 @@ modules ends it quietly with 130 (143), as it would once running.
 
 While the modules load, both signals are only noted: raised as an exception inside an import,
 KeyboardInterrupt can be turned into another error by the module being imported (measured:
-inside numpy's, exit 1 with a traceback) or lost, and the run then went on to exit 0."""
+inside numpy's, exit 1 with a traceback), and a run that once got its SIGINT while loading went
+on to exit 0."""
 import signal
 import sys
 
