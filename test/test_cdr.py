@@ -178,3 +178,21 @@ def test_window_points_with_optional_joints(rng):
     with pytest.raises(MessageError, match=r"exactly \['motor_1', 'motor_2'\] \(2 names, "
                                            r"optionally with \['joint_a', 'joint_e'\]\)"):
         window_points(serialize_message(m), req, ("positions",), 10, optional=opt)
+
+
+def test_command_periods_keep_the_points_on_the_grid(rng):
+    """A joint_command window at 1 ms steps from t = 12.345 s on a 2 ms period grid: the points at
+    12.346, 12.348, 12.350 s are periods 6173..6175 with their values (links after motors); the
+    other three come back as their stamps, left out."""
+    from fivebar_common.ros_interface import command_periods
+    fields = ("positions", "velocities", "effort")
+    m, arrays = _traj(rng, ("joint_e", "motor_1", "joint_a", "motor_2"), 6, fields)
+    k, v, off = command_periods(serialize_message(m), 2_000_000, 10)
+    assert k.tolist() == [6173, 6174, 6175]
+    assert off == [12_345_000_000, 12_347_000_000, 12_349_000_000]
+    for f in fields:
+        assert np.array_equal(v[f], arrays[f][1::2][:, [1, 3, 2, 0]])
+    m, arrays = _traj(rng, ("motor_1", "motor_2"), 3, fields)
+    k, v, off = command_periods(serialize_message(m), 1_000_000, 10)
+    assert k.tolist() == [12345, 12346, 12347] and off == []
+    assert np.array_equal(v["effort"], arrays["effort"])

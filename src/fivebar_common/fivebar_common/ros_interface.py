@@ -55,6 +55,10 @@ FRAME = "base"
 # frame_id = its node's name (lockstep drives do not outrun it: no state is lost)
 PROGRESS_TOPIC = "fivebar/recorder_progress"
 PROGRESS_STREAMS = ("joint_states", "fivebar/end_effector")
+# observers that the drives' first period never waits for (wait_for_subscribers counts the
+# others): the live view, which may start before the run's recorder and must not start the
+# drives before it has subscribed
+PASSIVE_OBSERVERS = ("fivebar_live_view",)
 
 
 def status_namespace(status_name: str) -> str:
@@ -150,6 +154,22 @@ def window_points(data: bytes, names, fields, max_points, optional=()):
             raise MessageError(f"window point {f} has values that are not finite")
         out[f] = v
     return base + off, out
+
+
+COMMAND_FIELDS = ("positions", "velocities", "effort")
+
+
+def command_periods(data: bytes, period_ns: int, max_points: int):
+    """(k, {field: rows}, off_grid) of a serialized fivebar/joint_command window: each point's
+    period index, its values (the motors' columns, then the links' when the window has them) and
+    the stamps (ns) of the points off the period grid, which are left out (window_points raises
+    MessageError on a window that is not a valid command)."""
+    stamps, v = window_points(data, MOTORS, COMMAND_FIELDS, max_points, optional=LINKS)
+    k, off = np.divmod(stamps, period_ns)
+    bad = off != 0
+    if not bad.any():
+        return k, v, []
+    return k[~bad], {f: a[~bad] for f, a in v.items()}, stamps[bad].tolist()
 
 
 _INV_FACT = [1.0 / math.factorial(j) for j in range(len(DERIV_SUFFIX))]

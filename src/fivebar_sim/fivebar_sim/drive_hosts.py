@@ -136,7 +136,7 @@ class LockstepHost:
                                 f"{missing * n.period_ns * 1e-9:.6f} s "
                                 f"for {waited:.1f} s of wall time")
                 n.get_logger().error(self.stalled)
-                n.next_diag = n.t_ns
+                n.out.next_diag = n.t_ns
                 n.publish_tick()
 
     def step_period(self):
@@ -152,7 +152,7 @@ class LockstepHost:
             return
         if self.drive.state == "fault" and before != "fault":
             n.get_logger().error(f"{self.drive.fault}: torque off, brakes on")
-            n.next_diag = n.t_ns
+            n.out.next_diag = n.t_ns
         self.wall_last = time.monotonic()
         n.k += 1
         n.publish_tick()
@@ -336,7 +336,7 @@ class RealtimeHost:
                 self.take_states()
                 n.get_logger().error(f"{link.text_message()}: torque off, brakes on")
                 text = None
-                n.next_diag = n.t_ns
+                n.out.next_diag = n.t_ns
             elif state == servo.STOPPED:
                 self.take_states()
                 n.stop(link.text_message())
