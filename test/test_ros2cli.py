@@ -137,13 +137,18 @@ def test_ros2_run_finds_and_starts_each_node():
 
 
 def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
+    """Recorded, with the live view on (foxglove:=0, a free port): the goal reached, the
+    recording complete and rosbag2's, the live view served beside it."""
     import rosbag2_rules
     d = domain_id()
     rec = tmp_path / "launch.mcap"
     r = subprocess.run([ROS2, "launch", "fivebar_bringup", "fivebar.launch.py", "case:=D",
-                        f"record:={rec}"], capture_output=True, text=True, timeout=240, env=env(d))
+                        f"record:={rec}", "foxglove:=0"], capture_output=True, text=True,
+                       timeout=240, env=env(d))
     out = r.stdout + r.stderr
     assert "goal reached; assembly left -> right" in out, out[-4000:]
+    assert re.search(r"live view on ws://127\.0\.0\.1:\d+ .* page http://127\.0\.0\.1:\d+/",
+                     out), out[-3000:]
     assert r.returncode == 0 and re.search(r"watch-\d+ ended: ending the launch", out), \
         out[-3000:]
     # the launch drove the managed drives' transitions (autostart false)
@@ -370,7 +375,9 @@ def test_ros2_launch_fails_honestly():
         "ended with status -9" in out, out[-3000:]
     for bad, needle in (("case:=Z", "launch argument case:='Z': must be one of"),
                         ("mode:=bogus", "launch argument mode:='bogus': must be one of"),
-                        ("rate:=-5", "launch argument rate:=-5.0")):
+                        ("rate:=-5", "launch argument rate:=-5.0"),
+                        ("foxglove:=http", "launch argument foxglove:='http': must be an "
+                         "integer >= 0 and <= 65534")):
         rc, out = _launch(d, bad, timeout=60)
         assert rc == 1 and needle in out, out[-3000:]
 

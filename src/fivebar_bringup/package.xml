@@ -26,6 +26,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- rosdep key (pip): brings mcap, which brings zstandard and lz4 (no rosdep keys of their own) -->
   <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- fivebar watch --foxglove also needs foxglove-sdk (pip install foxglove-sdk==0.30.3): it
+       has no rosdep key, and everything else runs without it -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-flake8</test_depend>

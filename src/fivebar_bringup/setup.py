@@ -13,7 +13,9 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/launch", glob.glob("launch/*.launch.py")),
         ("share/" + package_name + "/config",
-         sorted(glob.glob("config/*.yaml") + glob.glob("config/*.xml"))),
+         sorted(glob.glob("config/*.yaml") + glob.glob("config/*.xml")
+                + glob.glob("config/*.json"))),
+        ("share/" + package_name + "/web", sorted(glob.glob("web/*"))),
     ],
     install_requires=["setuptools"],
     extras_require={"test": ["pytest"]},

@@ -62,6 +62,8 @@ def plan_parameters(spec) -> dict:
             "joint_sim_node": {"initial_position": [float(v) for v in spec.start]}}
 
 
-def watch_command(namespace: str, timeout: float) -> list:
-    return [sys.executable, "-m", "fivebar_bringup.cli", "watch",
-            "--namespace", namespace.strip("/"), "--timeout", str(timeout)]
+def watch_command(namespace: str, timeout: float, foxglove: int | None = None) -> list:
+    """`fivebar watch` beside the nodes; foxglove: its live view's port (None: no live view)."""
+    return ([sys.executable, "-m", "fivebar_bringup.cli", "watch",
+             "--namespace", namespace.strip("/"), "--timeout", str(timeout)]
+            + (["--foxglove", str(foxglove)] if foxglove is not None else []))

@@ -78,6 +78,30 @@ def check_output(opts):
             raise RecorderError(f"cannot write {target}: {e.strerror}") from None
 
 
+def robot_topic(topic: str, ns: str) -> bool:
+    """A topic of the robot under namespace ns ("/": the root): under a namespace, only its own
+    topics and /diagnostics; never /parameter_events or /rosout."""
+    if ns != "/" and not topic.startswith(ns.rstrip("/") + "/") and topic != "/diagnostics":
+        return False
+    return topic not in ("/parameter_events", "/rosout")
+
+
+def offered(infos) -> tuple:
+    """(durable, reliable): whether every publisher (rclpy's TopicEndpointInfo) offers transient
+    local durability, and reliability."""
+    return (all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos),
+            all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos))
+
+
+def reader_qos(durable: bool, reliable: bool) -> QoSProfile:
+    """An observer's reader that matches such publishers and keeps QOS_OBSERVE's depth."""
+    return QoSProfile(depth=QOS_OBSERVE.depth,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
+                      else DurabilityPolicy.VOLATILE,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT)
+
+
 class Recorder(Node):
     def __init__(self, opts, **kw):
         super().__init__("fivebar_recorder", **kw)
@@ -156,10 +180,7 @@ class Recorder(Node):
             return self.wanted is not None
         if self.wanted is not None:
             return True
-        ns = self.get_namespace()
-        if ns != "/" and not topic.startswith(ns.rstrip("/") + "/") and topic != "/diagnostics":
-            return False        # under a namespace: its robot's topics (and /diagnostics) only
-        return topic not in ("/parameter_events", "/rosout")
+        return robot_topic(topic, self.get_namespace())
 
     def report_progress(self):
         """The oldest of the last stamps taken on the recorded PROGRESS_STREAMS, for the drives'
@@ -197,14 +218,7 @@ class Recorder(Node):
                                                                                   sort_keys=False),
                                            "topic_type_hash": th})
             self.channels[topic] = (cid, tname, profiles, th)
-            durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i
-                          in infos)
-            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-            qos = QoSProfile(depth=QOS_OBSERVE.depth,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if durable
-                             else DurabilityPolicy.VOLATILE,
-                             reliability=ReliabilityPolicy.RELIABLE if reliable
-                             else ReliabilityPolicy.BEST_EFFORT)
+            qos = reader_qos(*offered(infos))
             cb = self._writer_for(topic, cid)
             self.create_subscription(cls, topic, cb, qos, raw=True)
 

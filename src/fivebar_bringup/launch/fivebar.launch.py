@@ -1,11 +1,12 @@
 """ros2 launch fivebar_bringup fivebar.launch.py [case:=D] [plan_file:=F.yaml] [mode:=lockstep]
     [rate:=1000.0] [params_file:='A.yaml B.yaml'] [namespace:=robot1] [record:=run.mcap]
-    [timeout:=300.0]
+    [timeout:=300.0] [foxglove:=8765]
 
 The machine's nodes (fivebar_bringup.bringup.NODES, as `fivebar run` starts them) with
 config/fivebar.yaml and config/suite.yaml (share/fivebar_bringup/config), then the params_file
 files in order, the recorder when record is given, and `fivebar watch`, which ends the launch
-when the plan is done (or the drives fail), with the run's summary and its exit status.
+when the plan is done (or the drives fail), with the run's summary and its exit status; with
+foxglove:=PORT, watch serves the robot live to Foxglove on that port and its page on the next.
 
 The drives are a managed (lifecycle) node: the launch starts them with autostart false and
 drives their transitions itself, configure once the node is up, activate once it is inactive.
@@ -75,7 +76,8 @@ def _checked(name, value, setting):
 def _actions(context):
     from fivebar_bringup.parameters import check_file, node_settings
     arg = {n: LaunchConfiguration(n).perform(context) for n in
-           ("case", "plan_file", "mode", "rate", "params_file", "namespace", "record", "timeout")}
+           ("case", "plan_file", "mode", "rate", "params_file", "namespace", "record", "timeout",
+            "foxglove")}
     cfg = os.path.join(get_package_share_directory("fivebar_bringup"), "config")
     files = bringup.parameter_files(cfg)
     for f in arg["params_file"].replace(",", " ").split():
@@ -91,6 +93,15 @@ def _actions(context):
     except ValueError:
         raise RunFailed(f"launch argument timeout:={arg['timeout']!r}: must be a number of "
                         f"seconds") from None
+    foxglove = None
+    if arg["foxglove"]:
+        from fivebar_bringup.cli.run_options import LIVE
+        port = next(s for s in LIVE if s.name == "foxglove")
+        try:
+            foxglove = port.check(int(arg["foxglove"]))
+        except ValueError:
+            raise RunFailed(f"launch argument foxglove:={arg['foxglove']!r}: must be "
+                            f"{port.valid_text()}") from None
     sim, planner = node_settings("joint_sim_node"), node_settings("planner_node")
     overrides = {"planner_node": {}, "dynamics_node": {}, "joint_sim_node": {
         "mode": _checked("mode", arg["mode"], sim["mode"]),
@@ -131,7 +142,8 @@ def _actions(context):
         rec = ExecuteProcess(cmd=bringup.recorder_command(record, False, ns), name="recorder",
                              output="screen")
         out += [rec, _end_on_exit(rec, only_failure=True)]
-    watch = ExecuteProcess(cmd=bringup.watch_command(ns, timeout), name="watch", output="screen")
+    watch = ExecuteProcess(cmd=bringup.watch_command(ns, timeout, foxglove), name="watch",
+                           output="screen")
     out += [watch, _end_on_exit(watch, only_failure=False)]
     return out
 
@@ -152,5 +164,8 @@ def generate_launch_description():
         DeclareLaunchArgument("record", default_value="",
                               description="record every topic to this .mcap file"),
         DeclareLaunchArgument("timeout", default_value="300.0", description="wall-clock limit, s"),
+        DeclareLaunchArgument("foxglove", default_value="",
+                              description="serve the robot live to Foxglove on this WebSocket "
+                              "port (and the live page on the next); default: no live view"),
         OpaqueFunction(function=_actions),
     ])

@@ -10,12 +10,12 @@ from ..bringup import NODES, recorder_command
 from .common import UsageError, add_plan_args, keep_stdout_for_json, spec_from_args
 from .domains import default_domain, ros_env
 from .report import report
-from .run_options import (NAME, RUN_SETTINGS, add_setting_option, add_supervision_options,
-                          check_run_args, check_supervision, config_dir, node_args, overrides,
-                          write_overrides)
+from .run_options import (LIVE, NAME, RUN_SETTINGS, add_live_options, add_setting_option,
+                          add_supervision_options, check_run_args, check_supervision, config_dir,
+                          node_args, overrides, write_overrides)
 from .status import cross_talk, run_status
-from .supervise import (Interrupts, RunSupervisor, await_recorder, close_observer, drain, observe,
-                        watchdog)
+from .supervise import (Interrupts, RunSupervisor, await_recorder, close_observer, drain,
+                        live_view, observe, watchdog)
 
 
 def register(sub):
@@ -40,6 +40,7 @@ def register(sub):
                     "used as it is, e.g. to meet --external-drives)")
     ap.add_argument("--namespace", default="", help="run the machine under /NAMESPACE")
     add_supervision_options(ap)
+    add_live_options(ap.add_argument_group("the live view (foxglove-sdk)"))
     ap.add_argument("--digest", action="store_true",
                     help="also take every joint state and report a "
                     "SHA-256 of them (lockstep determinism)")
@@ -51,6 +52,7 @@ def register(sub):
                         "plan is done; exit status as `run`")
     ap.add_argument("--namespace", default="", help="the machine's namespace")
     add_supervision_options(ap)
+    add_live_options(ap.add_argument_group("the live view (foxglove-sdk)"))
     ap.add_argument("--json", action="store_true")
     ap.set_defaults(func=cmd_watch)
 
@@ -103,6 +105,7 @@ def _run(args, interrupted):
     except (PlanError, ValueError, TypeError) as e:
         raise UsageError(str(e)) from None
     check_run_args(args)
+    check_supervision(args, LIVE)
     watchdog(args.timeout)
     domain = args.domain_id if args.domain_id is not None else default_domain()
     if not 0 <= domain <= 232:
@@ -132,6 +135,7 @@ def cmd_watch(args):
     """Observe a running suite until its plan is done (or its drives fail), then summarise it
     with the exit status of `fivebar run`: what the launch file runs beside the nodes."""
     check_supervision(args)
+    check_supervision(args, LIVE)
     with Interrupts() as interrupted:
         return _watch(args, interrupted)
 
@@ -154,7 +158,9 @@ def _watch(args, interrupted):
     mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "")
     ex = EventsExecutor()
     ex.add_node(mon)
+    view = None
     try:
+        view = live_view(args, ns, ex)
         code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr, interrupted)
         drain(mon, ex, code)
         if code == 0 and mon.recorded_until is not None:       # a recorder beside the suite
@@ -163,7 +169,7 @@ def _watch(args, interrupted):
         summary = mon_mod.summarize_run(mon)
         summary["cross_talk"] = cross_talk(mon, summary)
     finally:
-        close_observer(ex, mon)
+        close_observer(ex, mon, view)
     if not args.json:
         summary.setdefault("sim_time", summary.get("t_last", 0.0))
         summary.setdefault("real_time_factor", None)

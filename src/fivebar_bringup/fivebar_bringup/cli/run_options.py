@@ -40,14 +40,25 @@ SUPERVISION = (
             "past it the recording is reported incomplete (exit 1)", unit="s", lo=0.0),
 )
 
+# the live view of `fivebar watch` (fivebar_bringup.live)
+LIVE = (
+    Setting("foxglove", "int", None, "serve the robot's topics live on this WebSocket port "
+            "(Foxglove: open connection, Foxglove WebSocket; 0: a free port; no PORT: 8765), and "
+            "the page of the live view on the next port", lo=0, hi=65534, optional=True),
+    Setting("foxglove_host", "str", "127.0.0.1", "the address the live view listens on"),
+    Setting("live_rate", "float", 50.0, "rate of the derived series /fivebar/live (sim time)",
+            unit="Hz", lo=0.0, hi=1000.0, lo_open=True),
+)
+
 
 def option_name(s) -> str:
     return "--" + s.name.replace("_", "-")
 
 
-def add_setting_option(group, s):
+def add_setting_option(group, s, **extra):
     """An argparse option for a setting: its type, arity and choices, its doc line, unit and
-    range as help (the value is checked by the setting itself)."""
+    range as help (the value is checked by the setting itself); extra: more of argparse's
+    keywords (an optional value's nargs and const)."""
     kw = {"help": f"{s.description}" + (f" [{s.unit}]" if s.unit else "")
           + f"; valid: {s.valid_text()}", "dest": s.name}
     if s.choices is not None:
@@ -57,7 +68,7 @@ def add_setting_option(group, s):
                   metavar=tuple(f"J{i + 1}" for i in range(s.length)) if s.length else "V")
     elif s.kind in ("float", "int"):
         kw["type"] = float if s.kind == "float" else int
-    group.add_argument(option_name(s), **kw)
+    group.add_argument(option_name(s), **kw, **extra)
 
 
 def add_supervision_options(ap):
@@ -113,9 +124,18 @@ def write_overrides(path, sets):
 NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 
-def check_supervision(args):
-    """The SUPERVISION options of `run` and `watch`, by the table's ranges."""
-    for s in SUPERVISION:
+def add_live_options(ap):
+    """The LIVE options of `fivebar watch`, with the table's defaults."""
+    from ..live import DEFAULT_PORT
+    for s in LIVE:
+        add_setting_option(ap, s, **({"nargs": "?", "const": DEFAULT_PORT, "metavar": "PORT"}
+                                     if s.name == "foxglove" else {}))
+    ap.set_defaults(**{s.name: s.default for s in LIVE})
+
+
+def check_supervision(args, table=SUPERVISION):
+    """The SUPERVISION options of `run` and `watch` (or another table's), by its ranges."""
+    for s in table:
         try:
             setattr(args, s.name, s.check(getattr(args, s.name)))
         except ParameterError:

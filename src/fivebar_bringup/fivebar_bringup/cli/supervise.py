@@ -11,6 +11,7 @@ import time
 from fivebar_common.process import die_with_parent
 
 from . import status
+from .common import UsageError
 from .report import report
 from .status import STOPPED, cross_talk, run_status
 
@@ -110,7 +111,8 @@ class RunSupervisor:
         self.preflight = {}             # another suite's publishers found before the start
         self.t0 = time.monotonic()
         self.wall = 0.0
-        self.mon = self.ex = None       # the run's observer and its executor (run())
+        # the run's observer, its executor and its live view (run())
+        self.mon = self.ex = self.view = None
         self.activation = None          # the drives' transitions, when the run starts them
 
     def _say(self, text):
@@ -180,6 +182,7 @@ class RunSupervisor:
         self.ex.add_node(self.mon)
         code = 0
         try:
+            self.view = live_view(self.args, ns, self.ex)
             if self.args.domain_id is not None:
                 found = self._suite_already_there()
                 if found:
@@ -262,11 +265,11 @@ class RunSupervisor:
         from .. import monitor as mon_mod
         args = self.args
         if code == status.USAGE:
-            close_observer(self.ex, self.mon)
+            close_observer(self.ex, self.mon, self.view)
             self._say("exit status 2 (bad input)")
             return code
         if self.preflight:
-            close_observer(self.ex, self.mon)
+            close_observer(self.ex, self.mon, self.view)
             report({"error": "another suite is already in the domain: nothing started",
                     "cross_talk": [f"{n} publishers on {t}" for t, n in self.preflight.items()],
                     "domain_id": self.domain, "exit_codes": {}}, args.json)
@@ -304,7 +307,7 @@ class RunSupervisor:
             summary["reached_goal"] = None
         if args.record:
             summary.update(record=args.record, recorder_failed=self.recorder_failed is not None)
-        close_observer(self.ex, self.mon)
+        close_observer(self.ex, self.mon, self.view)
         report(summary, args.json)
         if self.recorder_failed is not None:
             self._say(f"the recording {args.record} is incomplete (the recorder failed)")
@@ -385,9 +388,34 @@ def drain(mon, ex, code):
         spin_for(ex, 0.05)
 
 
-def close_observer(ex, mon):
-    """Take the run's observer down with its rclpy context."""
+def live_view(args, ns, ex):
+    """The live view (fivebar_bringup.live) of `--foxglove`, in the observer's executor; None
+    without the option."""
+    if args.foxglove is None:
+        return None
+    try:
+        from ..live import LiveView
+    except ImportError as e:
+        raise UsageError(f"--foxglove needs foxglove-sdk (pip install foxglove-sdk==0.30.3): "
+                         f"{e}") from None
+    port = args.foxglove
+    try:
+        view = LiveView(namespace=f"/{ns}" if ns else "", host=args.foxglove_host, port=port,
+                        page_port=port + 1 if port else 0, rate=args.live_rate)
+    except (RuntimeError, OSError) as e:         # the port is taken, the address not ours
+        raise UsageError(f"--foxglove {port} on {args.foxglove_host}: cannot serve: {e}") \
+            from None
+    ex.add_node(view)
+    return view
+
+
+def close_observer(ex, mon, view=None):
+    """Take the run's observer (and its live view) down with its rclpy context."""
     import rclpy
+    if view is not None:
+        ex.remove_node(view)
+        view.close()
+        view.destroy_node()
     ex.remove_node(mon)
     mon.destroy_node()
     rclpy.try_shutdown()

@@ -1,0 +1,115 @@
+"""What the live view costs the drives: case D through `fivebar run --record` (three processes +
+recorder), each mode --repeat times without the live view, with it and no client, and with it
+and one protocol client subscribed to every channel (`--foxglove 0`), in turn, on this host.
+
+Realtime at 1 kHz: underruns and the servo loop's period lateness p99 (us). Lockstep: the
+real-time factor. Printed per run, then the medians and their ratio to the run without (the
+issue's bar, with a client: p99 and the lockstep factor within 10 %, 0 underruns).
+
+    .venv/bin/python bench/bench_live.py [--repeat 3]
+"""
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+BIN = os.path.dirname(sys.executable)
+
+
+def client(url, stop, counts):
+    """Subscribe to every channel; count the messages until the server closes."""
+    import struct
+
+    from websockets.sync.client import connect
+    subs = {}
+    with connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+        while not stop.is_set():
+            try:
+                m = ws.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            except Exception:  # noqa: BLE001 - the server closed: the run is over
+                return
+            if isinstance(m, str):
+                d = json.loads(m)
+                if d["op"] == "advertise":
+                    new = [c for c in d["channels"] if c["id"] not in subs.values()]
+                    ids = range(len(subs) + 1, len(subs) + 1 + len(new))
+                    subs.update({i: c["id"] for i, c in zip(ids, new)})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                        {"id": i, "channelId": c["id"]} for i, c in zip(ids, new)]}))
+            elif m[0] == 1:
+                sid = struct.unpack_from("<I", m, 1)[0]
+                counts[sid] = counts.get(sid, 0) + 1
+
+
+VARIANTS = ("no view", "view, no client", "view + client")
+
+
+def one(mode, variant, domain):
+    """(underruns, lateness p99 us, real-time factor, live messages) of one run."""
+    with tempfile.TemporaryDirectory() as tmp:
+        log = os.path.join(tmp, "run.log")
+        cmd = [os.path.join(BIN, "fivebar"), "run", "--case", "D", "--mode", mode, "--record",
+               os.path.join(tmp, "run.mcap"), "--json", "--domain-id", str(domain)]
+        if variant != "no view":
+            cmd += ["--foxglove", "0"]
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        with open(log, "w") as f:
+            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=f, text=True, env=env)
+        counts, stop, th = {}, threading.Event(), None
+        if variant == "view + client":
+            end = time.monotonic() + 60
+            while time.monotonic() < end:
+                m = re.search(r"live view on (ws://\S+)", open(log).read())
+                if m:
+                    th = threading.Thread(target=client, args=(m.group(1), stop, counts),
+                                          daemon=True)
+                    th.start()
+                    break
+                time.sleep(0.05)
+        out, _ = p.communicate(timeout=300)
+        stop.set()
+        if th is not None:
+            th.join(10)
+        if p.returncode != 0:
+            raise SystemExit(f"run failed ({p.returncode}): {open(log).read()[-2000:]}")
+        s = json.loads(out)
+        sim = s["sim"]
+        p99 = float(sim.get("period_lateness_p99_us", "nan"))
+        return int(sim["underruns"]), p99, s["real_time_factor"], sum(counts.values())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--domain-id", type=int, default=97)
+    a = ap.parse_args()
+    rows = {}
+    for mode in ("realtime", "lockstep"):
+        for k in range(a.repeat):
+            for variant in VARIANTS:
+                r = one(mode, variant, a.domain_id)
+                rows.setdefault((mode, variant), []).append(r)
+                print(f"{mode:9s} {variant:15s} run {k + 1}: "
+                      f"underruns {r[0]}, lateness p99 {r[1]:.0f} us, real-time factor "
+                      f"{r[2]:.3f}, {r[3]} messages to the client", flush=True)
+    for mode, col, what in (("realtime", 1, "lateness p99 (us)"),
+                            ("lockstep", 2, "real-time factor")):
+        off = np.median([r[col] for r in rows[(mode, "no view")]])
+        for variant in VARIANTS[1:]:
+            on = np.median([r[col] for r in rows[(mode, variant)]])
+            under = sum(r[0] for r in rows[(mode, variant)])
+            print(f"{mode}: {what} median {off:.3f} with no view, {on:.3f} with {variant}: "
+                  f"ratio {on / off:.3f}; underruns {under}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,261 @@
+"""The live view of `fivebar watch --foxglove [PORT]`: a Foxglove WebSocket server (foxglove-sdk)
+that serves the robot's topics as they are published, and a page of our own beside it.
+
+- Every topic of the robot (the recorder's choice: under a namespace its own topics and
+  /diagnostics) is served as it is on the wire: schema ros2msg, encoding cdr, log time the sim
+  time (use_sim_time, as in our recordings), so that a live view and the playback of a recording
+  are the same. The server broadcasts the sim time (capability time).
+- /fivebar/live (JSON, schema live_series.SCHEMA, at `rate` Hz of sim time): the derived series,
+  kappa_2, tracking error, the linkage's joints, the torques and the drives' status.
+- The page (share/fivebar_bringup/web/index.html) on http://HOST:PORT+1/ draws the linkage and the
+  error and torque traces from /fivebar/live over the same WebSocket protocol.
+
+An observer only: it takes the topics raw, and only those a client subscribes to; it publishes
+nothing on ROS; a client that cannot keep up loses its oldest messages in its own queue
+(backlog), never the drives' time.
+"""
+from __future__ import annotations
+
+import functools
+import http.server
+import json
+import os
+import threading
+
+import foxglove
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from fivebar_common import cdr
+from fivebar_common.ros_interface import PASSIVE_OBSERVERS, PROGRESS_TOPIC
+from fivebar_dynamics.plan_document import parse_document
+
+from . import mcap_io
+from .live_series import LIVE_TOPIC, SCHEMA, LiveSeries
+from .recorder import offered, reader_qos, robot_topic
+from .topic_tools import message_class
+
+DEFAULT_PORT = 8765
+# the suite's own topics (type, latched), advertised from the start: a client sees them at once,
+# and the SDK's server answers a subscription to a channel advertised while the client is
+# connected with "Unknown channel ID" at times (2 of 5 runs here); others are discovered
+SUITE_TOPICS = {
+    "joint_states": ("sensor_msgs/msg/JointState", False),
+    "fivebar/end_effector": ("geometry_msgs/msg/PointStamped", False),
+    "fivebar/markers": ("visualization_msgs/msg/MarkerArray", False),
+    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", False),
+    "fivebar/plan": ("std_msgs/msg/String", True),
+    "fivebar/planner_status": ("std_msgs/msg/String", True),
+    "fivebar/setpoint": ("trajectory_msgs/msg/JointTrajectory", False),
+    "fivebar/joint_command": ("trajectory_msgs/msg/JointTrajectory", False),
+    "fivebar/feedforward": ("trajectory_msgs/msg/JointTrajectory", False),
+}
+# what /fivebar/live is derived from
+DERIVED_FROM = ("fivebar/end_effector", "joint_states", "fivebar/plan", "/diagnostics")
+BACKLOG = 1 << 17           # messages per client: two minutes of joint states at 1 kHz
+DRIVES_STATUS = ": harmonic drives"
+
+
+def page_dir() -> str:
+    return os.path.join(mcap_io.share_dir("fivebar_bringup"), "web")
+
+
+class _Wants:
+    """The channels the clients subscribe to, counted (foxglove's ServerListener: its callbacks
+    come on the server's threads; the node reads them on its own)."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.count = {}
+        self.changed = False
+
+    def on_subscribe(self, client, channel):
+        with self.lock:
+            self.count[channel.topic] = self.count.get(channel.topic, 0) + 1
+            self.changed = True
+
+    def on_unsubscribe(self, client, channel):
+        with self.lock:
+            self.count[channel.topic] = max(0, self.count.get(channel.topic, 0) - 1)
+            self.changed = True
+
+    def topics(self) -> set:
+        with self.lock:
+            self.changed = False
+            return {t for t, n in self.count.items() if n > 0}
+
+
+class _Page(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, fmt, *args):
+        pass            # a page load is not news for the run's log
+
+
+class LiveView(Node):
+    """The Foxglove server's node: advertises the robot's topics (discovered every 0.25 s) and
+    reads each while a client subscribes to it."""
+
+    def __init__(self, namespace="", host="127.0.0.1", port=DEFAULT_PORT, page_port=None,
+                 rate=50.0):
+        super().__init__(PASSIVE_OBSERVERS[0], namespace=namespace,
+                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.ns = self.get_namespace()
+        self.wants = _Wants()
+        self.server = foxglove.start_server(
+            name=f"fivebar {self.ns}", host=host, port=port, server_listener=self.wants,
+            capabilities=[foxglove.Capability.Time], supported_encodings=["cdr", "json"],
+            message_backlog_size=BACKLOG)
+        self.port = self.server.port
+        self.live = foxglove.Channel(
+            self.resolve_topic_name(LIVE_TOPIC), message_encoding="json",
+            schema=foxglove.Schema(name="fivebar/live", encoding="jsonschema",
+                                   data=json.dumps(SCHEMA).encode()))
+        self.series = LiveSeries()
+        self.every_ns = int(round(1e9 / rate))
+        self.next_live = self.next_js = 0
+        self.channels, self.counts, self.schemas = {}, {}, {}
+        self.readers, self.subs = {}, {}     # topic -> how to read it; its reader while followed
+        self.derived_from = {self.resolve_topic_name(t) for t in DERIVED_FROM}
+        self.page = self.page_url = None
+        if page_port is not None:
+            handler = functools.partial(_Page, directory=page_dir())
+            try:
+                self.page = http.server.ThreadingHTTPServer((host, page_port), handler)
+            except OSError:
+                self.server.stop()
+                raise
+            threading.Thread(target=self.page.serve_forever, daemon=True,
+                             name="live page").start()
+        wall = Clock(clock_type=ClockType.STEADY_TIME)     # sim time stands still until /clock
+        self.create_timer(0.25, self.discover, clock=wall)
+        self.create_timer(0.05, self._tick, clock=wall)
+        for name, (tname, latched) in SUITE_TOPICS.items():
+            self._serve(self.resolve_topic_name(name), tname, latched)
+        self.discover()
+        where = f"ws://{host}:{self.port}"
+        page = ""
+        if self.page is not None:
+            pport = self.page.server_port
+            adjacent = pport == self.port + 1
+            self.page_url = f"http://{host}:{pport}/" + ("" if adjacent else f"?ws={where}")
+            page = f", page {self.page_url}"
+        self.get_logger().info(f"live view on {where} (Foxglove: open connection, Foxglove "
+                               f"WebSocket){page}")
+
+    def _tick(self):
+        """Every 50 ms of wall time: the sim time to the clients; the readers that their
+        subscriptions ask for."""
+        self.server.broadcast_time(self.get_clock().now().nanoseconds)
+        if self.wants.changed:
+            self._follow()
+
+    def discover(self):
+        """Serve each topic of the robot not served yet (its publishers' QoS: latched topics
+        are read transient local, best-effort ones best effort)."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.channels or not types or not robot_topic(topic, self.ns):
+                continue
+            if topic.endswith("/" + PROGRESS_TOPIC) or topic == "/clock":
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if infos:
+                self._serve(topic, types[0], *offered(infos))
+
+    def _serve(self, topic, tname, durable, reliable=True):
+        try:
+            cls = message_class(tname)
+            definition = self.schemas.get(tname) or mcap_io.message_definition(tname)
+        except (ImportError, AttributeError, OSError, ValueError) as e:
+            self.get_logger().warning(f"not serving {topic} [{tname}]: {e}", once=True)
+            return
+        self.schemas[tname] = definition
+        ch = foxglove.Channel(topic, message_encoding="cdr", schema=foxglove.Schema(
+            name=tname, encoding="ros2msg", data=definition.encode()))
+        self.channels[topic] = ch
+        self.counts[topic] = 0
+        self.readers[topic] = (cls, self._server_for(topic, tname, ch),
+                               reader_qos(durable, reliable))
+        self._follow()
+
+    def _follow(self):
+        """Read a topic while some client subscribes to its channel (or to /fivebar/live, for
+        those it derives from): a reader of the per-period streams costs the drives' writers
+        (lockstep runs about a third slower with one), so none is kept that nobody watches."""
+        wanted = self.wants.topics()
+        if self.live.topic in wanted:
+            wanted |= set(self.derived_from)
+        for topic, (cls, cb, qos) in self.readers.items():
+            sub = self.subs.get(topic)
+            if topic in wanted and sub is None:
+                self.subs[topic] = self.create_subscription(cls, topic, cb, qos, raw=True)
+            elif topic not in wanted and sub is not None:
+                self.destroy_subscription(self.subs.pop(topic))
+
+    def _server_for(self, topic, tname, ch):
+        clock = self.get_clock()
+        counts = self.counts
+        derived = self._derived(topic, tname)
+
+        def cb(data):
+            counts[topic] += 1
+            ch.log(data, log_time=clock.now().nanoseconds)
+            if derived is not None:
+                try:
+                    derived(data)
+                except (cdr.CdrError, ValueError, KeyError, TypeError) as e:
+                    self.get_logger().warning(f"{topic}: not taken for {LIVE_TOPIC}: {e}",
+                                              once=True)
+        return cb
+
+    def _derived(self, topic, tname):
+        """The feed of /fivebar/live that a topic gives, if any."""
+        name = topic[len(self.ns.rstrip("/")):] if self.ns != "/" else topic
+        if tname == "geometry_msgs/msg/PointStamped" and name == "/fivebar/end_effector":
+            return self._on_ee
+        if tname == "sensor_msgs/msg/JointState" and name == "/joint_states":
+            return self._on_js
+        if tname == "std_msgs/msg/String" and name == "/fivebar/plan":
+            return self._on_plan
+        if tname == "diagnostic_msgs/msg/DiagnosticArray" and topic == "/diagnostics":
+            return self._on_diag
+        return None
+
+    def _on_ee(self, data):
+        r = cdr.Reader(data)
+        t_ns = r.time()
+        if t_ns < self.next_live:
+            return
+        self.next_live = t_ns + self.every_ns
+        r.string()
+        x, y = r.raw_doubles(2)
+        self.live.log(self.series.sample(t_ns, x, y), log_time=self.get_clock().now().nanoseconds)
+
+    def _on_js(self, data):
+        t_ns = cdr.Reader(data).time()
+        if t_ns < self.next_js:
+            return
+        self.next_js = t_ns + self.every_ns
+        _, names, _, _, effort = cdr.decode_joint_state(data)
+        self.series.tau = [float(effort[names.index(m)]) for m in ("motor_1", "motor_2")]
+
+    def _on_plan(self, data):
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import String
+        self.series.set_plan(parse_document(deserialize_message(data, String).data))
+        self.get_logger().info(f"live view: following plan {self.series.plan_id}")
+
+    def _on_diag(self, data):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+        for st in deserialize_message(data, DiagnosticArray).status:
+            if st.name.endswith(DRIVES_STATUS) and (self.ns == "/" or st.name.startswith(
+                    self.ns.rstrip("/") + "/")):
+                self.series.drives = {"level": int.from_bytes(st.level, "little"),
+                                      "message": st.message}
+
+    def close(self):
+        """Stop serving: the page, then the WebSocket server."""
+        if self.page is not None:
+            self.page.shutdown()
+            self.page.server_close()
+        self.server.stop()

@@ -1,0 +1,77 @@
+"""The live view's derived series (no ROS): what a person watching a crossing wants next to the raw
+topics, computed from the end effector's C(t), the motor torques and the plan being followed.
+
+One sample (a JSON object, the /fivebar/live channel of `fivebar watch --foxglove`) holds, at sim
+time t (s): C and the plan's C_plan (m), the tracking error |C - C_plan| (m), the type 2 measure
+kappa_2 (kinematics.type2_measure: dimensionless, the sine from BC to DC, zero on the singularity,
+its sign the assembly mode), the linkage's joints A, B, C, D, E (m, frame base), the motor
+torques (N m) and the drives' diagnostics (level 0 OK, 1 WARN, 2 ERROR, and message). Fields that
+need the plan are null until one is known.
+"""
+from __future__ import annotations
+
+import math
+
+from fivebar_dynamics.kinematics import KinematicsError, joint_positions, type2_measure
+from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
+
+LIVE_TOPIC = "fivebar/live"        # a channel of the live view only, not a ROS topic
+# the JSON schema of one sample: Foxglove's panels offer its fields by name
+SCHEMA = {
+    "type": "object",
+    "title": "fivebar/live",
+    "properties": {
+        "header": {"type": "object", "properties": {"stamp": {"type": "object", "properties": {
+            "sec": {"type": "integer"}, "nsec": {"type": "integer"}}}}},
+        "t": {"type": "number", "description": "sim time, s"},
+        "plan_time": {"type": ["number", "null"], "description": "t - t_start of the plan, s"},
+        "C": {"type": "array", "items": {"type": "number"}, "description": "end effector, m"},
+        "C_plan": {"type": ["array", "null"], "items": {"type": "number"},
+                   "description": "the plan's end effector at t, m"},
+        "error": {"type": ["number", "null"], "description": "|C - C_plan|, m"},
+        "kappa2": {"type": ["number", "null"], "description": "type 2 measure, 1 (0: singular)"},
+        "zero": {"type": "number", "description": "0: the line kappa2 crosses"},
+        "points": {"type": ["array", "null"], "description": "A, B, C, D, E (x, y), m"},
+        "tau": {"type": ["array", "null"], "items": {"type": "number"},
+                "description": "motor torques, N m"},
+        "drives": {"type": ["object", "null"], "description": "level and message of the drives' "
+                   "diagnostics"},
+    },
+}
+
+
+class LiveSeries:
+    """Samples at sim time t from the latest end effector, torques, plan and drives' status."""
+
+    def __init__(self):
+        self.p = self.traj = None
+        self.t_start = 0.0
+        self.plan_id = None
+        self.tau = None
+        self.drives = None
+
+    def set_plan(self, doc: dict):
+        """The plan document now followed (fivebar/plan); MessageError if it is not valid."""
+        p = robot_from_document(doc)
+        traj, t_start, _, plan_id = trajectory_from_document(doc, p)
+        self.p, self.traj, self.t_start, self.plan_id = p, traj, t_start, plan_id
+
+    def sample(self, t_ns: int, x: float, y: float) -> dict:
+        """The sample of C = (x, y) at t_ns (ns of sim time)."""
+        t = t_ns * 1e-9
+        s = {"header": {"stamp": {"sec": t_ns // 10**9, "nsec": t_ns % 10**9}}, "t": t,
+             "plan_time": None, "C": [x, y], "C_plan": None, "error": None, "kappa2": None,
+             "zero": 0.0, "points": None, "tau": self.tau, "drives": self.drives}
+        if self.traj is None:
+            return s
+        tp = min(max(t - self.t_start, 0.0), self.traj.T)
+        c = self.traj.c_jet(self.traj.plan_time(tp), 0)
+        cp = [float(c[0][0]), float(c[1][0])]
+        s.update(plan_time=t - self.t_start, C_plan=cp,
+                 error=math.hypot(x - cp[0], y - cp[1]),
+                 kappa2=float(type2_measure(self.p, x, y)))
+        try:
+            s["points"] = [[float(a), float(b)] for a, b in joint_positions(self.p, x, y)]
+        except KinematicsError:
+            pass            # C out of a leg's reach: no linkage to draw
+        return s

@@ -1,0 +1,261 @@
+"""The live view (`fivebar watch --foxglove`, fivebar_bringup.live): the derived series against
+the kinematics, the shipped Foxglove layout against its generator, and one realtime case D run
+watched by a protocol-level client and by our page in headless Chromium."""
+import json
+import math
+import os
+import re
+import shutil
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from fivebar_bringup.live_series import LiveSeries
+from fivebar_dynamics.plan_document import plan_document
+from fivebar_planner.plan import build_plan, case_spec
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+PLAYWRIGHT = "playwright-core@1.66.1"
+
+
+@pytest.fixture(scope="module")
+def doc_d():
+    return json.loads(json.dumps(plan_document(build_plan(case_spec("D")), 0.0, 1000.0)))
+
+
+def test_series_follows_the_plan_and_the_linkage(doc_d, paper):
+    """Before a plan: C only. On the plan's own path: zero error, kappa_2 changes sign through 0
+    at the crossing t_s (case D: left to right), and the joints A..E have the bars' lengths."""
+    ls = LiveSeries()
+    s = ls.sample(5_000_000, 0.1, 0.345)
+    assert s["C"] == [0.1, 0.345] and s["error"] is s["kappa2"] is s["points"] is None
+    ls.set_plan(doc_d)
+    traj = ls.traj
+    ts = traj.crossings[0].t_s
+    k2 = []
+    for t in (0.0, 0.5, ts - 0.01, ts + 0.01, 1.5, 2.0):
+        c = traj.c_jet(traj.plan_time(t), 0)
+        x, y = float(c[0][0]), float(c[1][0])
+        s = ls.sample(int(round(t * 1e9)), x, y)
+        assert s["error"] == pytest.approx(0.0, abs=1e-12)
+        A, B, C, D, E = (np.array(q) for q in s["points"])
+        for (u, v), L in zip(((A, B), (B, C), (E, D), (D, C)),
+                             (paper.L1, paper.L2, paper.L4, paper.L3)):
+            assert np.linalg.norm(v - u) == pytest.approx(L, abs=1e-12)
+        k2.append(s["kappa2"])
+    assert k2[0] > 0 and k2[2] > 0 > k2[3] and k2[-1] < 0
+    c = traj.c_jet(traj.plan_time(ts), 0)
+    assert abs(ls.sample(int(round(ts * 1e9)), float(c[0][0]), float(c[1][0]))["kappa2"]) < 1e-6
+    s = ls.sample(int(1e9), 0.0, 0.25)
+    cp = s["C_plan"]
+    assert s["error"] == pytest.approx(math.hypot(cp[0], 0.25 - cp[1]), rel=1e-12)
+
+
+def test_the_shipped_layout_is_the_generated_one():
+    """config/foxglove_layout.json is live_layout's output, and each topic it shows is one the
+    suite publishes (or the live view's /fivebar/live)."""
+    from fivebar_bringup.live_layout import layout_json
+    with open(os.path.join(HERE, "..", "config", "foxglove_layout.json")) as f:
+        shipped = f.read()
+    assert shipped == layout_json(), "regenerate: python -m fivebar_bringup.live_layout"
+    topics = set(re.findall(r'"(/[a-z_/]+)(?:\.|")', shipped))
+    assert topics == {"/fivebar/markers", "/diagnostics", "/joint_states", "/fivebar/live",
+                      "/fivebar/planner_status"}
+    assert '"/robot1/joint_states.effort[0]"' in layout_json("robot1")
+
+
+class Client(threading.Thread):
+    """A Foxglove WebSocket client (subprotocol foxglove.sdk.v1) that subscribes to every channel
+    it is offered and keeps (log time, payload) per topic until the server closes."""
+
+    def __init__(self, url):
+        super().__init__(daemon=True)
+        self.url, self.got, self.channels, self.error = url, {}, {}, None
+
+    def run(self):
+        from websockets.exceptions import ConnectionClosed
+        from websockets.sync.client import connect
+        subs = {}
+        try:
+            with connect(self.url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+                while True:
+                    try:
+                        m = ws.recv(timeout=1.0)
+                    except TimeoutError:
+                        continue
+                    except ConnectionClosed:
+                        return
+                    if isinstance(m, str):
+                        d = json.loads(m)
+                        if d["op"] == "advertise":
+                            new = [c for c in d["channels"] if c["id"] not in self.channels]
+                            for c in new:
+                                self.channels[c["id"]] = c
+                                subs[len(subs) + 1] = c["topic"]
+                            ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                                {"id": sid, "channelId": c["id"]} for sid, c in
+                                zip(range(len(subs) - len(new) + 1, len(subs) + 1), new)]}))
+                    elif m[0] == 1:             # message data: op, subscription, log time
+                        sid, t = struct.unpack_from("<IQ", m, 1)
+                        self.got.setdefault(subs[sid], []).append((t, bytes(m[13:])))
+        except Exception as e:  # noqa: BLE001 - reported by the test
+            self.error = e
+
+
+def _browser():
+    """(chromium, playwright-core dir), each installed where missing (apt, npm); or (None, why)
+    where they cannot be."""
+    chromium = shutil.which("chromium")
+    if chromium is None and shutil.which("apt-get") and os.geteuid() == 0:
+        for cmd in (["apt-get", "install", "-y", "--no-install-recommends", "chromium"],
+                    ["apt-get", "update"],
+                    ["apt-get", "install", "-y", "--no-install-recommends", "chromium"]):
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+            if cmd[1] == "install" and r.returncode == 0:
+                break
+        chromium = shutil.which("chromium")
+    if chromium is None:
+        return None, "no chromium, and apt-get could not install it here"
+    npm = shutil.which("npm")
+    prefix = os.path.join(sys.prefix, "npm")
+    mod = os.path.join(prefix, "node_modules", "playwright-core")
+    if not os.path.isdir(mod) and npm:
+        subprocess.run([npm, "install", "--prefix", prefix, "--no-audit", "--no-fund",
+                        PLAYWRIGHT], capture_output=True, text=True, timeout=600)
+    if not (os.path.isdir(mod) and shutil.which("node")):
+        return None, f"no node, or npm could not install {PLAYWRIGHT} here"
+    return chromium, mod
+
+
+def _recorded(path, topic):
+    """The payloads of a topic in an MCAP recording, in log order."""
+    from mcap.reader import make_reader
+    with open(path, "rb") as f:
+        return [m.data for _, ch, m in make_reader(f).iter_messages(log_time_order=True)
+                if ch.topic == topic]
+
+
+def _joints_from_states(p, q):
+    """A..E from one joint state (link encoders joint_a, joint_e; passive joints joint_b,
+    joint_d relative to them): the forward chain, independent of the page's IK of C."""
+    a = np.array([-p.a, 0.0])
+    e = np.array([p.a, 0.0])
+    u = lambda t: np.array([math.cos(t), math.sin(t)])  # noqa: E731
+    qa, qe, jb, jd = q["joint_a"], q["joint_e"], q["joint_b"], q["joint_d"]
+    b = a + p.L1 * u(qa)
+    d = e + p.L4 * u(qe)
+    c1, c2 = b + p.L2 * u(qa + jb), d + p.L3 * u(qe + jd)
+    assert np.linalg.norm(c1 - c2) < 1e-6            # the chain closes
+    return [a, b, c1, d, e]
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory):
+    """One realtime case D run, recorded, with its live view (`fivebar run --foxglove 0`) and
+    the protocol client and (where the browser can be had) our page connected to it."""
+    from rosutil import Proc, domain_id, fivebar_cmd
+    tmp = tmp_path_factory.mktemp("live")
+    browser = _browser()
+    d = domain_id()
+    rec = tmp / "run.mcap"
+    run = Proc(fivebar_cmd("run", "--case", "D", "--mode", "realtime", "--record", str(rec),
+                           "--foxglove", "0", "--json", "--domain-id", str(d), "--timeout",
+                           "150"), d, log=str(tmp / "run.log"))
+    found = {}
+
+    def ready():
+        m = re.search(r"live view on (ws://\S+) .* page (http://\S+)", run.output())
+        if m:
+            found["ws"], found["page"] = m.groups()
+        return bool(m) or run.p.poll() is not None
+    end = time.monotonic() + 60
+    while not ready() and time.monotonic() < end:
+        time.sleep(0.05)
+    assert found, run.output()[-3000:]
+    client = Client(found["ws"])
+    client.start()
+    page = None
+    if browser[0] is not None:
+        e = dict(os.environ, CHROMIUM=browser[0], PLAYWRIGHT_CORE=browser[1])
+        page = subprocess.Popen(["node", os.path.join(HERE, "live_page.js"), found["page"],
+                                 str(tmp / "live_page.png"), "2.0", "120000"], env=e,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        run.p.wait(180)
+    finally:
+        out = run.stop()
+    client.join(30)
+    shown = None
+    if page is not None:
+        so, se = page.communicate(timeout=150)
+        assert page.returncode == 0, se[-3000:]
+        shown = json.loads(so)
+    summary = json.loads(out[out.index("\n{") + 1:]) if "\n{" in out else None
+    return dict(rc=run.p.returncode, log=out, summary=summary, client=client, rec=rec,
+                shown=shown, browser=browser, shot=tmp / "live_page.png")
+
+
+@pytest.mark.ros
+@pytest.mark.realtime
+def test_a_client_receives_every_joint_state_of_the_plan(live_run):
+    """The protocol client gets 100 % of the plan's joint states at 1 kHz (stamps 0 .. 2 s on the
+    1 ms grid, in order, the tick of t = 0 repeated before the start), byte for byte as the
+    recorder took them; the run keeps 0 underruns and its exit status 0; /fivebar/live follows
+    the plan within 10 um and crosses kappa_2 = 0."""
+    assert live_run["rc"] == 0, live_run["log"][-3000:]
+    s = live_run["summary"]
+    assert s["sim"]["underruns"] == "0" and s["reached_goal"]
+    c = live_run["client"]
+    assert c.error is None, c.error
+    schema = {ch["topic"]: (ch["schemaName"], ch["encoding"]) for ch in c.channels.values()}
+    assert schema["/joint_states"] == ("sensor_msgs/msg/JointState", "cdr")
+    from fivebar_common import cdr
+    t0, T = s["t_start"], s["duration"]
+    lo, hi = int(round(t0 * 1e9)), int(round((t0 + T) * 1e9))
+
+    def in_plan(payloads):
+        return [b for b in payloads if lo <= cdr.Reader(b).time() <= hi]
+    got = in_plan([b for _, b in c.got["/joint_states"]])
+    stamps = [cdr.Reader(b).time() for b in got]
+    # every period of the plan, in order (the tick of t = 0 repeats while the drives wait)
+    assert all(a <= b for a, b in zip(stamps, stamps[1:]))
+    assert sorted(set(stamps)) == list(range(lo, hi + 1, 1_000_000))
+    recorded = in_plan(_recorded(live_run["rec"], "/joint_states"))
+    assert got == recorded
+    live = [json.loads(b) for _, b in c.got["/fivebar/live"]]
+    during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= T]
+    assert len(during) >= 0.9 * 50 * T
+    assert max(x["error"] for x in during) <= 10e-6
+    assert during[0]["kappa2"] > 0 > during[-1]["kappa2"]
+
+
+@pytest.mark.ros
+@pytest.mark.realtime
+def test_the_page_draws_the_published_joint_positions(live_run, paper):
+    """Our page in headless Chromium during the run: at six instants spread over the plan, the
+    joints it drew (screen pixels) are within one pixel of those the published joint states give
+    through the forward chain; its screenshot is kept."""
+    if live_run["shown"] is None:
+        pytest.skip(live_run["browser"][1])
+    from fivebar_common import cdr
+    shown = live_run["shown"]
+    assert shown["topic"] == "/fivebar/live" and shown["samples"] > 50
+    states = {}
+    for b in _recorded(live_run["rec"], "/joint_states"):
+        t, names, q, _, _ = cdr.decode_joint_state(b)
+        states[t] = dict(zip(names, q))
+    drawn = [f for f in shown["drawn"] if 0.0 <= f["t"] <= 2.0]
+    assert len(drawn) >= 20
+    for f in (drawn[int(i)] for i in np.linspace(0, len(drawn) - 1, 6)):
+        a, b, c, d, e, f_ = f["ctm"]
+        want = [(a * x + c * y + e, b * x + d * y + f_)
+                for x, y in _joints_from_states(paper, states[int(round(f["t"] * 1e9))])]
+        assert np.max(np.abs(np.array(f["px"]) - np.array(want))) <= 1.0, (f, want)
+    shot = live_run["shot"]
+    assert shot.stat().st_size > 10_000
+    print(f"screenshot: {shot}")
