@@ -32,10 +32,13 @@ def segments_of(pid: int) -> set:
             if target.startswith(SHM + "/fastrtps_"):
                 found.add(target[:-3] if target.endswith("_el") else target)
         with open(f"/proc/{pid}/maps") as f:
-            for line in f:
-                path = line.rsplit(None, 1)[-1] if "/dev/shm/fastrtps_" in line else ""
-                if path.startswith(SHM + "/fastrtps_"):
-                    found.add(path)
+            maps = f.read()
+        mark = " " + SHM + "/fastrtps_"         # a mapped file's path ends its line
+        i = maps.find(mark)
+        while i >= 0:
+            end = maps.find("\n", i)
+            found.add(maps[i + 1:end if end >= 0 else None].rstrip())
+            i = maps.find(mark, i + 1)
     except OSError:
         pass
     return found
