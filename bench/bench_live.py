@@ -1,6 +1,8 @@
 """What the live view costs the drives: case D through `fivebar run --record` (three processes +
-recorder), each mode --repeat times without the live view, with it and no client, and with it
-and one protocol client subscribed to every channel (`--foxglove 0`), in turn, on this host.
+recorder), each mode --repeat times, in turn: without the live view; with it (`--foxglove 0`) and
+no client; with one protocol client subscribed to the channels the shipped layout shows
+(config/foxglove_layout.json: what a Foxglove user with our layout reads); with one subscribed to
+every channel (the command windows and setpoints too: readers on lockstep's critical path).
 
 Realtime at 1 kHz: underruns and the servo loop's period lateness p99 (us). Lockstep: the
 real-time factor. Printed per run, then the medians and their ratio to the run without (the
@@ -23,8 +25,16 @@ import numpy as np
 BIN = os.path.dirname(sys.executable)
 
 
-def client(url, stop, counts):
-    """Subscribe to every channel; count the messages until the server closes."""
+def layout_topics():
+    """The topics config/foxglove_layout.json shows."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    with open(os.path.join(here, "..", "config", "foxglove_layout.json")) as f:
+        return set(re.findall(r'"(/[a-z_/]+)(?:\.|")', f.read()))
+
+
+def client(url, stop, counts, topics):
+    """Subscribe to the channels of topics (None: every channel); count the messages until the
+    server closes."""
     import struct
 
     from websockets.sync.client import connect
@@ -40,7 +50,8 @@ def client(url, stop, counts):
             if isinstance(m, str):
                 d = json.loads(m)
                 if d["op"] == "advertise":
-                    new = [c for c in d["channels"] if c["id"] not in subs.values()]
+                    new = [c for c in d["channels"] if c["id"] not in subs.values()
+                           and (topics is None or c["topic"] in topics)]
                     ids = range(len(subs) + 1, len(subs) + 1 + len(new))
                     subs.update({i: c["id"] for i, c in zip(ids, new)})
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": [
@@ -50,7 +61,7 @@ def client(url, stop, counts):
                 counts[sid] = counts.get(sid, 0) + 1
 
 
-VARIANTS = ("no view", "view, no client", "view + client")
+VARIANTS = ("no view", "view, no client", "layout client", "all-channel client")
 
 
 def one(mode, variant, domain):
@@ -65,13 +76,14 @@ def one(mode, variant, domain):
         with open(log, "w") as f:
             p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=f, text=True, env=env)
         counts, stop, th = {}, threading.Event(), None
-        if variant == "view + client":
+        if variant.endswith("client") and variant != "view, no client":
+            topics = layout_topics() if variant == "layout client" else None
             end = time.monotonic() + 60
             while time.monotonic() < end:
                 m = re.search(r"live view on (ws://\S+)", open(log).read())
                 if m:
-                    th = threading.Thread(target=client, args=(m.group(1), stop, counts),
-                                          daemon=True)
+                    th = threading.Thread(target=client, args=(m.group(1), stop, counts,
+                                                               topics), daemon=True)
                     th.start()
                     break
                 time.sleep(0.05)
@@ -98,7 +110,7 @@ def main():
             for variant in VARIANTS:
                 r = one(mode, variant, a.domain_id)
                 rows.setdefault((mode, variant), []).append(r)
-                print(f"{mode:9s} {variant:15s} run {k + 1}: "
+                print(f"{mode:9s} {variant:18s} run {k + 1}: "
                       f"underruns {r[0]}, lateness p99 {r[1]:.0f} us, real-time factor "
                       f"{r[2]:.3f}, {r[3]} messages to the client", flush=True)
     for mode, col, what in (("realtime", 1, "lateness p99 (us)"),

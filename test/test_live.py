@@ -56,6 +56,31 @@ def test_series_follows_the_plan_and_the_linkage(doc_d, paper):
     assert s["error"] == pytest.approx(math.hypot(cp[0], 0.25 - cp[1]), rel=1e-12)
 
 
+def test_series_takes_c_from_the_joint_states_through_the_crossing(doc_d, paper):
+    """Joint states along the plan (link angles and passive joints of the IK of C_plan): C by leg
+    1's chain to 1e-12 m; without the passive joints, by the assembly mode nearest the
+    extrapolation of the last two C's, which follows C through the type 2 crossing (left to
+    right) to 1e-9 m; the torques from the efforts."""
+    from fivebar_dynamics.kinematics import base_points, leg_point
+    (ax, ay), (ex, ey) = base_points(paper)
+    with_b, without_b = LiveSeries(), LiveSeries()
+    for ls in (with_b, without_b):
+        ls.set_plan(doc_d)
+    traj = with_b.traj
+    for k in range(0, 2001, 20):
+        c = traj.c_jet(traj.plan_time(k * 1e-3), 0)
+        x, y = float(c[0][0]), float(c[1][0])
+        (bx, by), (dx, dy) = leg_point(paper, 1, x, y), leg_point(paper, 2, x, y)
+        qa, qe = math.atan2(by - ay, bx - ax), math.atan2(dy - ey, dx - ex)
+        jb = math.atan2(y - by, x - bx) - qa
+        s = with_b.from_joint_state(k * 1_000_000, ["motor_1", "motor_2", "joint_a", "joint_b"],
+                                    [0.0, 0.0, qa, jb], [1.5, -2.5, 0.0, 0.0])
+        assert np.hypot(s["C"][0] - x, s["C"][1] - y) < 1e-12 and s["tau"] == [1.5, -2.5]
+        s = without_b.from_joint_state(k * 1_000_000, ["joint_a", "joint_e"], [qa, qe], [])
+        assert np.hypot(s["C"][0] - x, s["C"][1] - y) < 1e-9, k
+    assert without_b.last_c[0] == pytest.approx(-0.1, abs=1e-9)
+
+
 def test_the_shipped_layout_is_the_generated_one():
     """config/foxglove_layout.json is live_layout's output, and each topic it shows is one the
     suite publishes (or the live view's /fivebar/live)."""
@@ -154,18 +179,16 @@ def _joints_from_states(p, q):
     return [a, b, c1, d, e]
 
 
-@pytest.fixture(scope="module")
-def live_run(tmp_path_factory):
-    """One realtime case D run, recorded, with its live view (`fivebar run --foxglove 0`) and
-    the protocol client and (where the browser can be had) our page connected to it."""
+def _watched_run(tmp, mode, page):
+    """A case D run in mode, recorded, with its live view (`fivebar run --foxglove 0`), the
+    protocol client and (page, where the browser can be had) our page connected to it."""
     from rosutil import Proc, domain_id, fivebar_cmd
-    tmp = tmp_path_factory.mktemp("live")
-    browser = _browser()
+    browser = _browser() if page else (None, "no page asked for")
     d = domain_id()
     rec = tmp / "run.mcap"
-    run = Proc(fivebar_cmd("run", "--case", "D", "--mode", "realtime", "--record", str(rec),
-                           "--foxglove", "0", "--json", "--domain-id", str(d), "--timeout",
-                           "150"), d, log=str(tmp / "run.log"))
+    run = Proc(fivebar_cmd("run", "--case", "D", "--mode", mode, "--record", str(rec),
+                           "--foxglove", "0", "--json", "--digest", "--domain-id", str(d),
+                           "--timeout", "150"), d, log=str(tmp / "run.log"))
     found = {}
 
     def ready():
@@ -179,10 +202,10 @@ def live_run(tmp_path_factory):
     assert found, run.output()[-3000:]
     client = Client(found["ws"])
     client.start()
-    page = None
+    shown = view = None
     if browser[0] is not None:
         e = dict(os.environ, CHROMIUM=browser[0], PLAYWRIGHT_CORE=browser[1])
-        page = subprocess.Popen(["node", os.path.join(HERE, "live_page.js"), found["page"],
+        view = subprocess.Popen(["node", os.path.join(HERE, "live_page.js"), found["page"],
                                  str(tmp / "live_page.png"), "2.0", "120000"], env=e,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -190,14 +213,19 @@ def live_run(tmp_path_factory):
     finally:
         out = run.stop()
     client.join(30)
-    shown = None
-    if page is not None:
-        so, se = page.communicate(timeout=150)
-        assert page.returncode == 0, se[-3000:]
+    if view is not None:
+        so, se = view.communicate(timeout=150)
+        assert view.returncode == 0, se[-3000:]
         shown = json.loads(so)
     summary = json.loads(out[out.index("\n{") + 1:]) if "\n{" in out else None
     return dict(rc=run.p.returncode, log=out, summary=summary, client=client, rec=rec,
                 shown=shown, browser=browser, shot=tmp / "live_page.png")
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory):
+    """Realtime, with the page."""
+    return _watched_run(tmp_path_factory.mktemp("live"), "realtime", True)
 
 
 @pytest.mark.ros
@@ -225,8 +253,15 @@ def test_a_client_receives_every_joint_state_of_the_plan(live_run):
     # every period of the plan, in order (the tick of t = 0 repeats while the drives wait)
     assert all(a <= b for a, b in zip(stamps, stamps[1:]))
     assert sorted(set(stamps)) == list(range(lo, hi + 1, 1_000_000))
-    recorded = in_plan(_recorded(live_run["rec"], "/joint_states"))
-    assert got == recorded
+    # byte for byte the recorder's, stamp by stamp (how often the waiting tick came before
+    # each reader matched differs)
+
+    def by_stamp(payloads):
+        out = {}
+        for b in payloads:
+            out.setdefault(cdr.Reader(b).time(), set()).add(b)
+        return out
+    assert by_stamp(got) == by_stamp(in_plan(_recorded(live_run["rec"], "/joint_states")))
     live = [json.loads(b) for _, b in c.got["/fivebar/live"]]
     during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= T]
     assert len(during) >= 0.9 * 50 * T
@@ -259,3 +294,25 @@ def test_the_page_draws_the_published_joint_positions(live_run, paper):
     shot = live_run["shot"]
     assert shot.stat().st_size > 10_000
     print(f"screenshot: {shot}")
+
+
+@pytest.mark.ros
+def test_in_lockstep_the_view_polls_the_states_and_changes_nothing(tmp_path, case_d_recording):
+    """Lockstep with a client on every channel: the run is the recorded case D run bit for bit
+    (its digest), the client gets joint states taken at the poll's pace (fewer than the plan's
+    2001, in order) and /fivebar/live through the crossing within 10 um."""
+    from fivebar_common import cdr
+    r = _watched_run(tmp_path, "lockstep", False)
+    assert r["rc"] == 0, r["log"][-3000:]
+    s = r["summary"]
+    assert s["joint_states_digest"] == case_d_recording[1]["joint_states_digest"]
+    assert s["reached_goal"]
+    c = r["client"]
+    assert c.error is None, c.error
+    stamps = [cdr.Reader(b).time() for _, b in c.got["/joint_states"]]
+    assert all(a <= b for a, b in zip(stamps, stamps[1:]))     # the tick of t = 0 repeats
+    assert 10 <= len({t for t in stamps if t <= 2_000_000_000}) < 2001
+    live = [json.loads(b) for _, b in c.got["/fivebar/live"]]
+    during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= 2.0]
+    assert during and max(x["error"] for x in during) <= 10e-6
+    assert during[0]["kappa2"] > 0 > during[-1]["kappa2"]

@@ -328,14 +328,11 @@ def end_effector_from_joints(p, js, passive, start_mode) -> tuple:
     joints C = B + L2 (cos psi_1, sin psi_1) exactly; without them, of the two assembly modes
     the one continuous with the last two samples (the first sample: `start_mode`), so that C is
     tracked through each type 2 crossing."""
-    from fivebar_dynamics.kinematics import base_points, dk
+    from fivebar_dynamics.kinematics import chain_c, dk
     keys = sorted(js)
     q = np.array([js[k][0][2:4] for k in keys], dtype=float)
     if passive and all(k in passive for k in keys):
-        (ax, ay), _ = base_points(p)
-        psi1 = q[:, 0] + np.array([passive[k][0] for k in keys])
-        bx, by = ax + p.L1 * np.cos(q[:, 0]), ay + p.L1 * np.sin(q[:, 0])
-        C = np.column_stack([bx + p.L2 * np.cos(psi1), by + p.L2 * np.sin(psi1)])
+        C = np.column_stack(chain_c(p, q[:, 0], np.array([passive[k][0] for k in keys])))
         how = "joint_states: link encoders and passive joints (joint_a, joint_b), exact"
     else:
         try:

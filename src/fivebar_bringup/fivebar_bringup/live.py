@@ -5,8 +5,9 @@ that serves the robot's topics as they are published, and a page of our own besi
   /diagnostics) is served as it is on the wire: schema ros2msg, encoding cdr, log time the sim
   time (use_sim_time, as in our recordings), so that a live view and the playback of a recording
   are the same. The server broadcasts the sim time (capability time).
-- /fivebar/live (JSON, schema live_series.SCHEMA, at `rate` Hz of sim time): the derived series,
-  kappa_2, tracking error, the linkage's joints, the torques and the drives' status.
+- /fivebar/live (JSON, schema live_series.SCHEMA, at `rate` Hz of sim time): the derived series
+  of the joint states, kappa_2, tracking error, the linkage's joints, the torques and the drives'
+  status.
 - The page (share/fivebar_bringup/web/index.html) on http://HOST:PORT+1/ draws the linkage and the
   error and torque traces from /fivebar/live over the same WebSocket protocol.
 
@@ -26,6 +27,7 @@ import foxglove
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from fivebar_common import cdr
 from fivebar_common.ros_interface import PASSIVE_OBSERVERS, PROGRESS_TOPIC
@@ -51,8 +53,13 @@ SUITE_TOPICS = {
     "fivebar/joint_command": ("trajectory_msgs/msg/JointTrajectory", False),
     "fivebar/feedforward": ("trajectory_msgs/msg/JointTrajectory", False),
 }
+# the drives' per-period streams: in lockstep the latest of each is taken every POLL_S of wall
+# time (a reader that takes every message of them, even a bare rclpy one, costs lockstep about
+# 40 % of its speed on 2 cores: bench/bench_live.py); in realtime each message is served
+PER_PERIOD = ("joint_states", "fivebar/end_effector")
+POLL_S = 0.02
 # what /fivebar/live is derived from
-DERIVED_FROM = ("fivebar/end_effector", "joint_states", "fivebar/plan", "/diagnostics")
+DERIVED_FROM = ("joint_states", "fivebar/plan", "/diagnostics")
 BACKLOG = 1 << 17           # messages per client: two minutes of joint states at 1 kHz
 DRIVES_STATUS = ": harmonic drives"
 
@@ -96,7 +103,8 @@ class LiveView(Node):
     reads each while a client subscribes to it."""
 
     def __init__(self, namespace="", host="127.0.0.1", port=DEFAULT_PORT, page_port=None,
-                 rate=50.0):
+                 rate=50.0, mode=None):
+        """mode: the drives' (lockstep or realtime; None: as their diagnostics say)."""
         super().__init__(PASSIVE_OBSERVERS[0], namespace=namespace,
                          parameter_overrides=[Parameter("use_sim_time", value=True)])
         self.ns = self.get_namespace()
@@ -112,9 +120,14 @@ class LiveView(Node):
                                    data=json.dumps(SCHEMA).encode()))
         self.series = LiveSeries()
         self.every_ns = int(round(1e9 / rate))
-        self.next_live = self.next_js = 0
+        self.next_live = 0
         self.channels, self.counts, self.schemas = {}, {}, {}
-        self.readers, self.subs = {}, {}     # topic -> how to read it; its reader while followed
+        self.readers = {}           # topic -> how to read it
+        self.subs = {}              # topic -> (polled, its reader) while followed
+        self.mode = mode
+        self.per_period = {self.resolve_topic_name(t) for t in PER_PERIOD}
+        # the readers that are polled: on a node of their own, outside the executor
+        self.poller = Node(PASSIVE_OBSERVERS[1], namespace=namespace)
         self.derived_from = {self.resolve_topic_name(t) for t in DERIVED_FROM}
         self.page = self.page_url = None
         if page_port is not None:
@@ -129,6 +142,7 @@ class LiveView(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)     # sim time stands still until /clock
         self.create_timer(0.25, self.discover, clock=wall)
         self.create_timer(0.05, self._tick, clock=wall)
+        self.create_timer(POLL_S, self._poll, clock=wall)
         for name, (tname, latched) in SUITE_TOPICS.items():
             self._serve(self.resolve_topic_name(name), tname, latched)
         self.discover()
@@ -179,17 +193,33 @@ class LiveView(Node):
 
     def _follow(self):
         """Read a topic while some client subscribes to its channel (or to /fivebar/live, for
-        those it derives from): a reader of the per-period streams costs the drives' writers
-        (lockstep runs about a third slower with one), so none is kept that nobody watches."""
-        wanted = self.wants.topics()
+        those it derives from), and /diagnostics always (the drives' mode): no reader is kept
+        that nobody watches. In lockstep the per-period streams are polled (PER_PERIOD)."""
+        wanted = self.wants.topics() | {"/diagnostics"}
         if self.live.topic in wanted:
             wanted |= set(self.derived_from)
         for topic, (cls, cb, qos) in self.readers.items():
-            sub = self.subs.get(topic)
-            if topic in wanted and sub is None:
-                self.subs[topic] = self.create_subscription(cls, topic, cb, qos, raw=True)
-            elif topic not in wanted and sub is not None:
-                self.destroy_subscription(self.subs.pop(topic))
+            polled = topic in self.per_period and self.mode == "lockstep"
+            old = self.subs.get(topic)
+            if old is not None and (topic not in wanted or old[0] != polled):
+                (self.poller if old[0] else self).destroy_subscription(old[1])
+                del self.subs[topic]
+            if topic in wanted and topic not in self.subs:
+                if polled:
+                    latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+                    sub = self.poller.create_subscription(cls, topic, cb, latest, raw=True)
+                else:
+                    sub = self.create_subscription(cls, topic, cb, qos, raw=True)
+                self.subs[topic] = (polled, sub)
+
+    def _poll(self):
+        """The latest message of each polled reader, if a new one came."""
+        for polled, sub in list(self.subs.values()):
+            if polled:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                if got is not None:
+                    sub.callback(got[0])
 
     def _server_for(self, topic, tname, ch):
         clock = self.get_clock()
@@ -210,8 +240,6 @@ class LiveView(Node):
     def _derived(self, topic, tname):
         """The feed of /fivebar/live that a topic gives, if any."""
         name = topic[len(self.ns.rstrip("/")):] if self.ns != "/" else topic
-        if tname == "geometry_msgs/msg/PointStamped" and name == "/fivebar/end_effector":
-            return self._on_ee
         if tname == "sensor_msgs/msg/JointState" and name == "/joint_states":
             return self._on_js
         if tname == "std_msgs/msg/String" and name == "/fivebar/plan":
@@ -220,23 +248,15 @@ class LiveView(Node):
             return self._on_diag
         return None
 
-    def _on_ee(self, data):
-        r = cdr.Reader(data)
-        t_ns = r.time()
+    def _on_js(self, data):
+        """A sample of /fivebar/live every 1/rate of sim time, from the joint state due."""
+        t_ns = cdr.Reader(data).time()
         if t_ns < self.next_live:
             return
         self.next_live = t_ns + self.every_ns
-        r.string()
-        x, y = r.raw_doubles(2)
-        self.live.log(self.series.sample(t_ns, x, y), log_time=self.get_clock().now().nanoseconds)
-
-    def _on_js(self, data):
-        t_ns = cdr.Reader(data).time()
-        if t_ns < self.next_js:
-            return
-        self.next_js = t_ns + self.every_ns
-        _, names, _, _, effort = cdr.decode_joint_state(data)
-        self.series.tau = [float(effort[names.index(m)]) for m in ("motor_1", "motor_2")]
+        _, names, q, _, effort = cdr.decode_joint_state(data)
+        self.live.log(self.series.from_joint_state(t_ns, names, q, effort),
+                      log_time=self.get_clock().now().nanoseconds)
 
     def _on_plan(self, data):
         from rclpy.serialization import deserialize_message
@@ -252,6 +272,10 @@ class LiveView(Node):
                     self.ns.rstrip("/") + "/")):
                 self.series.drives = {"level": int.from_bytes(st.level, "little"),
                                       "message": st.message}
+                mode = next((kv.value for kv in st.values if kv.key == "mode"), None)
+                if mode in ("lockstep", "realtime") and mode != self.mode:
+                    self.mode = mode
+                    self._follow()
 
     def close(self):
         """Stop serving: the page, then the WebSocket server."""
@@ -259,3 +283,4 @@ class LiveView(Node):
             self.page.shutdown()
             self.page.server_close()
         self.server.stop()
+        self.poller.destroy_node()

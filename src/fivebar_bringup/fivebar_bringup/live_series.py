@@ -1,18 +1,21 @@
 """The live view's derived series (no ROS): what a person watching a crossing wants next to the raw
-topics, computed from the end effector's C(t), the motor torques and the plan being followed.
+topics, computed from the joint states (C from the link encoders, the motor torques) and the plan
+being followed.
 
 One sample (a JSON object, the /fivebar/live channel of `fivebar watch --foxglove`) holds, at sim
 time t (s): C and the plan's C_plan (m), the tracking error |C - C_plan| (m), the type 2 measure
 kappa_2 (kinematics.type2_measure: dimensionless, the sine from BC to DC, zero on the singularity,
 its sign the assembly mode), the linkage's joints A, B, C, D, E (m, frame base), the motor
 torques (N m) and the drives' diagnostics (level 0 OK, 1 WARN, 2 ERROR, and message). Fields that
-need the plan are null until one is known.
+need the plan (C too: the robot's geometry comes with it) are null until one is known.
 """
 from __future__ import annotations
 
 import math
 
-from fivebar_dynamics.kinematics import KinematicsError, joint_positions, type2_measure
+from fivebar_common.ros_interface import MOTORS
+from fivebar_dynamics.kinematics import (KinematicsError, chain_c, dk, joint_positions,
+                                         type2_measure)
 from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
 
 LIVE_TOPIC = "fivebar/live"        # a channel of the live view only, not a ROS topic
@@ -25,7 +28,8 @@ SCHEMA = {
             "sec": {"type": "integer"}, "nsec": {"type": "integer"}}}}},
         "t": {"type": "number", "description": "sim time, s"},
         "plan_time": {"type": ["number", "null"], "description": "t - t_start of the plan, s"},
-        "C": {"type": "array", "items": {"type": "number"}, "description": "end effector, m"},
+        "C": {"type": ["array", "null"], "items": {"type": "number"},
+              "description": "end effector from the joint states, m"},
         "C_plan": {"type": ["array", "null"], "items": {"type": "number"},
                    "description": "the plan's end effector at t, m"},
         "error": {"type": ["number", "null"], "description": "|C - C_plan|, m"},
@@ -49,6 +53,7 @@ class LiveSeries:
         self.plan_id = None
         self.tau = None
         self.drives = None
+        self.last_c = self.prev_c = None
 
     def set_plan(self, doc: dict):
         """The plan document now followed (fivebar/plan); MessageError if it is not valid."""
@@ -56,17 +61,50 @@ class LiveSeries:
         traj, t_start, _, plan_id = trajectory_from_document(doc, p)
         self.p, self.traj, self.t_start, self.plan_id = p, traj, t_start, plan_id
 
-    def sample(self, t_ns: int, x: float, y: float) -> dict:
-        """The sample of C = (x, y) at t_ns (ns of sim time)."""
-        t = t_ns * 1e-9
-        s = {"header": {"stamp": {"sec": t_ns // 10**9, "nsec": t_ns % 10**9}}, "t": t,
-             "plan_time": None, "C": [x, y], "C_plan": None, "error": None, "kappa2": None,
-             "zero": 0.0, "points": None, "tau": self.tau, "drives": self.drives}
-        if self.traj is None:
-            return s
+    def _plan_c(self, t: float) -> list:
+        """The plan's C at sim time t (its start before it, its goal after it)."""
         tp = min(max(t - self.t_start, 0.0), self.traj.T)
         c = self.traj.c_jet(self.traj.plan_time(tp), 0)
-        cp = [float(c[0][0]), float(c[1][0])]
+        return [float(c[0][0]), float(c[1][0])]
+
+    def from_joint_state(self, t_ns: int, names, position, effort) -> dict:
+        """The sample of a joint state: the motor torques from its efforts; C by leg 1's chain
+        (joint_a and the passive joint_b: exact), else from joint_a, joint_e in the assembly mode
+        nearest the extrapolation of the last two C's (kinematics.dk: through a type 2 crossing
+        too), once the robot is known (the plan)."""
+        at = {n: i for i, n in enumerate(names)}
+        if len(effort) == len(names) and all(m in at for m in MOTORS):
+            self.tau = [float(effort[at[m]]) for m in MOTORS]
+        x = y = None
+        if self.p is not None and "joint_a" in at:
+            qa = float(position[at["joint_a"]])
+            if "joint_b" in at:
+                x, y = chain_c(self.p, qa, float(position[at["joint_b"]]))
+            elif "joint_e" in at:
+                qe = float(position[at["joint_e"]])
+                try:
+                    both = [dk(self.p, qa, qe, m) for m in ("left", "right")]
+                except KinematicsError:
+                    both = []
+                if both:
+                    last, prev = self.last_c, self.prev_c
+                    guess = (self._plan_c(t_ns * 1e-9) if last is None else last if prev is None
+                             else (2 * last[0] - prev[0], 2 * last[1] - prev[1]))
+                    x, y = min(both, key=lambda c: math.hypot(c[0] - guess[0], c[1] - guess[1]))
+        if x is not None:
+            self.prev_c, self.last_c = self.last_c, (x, y)
+        return self.sample(t_ns, x, y)
+
+    def sample(self, t_ns: int, x, y) -> dict:
+        """The sample of C = (x, y) (None: not known) at t_ns (ns of sim time)."""
+        t = t_ns * 1e-9
+        s = {"header": {"stamp": {"sec": t_ns // 10**9, "nsec": t_ns % 10**9}}, "t": t,
+             "plan_time": None, "C": None if x is None else [x, y], "C_plan": None,
+             "error": None, "kappa2": None, "zero": 0.0, "points": None, "tau": self.tau,
+             "drives": self.drives}
+        if self.traj is None or x is None:
+            return s
+        cp = self._plan_c(t)
         s.update(plan_time=t - self.t_start, C_plan=cp,
                  error=math.hypot(x - cp[0], y - cp[1]),
                  kappa2=float(type2_measure(self.p, x, y)))

@@ -58,7 +58,7 @@ PROGRESS_STREAMS = ("joint_states", "fivebar/end_effector")
 # observers that the drives' first period never waits for (wait_for_subscribers counts the
 # others): the live view, which may start before the run's recorder and must not start the
 # drives before it has subscribed
-PASSIVE_OBSERVERS = ("fivebar_live_view",)
+PASSIVE_OBSERVERS = ("fivebar_live_view", "fivebar_live_view_poll")
 
 
 def status_namespace(status_name: str) -> str:

@@ -183,6 +183,18 @@ def dk(p: RobotParams, q1, q2, assembly: str = "left"):
     return _circle_point(bx, by, ddx, ddy, p.L2, p.L3, sg, what)
 
 
+def chain_c(p: RobotParams, q1, rel_b):
+    """C from leg 1's link angle q_1 and its passive joint rel_b = psi_1 - q_1 (joint_b):
+    C = B + L2 (cos psi_1, sin psi_1), exact, with no assembly mode to choose. Floats or
+    arrays."""
+    cos = np.cos if isinstance(q1, np.ndarray) else math.cos
+    sin = np.sin if isinstance(q1, np.ndarray) else math.sin
+    (ax, ay), _ = base_points(p)
+    psi1 = q1 + rel_b
+    bx, by = ax + p.L1 * cos(q1), ay + p.L1 * sin(q1)
+    return bx + p.L2 * cos(psi1), by + p.L2 * sin(psi1)
+
+
 def joint_positions(p: RobotParams, x, y):
     """A, B, C, D, E for C = (x, y) in the working mode (each a pair)."""
     A, E = base_points(p)

@@ -401,7 +401,8 @@ def live_view(args, ns, ex):
     port = args.foxglove
     try:
         view = LiveView(namespace=f"/{ns}" if ns else "", host=args.foxglove_host, port=port,
-                        page_port=port + 1 if port else 0, rate=args.live_rate)
+                        page_port=port + 1 if port else 0, rate=args.live_rate,
+                        mode=getattr(args, "mode", None))
     except (RuntimeError, OSError) as e:         # the port is taken, the address not ours
         raise UsageError(f"--foxglove {port} on {args.foxglove_host}: cannot serve: {e}") \
             from None
