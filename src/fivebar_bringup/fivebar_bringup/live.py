@@ -30,7 +30,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import PASSIVE_OBSERVERS, PROGRESS_TOPIC
+from fivebar_common.ros_interface import (DRIVES_STATUS, PASSIVE_OBSERVERS, PROGRESS_TOPIC,
+                                          status_namespace)
 from fivebar_dynamics.plan_document import parse_document
 
 from . import mcap_io
@@ -61,7 +62,6 @@ POLL_S = 0.02
 # what /fivebar/live is derived from
 DERIVED_FROM = ("joint_states", "fivebar/plan", "/diagnostics")
 BACKLOG = 1 << 17           # messages per client: two minutes of joint states at 1 kHz
-DRIVES_STATUS = ": harmonic drives"
 
 
 def page_dir() -> str:
@@ -121,8 +121,8 @@ class LiveView(Node):
         self.series = LiveSeries()
         self.every_ns = int(round(1e9 / rate))
         self.next_live = 0
-        self.channels, self.counts, self.schemas = {}, {}, {}
-        self.readers = {}           # topic -> how to read it
+        self.schemas = {}
+        self.readers = {}           # topic served -> how to read it
         self.subs = {}              # topic -> (polled, its reader) while followed
         self.mode = mode
         self.per_period = {self.resolve_topic_name(t) for t in PER_PERIOD}
@@ -167,7 +167,7 @@ class LiveView(Node):
         """Serve each topic of the robot not served yet (its publishers' QoS: latched topics
         are read transient local, best-effort ones best effort)."""
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.channels or not types or not robot_topic(topic, self.ns):
+            if topic in self.readers or not types or not robot_topic(topic, self.ns):
                 continue
             if topic.endswith("/" + PROGRESS_TOPIC) or topic == "/clock":
                 continue
@@ -185,8 +185,6 @@ class LiveView(Node):
         self.schemas[tname] = definition
         ch = foxglove.Channel(topic, message_encoding="cdr", schema=foxglove.Schema(
             name=tname, encoding="ros2msg", data=definition.encode()))
-        self.channels[topic] = ch
-        self.counts[topic] = 0
         self.readers[topic] = (cls, self._server_for(topic, tname, ch),
                                reader_qos(durable, reliable))
         self._follow()
@@ -223,11 +221,9 @@ class LiveView(Node):
 
     def _server_for(self, topic, tname, ch):
         clock = self.get_clock()
-        counts = self.counts
         derived = self._derived(topic, tname)
 
         def cb(data):
-            counts[topic] += 1
             ch.log(data, log_time=clock.now().nanoseconds)
             if derived is not None:
                 try:
@@ -239,14 +235,11 @@ class LiveView(Node):
 
     def _derived(self, topic, tname):
         """The feed of /fivebar/live that a topic gives, if any."""
-        name = topic[len(self.ns.rstrip("/")):] if self.ns != "/" else topic
-        if tname == "sensor_msgs/msg/JointState" and name == "/joint_states":
-            return self._on_js
-        if tname == "std_msgs/msg/String" and name == "/fivebar/plan":
-            return self._on_plan
-        if tname == "diagnostic_msgs/msg/DiagnosticArray" and topic == "/diagnostics":
-            return self._on_diag
-        return None
+        feeds = {("joint_states", "sensor_msgs/msg/JointState"): self._on_js,
+                 ("fivebar/plan", "std_msgs/msg/String"): self._on_plan,
+                 ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"): self._on_diag}
+        return next((f for (name, t), f in feeds.items()
+                     if t == tname and self.resolve_topic_name(name) == topic), None)
 
     def _on_js(self, data):
         """A sample of /fivebar/live every 1/rate of sim time, from the joint state due."""
@@ -267,9 +260,9 @@ class LiveView(Node):
     def _on_diag(self, data):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.serialization import deserialize_message
+        own = "" if self.ns == "/" else self.ns.rstrip("/")
         for st in deserialize_message(data, DiagnosticArray).status:
-            if st.name.endswith(DRIVES_STATUS) and (self.ns == "/" or st.name.startswith(
-                    self.ns.rstrip("/") + "/")):
+            if st.name.endswith(": " + DRIVES_STATUS) and status_namespace(st.name) == own:
                 self.series.drives = {"level": int.from_bytes(st.level, "little"),
                                       "message": st.message}
                 mode = next((kv.value for kv in st.values if kv.key == "mode"), None)

@@ -11,7 +11,8 @@ from trajectory_msgs.msg import JointTrajectory
 from std_msgs.msg import Header, String
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import PROGRESS_TOPIC, stamp_to_ns, status_namespace
+from fivebar_common.ros_interface import (DRIVES_STATUS, PROGRESS_TOPIC, stamp_to_ns,
+                                          status_namespace)
 
 from .analysis import commands_of, joint_states_digest
 from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM, sweep_of
@@ -148,7 +149,7 @@ class Monitor(Node):
             if status_namespace(st.name) != self._own_namespace():
                 continue            # another robot's node on the global /diagnostics
             vals = {kv.key: kv.value for kv in st.values}
-            if "harmonic drives" in st.name:
+            if DRIVES_STATUS in st.name:
                 d = dict(vals, message=st.message, level=int.from_bytes(st.level, "little")
                          if isinstance(st.level, bytes) else int(st.level))
                 if self.finished():

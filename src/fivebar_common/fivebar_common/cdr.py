@@ -116,11 +116,6 @@ class Reader:
             raise CdrError(f"{n} strings: too many")
         return [self.string() for _ in range(n)]
 
-    def raw_doubles(self, n):
-        """n doubles in a row (a fixed-size field, e.g. geometry_msgs/Point)."""
-        self._align(8)
-        return struct.unpack(f"<{n}d", self._take(8 * n))
-
     def doubles(self, limit=10_000_000):
         n = self.u32()
         if n > limit:

@@ -59,6 +59,8 @@ PROGRESS_STREAMS = ("joint_states", "fivebar/end_effector")
 # others): the live view, which may start before the run's recorder and must not start the
 # drives before it has subscribed
 PASSIVE_OBSERVERS = ("fivebar_live_view", "fivebar_live_view_poll")
+# the drives' status on /diagnostics is named '<node's full name>: DRIVES_STATUS'
+DRIVES_STATUS = "harmonic drives"
 
 
 def status_namespace(status_name: str) -> str:

@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import FRAME, PASSIVE_OBSERVERS, sec_to_ns
+from fivebar_common.ros_interface import DRIVES_STATUS, FRAME, PASSIVE_OBSERVERS, sec_to_ns
 from fivebar_common.ros_node import QOS_CLOCK, QOS_STATES, QOS_STREAM, sweep_of
 
 from . import drive_report as report
@@ -99,7 +99,7 @@ class DriveOutputs:
     def diagnostics(self):
         """The drives' status on /diagnostics (drive_report.status and values)."""
         n = self.n
-        name = f"{n.get_fully_qualified_name()}: harmonic drives"
+        name = f"{n.get_fully_qualified_name()}: {DRIVES_STATUS}"
         host = n.host
         if host is None:
             msg = (f"{n.lifecycle}: no plant (ros2 lifecycle set "
