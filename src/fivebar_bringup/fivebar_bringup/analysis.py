@@ -328,7 +328,7 @@ def end_effector_from_joints(p, js, passive, start_mode) -> tuple:
     joints C = B + L2 (cos psi_1, sin psi_1) exactly; without them, of the two assembly modes
     the one continuous with the last two samples (the first sample: `start_mode`), so that C is
     tracked through each type 2 crossing."""
-    from fivebar_dynamics.kinematics import chain_c, dk
+    from fivebar_dynamics.kinematics import chain_c, continuing_mode, dk
     keys = sorted(js)
     q = np.array([js[k][0][2:4] for k in keys], dtype=float)
     if passive and all(k in passive for k in keys):
@@ -344,9 +344,7 @@ def end_effector_from_joints(p, js, passive, start_mode) -> tuple:
         cur = 0 if start_mode == "left" else 1
         for i in range(len(keys)):
             if i >= 2:
-                guess = 2.0 * C[i - 1] - C[i - 2]
-                d = [np.sum((b[i] - guess) ** 2) for b in branches]
-                cur = int(np.argmin(d))
+                cur = continuing_mode([b[i] for b in branches], C[i - 1], C[i - 2])
             C[i] = branches[cur][i]
         how = ("joint_states: link encoders (joint_a, joint_e) by forward kinematics, the "
                "assembly mode tracked by continuity")

@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 
 from fivebar_common.ros_interface import MOTORS
-from fivebar_dynamics.kinematics import (KinematicsError, chain_c, dk, joint_positions,
-                                         type2_measure)
+from fivebar_dynamics.kinematics import (KinematicsError, chain_c, continuing_mode, dk,
+                                         joint_positions, type2_measure)
 from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
 
 LIVE_TOPIC = "fivebar/live"        # a channel of the live view only, not a ROS topic
@@ -45,7 +45,7 @@ SCHEMA = {
 
 
 class LiveSeries:
-    """Samples at sim time t from the latest end effector, torques, plan and drives' status."""
+    """Samples at sim time t from the latest joint state, the plan and the drives' status."""
 
     def __init__(self):
         self.p = self.traj = None
@@ -87,10 +87,8 @@ class LiveSeries:
                 except KinematicsError:
                     both = []
                 if both:
-                    last, prev = self.last_c, self.prev_c
-                    guess = (self._plan_c(t_ns * 1e-9) if last is None else last if prev is None
-                             else (2 * last[0] - prev[0], 2 * last[1] - prev[1]))
-                    x, y = min(both, key=lambda c: math.hypot(c[0] - guess[0], c[1] - guess[1]))
+                    last = self.last_c or self._plan_c(t_ns * 1e-9)
+                    x, y = both[continuing_mode(both, last, self.prev_c or last)]
         if x is not None:
             self.prev_c, self.last_c = self.last_c, (x, y)
         return self.sample(t_ns, x, y)

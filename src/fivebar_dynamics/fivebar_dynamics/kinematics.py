@@ -195,6 +195,15 @@ def chain_c(p: RobotParams, q1, rel_b):
     return bx + p.L2 * cos(psi1), by + p.L2 * sin(psi1)
 
 
+def continuing_mode(points, last, prev) -> int:
+    """Of C in each assembly mode (points, from dk), the index of the one nearest 2 last - prev,
+    the linear extrapolation of the last two C's: the mode that continues the motion, through a
+    type 2 crossing too (where the two modes meet)."""
+    gx, gy = 2.0 * last[0] - prev[0], 2.0 * last[1] - prev[1]
+    d = [(float(c[0]) - gx) ** 2 + (float(c[1]) - gy) ** 2 for c in points]
+    return d.index(min(d))
+
+
 def joint_positions(p: RobotParams, x, y):
     """A, B, C, D, E for C = (x, y) in the working mode (each a pair)."""
     A, E = base_points(p)
