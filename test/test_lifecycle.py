@@ -126,7 +126,10 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
     s = np.array([(stamp_to_ns(m.header.stamp) * 1e-9, *m.velocity[:2], *m.effort[:2])
                   for m in load(rec)[1]["joint_states"]])
     s = s[np.unique(s[:, 0], return_index=True)[1]]   # t = 0 is repeated until the start
-    assert len(s) > 1000 * (t_on + 0.9), "every state"
+    # every period from the first state the recorder took (its discovery may miss the first
+    # second or so: a realtime run does not wait for it) until after the activation
+    assert s[0, 0] < t_off - 0.1 and s[-1, 0] > t_on + 0.9, (s[0, 0], s[-1, 0])
+    assert np.all(np.abs(np.diff(s[:, 0]) - 1e-3) < 1e-9), "every state"
     # the transitions as the states show them: the servo loop applies each within a period or
     # two, the node's diagnostics report them at the last state it has published
     locked = np.all(s[:, 1:5] == 0.0, axis=1)

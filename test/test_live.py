@@ -179,6 +179,22 @@ def _joints_from_states(p, q):
     return [a, b, c1, d, e]
 
 
+def _two_free_ports():
+    """A port p such that p and p + 1 are free on loopback (the live view and its page)."""
+    import socket
+    for _ in range(50):
+        with socket.socket() as a:
+            a.bind(("127.0.0.1", 0))
+            p = a.getsockname()[1]
+            with socket.socket() as b:
+                try:
+                    b.bind(("127.0.0.1", p + 1))
+                except OSError:
+                    continue
+        return p
+    raise RuntimeError("no two adjacent free ports")
+
+
 def _watched_run(tmp, mode, page):
     """A case D run in mode, recorded, with its live view (`fivebar run --foxglove 0`), the
     protocol client and (page, where the browser can be had) our page connected to it."""
@@ -186,9 +202,20 @@ def _watched_run(tmp, mode, page):
     browser = _browser() if page else (None, "no page asked for")
     d = domain_id()
     rec = tmp / "run.mcap"
+    port, view = 0, None
+    if browser[0] is not None:
+        # the browser first, on a known port: the page is loaded as soon as it is served, before
+        # the plan starts, however long the browser takes to come up
+        port = _two_free_ports()
+        e = dict(os.environ, CHROMIUM=browser[0], PLAYWRIGHT_CORE=browser[1])
+        view = subprocess.Popen(["node", os.path.join(HERE, "live_page.js"),
+                                 f"http://127.0.0.1:{port + 1}/", str(tmp / "live_page.png"),
+                                 "2.0", "180000"], env=e,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert view.stdout.readline().strip() == "ready", view.communicate(timeout=60)
     run = Proc(fivebar_cmd("run", "--case", "D", "--mode", mode, "--record", str(rec),
-                           "--foxglove", "0", "--json", "--digest", "--domain-id", str(d),
-                           "--timeout", "150"), d, log=str(tmp / "run.log"))
+                           "--foxglove", str(port), "--json", "--digest", "--domain-id",
+                           str(d), "--timeout", "150"), d, log=str(tmp / "run.log"))
     found = {}
 
     def ready():
@@ -197,24 +224,24 @@ def _watched_run(tmp, mode, page):
             found["ws"], found["page"] = m.groups()
         return bool(m) or run.p.poll() is not None
     end = time.monotonic() + 60
-    while not ready() and time.monotonic() < end:
-        time.sleep(0.05)
-    assert found, run.output()[-3000:]
-    client = Client(found["ws"])
-    client.start()
-    shown = view = None
-    if browser[0] is not None:
-        e = dict(os.environ, CHROMIUM=browser[0], PLAYWRIGHT_CORE=browser[1])
-        view = subprocess.Popen(["node", os.path.join(HERE, "live_page.js"), found["page"],
-                                 str(tmp / "live_page.png"), "2.0", "120000"], env=e,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        while not ready() and time.monotonic() < end:
+            time.sleep(0.05)
+        assert found, run.output()[-3000:]
+        client = Client(found["ws"])
+        client.start()
         run.p.wait(180)
+    except BaseException:
+        if view is not None:
+            view.kill()
+            view.communicate()
+        raise
     finally:
         out = run.stop()
     client.join(30)
+    shown = None
     if view is not None:
-        so, se = view.communicate(timeout=150)
+        so, se = view.communicate(timeout=200)
         assert view.returncode == 0, se[-3000:]
         shown = json.loads(so)
     summary = json.loads(out[out.index("\n{") + 1:]) if "\n{" in out else None
@@ -284,8 +311,9 @@ def test_the_page_draws_the_published_joint_positions(live_run, paper):
     for b in _recorded(live_run["rec"], "/joint_states"):
         t, names, q, _, _ = cdr.decode_joint_state(b)
         states[t] = dict(zip(names, q))
-    drawn = [f for f in shown["drawn"] if 0.0 <= f["t"] <= 2.0]
-    assert len(drawn) >= 20
+    t0, T = live_run["summary"]["t_start"], live_run["summary"]["duration"]
+    drawn = [f for f in shown["drawn"] if t0 <= f["t"] <= t0 + T]
+    assert len(drawn) >= 20, (t0, T, shown["samples"], [f["t"] for f in shown["drawn"]])
     for f in (drawn[int(i)] for i in np.linspace(0, len(drawn) - 1, 6)):
         a, b, c, d, e, f_ = f["ctm"]
         want = [(a * x + c * y + e, b * x + d * y + f_)
