@@ -5,6 +5,7 @@ import contextlib
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import time
@@ -448,11 +449,12 @@ def test_a_killed_run_leaves_no_shared_memory_behind():
 
 
 @contextlib.contextmanager
-def _recorded_run(tmp_path, *args):
-    """A recorded `fivebar run ARGS --json` in a domain of its own, once its recorder has
-    matched: (the run's process, the recorder's pid, the run's stderr file)."""
+def _recorded_run(tmp_path, *args, where=None):
+    """A recorded `fivebar run ARGS --json` in a domain of its own (the file in where, default
+    tmp_path), once its recorder has matched: (the run's process, the recorder's pid, the run's
+    stderr file)."""
     d = domain_id()
-    rec, err = tmp_path / "run.mcap", tmp_path / "err.log"
+    rec, err = (where or tmp_path) / "run.mcap", tmp_path / "err.log"
     with open(err, "w") as fe:
         p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", *args, "--record", str(rec),
                               "--json", "--domain-id", str(d)],
@@ -517,16 +519,55 @@ def _stopped_once_the_streams_flow(recorder, err):
         os.kill(recorder, signal.SIGCONT)
 
 
+@contextlib.contextmanager
+def _slow_disk(tmp_path):
+    """A file system of its own (ext4 on a loop device) and a function that freezes it
+    (fsfreeze) until the block leaves: a writer to it blocks in write(2), as on a stalled disk,
+    while the rest of its process (the DDS threads that take the samples) runs on."""
+    img, mnt = tmp_path / "disk.img", tmp_path / "disk"
+    mnt.mkdir()
+    with open(img, "wb") as f:
+        f.truncate(256 << 20)
+    ok = all(shutil.which(c) for c in ("mkfs.ext4", "fsfreeze", "mount", "umount")) and \
+        subprocess.run(["mkfs.ext4", "-q", "-F", str(img)], capture_output=True).returncode == 0 \
+        and subprocess.run(["mount", "-o", "loop", str(img), str(mnt)],
+                           capture_output=True).returncode == 0
+    if not ok:
+        pytest.skip("cannot mount an ext4 image and freeze it here (needs root, mkfs.ext4, "
+                    "fsfreeze)")
+    frozen = []
+
+    @contextlib.contextmanager
+    def freeze():
+        subprocess.run(["fsfreeze", "-f", str(mnt)], check=True)
+        frozen.append(True)
+        try:
+            yield
+        finally:
+            subprocess.run(["fsfreeze", "-u", str(mnt)], check=True)
+            frozen.pop()
+    try:
+        yield mnt, freeze
+    finally:
+        if frozen:
+            subprocess.run(["fsfreeze", "-u", str(mnt)])
+        subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
 def test_a_recorder_lagging_at_the_plans_end_is_waited_for(tmp_path):
-    """The recorder is stopped 1 s into the streams of an 8 s plan, until 3 s after the plan has
-    ended: `fivebar run` waits for it to take the rest before stopping it (before: it was stopped
-    at once and its 3 s drain lost the tail). Before the recorder's duties and sweep ran from its
-    spinning loop, a continued recorder was seen taking nothing for 45-57 s (its events executor
-    dispatched no event, timers included): this test failed in 1 of 3 clean CI runs and 1 of 2
-    local runs."""
-    with _recorded_run(tmp_path, "--case", "D", "--duration", "8", "--crossing-times", "4",
-                       "--crossing-speeds", "0.1") as (p, recorder, err):
-        with _stopped_once_the_streams_flow(recorder, err):
+    """The recorder's disk stalls (frozen) 1 s into the streams of an 8 s plan, until 3 s after
+    the plan has ended: `fivebar run` waits for it to take the rest before stopping it (before: it
+    was stopped at once and its 3 s drain lost the tail), and the file holds every state. The
+    recorder lags, its DDS threads do not: a SIGSTOP of the whole process longer than Fast DDS's
+    shared-memory health check (1 s; rmw_fastrtps sets it under LOCALHOST) may lose its port for
+    good, and then the run says the recording is incomplete (exit 1): this test failed that way
+    in 2 of 3 full-suite runs when it used SIGSTOP."""
+    with _slow_disk(tmp_path) as (disk, freeze), \
+            _recorded_run(tmp_path, "--case", "D", "--duration", "8", "--crossing-times", "4",
+                          "--crossing-speeds", "0.1", where=disk) as (p, recorder, err):
+        assert wait_for(lambda: "following plan" in err.read_text(), 60)
+        time.sleep(1.0)
+        with freeze():
             assert wait_for(lambda: "finished at t = 8 s" in err.read_text(), 60)
             time.sleep(3.0)
         out = _communicate_or_fail(p, 200, err)
