@@ -213,14 +213,13 @@ def test_two_runs_in_one_domain_do_not_both_pass(tmp_path):
         assert a.returncode == 0, err_a[-3000:]            # refused: the first undisturbed
 
 
-def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
+def _two_robots_side_by_side(tmp_path, mode, case_d_recording):
     """`fivebar run --namespace robot1 --case D` and `--namespace robot2 --case B` at once in one
     domain, recorded: both reach their goals (0), neither counts the other's /diagnostics as a
     second source, each file holds only its robot's topics (and /diagnostics), each summary is
-    its own case, and robot1's joint states are those of case D run alone (digest) (before: both
-    exited 4, '6 publishers on /diagnostics', and the recorders took both robots). Realtime: by
-    hand, docs/measurements.md (two realtime suites starting at once on a loaded 2-core host can
-    underrun: seen in CI)."""
+    its own case, 0 underruns and 0 late commands; in lockstep robot1's joint states are those of
+    case D run alone (digest) (before: both exited 4, '6 publishers on /diagnostics', and the
+    recorders took both robots)."""
     from fivebar_bringup.analysis import analyze
     d = domain_id()
     runs = {}
@@ -229,7 +228,7 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
         err = open(tmp_path / f"{ns}.log", "w")
         runs[ns] = (subprocess.Popen(
             [os.path.join(BIN, "fivebar"), "run", "--case", case, "--namespace", ns,
-             "--mode", "lockstep", "--domain-id", str(d), "--record", str(rec), "--json",
+             "--mode", mode, "--domain-id", str(d), "--record", str(rec), "--json",
              "--digest"], stdout=subprocess.PIPE, stderr=err, text=True, env=env(d)),
             rec, case, err)
     for ns, (p, rec, case, err) in runs.items():
@@ -243,10 +242,27 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
         assert all(t.startswith(f"/{ns}/") or t == "/diagnostics" for t in topics), topics
         assert f"/{ns}/joint_states" in topics and f"/{ns}/clock" in topics
         assert int(s["sim"]["underruns"]) == 0 and int(s["sim"]["late_commands"]) == 0, s["sim"]
-        if case == "D":
+        if case == "D" and mode == "lockstep":
             alone = case_d_recording[1]
             assert s["joint_states_digest"] == alone["joint_states_digest"]
             assert s["joint_states_count"] == alone["joint_states_count"] == 2001
+        elif case == "D":
+            assert s["joint_states_count"] == 2001 and s["ee_error_max"] < 1e-6, s
+
+
+def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
+    _two_robots_side_by_side(tmp_path, "lockstep", case_d_recording)
+
+
+test_two_robots_side_by_side_in_one_domain.__doc__ = _two_robots_side_by_side.__doc__
+
+
+@pytest.mark.realtime
+@pytest.mark.alone
+def test_two_realtime_robots_side_by_side_in_one_domain(tmp_path):
+    """As in lockstep, in realtime (run with no other test beside: two realtime suites and their
+    recorders on a 2-core host): 0 underruns, 0 late commands, each its own robot."""
+    _two_robots_side_by_side(tmp_path, "realtime", None)
 
 
 def test_a_bag_of_two_robots_needs_a_namespace():

@@ -162,13 +162,12 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
             <= 1e-5)
 
 
-def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans):
+def _two_namespaced_launches(tmp_path, paper, plans, mode):
     """`ros2 launch ... namespace:=robot1 case:=D record:=A` and `namespace:=robot2 case:=B
-    record:=B` at once in one domain (lockstep; realtime by hand: docs/measurements.md): both
-    end 0 with their own goal reached, and each file analyses as its own case, with case D's
-    error of the offline plant (before: both watches exited 4, robot1 printed case B's
-    torques)."""
-    mode = "lockstep"
+    record:=B` at once in one domain: both end 0 with their own goal reached, and each file
+    analyses as its own case, with the drives' 0 underruns and 0 late commands, and case D's error
+    of the offline plant (lockstep: to 1e-12 m; realtime: the same curve within 1e-9 m) (before:
+    both watches exited 4, robot1 printed case B's torques)."""
     from fivebar_sim.simulate import SimConfig, simulate
     alone = simulate(paper, plans["D"], SimConfig()).summary["ee_error_max"]
     d = domain_id()
@@ -194,8 +193,11 @@ def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans):
             assert a.returncode == 0, a.stderr[-2000:]
             s = json.loads(a.stdout)
             assert s["case"] == case and s["reached_goal"], (ns, s["case"])
+            assert s["sim"]["mode"] == mode and s["sim"]["underruns"] == "0" and \
+                s["sim"]["late_commands"] == "0", s["sim"]
             if case == "D":             # as the offline plant gives it
-                assert s["ee_error_max"] == pytest.approx(alone, abs=1e-12)
+                assert s["ee_error_max"] == pytest.approx(
+                    alone, abs=1e-12 if mode == "lockstep" else 1e-9)
     finally:
         for p, _, _ in procs.values():      # a launch that did not end, with its nodes
             if p.poll() is None:
@@ -205,6 +207,20 @@ def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans):
                 except subprocess.TimeoutExpired:
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait()
+
+
+def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans):
+    _two_namespaced_launches(tmp_path, paper, plans, "lockstep")
+
+
+test_two_namespaced_launches_in_one_domain.__doc__ = _two_namespaced_launches.__doc__
+
+
+@pytest.mark.realtime
+@pytest.mark.alone
+def test_two_realtime_namespaced_launches_in_one_domain(tmp_path, paper, plans):
+    """As in lockstep, in realtime (with no other test beside)."""
+    _two_namespaced_launches(tmp_path, paper, plans, "realtime")
 
 
 @pytest.mark.realtime
