@@ -18,11 +18,11 @@ def plans(paper):
     return {c: build_plan(case_spec(c), paper) for c in ("A1", "A2", "B", "C", "D")}
 
 
-def _run_case_d(*extra):
+def _run_case_d(*extra, case="D"):
     import json
 
     from rosutil import fivebar
-    r = fivebar("run", "--case", "D", "--json", "--digest", *extra)
+    r = fivebar("run", "--case", case, "--json", "--digest", *extra)
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout)
 
@@ -40,6 +40,15 @@ def case_d_recording(tmp_path_factory):
 def case_d_live():
     """The summary of an unrecorded run: the digest from the run's own observer."""
     return _run_case_d()
+
+
+@pytest.fixture(scope="session")
+def alone_digests(case_d_recording):
+    """{case: (joint-state digest, count)} of lockstep runs alone: D (recorded) and B."""
+    b = _run_case_d(case="B")
+    d = case_d_recording[1]
+    return {"D": (d["joint_states_digest"], d["joint_states_count"]),
+            "B": (b["joint_states_digest"], b["joint_states_count"])}
 
 
 @pytest.fixture(scope="session")

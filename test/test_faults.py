@@ -213,12 +213,12 @@ def test_two_runs_in_one_domain_do_not_both_pass(tmp_path):
         assert a.returncode == 0, err_a[-3000:]            # refused: the first undisturbed
 
 
-def _two_robots_side_by_side(tmp_path, mode, case_d_recording):
+def _two_robots_side_by_side(tmp_path, mode, alone_digests):
     """`fivebar run --namespace robot1 --case D` and `--namespace robot2 --case B` at once in one
     domain, recorded: both reach their goals (0), neither counts the other's /diagnostics as a
     second source, each file holds only its robot's topics (and /diagnostics), each summary is
-    its own case, 0 underruns and 0 late commands; in lockstep robot1's joint states are those of
-    case D run alone (digest) (before: both exited 4, '6 publishers on /diagnostics', and the
+    its own case, 0 underruns and 0 late commands; in lockstep each robot's joint states are those
+    of its case run alone (digest) (before: both exited 4, '6 publishers on /diagnostics', and the
     recorders took both robots)."""
     from fivebar_bringup.analysis import analyze
     d = domain_id()
@@ -242,16 +242,14 @@ def _two_robots_side_by_side(tmp_path, mode, case_d_recording):
         assert all(t.startswith(f"/{ns}/") or t == "/diagnostics" for t in topics), topics
         assert f"/{ns}/joint_states" in topics and f"/{ns}/clock" in topics
         assert int(s["sim"]["underruns"]) == 0 and int(s["sim"]["late_commands"]) == 0, s["sim"]
-        if case == "D" and mode == "lockstep":
-            alone = case_d_recording[1]
-            assert s["joint_states_digest"] == alone["joint_states_digest"]
-            assert s["joint_states_count"] == alone["joint_states_count"] == 2001
+        if mode == "lockstep":
+            assert (s["joint_states_digest"], s["joint_states_count"]) == alone_digests[case]
         elif case == "D":
             assert s["joint_states_count"] == 2001 and s["ee_error_max"] < 1e-6, s
 
 
-def test_two_robots_side_by_side_in_one_domain(tmp_path, case_d_recording):
-    _two_robots_side_by_side(tmp_path, "lockstep", case_d_recording)
+def test_two_robots_side_by_side_in_one_domain(tmp_path, alone_digests):
+    _two_robots_side_by_side(tmp_path, "lockstep", alone_digests)
 
 
 test_two_robots_side_by_side_in_one_domain.__doc__ = _two_robots_side_by_side.__doc__

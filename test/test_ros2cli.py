@@ -162,11 +162,12 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
             <= 1e-5)
 
 
-def _two_namespaced_launches(tmp_path, paper, plans, mode):
+def _two_namespaced_launches(tmp_path, paper, plans, mode, alone_digests=None):
     """`ros2 launch ... namespace:=robot1 case:=D record:=A` and `namespace:=robot2 case:=B
     record:=B` at once in one domain: both end 0 with their own goal reached, and each file
     analyses as its own case, with the drives' 0 underruns and 0 late commands, and case D's error
-    of the offline plant (lockstep: to 1e-12 m; realtime: the same curve within 1e-9 m) (before:
+    of the offline plant (lockstep: to 1e-12 m, and each file's joint states those of its case run
+    alone, by digest; realtime: the same curve within 1e-9 m) (before:
     both watches exited 4, robot1 printed case B's torques)."""
     from fivebar_sim.simulate import SimConfig, simulate
     alone = simulate(paper, plans["D"], SimConfig()).summary["ee_error_max"]
@@ -198,6 +199,9 @@ def _two_namespaced_launches(tmp_path, paper, plans, mode):
             if case == "D":             # as the offline plant gives it
                 assert s["ee_error_max"] == pytest.approx(
                     alone, abs=1e-12 if mode == "lockstep" else 1e-9)
+            if alone_digests is not None:
+                assert (s["joint_states_digest"], s["joint_states_count"]) == \
+                    alone_digests[case], ns
     finally:
         for p, _, _ in procs.values():      # a launch that did not end, with its nodes
             if p.poll() is None:
@@ -209,8 +213,8 @@ def _two_namespaced_launches(tmp_path, paper, plans, mode):
                     p.wait()
 
 
-def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans):
-    _two_namespaced_launches(tmp_path, paper, plans, "lockstep")
+def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans, alone_digests):
+    _two_namespaced_launches(tmp_path, paper, plans, "lockstep", alone_digests)
 
 
 test_two_namespaced_launches_in_one_domain.__doc__ = _two_namespaced_launches.__doc__
