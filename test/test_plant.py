@@ -77,6 +77,28 @@ def test_rk4_convergence_order(paper):
     assert 12 < errs[0] / errs[1] < 20 and 12 < errs[1] / errs[2] < 20
 
 
+def test_the_plant_and_the_kinematics_share_one_ik(paper, rng):
+    """The kernels' elbows (vectors A->B, E->D of the plant's state) are kinematics.leg_point's,
+    bit for bit, over the workspace; out of reach, the kernel says which leg, and leg_point
+    raises."""
+    from fivebar_dynamics.kinematics import base_points, leg_point
+    from fivebar_sim.plant_kernels import _links
+    prm = pack(paper)
+    (ax, _), (ex, _) = base_points(paper)
+    n = 0
+    for x, y in rng.uniform([-0.3, 0.05], [0.3, 0.5], size=(2000, 2)):
+        st, px, py, rx, ry, qx, qy, sx, sy = _links(prm, x, y)
+        try:
+            (bx, by), (dx, dy) = leg_point(paper, 1, x, y), leg_point(paper, 2, x, y)
+        except KinematicsError:
+            assert st in (3, 4)
+            continue
+        n += 1
+        assert st == 0 and (px, py, rx, ry) == (bx - ax, by, x - bx, y - by)
+        assert (qx, qy, sx, sy) == (dx - ex, dy, x - dx, y - dy)
+    assert n > 1000
+
+
 def test_closure_exact_along_a_run(paper, plans):
     res = simulate(paper, plans["D"], SimConfig())
     from fivebar_dynamics.kinematics import joint_positions

@@ -46,12 +46,24 @@ def _first_bad(mask, x, y):
     return idx, float(xs), float(ys)
 
 
-def _circle_point(ox, oy, px, py, r_o, r_p, sigma, what):
-    """The point at distance r_o from O and r_p from P, on side sigma (+1 = left of O->P)."""
+def circle_point(ox, oy, px, py, r_o, r_p, sigma):
+    """The point at distance r_o from O and r_p from P, on side sigma (+1 = left of O->P): a
+    leg's elbow, the one IK of the suite (leg_point checks the reach first; the plant's kernels
+    compile this function with numba). Floats or arrays; P must be within reach of O, P != O."""
     dx = px - ox
     dy = py - oy
     d2 = dx * dx + dy * dy
-    d = _sqrt(d2)
+    d = np.sqrt(d2)
+    along = (r_o * r_o - r_p * r_p + d2) / (2.0 * d)
+    h = np.sqrt(np.maximum(r_o * r_o - along * along, 0.0))
+    ux = dx / d
+    uy = dy / d
+    return ox + along * ux - sigma * h * uy, oy + along * uy + sigma * h * ux
+
+
+def _circle_point(ox, oy, px, py, r_o, r_p, sigma, what):
+    """circle_point, or KinematicsError (what's message) where P is out of reach or on O."""
+    d = _sqrt((px - ox) ** 2 + (py - oy) ** 2)
     lo, hi = abs(r_o - r_p), r_o + r_p
     tol = 1e-12 * hi
     bad = (d > hi + tol) | (d < lo - tol) | (d == 0)
@@ -59,12 +71,10 @@ def _circle_point(ox, oy, px, py, r_o, r_p, sigma, what):
         idx, bx, by = _first_bad(bad, px, py)
         dd = float(np.ravel(d)[idx]) if isinstance(d, np.ndarray) else d
         raise KinematicsError(what(idx, bx, by, dd, lo, hi))
-    along = (r_o * r_o - r_p * r_p + d2) / (2.0 * d)
-    h2 = r_o * r_o - along * along
-    h = _sqrt(np.maximum(h2, 0.0) if isinstance(h2, np.ndarray) else max(h2, 0.0))
-    ux = dx / d
-    uy = dy / d
-    return ox + along * ux - sigma * h * uy, oy + along * uy + sigma * h * ux
+    bx, by = circle_point(ox, oy, px, py, r_o, r_p, sigma)
+    if not isinstance(bx, np.ndarray):
+        return float(bx), float(by)
+    return bx, by
 
 
 def leg_point(p: RobotParams, leg: int, x, y):

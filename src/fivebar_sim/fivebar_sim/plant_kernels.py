@@ -46,6 +46,7 @@ except ImportError:  # pragma: no cover - numba is in requirements; this keeps t
         return lambda f: f
 
 from fivebar_dynamics import harmonic_drive as hd
+from fivebar_dynamics import kinematics
 from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.params import RobotParams
 
@@ -148,20 +149,18 @@ def _motor_friction(prm, j, wa):
                      wa)
 
 
+_circle_point = njit(cache=True)(kinematics.circle_point)
+
+
 @njit(cache=True)
 def _elbow(ox, Lp, Ld, sg, x, y):
-    dx = x - ox
-    dy = y
-    d2 = dx * dx + dy * dy
-    d = math.sqrt(d2)
+    """The elbow of the leg on base joint (ox, 0) for C = (x, y), and whether C is strictly
+    within its reach."""
+    d = math.sqrt((x - ox) * (x - ox) + y * y)
     if not (d < Lp + Ld and d > abs(Lp - Ld)):
         return 0.0, 0.0, False
-    along = (Lp * Lp - Ld * Ld + d2) / (2.0 * d)
-    h2 = Lp * Lp - along * along
-    h = math.sqrt(h2) if h2 > 0.0 else 0.0
-    ux = dx / d
-    uy = dy / d
-    return ox + along * ux - sg * h * uy, along * uy + sg * h * ux, True
+    bx, by = _circle_point(ox, 0.0, x, y, Lp, Ld, sg)
+    return bx, by, True
 
 
 @njit(cache=True)
