@@ -107,6 +107,12 @@ CASES = [
     (["analyze", "{exists}", "--plot", "{exists}"], "--plot"),
     (["mcap", "recover", "{truncated}", "-o", "{exists}"],
      "exists: give --overwrite to replace it"),
+    (["mcap", "live", "{random}", "-o", "{exists}"], "exists: give --overwrite to replace it"),
+    (["mcap", "live", "{random}", "--live-rate", "0"],
+     "--live-rate 0.0 is invalid: must be a finite number > 0 and <= 1000"),
+    (["mcap", "live", "{random}", "-o", "{random}", "--overwrite"], "is the input"),
+    (["mcap", "live", "{random}", "-o", "{exists}x", "--overwrite"], "is not a readable MCAP"),
+    (["mcap", "live", "{exists}x", "-o", "{exists}y"], "cannot read"),
 ]
 
 

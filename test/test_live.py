@@ -344,3 +344,41 @@ def test_in_lockstep_the_view_polls_the_states_and_changes_nothing(tmp_path, cas
     during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= 2.0]
     assert during and max(x["error"] for x in during) <= 10e-6
     assert during[0]["kappa2"] > 0 > during[-1]["kappa2"]
+
+
+@pytest.mark.ros
+def test_a_recording_gets_the_live_series_for_playback(tmp_path, case_d_recording):
+    """`fivebar mcap live`: the copy holds every recorded message unchanged (topic, log and
+    publish time, sequence, bytes) and /fivebar/live at 50 Hz of the joint states' stamps, whose
+    C is the drives' own fivebar/end_effector at the same stamp (1e-9 m), within 10 um of the
+    plan, kappa_2 through 0 at the crossing; every topic of the shipped layout is in the copy."""
+    from mcap.reader import make_reader
+
+    from fivebar_bringup.live_layout import layout_json
+    from fivebar_common import cdr
+    rec, out = case_d_recording[0], tmp_path / "d.live.mcap"
+    r = subprocess.run([os.path.join(sys.prefix, "bin", "fivebar"), "mcap", "live", str(rec),
+                        "-o", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+
+    def messages(path):
+        with open(path, "rb") as f:
+            return [(ch.topic, ch.message_encoding, m.log_time, m.publish_time, m.sequence,
+                     m.data) for _, ch, m in make_reader(f).iter_messages(log_time_order=True)]
+    before, after = messages(rec), messages(out)
+    assert [m for m in after if m[0] != "/fivebar/live"] == before
+    live = [json.loads(m[5]) for m in after if m[0] == "/fivebar/live"]
+    assert all(m[1] == "json" for m in after if m[0] == "/fivebar/live")
+    ee = {cdr.Reader(m[5]).time(): m[5] for m in before if m[0] == "/fivebar/end_effector"}
+    stamps = [int(round(x["t"] * 1e9)) for x in live]
+    assert all(b - a == 20_000_000 for a, b in zip(stamps, stamps[1:]))
+    during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= 2.0]
+    assert len(during) == 101 and f"{len(live)} samples" in r.stdout
+    for x, t in zip(live, stamps):
+        if x["C"] is not None and t in ee:
+            px, py = struct.unpack_from("<2d", ee[t], len(ee[t]) - 24)
+            assert math.hypot(x["C"][0] - px, x["C"][1] - py) < 1e-9, x
+    assert max(x["error"] for x in during) <= 10e-6
+    assert during[0]["kappa2"] > 0 > during[-1]["kappa2"]
+    shown = set(re.findall(r'"(/[a-z_/]+)(?:\.|")', layout_json()))
+    assert shown <= {m[0] for m in after}, shown - {m[0] for m in after}

@@ -30,12 +30,11 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import (DRIVES_STATUS, PASSIVE_OBSERVERS, PROGRESS_TOPIC,
-                                          status_namespace)
+from fivebar_common.ros_interface import PASSIVE_OBSERVERS, PROGRESS_TOPIC
 from fivebar_dynamics.plan_document import parse_document
 
 from . import mcap_io
-from .live_series import LIVE_TOPIC, SCHEMA, LiveSeries
+from .live_series import LIVE_TOPIC, SCHEMA, LiveSeries, drives_of
 from .recorder import offered, reader_qos, robot_topic
 from .topic_tools import message_class
 
@@ -120,7 +119,6 @@ class LiveView(Node):
                                    data=json.dumps(SCHEMA).encode()))
         self.series = LiveSeries()
         self.every_ns = int(round(1e9 / rate))
-        self.next_live = 0
         self.schemas = {}
         self.readers = {}           # topic served -> how to read it
         self.subs = {}              # topic -> (polled, its reader) while followed
@@ -243,13 +241,9 @@ class LiveView(Node):
 
     def _on_js(self, data):
         """A sample of /fivebar/live every 1/rate of sim time, from the joint state due."""
-        t_ns = cdr.Reader(data).time()
-        if t_ns < self.next_live:
-            return
-        self.next_live = t_ns + self.every_ns
-        _, names, q, _, effort = cdr.decode_joint_state(data)
-        self.live.log(self.series.from_joint_state(t_ns, names, q, effort),
-                      log_time=self.get_clock().now().nanoseconds)
+        s = self.series.from_joint_state_cdr(data, self.every_ns)
+        if s is not None:
+            self.live.log(s, log_time=self.get_clock().now().nanoseconds)
 
     def _on_plan(self, data):
         from rclpy.serialization import deserialize_message
@@ -261,14 +255,12 @@ class LiveView(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.serialization import deserialize_message
         own = "" if self.ns == "/" else self.ns.rstrip("/")
-        for st in deserialize_message(data, DiagnosticArray).status:
-            if st.name.endswith(": " + DRIVES_STATUS) and status_namespace(st.name) == own:
-                self.series.drives = {"level": int.from_bytes(st.level, "little"),
-                                      "message": st.message}
-                mode = next((kv.value for kv in st.values if kv.key == "mode"), None)
-                if mode in ("lockstep", "realtime") and mode != self.mode:
-                    self.mode = mode
-                    self._follow()
+        drives = drives_of(deserialize_message(data, DiagnosticArray).status, own)
+        if drives is not None:
+            self.series.drives, mode = drives
+            if mode in ("lockstep", "realtime") and mode != self.mode:
+                self.mode = mode
+                self._follow()
 
     def close(self):
         """Stop serving: the page, then the WebSocket server."""

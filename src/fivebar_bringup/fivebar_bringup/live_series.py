@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import math
 
-from fivebar_common.ros_interface import MOTORS
+from fivebar_common import cdr
+from fivebar_common.ros_interface import DRIVES_STATUS, MOTORS, status_namespace
 from fivebar_dynamics.kinematics import (KinematicsError, chain_c, continuing_mode, dk,
                                          joint_positions, type2_measure)
 from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
@@ -44,10 +45,23 @@ SCHEMA = {
 }
 
 
+def drives_of(statuses, own: str):
+    """({level, message}, mode) of the drives' status of namespace own ("" for the root) among
+    /diagnostics statuses (rclpy's or a decoder's: level as bytes or int), or None."""
+    for st in statuses:
+        if st.name.endswith(": " + DRIVES_STATUS) and status_namespace(st.name) == own:
+            level = st.level
+            level = int.from_bytes(level, "little") if isinstance(level, bytes) else int(level)
+            mode = next((kv.value for kv in st.values if kv.key == "mode"), None)
+            return {"level": level, "message": st.message}, mode
+    return None
+
+
 class LiveSeries:
     """Samples at sim time t from the latest joint state, the plan and the drives' status."""
 
     def __init__(self):
+        self.next_ns = 0
         self.p = self.traj = None
         self.t_start = 0.0
         self.plan_id = None
@@ -66,6 +80,16 @@ class LiveSeries:
         tp = min(max(t - self.t_start, 0.0), self.traj.T)
         c = self.traj.c_jet(self.traj.plan_time(tp), 0)
         return [float(c[0][0]), float(c[1][0])]
+
+    def from_joint_state_cdr(self, data: bytes, every_ns: int):
+        """The sample of a serialized sensor_msgs/JointState, once every every_ns of the stamps
+        (the first at or after each step; None for the states between)."""
+        t_ns = cdr.Reader(data).time()
+        if t_ns < self.next_ns:
+            return None
+        self.next_ns = t_ns + every_ns
+        _, names, q, _, effort = cdr.decode_joint_state(data)
+        return self.from_joint_state(t_ns, names, q, effort)
 
     def from_joint_state(self, t_ns: int, names, position, effort) -> dict:
         """The sample of a joint state: the motor torques from its efforts; C by leg 1's chain

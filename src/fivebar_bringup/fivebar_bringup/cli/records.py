@@ -55,6 +55,16 @@ def register(sub):
     a.add_argument("-o", "--output", help="default: FILE with .recovered.mcap")
     a.add_argument("--overwrite", action="store_true", help="replace an existing output")
     a.set_defaults(func=cmd_recover)
+    a = msub.add_parser("live", help="a copy with the live view's /fivebar/live added, for the "
+                        "Foxglove layout in playback")
+    a.add_argument("file")
+    a.add_argument("-o", "--output", help="default: FILE with .live.mcap")
+    a.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    a.add_argument("--namespace", help="the robot's, where the file holds several")
+    from .run_options import LIVE, add_setting_option
+    rate = next(s for s in LIVE if s.name == "live_rate")
+    add_setting_option(a, rate, default=rate.default)
+    a.set_defaults(func=cmd_mcap_live)
 
     ap = sub.add_parser("record", help="record the suite's topics (the recorder node, alone)",
                         add_help=False)
@@ -213,6 +223,33 @@ def cmd_recover(args):
     total = sum(counts.values())
     print(f"recovered {total} messages on {len(counts)} topics into {out}"
           + (f" ({torn} damaged chunk(s) dropped)" if torn else ""))
+    return 0
+
+
+def cmd_mcap_live(args):
+    from ..analysis import AnalysisError
+    from ..live_playback import add_live
+    from .run_options import LIVE, check_supervision
+    check_supervision(args, [s for s in LIVE if s.name == "live_rate"])
+    out = args.output or (os.path.splitext(args.file)[0] + ".live.mcap")
+    if os.path.exists(out) and not args.overwrite:
+        raise UsageError(f"{out} exists: give --overwrite to replace it")
+    if os.path.exists(out) and os.path.samefile(out, args.file):
+        raise UsageError(f"the output {out} is the input: write the copy elsewhere")
+    writable(out, "--output")
+    started = time.monotonic()
+
+    def progress(n):
+        print(f"mcap live: {n} messages copied, {time.monotonic() - started:.1f} s",
+              file=sys.stderr, flush=True)
+    try:
+        r = add_live(args.file, out, args.live_rate, args.namespace, progress)
+    except (OSError, AnalysisError) as e:
+        raise UsageError(str(e)) from None
+    print(f"{out}: the {r['messages']} recorded messages and {r['samples']} samples of "
+          f"{r['topic']} ({args.live_rate:g} Hz of sim time)"
+          + (f"; {r['plans_refused']} recorded plan(s) that are no valid document skipped"
+             if r["plans_refused"] else ""))
     return 0
 
 
