@@ -221,7 +221,10 @@ def _two_robots_side_by_side(tmp_path, mode, alone_digests):
     of its case run alone (digest) (before: both exited 4, '6 publishers on /diagnostics', and the
     recorders took both robots)."""
     from fivebar_bringup.analysis import analyze
+    from rosutil import PAIR_LEAD
     d = domain_id()
+    lead = tmp_path / "lead.yaml"
+    lead.write_text(PAIR_LEAD)
     runs = {}
     for ns, case in (("robot1", "D"), ("robot2", "B")):
         rec = tmp_path / f"{ns}.mcap"
@@ -229,8 +232,8 @@ def _two_robots_side_by_side(tmp_path, mode, alone_digests):
         runs[ns] = (subprocess.Popen(
             [os.path.join(BIN, "fivebar"), "run", "--case", case, "--namespace", ns,
              "--mode", mode, "--domain-id", str(d), "--record", str(rec), "--json",
-             "--digest"], stdout=subprocess.PIPE, stderr=err, text=True, env=env(d)),
-            rec, case, err)
+             "--digest", *(("--params-file", str(lead)) if mode == "realtime" else ())],
+            stdout=subprocess.PIPE, stderr=err, text=True, env=env(d)), rec, case, err)
     for ns, (p, rec, case, err) in runs.items():
         out, _ = p.communicate(timeout=200)
         err.close()
@@ -259,7 +262,8 @@ test_two_robots_side_by_side_in_one_domain.__doc__ = _two_robots_side_by_side.__
 @pytest.mark.alone
 def test_two_realtime_robots_side_by_side_in_one_domain(tmp_path):
     """As in lockstep, in realtime (run with no other test beside: two realtime suites and their
-    recorders on a 2-core host): 0 underruns, 0 late commands, each its own robot."""
+    recorders on a 2-core host; setpoints 1.9 s ahead, rosutil.PAIR_LEAD): 0 underruns, 0 late
+    commands, each its own robot."""
     _two_robots_side_by_side(tmp_path, "realtime", None)
 
 

@@ -349,9 +349,10 @@ def test_in_lockstep_the_view_polls_the_states_and_changes_nothing(tmp_path, cas
 @pytest.mark.ros
 def test_a_recording_gets_the_live_series_for_playback(tmp_path, case_d_recording):
     """`fivebar mcap live`: the copy holds every recorded message unchanged (topic, log and
-    publish time, sequence, bytes) and /fivebar/live at 50 Hz of the joint states' stamps, whose
-    C is the drives' own fivebar/end_effector at the same stamp (1e-9 m), within 10 um of the
-    plan, kappa_2 through 0 at the crossing; every topic of the shipped layout is in the copy."""
+    publish time, sequence, bytes) and /fivebar/live at 50 Hz of the joint states' stamps, the
+    recorded plan from the first (its log time may follow the first states'), whose C is the
+    drives' own fivebar/end_effector at the same stamp (1e-9 m), within 10 um of the plan,
+    kappa_2 through 0 at the crossing; every topic of the shipped layout is in the copy."""
     from mcap.reader import make_reader
 
     from fivebar_bringup.live_layout import layout_json
@@ -372,7 +373,8 @@ def test_a_recording_gets_the_live_series_for_playback(tmp_path, case_d_recordin
     ee = {cdr.Reader(m[5]).time(): m[5] for m in before if m[0] == "/fivebar/end_effector"}
     stamps = [int(round(x["t"] * 1e9)) for x in live]
     assert all(b - a == 20_000_000 for a, b in zip(stamps, stamps[1:]))
-    during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= 2.0]
+    assert stamps[0] == 0 and all(x["plan_time"] is not None for x in live)
+    during = [x for x in live if 0 <= x["plan_time"] <= 2.0]
     assert len(during) == 101 and f"{len(live)} samples" in r.stdout
     for x, t in zip(live, stamps):
         if x["C"] is not None and t in ee:

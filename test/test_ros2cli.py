@@ -171,14 +171,19 @@ def _two_namespaced_launches(tmp_path, paper, plans, mode, alone_digests=None):
     both watches exited 4, robot1 printed case B's torques)."""
     from fivebar_sim.simulate import SimConfig, simulate
     alone = simulate(paper, plans["D"], SimConfig()).summary["ee_error_max"]
+    from rosutil import PAIR_LEAD
     d = domain_id()
+    lead = tmp_path / "lead.yaml"
+    lead.write_text(PAIR_LEAD)
     procs = {}
     for ns, case in (("robot1", "D"), ("robot2", "B")):
         rec = tmp_path / f"{ns}.mcap"
         procs[ns] = (subprocess.Popen(
             [ROS2, "launch", "fivebar_bringup", "fivebar.launch.py", f"case:={case}",
-             f"namespace:={ns}", f"record:={rec}", f"mode:={mode}"], stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True, env=env(d), start_new_session=True), rec, case)
+             f"namespace:={ns}", f"record:={rec}", f"mode:={mode}",
+             *((f"params_file:={lead}",) if mode == "realtime" else ())],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env(d),
+            start_new_session=True), rec, case)
     try:
         for ns, (p, rec, case) in procs.items():
             try:
@@ -223,7 +228,8 @@ test_two_namespaced_launches_in_one_domain.__doc__ = _two_namespaced_launches.__
 @pytest.mark.realtime
 @pytest.mark.alone
 def test_two_realtime_namespaced_launches_in_one_domain(tmp_path, paper, plans):
-    """As in lockstep, in realtime (with no other test beside)."""
+    """As in lockstep, in realtime (with no other test beside; setpoints 1.9 s ahead,
+    rosutil.PAIR_LEAD)."""
     _two_namespaced_launches(tmp_path, paper, plans, "realtime")
 
 

@@ -6,8 +6,9 @@ The copy holds every record of the recording unchanged (schemas, channels, messa
 log and publish times and sequence numbers, metadata) plus one channel, /fivebar/live (or
 /NS/fivebar/live), JSON with live_series.SCHEMA, sampled from the recorded joint states every
 1/rate of their stamps, as the live view samples them; each sample is logged at its joint
-state's log time. The recorded plan gives C_plan and the robot; the drives' diagnostics their
-level and message. The copy is for Foxglove: rosbag2 does not read the JSON channel.
+state's log time. The recorded plan gives C_plan and the robot (the first plan from the first
+sample on, a later one from its arrival); the drives' diagnostics their level and message.
+The copy is for Foxglove: rosbag2 does not read the JSON channel.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ def add_live(src, dst: str, rate: float = 50.0, namespace=None, progress=None) -
     from mcap.writer import CompressionType, Writer
     from mcap_ros2.decoder import DecoderFactory
 
+    factory = DecoderFactory()
     src = resolve_mcap(src)
     try:
         f = open(src, "rb")
@@ -56,6 +58,14 @@ def add_live(src, dst: str, rate: float = 50.0, namespace=None, progress=None) -
         diag = _suffix(topics, "diagnostics", namespace)
         own = prefix.rstrip("/")
         series = LiveSeries()
+        if plan is not None:            # the first plan from the start (live: once it arrives)
+            for schema, _, m in reader.iter_messages(topics=[plan], log_time_order=True):
+                try:
+                    series.set_plan(parse_document(factory.decoder_for("cdr", schema)(
+                        m.data).data))
+                    break
+                except MessageError:
+                    continue
         every_ns = int(round(1e9 / rate))
         samples = messages = refused = 0
         try:
@@ -69,7 +79,7 @@ def add_live(src, dst: str, rate: float = 50.0, namespace=None, progress=None) -
                        for c in summary.channels.values()}
                 live = w.register_channel(prefix + LIVE_TOPIC, "json", w.register_schema(
                     LIVE_TOPIC, "jsonschema", json.dumps(SCHEMA).encode()))
-                decoders, factory = {}, DecoderFactory()
+                decoders = {}
                 for schema, ch, m in reader.iter_messages(log_time_order=True):
                     w.add_message(cid[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
                     messages += 1
