@@ -4,6 +4,8 @@ kinematics, the plan from the bag or from `--plan`, the time origin from the pla
 `--t-start`). The result says which source each figure came from (`sources`)."""
 from __future__ import annotations
 
+import contextlib
+
 import hashlib
 import json
 import math
@@ -55,11 +57,11 @@ def _suffix(topics, name, namespace=None):
     return sorted(cands, key=len)[0] if cands else None
 
 
-def load(path, progress=None, namespace=None):
-    """Decode the suite's topics of an MCAP file into arrays; stats for every topic. namespace:
-    the robot's, where the file holds several."""
+@contextlib.contextmanager
+def open_recording(path):
+    """(mcap reader, its summary or None) of an MCAP file or a bag directory's file, open for
+    the block; AnalysisError naming the file where it cannot be read."""
     from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
 
     from .mcap_io import resolve_mcap
     path = resolve_mcap(path)
@@ -74,6 +76,15 @@ def load(path, progress=None, namespace=None):
         except Exception as e:  # noqa: BLE001 - any reader failure is a bad file for the user
             raise AnalysisError(f"{path} is not a readable MCAP file ({e}); for a killed "
                                 f"recording try `fivebar mcap recover`") from None
+        yield reader, summary
+
+
+def load(path, progress=None, namespace=None):
+    """Decode the suite's topics of an MCAP file into arrays; stats for every topic. namespace:
+    the robot's, where the file holds several."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open_recording(path) as (reader, summary):
         topics = {c.topic: c for c in summary.channels.values()} if summary else {}
         names = {n: _suffix(topics, n, namespace) for n in SUITE + ("fivebar/feedforward",
                                                                     "diagnostics", "clock")}

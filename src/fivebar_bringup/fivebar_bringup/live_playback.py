@@ -18,9 +18,8 @@ import os
 from fivebar_common.ros_interface import MessageError
 from fivebar_dynamics.plan_document import parse_document
 
-from .analysis import AnalysisError, _suffix
+from .analysis import AnalysisError, _suffix, open_recording
 from .live_series import LIVE_TOPIC, SCHEMA, LiveSeries, drives_of
-from .mcap_io import resolve_mcap
 
 
 def add_live(src, dst: str, rate: float = 50.0, namespace=None, progress=None) -> dict:
@@ -28,23 +27,12 @@ def add_live(src, dst: str, rate: float = 50.0, namespace=None, progress=None) -
     {"topic", "samples", "messages", "plans_refused"} (a recorded plan that is no valid
     document is skipped and counted); progress(n) every 100000 messages. AnalysisError where
     src holds no joint states (or several robots' and no namespace)."""
-    from mcap.reader import make_reader
     from mcap.writer import CompressionType, Writer
     from mcap_ros2.decoder import DecoderFactory
 
     factory = DecoderFactory()
-    src = resolve_mcap(src)
-    try:
-        f = open(src, "rb")
-    except OSError as e:
-        raise AnalysisError(f"cannot read {src}: {e.strerror}") from None
-    with f:
-        try:
-            reader = make_reader(f)
-            header, summary = reader.get_header(), reader.get_summary()
-        except Exception as e:  # noqa: BLE001 - any reader failure is a bad file for the user
-            raise AnalysisError(f"{src} is not a readable MCAP file ({e}); for a killed "
-                                f"recording try `fivebar mcap recover`") from None
+    with open_recording(src) as (reader, summary):
+        header = reader.get_header()
         if summary is None:
             raise AnalysisError(f"{src} has no summary (index): a killed recording? `fivebar "
                                 f"mcap recover` rebuilds it")

@@ -208,14 +208,21 @@ def cmd_play(args):
     return 0
 
 
-def cmd_recover(args):
-    from ..mcap_io import recover
-    out = args.output or (os.path.splitext(args.file)[0] + ".recovered.mcap")
+def _output(args, suffix):
+    """The output of an `fivebar mcap` verb (-o, default FILE with suffix): never the input, and
+    an existing file only with --overwrite."""
+    out = args.output or (os.path.splitext(args.file)[0] + suffix)
     if os.path.exists(out) and not args.overwrite:
         raise UsageError(f"{out} exists: give --overwrite to replace it")
     if os.path.exists(out) and os.path.samefile(out, args.file):
-        raise UsageError(f"the output {out} is the input: write the recovered file elsewhere")
+        raise UsageError(f"the output {out} is the input: write to another file")
     writable(out, "--output")
+    return out
+
+
+def cmd_recover(args):
+    from ..mcap_io import recover
+    out = _output(args, ".recovered.mcap")
     try:
         counts, torn = recover(args.file, out)
     except (OSError, ValueError) as e:
@@ -231,12 +238,7 @@ def cmd_mcap_live(args):
     from ..live_playback import add_live
     from .run_options import LIVE, check_supervision
     check_supervision(args, [s for s in LIVE if s.name == "live_rate"])
-    out = args.output or (os.path.splitext(args.file)[0] + ".live.mcap")
-    if os.path.exists(out) and not args.overwrite:
-        raise UsageError(f"{out} exists: give --overwrite to replace it")
-    if os.path.exists(out) and os.path.samefile(out, args.file):
-        raise UsageError(f"the output {out} is the input: write the copy elsewhere")
-    writable(out, "--output")
+    out = _output(args, ".live.mcap")
     started = time.monotonic()
 
     def progress(n):
