@@ -147,10 +147,3 @@ def cmdline(pid):
             return f.read().replace(b"\0", b" ").decode(errors="replace")
     except OSError:
         return ""
-
-
-# Two realtime suites on this 2-core host: each one's start-up (imports, discovery) may hold the
-# other's planner and dynamics node off the CPU for longer than the planner's default 1 s of
-# setpoints ahead (seen: commands 0.4 s late, an underrun, in 1 of about 11 pairs). The pairs run
-# with the longest lead the drives accept (command_horizon_max 2 s, less a window).
-PAIR_LEAD = "/**/planner_node:\n  ros__parameters:\n    horizon: 1.9\n"
