@@ -18,7 +18,8 @@ def plans(paper):
     return {c: build_plan(case_spec(c), paper) for c in ("A1", "A2", "B", "C", "D")}
 
 
-def _run_case_d(*extra, case="D"):
+def _run_case(*extra, case="D"):
+    """The JSON summary of `fivebar run --case CASE --digest` (lockstep) with extra options."""
     import json
 
     from rosutil import fivebar
@@ -33,19 +34,19 @@ def _run_case_d(*extra, case="D"):
 def case_d_recording(tmp_path_factory):
     """(path, summary) of a recorded run: the summary and the digest come from the file."""
     path = tmp_path_factory.mktemp("case_d") / "case_D.mcap"
-    return path, _run_case_d("--record", str(path))
+    return path, _run_case("--record", str(path))
 
 
 @pytest.fixture(scope="session")
 def case_d_live():
     """The summary of an unrecorded run: the digest from the run's own observer."""
-    return _run_case_d()
+    return _run_case()
 
 
 @pytest.fixture(scope="session")
 def alone_digests(case_d_recording):
     """{case: (joint-state digest, count)} of lockstep runs alone: D (recorded) and B."""
-    b = _run_case_d(case="B")
+    b = _run_case(case="B")
     d = case_d_recording[1]
     return {"D": (d["joint_states_digest"], d["joint_states_count"]),
             "B": (b["joint_states_digest"], b["joint_states_count"])}
@@ -54,7 +55,7 @@ def alone_digests(case_d_recording):
 @pytest.fixture(scope="session")
 def case_d_composed():
     """The summary of a run of the three nodes in one process."""
-    return _run_case_d("--composed")
+    return _run_case("--composed")
 
 
 @pytest.fixture
