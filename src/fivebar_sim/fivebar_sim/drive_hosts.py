@@ -5,7 +5,7 @@ LockstepHost: the drive and plant in the node's process; period k is stepped as 
 command is buffered (and the next one, when the servo acts), waiting otherwise, and for a
 recorder that lags (fivebar/recorder_progress). RealtimeHost: the servo loop in a process of its
 own (fivebar_sim.servo) keeps the deadlines; the host forwards the commands and the lifecycle,
-and publishes the states the loop writes.
+publishes the states the loop writes and, once it runs, /clock at the loop's own period.
 
 Both offer: put_window, put_forward (unless forward_refused says why not), apply (a dynamic
 parameter), enable, reset, waiting, run, real_time_factor, status (one record: the drive's
@@ -31,10 +31,16 @@ GAINS = ("kp", "kd", "kp_link", "kd_link")
 READER_LAG_MAX = 10000
 READER_CHECK = 100
 POLL_S = 0.001              # realtime: the node takes the servo loop's new states this often
+# realtime: states published per turn of the node's loop, between which every command already
+# received is taken: a node that fell behind (a busy host) catches up on its states without
+# holding the commands back (one event per turn let 1000 periods of commands run dry)
+STATES_PER_TURN = 20
+DRAIN_MAX = 1000            # command messages taken at most per turn
 
 
 class LockstepHost:
     start_need = 1          # periods of commands the first period needs
+    clock_of_its_own = False    # /clock ticks with the states published (publish_tick)
     # why forward-form (unstamped) commands are refused
     takes_progress = True       # it steps at the pace of the observers' progress (PROGRESS_TOPIC)
     forward_refused = ("unstamped commands need mode realtime (lockstep steps a period when its "
@@ -224,10 +230,12 @@ class LockstepHost:
 class RealtimeHost:
     takes_progress = False
     forward_refused = None
+    clock_of_its_own = False    # until the first period; then /clock is the loop's (publish_clock)
 
     def __init__(self, node, plant, drive):
         self.n, self.plant, self.drive = node, plant, drive
         self.wall_first = self.wall_last = None
+        self.clock_k = 0
         c = node.cfg
         self.start_need = max(1, int(round(c["start_buffer"] * node.rate)))
         self.seen = {"text_seq": 0, "state": servo.WAITING, "lost": 0,
@@ -299,28 +307,54 @@ class RealtimeHost:
             self.wall_first = link.get("wall_first") * 1e-9
             n.get_logger().info(f"first period at t = 0.000000 s: the servo clock runs "
                                 f"({int(link.get('ahead'))} periods of commands buffered)")
+        self.clock_of_its_own = True
+        behind = False
         while alive():
-            if n.done():
+            if n.done() and not behind:
                 self.reports()
                 n.idle(ex)
                 continue
-            ex.spin_once(timeout_sec=POLL_S)
-            self.take_states()
+            self.take_commands(ex, 0.0 if behind else POLL_S)
+            self.publish_clock()
+            behind = self.take_states()
             self.reports()
 
-    def take_states(self):
-        """Publish the ticks of the states the servo loop has written since the last call."""
+    def publish_clock(self):
+        """/clock at the servo loop's newest period, not at the states published so far: ROS time
+        is the drives' time also while the node catches up on its states, so that the planner's
+        lead and every check against ROS time keep to the loop (the states are then stamped in
+        the past, never ahead of ROS time)."""
+        k = int(self.link.get("st_head")) - 1
+        k -= k % self.n.out.clock_every
+        if k > self.clock_k:
+            self.clock_k = k
+            self.n.out.clock(k * self.n.period_ns)
+
+    def take_commands(self, ex, timeout):
+        """Spin until no command message is waiting (the commands come before the states)."""
+        inputs = self.n.inputs
+        for _ in range(DRAIN_MAX):
+            before = inputs.taken
+            ex.spin_once(timeout_sec=timeout)
+            if inputs.taken == before:
+                return
+            timeout = 0.0
+
+    def take_states(self) -> bool:
+        """Publish the ticks of the states the servo loop has written since the last call, at
+        most STATES_PER_TURN of them; True if more are waiting."""
         n = self.n
-        rows, lost = self.link.read_states(n.k + 1)
+        rows, lost = self.link.read_states(n.k + 1, STATES_PER_TURN + 1)
         if lost:
             self.seen["lost"] += lost
             n.rejects("servo states overwritten before publication", f"{lost} period(s)")
-        for row in rows:
+        for row in rows[:STATES_PER_TURN]:
             n.show(int(row[servo.ROW_K]), row[servo.ROW_Y:servo.ROW_Y + N_STATE],
                    row[servo.ROW_APPLIED:servo.ROW_APPLIED + 2],
                    dict(zip(OUT_NAMES, row[servo.ROW_OUT:].tolist())))
         if len(rows):
             self.wall_last = self.link.get("wall_last") * 1e-9
+        return len(rows) > STATES_PER_TURN
 
     def reports(self):
         """Log what the servo loop says (priority, faults), count its rejections, notice its

@@ -18,6 +18,7 @@ class DriveInputs:
 
     def __init__(self, node, takes_progress: bool):
         self.n = node
+        self.taken = 0          # command messages taken (valid or not): the host drains them
         rejects = node.rejects
         node.create_subscription(JointTrajectory, "fivebar/joint_command",
                                  guarded(node, rejects, self.on_command), QOS_STREAM, raw=True)
@@ -32,6 +33,7 @@ class DriveInputs:
         """A serialized window of stamped commands: each point on the period grid is buffered
         for its period."""
         n = self.n
+        self.taken += 1
         if n.host is None:
             n.rejects("command while unconfigured", "the drives are not configured")
             return
@@ -49,6 +51,7 @@ class DriveInputs:
         motor's latest, the command of the next period the servo loop steps (realtime; lockstep
         needs stamps)."""
         n = self.n
+        self.taken += 1
         try:
             v = forward_values(msg.data)
         except MessageError as e:

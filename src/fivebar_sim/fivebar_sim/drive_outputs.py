@@ -81,8 +81,8 @@ class DriveOutputs:
         n = self.n
         k, t_ns, o, y = n.k, n.t_ns, n.outputs, n.y
         self.t_pub = time.monotonic()
-        if k % self.clock_every == 0 or n.host.waiting(k):
-            self.pub_clock.publish(cdr.encode_clock(t_ns))
+        if (k % self.clock_every == 0 and not n.host.clock_of_its_own) or n.host.waiting(k):
+            self.clock(t_ns)
         if k % self.state_every == 0:
             if self._js_listened():
                 q, w = self.readout.read(t_ns, (y[4], y[5]), (o["q1"], o["q2"]),
@@ -95,6 +95,9 @@ class DriveOutputs:
         if t_ns >= self.next_diag:
             self.next_diag = t_ns + self.diag_period_ns
             self.diagnostics()
+
+    def clock(self, t_ns):
+        self.pub_clock.publish(cdr.encode_clock(t_ns))
 
     def diagnostics(self):
         """The drives' status on /diagnostics (drive_report.status and values)."""

@@ -158,15 +158,15 @@ class ServoLink:
         self.ctl[self.c["in_head"]] = head + n
         return n
 
-    def read_states(self, since: int):
-        """(rows of periods written from `since` on, lost) where lost counts rows overwritten
-        before they were read."""
+    def read_states(self, since: int, limit: int = N_STATES):
+        """(rows of periods written from `since` on, at most `limit` of them, lost) where lost
+        counts rows overwritten before they were read."""
         head = int(self.get("st_head"))
         lost = max(0, head - N_STATES - since)
         first = since + lost
         if first >= head:
             return np.empty((0, ST_W)), lost
-        idx = np.arange(first, head) % N_STATES
+        idx = np.arange(first, min(head, first + limit)) % N_STATES
         rows = self.states[idx].copy()
         again = int(self.get("st_head"))
         torn = max(0, again - N_STATES - first)     # overwritten while copying
