@@ -213,14 +213,14 @@ def test_two_runs_in_one_domain_do_not_both_pass(tmp_path):
         assert a.returncode == 0, err_a[-3000:]            # refused: the first undisturbed
 
 
-def test_two_robots_side_by_side_in_one_domain(tmp_path, alone_digests):
+def _two_robots_side_by_side(tmp_path, mode, alone_digests=None, alone_d=None):
     """`fivebar run --namespace robot1 --case D` and `--namespace robot2 --case B` at once in one
     domain, recorded: both reach their goals (0), neither counts the other's /diagnostics as a
     second source, each file holds only its robot's topics (and /diagnostics), each summary is
-    its own case, 0 underruns and 0 late commands, and each robot's joint states are those of its
-    case run alone (digest) (before: both exited 4, '6 publishers on /diagnostics', and the
-    recorders took both robots). Realtime: docs/measurements.md (two realtime suites on this
-    2-core host underrun at times)."""
+    its own case, 0 underruns and 0 late commands; in lockstep each robot's joint states are those
+    of its case run alone (digest), in realtime robot1 has a state for every period of case D and
+    the offline plant's error (1e-9 m; alone_d: (count, error)) (before: both exited 4, '6
+    publishers on /diagnostics', and the recorders took both robots)."""
     from fivebar_bringup.analysis import analyze
     d = domain_id()
     runs = {}
@@ -229,7 +229,7 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path, alone_digests):
         err = open(tmp_path / f"{ns}.log", "w")
         runs[ns] = (subprocess.Popen(
             [os.path.join(BIN, "fivebar"), "run", "--case", case, "--namespace", ns,
-             "--mode", "lockstep", "--domain-id", str(d), "--record", str(rec), "--json",
+             "--mode", mode, "--domain-id", str(d), "--record", str(rec), "--json",
              "--digest"],
             stdout=subprocess.PIPE, stderr=err, text=True, env=env(d)), rec, case, err)
     for ns, (p, rec, case, err) in runs.items():
@@ -243,7 +243,32 @@ def test_two_robots_side_by_side_in_one_domain(tmp_path, alone_digests):
         assert all(t.startswith(f"/{ns}/") or t == "/diagnostics" for t in topics), topics
         assert f"/{ns}/joint_states" in topics and f"/{ns}/clock" in topics
         assert int(s["sim"]["underruns"]) == 0 and int(s["sim"]["late_commands"]) == 0, s["sim"]
-        assert (s["joint_states_digest"], s["joint_states_count"]) == alone_digests[case]
+        if mode == "lockstep":
+            assert (s["joint_states_digest"], s["joint_states_count"]) == alone_digests[case]
+        elif case == "D":
+            assert s["joint_states_count"] == alone_d[0], s
+            assert s["ee_error_max"] == pytest.approx(alone_d[1], abs=1e-9), s
+
+
+def test_two_robots_side_by_side_in_one_domain(tmp_path, alone_digests):
+    _two_robots_side_by_side(tmp_path, "lockstep", alone_digests)
+
+
+test_two_robots_side_by_side_in_one_domain.__doc__ = _two_robots_side_by_side.__doc__
+
+
+@pytest.mark.realtime
+@pytest.mark.alone
+def test_two_realtime_robots_side_by_side_in_one_domain(tmp_path, paper, plans):
+    """As in lockstep, in realtime, with the planner's default 1 s of setpoints ahead: two
+    realtime suites, their recorders and runs on this 2-core host (the drives' node takes every
+    waiting command before it publishes more states, and its /clock is the servo loop's: see
+    drive_hosts.RealtimeHost)."""
+    from fivebar_sim.simulate import SimConfig, simulate
+    cfg = SimConfig()
+    alone = simulate(paper, plans["D"], cfg).summary["ee_error_max"]
+    _two_robots_side_by_side(tmp_path, "realtime",
+                             alone_d=(round(plans["D"].T / cfg.period) + 1, alone))
 
 
 def test_a_bag_of_two_robots_needs_a_namespace():

@@ -162,13 +162,13 @@ def test_ros2_launch_runs_case_D_recorded_and_ends(tmp_path):
             <= 1e-5)
 
 
-def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans, alone_digests):
+def _two_namespaced_launches(tmp_path, paper, plans, mode, alone_digests=None):
     """`ros2 launch ... namespace:=robot1 case:=D record:=A` and `namespace:=robot2 case:=B
-    record:=B` at once in one domain (lockstep; realtime: docs/measurements.md): both end 0 with
-    their own goal reached, and each file analyses as its own case, with the drives' 0 underruns
-    and 0 late commands, case D's error of the offline plant (1e-12 m) and each robot's joint
-    states those of its case run alone (digest) (before: both watches exited 4, robot1 printed
-    case B's torques)."""
+    record:=B` at once in one domain: both end 0 with their own goal reached, and each file holds
+    only its robot's topics (and /diagnostics) and analyses as its own case, with the drives' 0
+    underruns and 0 late commands, and case D's error of the offline plant (lockstep: to 1e-12
+    m, and each robot's joint states those of its case run alone, by digest; realtime: to 1e-9
+    m) (before: both watches exited 4, robot1 printed case B's torques)."""
     from fivebar_sim.simulate import SimConfig, simulate
     alone = simulate(paper, plans["D"], SimConfig()).summary["ee_error_max"]
     d = domain_id()
@@ -177,7 +177,7 @@ def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans, alone_dig
         rec = tmp_path / f"{ns}.mcap"
         procs[ns] = (subprocess.Popen(
             [ROS2, "launch", "fivebar_bringup", "fivebar.launch.py", f"case:={case}",
-             f"namespace:={ns}", f"record:={rec}", "mode:=lockstep"], stdout=subprocess.PIPE,
+             f"namespace:={ns}", f"record:={rec}", f"mode:={mode}"], stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True, env=env(d), start_new_session=True), rec, case)
     try:
         for ns, (p, rec, case) in procs.items():
@@ -194,11 +194,17 @@ def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans, alone_dig
             assert a.returncode == 0, a.stderr[-2000:]
             s = json.loads(a.stdout)
             assert s["case"] == case and s["reached_goal"], (ns, s["case"])
-            assert s["sim"]["mode"] == "lockstep" and s["sim"]["underruns"] == "0" and \
-                s["sim"]["late_commands"] == "0", s["sim"]
+            topics = {t["topic"] for t in s["topics"]}     # its own robot's, and /diagnostics
+            assert all(t.startswith(f"/{ns}/") or t == "/diagnostics" for t in topics), topics
+            assert f"/{ns}/joint_states" in topics, topics
+            assert s["sim"]["mode"] == mode and s["sim"]["underruns"] == "0" and \
+                s["sim"]["late_commands"] == "0", f"{s['sim']}\n{out[-3000:]}"
             if case == "D":             # as the offline plant gives it
-                assert s["ee_error_max"] == pytest.approx(alone, abs=1e-12)
-            assert (s["joint_states_digest"], s["joint_states_count"]) == alone_digests[case], ns
+                assert s["ee_error_max"] == pytest.approx(
+                    alone, abs=1e-12 if mode == "lockstep" else 1e-9)
+            if mode == "lockstep":
+                assert (s["joint_states_digest"], s["joint_states_count"]) == \
+                    alone_digests[case], ns
     finally:
         for p, _, _ in procs.values():      # a launch that did not end, with its nodes
             if p.poll() is None:
@@ -208,6 +214,22 @@ def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans, alone_dig
                 except subprocess.TimeoutExpired:
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait()
+
+
+def test_two_namespaced_launches_in_one_domain(tmp_path, paper, plans, alone_digests):
+    _two_namespaced_launches(tmp_path, paper, plans, "lockstep", alone_digests)
+
+
+test_two_namespaced_launches_in_one_domain.__doc__ = _two_namespaced_launches.__doc__
+
+
+@pytest.mark.realtime
+@pytest.mark.alone
+def test_two_realtime_namespaced_launches_in_one_domain(tmp_path, paper, plans):
+    """As in lockstep, in realtime, with the planner's default 1 s of setpoints ahead (see
+    drive_hosts.RealtimeHost: the drives' node takes every waiting command before it publishes
+    more states, and its /clock is the servo loop's)."""
+    _two_namespaced_launches(tmp_path, paper, plans, "realtime")
 
 
 @pytest.mark.realtime
