@@ -30,14 +30,6 @@ QOS_LATCHED_READER = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST,
                                 reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CLOCK = QOS_STREAM
-# our nodes' /clock readers: best effort, as ROS's own time source reads it. Only the newest tick
-# matters to them, and a reliable reader delivers in order: a tick that had to be repaired held
-# every later one back (measured: 1.0-1.3 s without a tick, then a burst of up to 14, with two
-# realtime suites on 2 cores; the dynamics node then took the planner's setpoints for ones from
-# the future). A lost tick is overtaken by the next one; a waiting lockstep host re-publishes.
-QOS_CLOCK_READER = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                              reliability=ReliabilityPolicy.BEST_EFFORT,
-                              durability=DurabilityPolicy.VOLATILE)
 # commands a person or a node sends now and then (fivebar/goal): the ROS default, reliable and
 # volatile, which `ros2 topic pub` matches
 QOS_GOAL = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,

@@ -27,8 +27,8 @@ from fivebar_common.clock_guard import ClockGuard
 from fivebar_common.ros_interface import (COMMAND_JOINTS, FORWARD_TOPICS, FRAME,
                                           SETPOINT_CHANNELS, MessageError, sec_to_ns,
                                           setpoint_jet, window_points)
-from fivebar_common.ros_node import (QOS_CLOCK_READER, QOS_LATCHED_READER, QOS_STREAM, Params,
-                                     Rejects, Sources, guarded, main_for, sweep_of)
+from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects,
+                                     Sources, guarded, main_for, sweep_of)
 
 from .feedforward import KAPPA_WINDOW, command_table, feedforward_jets
 from .kinematics import KinematicsError
@@ -102,7 +102,7 @@ class DynamicsNode(Node):
                                  guarded(self, self.rejects, self.on_setpoints), QOS_STREAM,
                                  raw=True)
         self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock),
-                                 QOS_CLOCK_READER, raw=True)
+                                 QOS_CLOCK, raw=True)
         self.sources = Sources(self)
         for topic in ("fivebar/setpoint", "fivebar/plan", "/clock"):
             self.sources.watch(topic)

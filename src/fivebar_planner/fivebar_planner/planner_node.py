@@ -32,7 +32,7 @@ from fivebar_common.cdr import CdrError, decode_clock, encode_diagnostics, encod
 from fivebar_common.clock_guard import ClockGuard
 from fivebar_common.limits import MAX_PERIODS
 from fivebar_common.ros_interface import FRAME, SETPOINT_CHANNELS, SETPOINT_ORDER, sec_to_ns
-from fivebar_common.ros_node import (QOS_CLOCK_READER, QOS_GOAL, QOS_LATCHED, QOS_STREAM, Params,
+from fivebar_common.ros_node import (QOS_CLOCK, QOS_GOAL, QOS_LATCHED, QOS_STREAM, Params,
                                      Rejects, Sources, guarded, main_for, sweep_of)
 from fivebar_dynamics import jet
 from fivebar_dynamics.kinematics import leg_jets
@@ -103,7 +103,7 @@ class PlannerNode(Node):
         self.pending = None             # (goal, future) of the goal being planned
         self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="goal")
         self.create_subscription(Clock, "/clock", guarded(self, self.rejects, self.on_clock),
-                                 QOS_CLOCK_READER, raw=True)
+                                 QOS_CLOCK, raw=True)
         self.create_subscription(PointStamped, "fivebar/goal",
                                  guarded(self, self.rejects, self.on_goal), QOS_GOAL)
         self.sources = Sources(self)
