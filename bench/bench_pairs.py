@@ -73,6 +73,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=4)
     ap.add_argument("--hogs", type=int, default=0, help="busy loops beside each pair")
     ap.add_argument("--domain-id", type=int, default=151)
+    ap.add_argument("--logs", help="keep each failed pair's logs in this directory")
     args = ap.parse_args()
     from fivebar_dynamics.params import RobotParams
     from fivebar_planner.plan import build_plan, case_spec
@@ -94,6 +95,11 @@ def main():
                         h.kill()
                         h.wait()
                 passed[way] += all(ok for _, _, ok in r.values())
+                if args.logs and not all(ok for _, _, ok in r.values()):
+                    os.makedirs(args.logs, exist_ok=True)
+                    for ns, _ in CASES:
+                        os.replace(os.path.join(tmp, f"{way}_{ns}.log"),
+                                   os.path.join(args.logs, f"{i + 1}_{way}_{ns}.log"))
                 cells = []
                 for ns, (rc, s, ok) in r.items():
                     if s is None:

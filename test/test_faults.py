@@ -91,7 +91,7 @@ def _setpoint_window(stamp_ns, rows=20):
 
 @pytest.mark.realtime
 def test_future_stamps_and_clock_jumps_move_no_node_for_good(injector, tmp_path):
-    """Throughout a realtime run: /clock ticks 5 s and 1 ms ahead and setpoint windows 5 s ahead.
+    """Throughout a realtime run: /clock ticks 5 s and 1 ms ahead and setpoint windows 20 s ahead.
     The planner drops the unconfirmed jumps, the dynamics node rejects the windows, the plan is
     followed as without them, and the run reports the foreign source with status 4."""
     from rosgraph_msgs.msg import Clock
@@ -107,7 +107,7 @@ def test_future_stamps_and_clock_jumps_move_no_node_for_good(injector, tmp_path)
         injector.own.update((t + 5_000_000_000, t + 1_000_000))
         clock.publish(encode_clock(t + 5_000_000_000))
         clock.publish(encode_clock(t + 1_000_000))
-        sp.publish(_setpoint_window(t + 5_000_000_000))
+        sp.publish(_setpoint_window(t + 20_000_000_000))
         sent.append(t)
     status, s, err = injector.run(tmp_path, "--case", "D", "--mode", "realtime", action=act)
     assert status == 4, err[-3000:]

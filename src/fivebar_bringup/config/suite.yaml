@@ -19,7 +19,7 @@
     hold: zoh        # zoh: period-mean torque; foh: torque at the period end (drive ramps)
     model: plan      # plan | flexible | rigid
     diagnostics_period: 0.1
-    setpoint_lead_max: 2.0     # s: setpoint windows further ahead of /clock are rejected
+    setpoint_lead_max: 5.0     # s: setpoint windows further ahead of /clock are rejected
     clock_jump_max: 1.0
 /**/joint_sim_node:
   ros__parameters:

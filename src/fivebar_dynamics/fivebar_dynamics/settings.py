@@ -88,8 +88,9 @@ DYNAMICS = (
             lo=0.0, lo_open=True, dynamic=True),
     Setting("publish_feedforward", "bool", True, "publish fivebar/feedforward windows (when "
             "subscribed)", dynamic=True),
-    Setting("setpoint_lead_max", "float", 2.0, "setpoint windows starting further ahead of "
-            "/clock are rejected (at least the planner's horizon)", unit="s", lo=0.0,
+    Setting("setpoint_lead_max", "float", 5.0, "setpoint windows starting further ahead of "
+            "/clock are rejected (the planner's horizon, and room for this node's /clock to "
+            "stall: about 1 s was seen on a busy host)", unit="s", lo=0.0,
             lo_open=True, hi=3600.0, dynamic=True),
     Setting("command_form", "str", "window", "window: stamped windows on fivebar/joint_command, "
             "ahead of time; forward: each period's command on motor_1_controller/commands and "
