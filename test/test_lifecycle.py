@@ -15,7 +15,7 @@ from rosutil import BIN, Proc, domain_id, env, node, wait_for
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 ROS2 = os.path.join(BIN, "ros2")
 if not os.path.exists(ROS2):
-    pytestmark = [pytestmark, pytest.mark.skip(
+    pytestmark = pytestmark + [pytest.mark.skip(
         reason="the ROS 2 command-line tools are not installed (../shared/ros2-tools is absent; "
                "a full ROS 2 install has them natively)")]
 SIM = "/joint_sim_node"

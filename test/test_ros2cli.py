@@ -22,7 +22,7 @@ ROS2 = os.path.join(BIN, "ros2")
 TOOLS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "ros2-tools")
 
 if not os.path.exists(ROS2):
-    pytestmark = [pytestmark, pytest.mark.skip(
+    pytestmark = pytestmark + [pytest.mark.skip(
         reason=f"the ROS 2 command-line tools are not installed: {os.path.abspath(TOOLS)} is "
                "absent (a full ROS 2 install has them natively)")]
 

@@ -202,6 +202,10 @@ def test_servo_rings_account_for_what_they_cannot_hold():
     assert lost == 37 and got[:, servo.ROW_K].tolist() == list(range(37, n))
     got, lost = link.read_states(n - 3)
     assert lost == 0 and got[:, servo.ROW_K].tolist() == [n - 3, n - 2, n - 1]
+    got, lost = link.read_states(0, 5)          # a bounded turn: the oldest kept rows first
+    assert lost == 37 and got[:, servo.ROW_K].tolist() == list(range(37, 42))
+    got, lost = link.read_states(n - 3, 20)
+    assert lost == 0 and got[:, servo.ROW_K].tolist() == [n - 3, n - 2, n - 1]
     link.close()
 
 

@@ -322,8 +322,8 @@ class RealtimeHost:
     def publish_clock(self):
         """/clock at the servo loop's newest period, not at the states published so far: ROS time
         is the drives' time also while the node catches up on its states, so that the planner's
-        lead and every check against ROS time keep to the loop (the states are then stamped in
-        the past, never ahead of ROS time)."""
+        lead and every check against ROS time keep to the loop (states the node has yet to
+        publish are then stamped behind ROS time)."""
         k = int(self.link.get("st_head")) - 1
         k -= k % self.n.out.clock_every
         if k > self.clock_k:
