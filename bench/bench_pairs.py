@@ -17,15 +17,10 @@ import subprocess
 import sys
 import tempfile
 
+from fivebar_bringup.cli.domains import ros_env
+
 BIN = os.path.dirname(sys.executable)
 CASES = (("robot1", "D"), ("robot2", "B"))
-
-
-def _env(domain):
-    e = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-             RCUTILS_COLORIZED_OUTPUT="0", AMENT_PREFIX_PATH=sys.prefix)
-    e.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
-    return e
 
 
 def _start(way, ns, case, rec, domain, log):
@@ -35,7 +30,7 @@ def _start(way, ns, case, rec, domain, log):
     else:
         cmd = [os.path.join(BIN, "ros2"), "launch", "fivebar_bringup", "fivebar.launch.py",
                f"case:={case}", f"namespace:={ns}", f"record:={rec}", "mode:=realtime"]
-    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=_env(domain),
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=ros_env(domain),
                             start_new_session=True)
 
 

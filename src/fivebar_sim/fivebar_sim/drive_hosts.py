@@ -344,17 +344,17 @@ class RealtimeHost:
         """Publish the ticks of the states the servo loop has written since the last call, at
         most STATES_PER_TURN of them; True if more are waiting."""
         n = self.n
-        rows, lost = self.link.read_states(n.k + 1, STATES_PER_TURN + 1)
+        rows, lost = self.link.read_states(n.k + 1, STATES_PER_TURN)
         if lost:
             self.seen["lost"] += lost
             n.rejects("servo states overwritten before publication", f"{lost} period(s)")
-        for row in rows[:STATES_PER_TURN]:
+        for row in rows:
             n.show(int(row[servo.ROW_K]), row[servo.ROW_Y:servo.ROW_Y + N_STATE],
                    row[servo.ROW_APPLIED:servo.ROW_APPLIED + 2],
                    dict(zip(OUT_NAMES, row[servo.ROW_OUT:].tolist())))
         if len(rows):
             self.wall_last = self.link.get("wall_last") * 1e-9
-        return len(rows) > STATES_PER_TURN
+        return int(self.link.get("st_head")) > n.k + 1
 
     def reports(self):
         """Log what the servo loop says (priority, faults), count its rejections, notice its
