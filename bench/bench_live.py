@@ -8,7 +8,8 @@ Realtime at 1 kHz: underruns and the servo loop's period lateness p99 (us). Lock
 real-time factor. Printed per run, then the medians and their ratio to the run without (the
 issue's bar, with a client: p99 and the lockstep factor within 10 %, 0 underruns).
 
-    .venv/bin/python bench/bench_live.py [--repeat 3]
+    .venv/bin/python bench/bench_live.py [--repeat 3] [--modes realtime,lockstep]
+        [--variants "no view" "layout client"]
 """
 import argparse
 import json
@@ -103,11 +104,17 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--domain-id", type=int, default=97)
+    ap.add_argument("--modes", default="realtime,lockstep")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS),
+                    help=f"some of {VARIANTS}, the first being the reference")
     a = ap.parse_args()
+    modes, variants = a.modes.split(","), a.variants
+    if not set(modes) <= {"realtime", "lockstep"} or not set(variants) <= set(VARIANTS):
+        ap.error(f"--modes: realtime, lockstep; --variants: {', '.join(VARIANTS)}")
     rows = {}
-    for mode in ("realtime", "lockstep"):
+    for mode in modes:
         for k in range(a.repeat):
-            for variant in VARIANTS:
+            for variant in variants:
                 r = one(mode, variant, a.domain_id)
                 rows.setdefault((mode, variant), []).append(r)
                 print(f"{mode:9s} {variant:18s} run {k + 1}: "
@@ -115,11 +122,13 @@ def main():
                       f"{r[2]:.3f}, {r[3]} messages to the client", flush=True)
     for mode, col, what in (("realtime", 1, "lateness p99 (us)"),
                             ("lockstep", 2, "real-time factor")):
-        off = np.median([r[col] for r in rows[(mode, "no view")]])
-        for variant in VARIANTS[1:]:
+        if mode not in modes:
+            continue
+        off = np.median([r[col] for r in rows[(mode, variants[0])]])
+        for variant in variants[1:]:
             on = np.median([r[col] for r in rows[(mode, variant)]])
             under = sum(r[0] for r in rows[(mode, variant)])
-            print(f"{mode}: {what} median {off:.3f} with no view, {on:.3f} with {variant}: "
+            print(f"{mode}: {what} median {off:.3f} with {variants[0]}, {on:.3f} with {variant}: "
                   f"ratio {on / off:.3f}; underruns {under}")
 
 
