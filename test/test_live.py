@@ -244,8 +244,12 @@ def _watched_run(tmp, mode, page):
         so, se = view.communicate(timeout=200)
         assert view.returncode == 0, se[-3000:]
         shown = json.loads(so)
-    summary = json.loads(out[out.index("\n{") + 1:]) if "\n{" in out else None
-    return dict(rc=run.p.returncode, log=out, summary=summary, client=client, rec=rec,
+    summary, log = None, out
+    if "\n{" in out:          # the summary, then the log goes on (the run's verdict)
+        start = out.index("\n{") + 1
+        summary, end = json.JSONDecoder().raw_decode(out, start)
+        log = out[:start] + "<the run's JSON summary>" + out[end:]
+    return dict(rc=run.p.returncode, log=log, summary=summary, client=client, rec=rec,
                 shown=shown, browser=browser, shot=tmp / "live_page.png")
 
 
@@ -262,7 +266,7 @@ def test_a_client_receives_every_joint_state_of_the_plan(live_run):
     1 ms grid, in order, the tick of t = 0 repeated before the start), byte for byte as the
     recorder took them; the run keeps 0 underruns and its exit status 0; /fivebar/live follows
     the plan within 10 um and crosses kappa_2 = 0."""
-    assert live_run["rc"] == 0, live_run["log"][-3000:]
+    assert live_run["rc"] == 0, live_run["log"][-6000:]
     s = live_run["summary"]
     assert s["sim"]["underruns"] == "0" and s["reached_goal"]
     c = live_run["client"]
@@ -331,7 +335,7 @@ def test_in_lockstep_the_view_polls_the_states_and_changes_nothing(tmp_path, cas
     2001, in order) and /fivebar/live through the crossing within 10 um."""
     from fivebar_common import cdr
     r = _watched_run(tmp_path, "lockstep", False)
-    assert r["rc"] == 0, r["log"][-3000:]
+    assert r["rc"] == 0, r["log"][-6000:]
     s = r["summary"]
     assert s["joint_states_digest"] == case_d_recording[1]["joint_states_digest"]
     assert s["reached_goal"]
