@@ -293,6 +293,8 @@ def test_a_client_receives_every_joint_state_of_the_plan(live_run):
             out.setdefault(cdr.Reader(b).time(), set()).add(b)
         return out
     assert by_stamp(got) == by_stamp(in_plan(_recorded(live_run["rec"], "/joint_states")))
+    # log time: the sim time of the drives' newest output, never behind a state's own stamp
+    assert all(t >= cdr.Reader(b).time() for t, b in c.got["/joint_states"])
     live = [json.loads(b) for _, b in c.got["/fivebar/live"]]
     during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= T]
     assert len(during) >= 0.9 * 50 * T
@@ -329,11 +331,16 @@ def test_the_page_draws_the_published_joint_positions(live_run, paper):
 
 
 @pytest.mark.ros
-def test_in_lockstep_the_view_polls_the_states_and_changes_nothing(tmp_path, case_d_recording):
+def test_in_lockstep_the_view_takes_the_drives_sample_and_changes_nothing(tmp_path,
+                                                                          case_d_recording):
     """Lockstep with a client on every channel: the run is the recorded case D run bit for bit
-    (its digest), the client gets joint states taken at the poll's pace (fewer than the plan's
-    2001, in order) and /fivebar/live through the crossing within 10 um."""
+    (its digest); the client's joint states are the drives' sample (fivebar/joint_states_sampled,
+    which the recording leaves out): in order, every 20 ms of sim time once it is followed (here
+    from 0.5 s, the view discovering it takes up to 0.25 s of wall time), each byte for byte the
+    recorded one of its stamp; log times are the drives' sim time, never behind a joint state's
+    stamp; /fivebar/live goes through the crossing within 10 um."""
     from fivebar_common import cdr
+    from mcap.reader import make_reader
     r = _watched_run(tmp_path, "lockstep", False)
     assert r["rc"] == 0, r["log"][-6000:]
     s = r["summary"]
@@ -341,9 +348,19 @@ def test_in_lockstep_the_view_polls_the_states_and_changes_nothing(tmp_path, cas
     assert s["reached_goal"]
     c = r["client"]
     assert c.error is None, c.error
-    stamps = [cdr.Reader(b).time() for _, b in c.got["/joint_states"]]
+    got = c.got["/joint_states"]
+    stamps = [cdr.Reader(b).time() for _, b in got]
     assert all(a <= b for a, b in zip(stamps, stamps[1:]))     # the tick of t = 0 repeats
-    assert 10 <= len({t for t in stamps if t <= 2_000_000_000}) < 2001
+    late = sorted({t for t in stamps if 500_000_000 <= t <= 2_000_000_000})
+    assert late == list(range(500_000_000, 2_000_000_001, 20_000_000))
+    recorded = {cdr.Reader(b).time(): b for b in _recorded(r["rec"], "/joint_states")}
+    assert all(recorded[cdr.Reader(b).time()] == b for _, b in got)
+    assert all(t >= stamp for (t, _), stamp in zip(got, stamps))
+    for topic, msgs in c.got.items():
+        assert all(a[0] <= b[0] for a, b in zip(msgs, msgs[1:])), topic
+    with open(r["rec"], "rb") as f:
+        topics = {ch.topic for ch in make_reader(f).get_summary().channels.values()}
+    assert "/joint_states" in topics and "/fivebar/joint_states_sampled" not in topics
     live = [json.loads(b) for _, b in c.got["/fivebar/live"]]
     during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= 2.0]
     assert during and max(x["error"] for x in during) <= 10e-6

@@ -43,6 +43,7 @@
     c_link: 0.0                # N m s/rad
     initial_position: [0.1, 0.345]
     markers_rate: 30.0         # Hz of sim time
+    sampled_rate: 0.0          # Hz of sim time: joint_states again on fivebar/joint_states_sampled, for the live view (0: off; --foxglove sets it)
     diagnostics_period: 0.1    # s of sim time
     retry_period: 0.05         # s of wall time (re-publication of a waiting tick)
     max_time: 0.0              # s of sim time, 0 = run until stopped

@@ -33,6 +33,13 @@ def observers(record: bool, monitor: bool = True) -> int:
     return int(record) + int(monitor)
 
 
+def live_overrides(foxglove: int | None, live_rate: float) -> dict:
+    """The drives' parameters that a live view (on port foxglove; None: none) asks for: their
+    sample of joint_states at the view's rate, which it reads in lockstep instead of a reader on
+    the per-period stream (fivebar_bringup.live)."""
+    return {} if foxglove is None else {"sampled_rate": float(live_rate)}
+
+
 def recorder_command(output: str, overwrite: bool, namespace: str) -> list:
     ns = namespace.strip("/")
     cmd = [sys.executable, "-m", "fivebar_bringup.recorder", "--output", output,

@@ -3,8 +3,10 @@ that serves the robot's topics as they are published, and a page of our own besi
 
 - Every topic of the robot (the recorder's choice: under a namespace its own topics and
   /diagnostics) is served as it is on the wire: schema ros2msg, encoding cdr, log time the sim
-  time (use_sim_time, as in our recordings), so that a live view and the playback of a recording
-  are the same. The server broadcasts the sim time (capability time).
+  time, as in our recordings, so that a live view and the playback of a recording are the same.
+  The server broadcasts the sim time (capability time). The sim time is that of the drives'
+  newest output taken (the stamp of their joint states, end effector or diagnostics), not
+  /clock: a /clock reader would cost the run a callback per tick.
 - /fivebar/live (JSON, schema live_series.SCHEMA, at `rate` Hz of sim time): the derived series
   of the joint states, kappa_2, tracking error, the linkage's joints, the torques and the drives'
   status.
@@ -26,11 +28,10 @@ import threading
 import foxglove
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import PASSIVE_OBSERVERS, PROGRESS_TOPIC
+from fivebar_common.ros_interface import PASSIVE_OBSERVERS, PROGRESS_TOPIC, SAMPLED_STATES_TOPIC
 from fivebar_dynamics.plan_document import parse_document
 
 from . import mcap_io
@@ -53,13 +54,19 @@ SUITE_TOPICS = {
     "fivebar/joint_command": ("trajectory_msgs/msg/JointTrajectory", False),
     "fivebar/feedforward": ("trajectory_msgs/msg/JointTrajectory", False),
 }
-# the drives' per-period streams: in lockstep the latest of each is taken every POLL_S of wall
-# time (a reader that takes every message of them, even a bare rclpy one, costs lockstep about
-# 40 % of its speed on 2 cores: bench/bench_live.py); in realtime each message is served
+# the drives' per-period streams: a reader that takes every message of them, even a bare rclpy
+# one, costs lockstep about 40 % of its speed on 2 cores (bench/bench_live.py). In lockstep,
+# joint_states is read from the drives' own sample of it (SAMPLED_STATES_TOPIC) where they
+# publish one, and otherwise, like the end effector, its latest message is taken every POLL_S of
+# wall time; in realtime each message is served
 PER_PERIOD = ("joint_states", "fivebar/end_effector")
 POLL_S = 0.02
+# the drives' streams whose header stamps give the view its sim time (and /diagnostics, where
+# it holds the drives' status: it is shared by every robot in the domain)
+TIMED_BY = PER_PERIOD
 # what /fivebar/live is derived from
 DERIVED_FROM = ("joint_states", "fivebar/plan", "/diagnostics")
+EACH, SAMPLED, POLLED = "each", "sampled", "polled"
 BACKLOG = 1 << 17           # messages per client: two minutes of joint states at 1 kHz
 
 
@@ -104,9 +111,10 @@ class LiveView(Node):
     def __init__(self, namespace="", host="127.0.0.1", port=DEFAULT_PORT, page_port=None,
                  rate=50.0, mode=None):
         """mode: the drives' (lockstep or realtime; None: as their diagnostics say)."""
-        super().__init__(PASSIVE_OBSERVERS[0], namespace=namespace,
-                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        super().__init__(PASSIVE_OBSERVERS[0], namespace=namespace)
         self.ns = self.get_namespace()
+        self.now_ns = 0             # the sim time: the drives' newest output taken (TIMED_BY)
+        self.timed_by = {self.resolve_topic_name(t) for t in TIMED_BY}
         self.wants = _Wants()
         self.server = foxglove.start_server(
             name=f"fivebar {self.ns}", host=host, port=port, server_listener=self.wants,
@@ -121,9 +129,12 @@ class LiveView(Node):
         self.every_ns = int(round(1e9 / rate))
         self.schemas = {}
         self.readers = {}           # topic served -> how to read it
-        self.subs = {}              # topic -> (polled, its reader) while followed
+        self.subs = {}              # topic -> (how: EACH, SAMPLED or POLLED; its reader)
         self.mode = mode
         self.per_period = {self.resolve_topic_name(t) for t in PER_PERIOD}
+        self.js_topic = self.resolve_topic_name("joint_states")
+        self.sampled_topic = self.resolve_topic_name(SAMPLED_STATES_TOPIC)
+        self.sampled = False        # the drives publish their sample of joint_states
         # the readers that are polled: on a node of their own, outside the executor
         self.poller = Node(PASSIVE_OBSERVERS[1], namespace=namespace)
         self.derived_from = {self.resolve_topic_name(t) for t in DERIVED_FROM}
@@ -137,7 +148,7 @@ class LiveView(Node):
                 raise
             threading.Thread(target=self.page.serve_forever, daemon=True,
                              name="live page").start()
-        wall = Clock(clock_type=ClockType.STEADY_TIME)     # sim time stands still until /clock
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.25, self.discover, clock=wall)
         self.create_timer(0.05, self._tick, clock=wall)
         self.create_timer(POLL_S, self._poll, clock=wall)
@@ -157,16 +168,23 @@ class LiveView(Node):
     def _tick(self):
         """Every 50 ms of wall time: the sim time to the clients; the readers that their
         subscriptions ask for."""
-        self.server.broadcast_time(self.get_clock().now().nanoseconds)
+        if self.now_ns:
+            self.server.broadcast_time(self.now_ns)
         if self.wants.changed:
             self._follow()
 
     def discover(self):
         """Serve each topic of the robot not served yet (its publishers' QoS: latched topics
         are read transient local, best-effort ones best effort)."""
+        sampled = bool(self.get_publishers_info_by_topic(self.sampled_topic))
+        if sampled != self.sampled:
+            self.sampled = sampled
+            self._follow()
         for topic, types in self.get_topic_names_and_types():
             if topic in self.readers or not types or not robot_topic(topic, self.ns):
                 continue
+            if topic == self.sampled_topic:
+                continue        # joint_states' own channel serves it
             if topic.endswith("/" + PROGRESS_TOPIC) or topic == "/clock":
                 continue
             infos = self.get_publishers_info_by_topic(topic)
@@ -190,39 +208,55 @@ class LiveView(Node):
     def _follow(self):
         """Read a topic while some client subscribes to its channel (or to /fivebar/live, for
         those it derives from), and /diagnostics always (the drives' mode): no reader is kept
-        that nobody watches. In lockstep the per-period streams are polled (PER_PERIOD)."""
+        that nobody watches. In lockstep the per-period streams are sampled or polled
+        (PER_PERIOD)."""
         wanted = self.wants.topics() | {"/diagnostics"}
         if self.live.topic in wanted:
             wanted |= set(self.derived_from)
         for topic, (cls, cb, qos) in self.readers.items():
-            polled = topic in self.per_period and self.mode == "lockstep"
+            how = self._how(topic)
             old = self.subs.get(topic)
-            if old is not None and (topic not in wanted or old[0] != polled):
-                (self.poller if old[0] else self).destroy_subscription(old[1])
+            if old is not None and (topic not in wanted or old[0] != how):
+                (self.poller if old[0] == POLLED else self).destroy_subscription(old[1])
                 del self.subs[topic]
             if topic in wanted and topic not in self.subs:
-                if polled:
+                if how == POLLED:
                     latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
                     sub = self.poller.create_subscription(cls, topic, cb, latest, raw=True)
+                elif how == SAMPLED:
+                    every = QoSProfile(depth=qos.depth, reliability=ReliabilityPolicy.BEST_EFFORT)
+                    sub = self.create_subscription(cls, self.sampled_topic, cb, every, raw=True)
                 else:
                     sub = self.create_subscription(cls, topic, cb, qos, raw=True)
-                self.subs[topic] = (polled, sub)
+                self.subs[topic] = (how, sub)
+
+    def _how(self, topic) -> str:
+        """How a topic is read: EACH message; in lockstep, a per-period stream from the drives'
+        SAMPLED joint states, or POLLED."""
+        if topic not in self.per_period or self.mode != "lockstep":
+            return EACH
+        return SAMPLED if topic == self.js_topic and self.sampled else POLLED
 
     def _poll(self):
         """The latest message of each polled reader, if a new one came."""
-        for polled, sub in list(self.subs.values()):
-            if polled:
+        for how, sub in list(self.subs.values()):
+            if how == POLLED:
                 with sub.handle:
                     got = sub.handle.take_message(sub.msg_type, True)
                 if got is not None:
                     sub.callback(got[0])
 
     def _server_for(self, topic, tname, ch):
-        clock = self.get_clock()
         derived = self._derived(topic, tname)
+        timed = topic in self.timed_by
 
         def cb(data):
-            ch.log(data, log_time=clock.now().nanoseconds)
+            if timed:
+                try:
+                    self.now_ns = max(self.now_ns, cdr.Reader(data).time())
+                except cdr.CdrError:
+                    pass            # served as it came; the series says what is wrong with it
+            ch.log(data, log_time=self.now_ns)
             if derived is not None:
                 try:
                     derived(data)
@@ -243,7 +277,7 @@ class LiveView(Node):
         """A sample of /fivebar/live every 1/rate of sim time, from the joint state due."""
         s = self.series.from_joint_state_cdr(data, self.every_ns)
         if s is not None:
-            self.live.log(s, log_time=self.get_clock().now().nanoseconds)
+            self.live.log(s, log_time=self.now_ns)
 
     def _on_plan(self, data):
         from rclpy.serialization import deserialize_message
@@ -255,8 +289,11 @@ class LiveView(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.serialization import deserialize_message
         own = "" if self.ns == "/" else self.ns.rstrip("/")
-        drives = drives_of(deserialize_message(data, DiagnosticArray).status, own)
+        msg = deserialize_message(data, DiagnosticArray)
+        drives = drives_of(msg.status, own)
         if drives is not None:
+            self.now_ns = max(self.now_ns, msg.header.stamp.sec * 10**9
+                              + msg.header.stamp.nanosec)
             self.series.drives, mode = drives
             if mode in ("lockstep", "realtime") and mode != self.mode:
                 self.mode = mode

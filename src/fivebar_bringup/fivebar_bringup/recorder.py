@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import PROGRESS_STREAMS, PROGRESS_TOPIC
+from fivebar_common.ros_interface import PROGRESS_STREAMS, PROGRESS_TOPIC, SAMPLED_STATES_TOPIC
 from fivebar_common.ros_node import QOS_OBSERVE, main_for, sweep_of
 
 from . import mcap_io
@@ -176,8 +176,8 @@ class Recorder(Node):
             return False
         if self.regex is not None and not self.regex.search(topic):
             return False
-        if topic.endswith("/" + PROGRESS_TOPIC):
-            return self.wanted is not None
+        if topic.endswith(("/" + PROGRESS_TOPIC, "/" + SAMPLED_STATES_TOPIC)):
+            return self.wanted is not None      # flow control; joint_states again
         if self.wanted is not None:
             return True
         return robot_topic(topic, self.get_namespace())

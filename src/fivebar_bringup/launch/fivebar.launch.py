@@ -102,10 +102,13 @@ def _actions(context):
         except ValueError:
             raise RunFailed(f"launch argument foxglove:={arg['foxglove']!r}: must be "
                             f"{port.valid_text()}") from None
+        live_rate = next(s for s in LIVE if s.name == "live_rate").default
     sim, planner = node_settings("joint_sim_node"), node_settings("planner_node")
     overrides = {"planner_node": {}, "dynamics_node": {}, "joint_sim_node": {
         "mode": _checked("mode", arg["mode"], sim["mode"]),
         "wait_for_subscribers": bringup.observers(bool(record))}}
+    if foxglove is not None:
+        overrides["joint_sim_node"].update(bringup.live_overrides(foxglove, live_rate))
     if arg["plan_file"]:
         from fivebar_bringup.cli.common import spec_from_plan_file
         try:

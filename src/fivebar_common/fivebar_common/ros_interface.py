@@ -55,6 +55,9 @@ FRAME = "base"
 # frame_id = its node's name (lockstep drives do not outrun it: no state is lost)
 PROGRESS_TOPIC = "fivebar/recorder_progress"
 PROGRESS_STREAMS = ("joint_states", "fivebar/end_effector")
+# joint_states again, every 1/sampled_rate of sim time (joint_sim_node's sampled_rate > 0):
+# what an observer that need not every period reads without a reader on the per-period stream
+SAMPLED_STATES_TOPIC = "fivebar/joint_states_sampled"
 # observers that the drives' first period never waits for (wait_for_subscribers counts the
 # others): the live view, which may start before the run's recorder and must not start the
 # drives before it has subscribed

@@ -1,5 +1,6 @@
 """What joint_sim_node publishes of the drives: /clock, joint_states, fivebar/end_effector,
-fivebar/markers and /diagnostics, each at its own rate (docs/interface.md). The content of each
+fivebar/markers, /diagnostics (and fivebar/joint_states_sampled where asked for), each at its own
+rate (docs/interface.md). The content of each
 message comes from fivebar_sim.drive_report; this is the publishers and their timing."""
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import DRIVES_STATUS, FRAME, PASSIVE_OBSERVERS, sec_to_ns
+from fivebar_common.ros_interface import (DRIVES_STATUS, FRAME, PASSIVE_OBSERVERS,
+                                          SAMPLED_STATES_TOPIC, sec_to_ns)
 from fivebar_common.ros_node import QOS_CLOCK, QOS_STATES, QOS_STREAM, sweep_of
 
 from . import drive_report as report
@@ -41,6 +43,12 @@ class DriveOutputs:
         self.pub_js = node.create_publisher(JointState, "joint_states", QOS_STATES)
         self.pub_ee = node.create_publisher(PointStamped, "fivebar/end_effector", QOS_STATES)
         self.pub_mk = node.create_publisher(MarkerArray, "fivebar/markers", QOS_STREAM)
+        self.pub_sampled = None
+        if cfg["sampled_rate"] > 0:
+            self.sampled_every = self.state_every * max(
+                1, int(round(cfg["state_rate"] / cfg["sampled_rate"])))
+            self.pub_sampled = node.create_publisher(JointState, SAMPLED_STATES_TOPIC,
+                                                     QOS_STATES)
         self.pub_diag = node.create_publisher(DiagnosticArray, "/diagnostics", QOS_STREAM)
         self.t_pub = None
         self.next_markers = self.next_diag = 0
@@ -84,10 +92,13 @@ class DriveOutputs:
         if (k % self.clock_every == 0 and not n.host.clock_of_its_own) or n.host.waiting(k):
             self.clock(t_ns)
         if k % self.state_every == 0:
-            if self._js_listened():
+            if self.pub_sampled is not None or self._js_listened():
                 q, w = self.readout.read(t_ns, (y[4], y[5]), (o["q1"], o["q2"]),
                                          (y[6], y[7]), (o["qd1"], o["qd2"]), self.state_dt)
-                self.pub_js.publish(report.joint_states(t_ns, q, w, o, n.applied))
+                js = report.joint_states(t_ns, q, w, o, n.applied)
+                self.pub_js.publish(js)
+                if self.pub_sampled is not None and k % self.sampled_every == 0:
+                    self.pub_sampled.publish(js)
             self.pub_ee.publish(cdr.encode_point_stamped(t_ns, FRAME, float(y[0]), float(y[1])))
         if t_ns >= self.next_markers:
             self.next_markers = t_ns + self.markers_period_ns

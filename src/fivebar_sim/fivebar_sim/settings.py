@@ -50,6 +50,11 @@ SETTINGS = (
       "C at start (at rest, springs unloaded)", length=2, unit="m"),
     S("markers_rate", 30.0, "float", "linkage markers (of sim time)", lo=0.0,
       lo_open=True, unit="Hz"),
+    S("sampled_rate", 0.0, "float",
+      "joint states for observers that need not every period: every 1/sampled_rate of sim "
+      "time, the joint_states message of that period again on fivebar/joint_states_sampled "
+      "(the live view reads it in lockstep; 0: not published; at most state_rate)", lo=0.0,
+      hi=RATE_MAX, unit="Hz"),
     S("diagnostics_period", 1.0, "float",
       "diagnostics period (of sim time)", lo=0.0,
       lo_open=True, dynamic=True, unit="s"),

@@ -10,7 +10,7 @@ from fivebar_common.settings import Setting
 from fivebar_dynamics.params import ParameterError
 from fivebar_sim.settings import SETTINGS as DRIVE_HOST
 
-from ..bringup import observers, parameter_files, plan_parameters
+from ..bringup import live_overrides, observers, parameter_files, plan_parameters
 from .common import UsageError
 
 
@@ -100,6 +100,7 @@ def overrides(args, spec, given_plan):
     sim = sets["joint_sim_node"]
     sim["wait_for_subscribers"] = observers(bool(args.record), monitor=not args.record)
     sim["autostart"] = False            # the run drives the managed drives' transitions
+    sim.update(live_overrides(getattr(args, "foxglove", None), getattr(args, "live_rate", 0.0)))
     return sets
 
 
