@@ -405,3 +405,20 @@ def test_a_recording_gets_the_live_series_for_playback(tmp_path, case_d_recordin
     assert during[0]["kappa2"] > 0 > during[-1]["kappa2"]
     shown = set(re.findall(r'"(/[a-z_/]+)(?:\.|")', layout_json()))
     assert shown <= {m[0] for m in after}, shown - {m[0] for m in after}
+
+
+@pytest.mark.ros
+def test_a_taken_port_is_bad_input_and_nothing_starts():
+    """--foxglove on a port that is taken: status 2, the option and the port named, and no node
+    started (the view's thread raises its server's error to the run before the nodes)."""
+    import socket
+    from rosutil import fivebar
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = fivebar("run", "--case", "D", "--foxglove", str(port), timeout=120)
+    assert r.returncode == 2, r.stderr[-3000:]
+    assert f"--foxglove {port} on 127.0.0.1: cannot serve" in r.stderr
+    nodes = ("joint_sim_node", "dynamics_node", "planner_node")
+    assert not any(f"[{n}]" in r.stderr for n in nodes), r.stderr[-3000:]

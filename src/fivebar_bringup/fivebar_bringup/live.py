@@ -15,7 +15,8 @@ that serves the robot's topics as they are published, and a page of our own besi
 
 An observer only: it takes the topics raw, and only those a client subscribes to; it publishes
 nothing on ROS; a client that cannot keep up loses its oldest messages in its own queue
-(backlog), never the drives' time.
+(backlog), never the drives' time. It runs on a thread of its own at the lowest priority
+(ViewThread): it takes the CPU that the run leaves.
 """
 from __future__ import annotations
 
@@ -25,10 +26,14 @@ import json
 import os
 import threading
 
+import rclpy
+
 import foxglove
 from rclpy.clock import Clock, ClockType
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 
 from fivebar_common import cdr
 from fivebar_common.ros_interface import PASSIVE_OBSERVERS, PROGRESS_TOPIC, SAMPLED_STATES_TOPIC
@@ -68,6 +73,7 @@ TIMED_BY = PER_PERIOD
 DERIVED_FROM = ("joint_states", "fivebar/plan", "/diagnostics")
 EACH, SAMPLED, POLLED = "each", "sampled", "polled"
 BACKLOG = 1 << 17           # messages per client: two minutes of joint states at 1 kHz
+NICE = 19                   # the view's thread (and the server's, which it starts): the lowest
 
 
 def page_dir() -> str:
@@ -306,3 +312,47 @@ class LiveView(Node):
             self.page.server_close()
         self.server.stop()
         self.poller.destroy_node()
+
+
+class ViewThread:
+    """A LiveView on a thread of its own, in its own executor, at nice NICE: on a host the run
+    keeps busy (lockstep), the view takes the CPU that the suite leaves and its wake-ups do not
+    preempt the suite's processes. The foxglove server's threads and the page's, started while
+    the view is built, inherit the priority. make() builds the view; its error is raised here."""
+
+    def __init__(self, make):
+        self.view = self.error = None
+        self.ready, self.stop = threading.Event(), threading.Event()
+        self.thread = threading.Thread(target=self._run, args=(make,), daemon=True,
+                                       name="live view")
+        self.thread.start()
+        self.ready.wait()
+        if self.error is not None:
+            raise self.error
+
+    def _run(self, make):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE)
+        except OSError:
+            pass                # as it is: a priority is a preference, not a condition
+        try:
+            self.view = make()
+        except BaseException as e:  # noqa: BLE001 - raised by the constructor's thread
+            self.error = e
+            self.ready.set()
+            return
+        ex = EventsExecutor()
+        ex.add_node(self.view)
+        self.ready.set()
+        try:
+            while not self.stop.is_set() and rclpy.ok():
+                ex.spin_until_future_complete(Future(), timeout_sec=0.1)
+        finally:
+            ex.remove_node(self.view)
+
+    def close(self):
+        """Stop the thread, then the server and the page, then the node."""
+        self.stop.set()
+        self.thread.join(10)
+        self.view.close()
+        self.view.destroy_node()

@@ -160,7 +160,7 @@ def _watch(args, interrupted):
     ex.add_node(mon)
     view = None
     try:
-        view = live_view(args, ns, ex)
+        view = live_view(args, ns)
         code = observe(mon, ex, args.timeout, "fivebar watch", sys.stderr, interrupted)
         drain(mon, ex, code)
         if code == 0 and mon.recorded_until is not None:       # a recorder beside the suite

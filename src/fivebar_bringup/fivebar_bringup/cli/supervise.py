@@ -182,7 +182,7 @@ class RunSupervisor:
         self.ex.add_node(self.mon)
         code = 0
         try:
-            self.view = live_view(self.args, ns, self.ex)
+            self.view = live_view(self.args, ns)
             if self.args.domain_id is not None:
                 found = self._suite_already_there()
                 if found:
@@ -388,35 +388,32 @@ def drain(mon, ex, code):
         spin_for(ex, 0.05)
 
 
-def live_view(args, ns, ex):
-    """The live view (fivebar_bringup.live) of `--foxglove`, in the observer's executor; None
-    without the option."""
+def live_view(args, ns):
+    """The live view (fivebar_bringup.live) of `--foxglove`, on a thread of its own
+    (ViewThread); None without the option."""
     if args.foxglove is None:
         return None
     try:
-        from ..live import LiveView
+        from ..live import LiveView, ViewThread
     except ImportError as e:
         raise UsageError(f"--foxglove needs foxglove-sdk (pip install foxglove-sdk==0.30.3): "
                          f"{e}") from None
     port = args.foxglove
     try:
-        view = LiveView(namespace=f"/{ns}" if ns else "", host=args.foxglove_host, port=port,
-                        page_port=port + 1 if port else 0, rate=args.live_rate,
-                        mode=getattr(args, "mode", None))
+        return ViewThread(lambda: LiveView(
+            namespace=f"/{ns}" if ns else "", host=args.foxglove_host, port=port,
+            page_port=port + 1 if port else 0, rate=args.live_rate,
+            mode=getattr(args, "mode", None)))
     except (RuntimeError, OSError) as e:         # the port is taken, the address not ours
         raise UsageError(f"--foxglove {port} on {args.foxglove_host}: cannot serve: {e}") \
             from None
-    ex.add_node(view)
-    return view
 
 
 def close_observer(ex, mon, view=None):
     """Take the run's observer (and its live view) down with its rclpy context."""
     import rclpy
     if view is not None:
-        ex.remove_node(view)
         view.close()
-        view.destroy_node()
     ex.remove_node(mon)
     mon.destroy_node()
     rclpy.try_shutdown()
