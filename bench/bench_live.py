@@ -66,7 +66,8 @@ VARIANTS = ("no view", "view, no client", "layout client", "all-channel client")
 
 
 def one(mode, variant, domain):
-    """(underruns, lateness p99 us, real-time factor, live messages) of one run."""
+    """(underruns, lateness p99 us, real-time factor, live messages) of one run; None, its log's
+    tail printed, if it failed."""
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "run.log")
         cmd = [os.path.join(BIN, "fivebar"), "run", "--case", "D", "--mode", mode, "--record",
@@ -93,7 +94,8 @@ def one(mode, variant, domain):
         if th is not None:
             th.join(10)
         if p.returncode != 0:
-            raise SystemExit(f"run failed ({p.returncode}): {open(log).read()[-2000:]}")
+            print(f"run failed ({p.returncode}): {open(log).read()[-3000:]}", flush=True)
+            return None
         s = json.loads(out)
         sim = s["sim"]
         p99 = float(sim.get("period_lateness_p99_us", "nan"))
@@ -111,25 +113,32 @@ def main():
     modes, variants = a.modes.split(","), a.variants
     if not set(modes) <= {"realtime", "lockstep"} or not set(variants) <= set(VARIANTS):
         ap.error(f"--modes: realtime, lockstep; --variants: {', '.join(VARIANTS)}")
-    rows = {}
+    rows, failed = {}, []
     for mode in modes:
         for k in range(a.repeat):
             for variant in variants:
                 r = one(mode, variant, a.domain_id)
+                if r is None:
+                    failed.append((mode, variant, k + 1))
+                    continue
                 rows.setdefault((mode, variant), []).append(r)
                 print(f"{mode:9s} {variant:18s} run {k + 1}: "
                       f"underruns {r[0]}, lateness p99 {r[1]:.0f} us, real-time factor "
                       f"{r[2]:.3f}, {r[3]} messages to the client", flush=True)
     for mode, col, what in (("realtime", 1, "lateness p99 (us)"),
                             ("lockstep", 2, "real-time factor")):
-        if mode not in modes:
+        if mode not in modes or (mode, variants[0]) not in rows:
             continue
         off = np.median([r[col] for r in rows[(mode, variants[0])]])
-        for variant in variants[1:]:
+        for variant in [v for v in variants[1:] if (mode, v) in rows]:
             on = np.median([r[col] for r in rows[(mode, variant)]])
             under = sum(r[0] for r in rows[(mode, variant)])
             print(f"{mode}: {what} median {off:.3f} with {variants[0]}, {on:.3f} with {variant}: "
                   f"ratio {on / off:.3f}; underruns {under}")
+    for mode, variant, k in failed:
+        print(f"failed: {mode} {variant} run {k} (left out of the medians)")
+    if failed:
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":
