@@ -676,35 +676,3 @@ def test_an_early_stop_leaves_no_traceback():
         log.close()
         assert p.returncode == 130, (after, wait, err[-3000:])
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
-
-
-HUNG_TEARDOWN = """
-import sys, time
-from rclpy.node import Node
-from fivebar_common import ros_node
-
-
-class Hung(Node):
-    def __init__(self):
-        super().__init__("hung_node")
-
-    def destroy_node(self):
-        time.sleep(120)
-
-
-sys.exit(ros_node.main_for([Hung], ["hung_node"], should_stop=lambda: True))
-"""
-
-
-@pytest.mark.ros
-def test_a_teardown_hung_in_the_middleware_ends_with_the_nodes_status():
-    """A node whose destroy_node blocks (the middleware's teardown hung, as rclpy's did here on a
-    loaded host until fivebar run's SIGKILL) ends TEARDOWN_S after its work is done, with its own
-    status 0 (not 120 s later), and says so with the traceback of where it hung."""
-    from fivebar_common.ros_node import TEARDOWN_S
-    r = subprocess.run([os.path.join(BIN, "python"), "-c", HUNG_TEARDOWN],
-                       env=env(domain_id()), capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert (f"the teardown is still blocked after {TEARDOWN_S:g} s: exiting with status 0"
-            in r.stderr), r.stderr[-3000:]
-    assert "in destroy_node" in r.stderr

@@ -4,10 +4,8 @@ from __future__ import annotations
 import faulthandler
 import gc
 import math
-import os
 import signal
 import sys
-import threading
 import time
 
 import rclpy
@@ -312,11 +310,6 @@ _WAKE = []
 # ("Timeout (0:00:06)!"), so that a shutdown that hangs until fivebar run's SIGKILL (at 10 s) says
 # where it hangs
 STOP_GRACE_S = 6.0
-# the middleware's part of a node's teardown (destroy_node, rclpy shutdown) takes well under a
-# second; past this it is hung (seen: rclpy's destroy_node blocked until the SIGKILL while the
-# suite's processes all shut down at once on a loaded host), and the process exits with the
-# status it had, saying so, instead of being killed with its work done
-TEARDOWN_S = 5.0
 
 
 def _on_signal(signum, frame):
@@ -412,23 +405,6 @@ def main_for(factories, args=None, should_stop=None) -> int:
                 close()
             except Exception as e:  # noqa: BLE001 - shutting down: report, never a traceback
                 n.get_logger().warning(f"on close: {type(e).__name__}: {e}")
-    done = threading.Event()
-    threading.Thread(target=_exit_if_hung, args=(done, code, TEARDOWN_S), daemon=True,
-                     name="teardown limit").start()
-    for n in nodes:
         n.destroy_node()
     rclpy.try_shutdown()
-    done.set()
     return code
-
-
-def _exit_if_hung(done, code, limit):
-    """Exit with `code` if the teardown (its work done: every node closed) is still blocked in the
-    middleware after `limit` s; the tracebacks say where. Shared-memory files it leaves are
-    removed by the run that started it (fivebar_bringup.shm)."""
-    if not done.wait(limit):
-        sys.stderr.write(f"[{os.path.basename(_ARGV[0]) if _ARGV else 'node'}] the teardown is "
-                         f"still blocked after {limit:g} s: exiting with status {code}\n")
-        faulthandler.dump_traceback(all_threads=True)
-        sys.stderr.flush()
-        os._exit(code)
