@@ -209,6 +209,9 @@ class RunSupervisor:
                 self._await_recorder()
         finally:
             self.mon.check_sources()
+            if self.view is not None:       # the observer goes first: no reader of the nodes'
+                self.view.close()           # topics is left in the view while they stop
+                self.view = None
             stop_all(self.procs, spin=lambda: self.ex.spin_once(timeout_sec=0.02))
             segments.finish()
         return code
