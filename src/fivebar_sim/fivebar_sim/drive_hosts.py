@@ -320,15 +320,18 @@ class RealtimeHost:
             self.reports()
 
     def publish_clock(self):
-        """/clock at the servo loop's newest period, not at the states published so far: ROS time
-        is the drives' time also while the node catches up on its states, so that the planner's
-        lead and every check against ROS time keep to the loop (states the node has yet to
-        publish are then stamped behind ROS time)."""
+        """/clock up to the servo loop's newest period, not to the states published so far: ROS
+        time is the drives' time also while the node catches up on its states, so that the
+        planner's lead and every check against ROS time keep to the loop (states the node has yet
+        to publish are then stamped behind ROS time). Every tick of the clock_every grid is
+        published once, in order, those the node fell behind on too: the ros2_control form sends
+        one command per tick."""
+        every = self.n.out.clock_every
         k = int(self.link.get("st_head")) - 1
-        k -= k % self.n.out.clock_every
-        if k > self.clock_k:
-            self.clock_k = k
-            self.n.out.clock(k * self.n.period_ns)
+        k -= k % every
+        for j in range(self.clock_k + every, k + 1, every):
+            self.n.out.clock(j * self.n.period_ns)
+        self.clock_k = max(self.clock_k, k)
 
     def take_commands(self, ex, timeout):
         """Spin until no command message is waiting (the commands come before the states)."""
