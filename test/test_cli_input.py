@@ -229,9 +229,14 @@ def test_sigterm_gives_143_and_sigint_130():
         p = subprocess.Popen(fivebar_cmd("run", "--case", "D", "--domain-id", str(d)),
                              env=env(d), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
-        time.sleep(4.0)
+        # the signal once the run has started its nodes (its first line), not while a loaded
+        # host still imports it (that early stop is test_faults' test_an_early_stop_...)
+        first = p.stderr.readline()
+        assert first.startswith("fivebar run: case D"), first
+        time.sleep(1.0)
         p.send_signal(sig)
         out, err = p.communicate(timeout=60)
+        err = first + err
         assert p.returncode == want, err[-3000:]
         assert f"fivebar run: exit status {want}" in err, err[-3000:]
 
