@@ -36,7 +36,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import PASSIVE_OBSERVERS, PROGRESS_TOPIC, SAMPLED_STATES_TOPIC
+from fivebar_common.ros_interface import (PASSIVE_OBSERVERS, PROGRESS_TOPIC, SAMPLED_STATES_TOPIC,
+                                          stamp_to_ns)
 from fivebar_dynamics.plan_document import parse_document
 
 from . import mcap_io
@@ -298,8 +299,7 @@ class LiveView(Node):
         msg = deserialize_message(data, DiagnosticArray)
         drives = drives_of(msg.status, own)
         if drives is not None:
-            self.now_ns = max(self.now_ns, msg.header.stamp.sec * 10**9
-                              + msg.header.stamp.nanosec)
+            self.now_ns = max(self.now_ns, stamp_to_ns(msg.header.stamp))
             self.series.drives, mode = drives
             if mode in ("lockstep", "realtime") and mode != self.mode:
                 self.mode = mode
