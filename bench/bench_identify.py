@@ -64,7 +64,8 @@ def one(args):
     z = (fit.theta - want) / np.where(fit.se > 0, fit.se, np.inf)
     rel = np.abs(fit.theta - want) / np.where(want != 0, np.abs(want), 1.0)
     true = feedforward(p_true, PLAN, T_PLAN,
-                       drive=d_true.replace(kinematic_error_known=True).model_part())
+                       drive=d_true.replace(kinematic_error_known=True,
+                                            hysteresis_known=True).model_part())
     away = ~true.unbounded
     ff_true = true.tau[0][:, away]
     cond_nominal = abs(condition_residual(p_true, PLAN, PLAN.crossings[0].t_s)[1])

@@ -252,3 +252,76 @@ def test_the_unloaded_rest_and_the_feedforward_converge_near_the_kinematic_error
         e = ff.q[0][i] + ff.qa[0][i] / paper.n - eps
         e_lin = lin.q[0][i] + lin.qa[0][i] / paper.n
         assert np.abs(e - e_lin).max() < 1e-13
+
+
+def test_the_hysteresis_branches_are_the_dahl_elements_path():
+    """Along a link torque with several reversals, the closed-form branches (drive_history)
+    give the deflection and hysteresis torque that an ODE solver integrating the Dahl element
+    (dz/dt = sigma de/dt (1 - sgn(de/dt) z / T_h), T(e) + z = -W) gives."""
+    from scipy.integrate import solve_ivp
+    from fivebar_dynamics import drive_history as dh
+    dp = CAT.replace(hysteresis_known=True)
+    k, i = 250.0, 0
+    T_h, sig = dp.hysteresis_terms(k, i)
+    curve = dp.curve(k, i)
+
+    def W_of_t(t):
+        t = np.asarray(t, dtype=float)
+        w = 2 * math.pi
+        return (0.3 * np.sin(w * t) + 0.1 * np.sin(3.3 * w * t),
+                0.3 * w * np.cos(w * t) + 0.33 * w * np.cos(3.3 * w * t))
+
+    br = dh.branches(dp, k, i, W_of_t, 2.0)
+    assert len(br.t0) >= 6                      # the torque reverses that often
+
+    def rhs(t, z):
+        W, Wd = W_of_t(t)
+        e = hd.inverse_curve(curve, np.array([-W - z[0]]))[0]
+        K = hd.curve_derivatives(curve, e)[1]
+        s = -np.sign(Wd)
+        g = sig * (1 - s * z[0] / T_h)
+        return [-Wd * g / (K + g)]
+
+    t = np.linspace(0.0, 2.0, 401)
+    ref = solve_ivp(rhs, (0.0, 2.0), [0.0], t_eval=t, rtol=1e-11, atol=1e-14, max_step=1e-3)
+    s, e_r, z_r = br.at(t)
+    e = dh.solve_deflection(br, s, e_r, z_r, W_of_t(t)[0])
+    z = dh._z(br, s, e_r, z_r, e)[0]
+    assert np.max(np.abs(z - ref.y[0])) < 1e-6 * T_h
+    assert np.max(np.abs(hd.curve_derivatives(curve, e)[0] + z + W_of_t(t)[0])) < 1e-12
+
+
+def test_a_known_hysteresis_is_followed_and_the_motor_pd_reaches_the_goal(paper, plans):
+    """The whole catalog drive on the plant and, known, in the model: with its lost motion and
+    hysteresis followed along the plan from the homed start, the motor PD (no link encoder)
+    keeps case D within a few micrometres and ends on the goal; left to feedback, the rest's
+    hysteresis deflection leaves it about 0.1 mm off (what the study measures)."""
+    known = CAT.replace(kinematic_error_known=True)
+    out = {}
+    for hk in (False, True):
+        model = known.replace(hysteresis_known=hk).model_part()
+        out[hk] = simulate(paper, plans["D"], SimConfig(gains=GAINS["pd"], drive=CAT,
+                                                        model_drive=model)).summary
+    assert out[True]["ee_error_max"] < 5e-6 and out[True]["goal_distance"] < 2e-6
+    assert out[False]["goal_distance"] > 5e-5
+
+
+def test_a_plan_starts_from_the_hysteresis_the_one_before_left(paper, plans):
+    """The table's z_end is the hysteresis torque at rest at its goal; a plan back from that
+    goal, started from it, begins with the motor reference the first ended with (within the
+    2e-6 rad that the smoothing's reach into the motion leaves at either end: 4e-8 rad at the
+    link), where a start from an unloaded drive would jump by the hysteresis deflection."""
+    from fivebar_dynamics.feedforward import command_table
+    from fivebar_planner.plan import build_plan, case_spec
+    import dataclasses
+    model = CAT.replace(kinematic_error_known=True, hysteresis_known=True)
+    go = plans["D"]
+    spec = case_spec("D")
+    back = build_plan(dataclasses.replace(spec, start=spec.goal, goal=spec.start), paper)
+    first = command_table(paper, go, 1e-3, "zoh", drive=model)
+    assert all(0 < abs(z) <= model.hysteresis_terms(paper.k, i)[0]
+               for i, z in enumerate(first.z_end))
+    then = command_table(paper, back, 1e-3, "zoh", drive=model, z0=first.z_end)
+    fresh = command_table(paper, back, 1e-3, "zoh", drive=model)
+    jump = np.abs(then.qa[0] - first.qa[-1])
+    assert np.max(jump) < 1e-5 < 1e-3 < np.max(np.abs(fresh.qa[0] - first.qa[-1]))

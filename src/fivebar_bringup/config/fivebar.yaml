@@ -48,3 +48,4 @@
       kinematic_error: [0.0, 0.0]          # rad amplitude at the output, at twice the wave-generator frequency
       kinematic_error_phase: [0.0, 0.0]    # rad
       kinematic_error_known: false         # true: its phase is measured (fivebar identify), the feedforward compensates it
+      hysteresis_known: false              # true: lost motion and hysteresis measured (fivebar identify), drive homed unloaded: the feedforward follows them

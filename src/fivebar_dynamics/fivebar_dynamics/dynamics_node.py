@@ -212,7 +212,9 @@ class DynamicsNode(Node):
     def _take_plan(self, traj, t_start, plan_id):
         rigid = self._rigid(traj)
         drive = None if rigid else self.drive_params
-        self.table = tb = command_table(self.p, traj, self.period, self.hold, rigid, drive)
+        # a plan starts at rest where the one before ended: its hysteresis state carries over
+        z0 = self.table.z_end if self.table is not None else (0.0, 0.0)
+        self.table = tb = command_table(self.p, traj, self.period, self.hold, rigid, drive, z0)
         cmd, n = tb.cmd, tb.n
         self.traj = traj
         self.t_start_ns = sec_to_ns(t_start)

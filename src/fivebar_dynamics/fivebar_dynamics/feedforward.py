@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import drive_history as dh
 from . import harmonic_drive as hd
 from . import jet
 from .harmonic_drive import DriveParams
@@ -87,13 +88,15 @@ class CrossingSeries:
         return tuple(jet.shift(nu, h)[: order + 1] for nu in self.nu)
 
 
-def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | None = None):
+def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | None = None,
+                      correction=None):
     """q_a and tau jets from the q_d jets and the link torque jets W (pairs of jets).
 
     With a drive model (harmonic_drive) the spring is its torque-deflection curve T and the motor
     has its friction tau_f: q_a = -n (q_d + T^-1(W)), tau = I_a qdd_a - W/n + tau_f(qd_a), exact
-    through the jets; the hysteresis and kinematic error of `drive` are not invertible and are
-    ignored (feedback is for them)."""
+    through the jets; what `drive` does not know (model_part) is left to feedback, and so are the
+    lost motion and the hysteresis unless `correction` gives, per joint, the derivatives of what
+    they add to T^-1(W) along the plan (drive_history.HysteresisCorrection), or None."""
     if rigid:
         qa = (jet.scale(q[0], -p.n), jet.scale(q[1], -p.n))
         qdd = jet.vderiv(jet.vderiv(q))
@@ -105,11 +108,13 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | No
         tau = tuple(jet.sub(jet.scale(qadd[i], p.I_a), jet.scale(W[i],
                                                                  1.0 / p.n)) for i in range(2))
     else:
-        drive = drive.model_part()
+        drive = drive.model_part().replace(lost_motion=(0.0, 0.0), hysteresis=(0.0, 0.0))
         hd.check_kinematic_error(drive, p.n)
         qa, tau = [], []
         for i in range(2):
             delta = jet.compose(hd.inverse_derivatives(drive.curve(p.k, i), W[i][0]), W[i])
+            if correction is not None and correction[i] is not None:
+                delta = jet.add(delta, jet.from_derivatives(correction[i][:len(delta)]))
             qa_i = jet.scale(jet.add(q[i], delta), -p.n)
             reaction = jet.scale(W[i], 1.0 / p.n)
             A = drive.kinematic_error[i]
@@ -203,11 +208,14 @@ def feedforward_jets(p: RobotParams, c, rigid: bool | None = None, nu_fn=None,
 
 def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = None,
                 kappa_window: float = KAPPA_WINDOW,
-                drive: DriveParams | None = None) -> Feedforward:
-    """Feedforward along a trajectory (anything with c_jet(t, order) and crossings) at times t.
+                drive: DriveParams | None = None, history=None) -> Feedforward:
+    """Feedforward along a trajectory (anything with c_jet(t, order) and crossings) at times t
+    (plan time: held at rest outside [0, T] by the caller).
 
     rigid defaults to the trajectory's model when it has one, else to k = inf in p; drive: the
-    harmonic drives the feedforward knows (None: the paper's linear springs).
+    harmonic drives the feedforward knows (None: the paper's linear springs); where it knows
+    the lost motion and hysteresis (hysteresis_known) the deflection follows them along the
+    plan (history: plan_history, computed here unless given).
     """
     if rigid is None:
         rigid = getattr(traj, "rigid", p.rigid)
@@ -235,18 +243,40 @@ def feedforward(p: RobotParams, traj, t, order: int = 4, rigid: bool | None = No
                 nu[i][j][near] = series[i][j]
     W = link_torque(w, (nu[0], nu[1]))
     q = (lj.q1, lj.q2)
-    qa, tau = torques_from_link(p, q, W, rigid, drive)
+    corr = None
+    if not rigid and has_history(drive):
+        history = history if history is not None else plan_history(p, traj, drive)
+        corr = history.jets(t, len(W[0]) - 1)
+    qa, tau = torques_from_link(p, q, W, rigid, drive, corr)
     return Feedforward(t=t, q=_stack(q), qa=_stack(qa), tau=_stack(tau), W=_stack(W),
                        kappa2=kappa2, unbounded=unbounded, rigid=rigid)
+
+
+def has_history(drive: DriveParams | None) -> bool:
+    """Whether the feedforward of `drive` follows a lost motion or hysteresis along the plan."""
+    if drive is None:
+        return False
+    dm = drive.model_part()
+    return any(x > 0 for x in dm.lost_motion + dm.hysteresis)
+
+
+def plan_history(p: RobotParams, traj, drive: DriveParams, z0=(0.0, 0.0)):
+    """The drive_history.HysteresisCorrection of the drive's known part along the plan, from the
+    hysteresis torques z0 (N m) at rest at its start."""
+    def W_of_t(t):
+        W = feedforward(p, traj, t, order=3, rigid=False).W
+        return W[0], W[1]
+    return dh.HysteresisCorrection(p, traj, drive, W_of_t, z0)
 
 
 GL3 = ((0.5 - 15 ** 0.5 / 10, 5 / 18), (0.5, 8 / 18), (0.5 + 15 ** 0.5 / 10, 5 / 18))
 
 
 def torque_along(p: RobotParams, traj, t, rigid: bool | None = None,
-                 drive: DriveParams | None = None):
+                 drive: DriveParams | None = None, history=None):
     """Feedforward torques (N, 2) at times t, held at rest outside the trajectory's [0, T]."""
-    return feedforward(p, traj, traj.plan_time(t), rigid=rigid, drive=drive).tau[0].T
+    return feedforward(p, traj, traj.plan_time(t), rigid=rigid, drive=drive,
+                       history=history).tau[0].T
 
 
 def period_commands(torque_of_t, t_k, period: float, hold: str):
@@ -281,6 +311,8 @@ class CommandTable:
     unbounded : (n+1,) instants near a crossing whose condition is not met
     cmd_before : (2,) the command of every period before the plan (at rest at the start; row 0
         is the plan's first period, already moving)
+    z_end : (2,) the hysteresis torques (N m) at rest at the goal, as the feedforward follows
+        them (0 where it does not): the next plan's z0
     """
     cmd: np.ndarray
     qa: np.ndarray
@@ -294,24 +326,30 @@ class CommandTable:
     n: int
     unbounded: np.ndarray
     cmd_before: np.ndarray
+    z_end: tuple = (0.0, 0.0)
 
 
 def command_table(p: RobotParams, traj, period: float, hold: str, rigid=None,
-                  drive: DriveParams | None = None) -> CommandTable:
-    """The CommandTable of a trajectory at the control period (s) and hold ('zoh', 'foh')."""
+                  drive: DriveParams | None = None, z0=(0.0, 0.0)) -> CommandTable:
+    """The CommandTable of a trajectory at the control period (s) and hold ('zoh', 'foh');
+    z0: the drives' hysteresis torques (N m) at rest at its start, where the feedforward
+    follows the hysteresis (the previous table's z_end; 0: homed, unloaded)."""
     n = int(round(traj.T / period))
     tk = np.arange(n + 1) * period
+    flexible = not (getattr(traj, "rigid", p.rigid) if rigid is None else rigid)
+    hist = plan_history(p, traj, drive, z0) if flexible and has_history(drive) else None
 
     def torque(t):
-        return torque_along(p, traj, t, rigid, drive)
+        return torque_along(p, traj, t, rigid, drive, hist)
     cmd = period_commands(torque, tk, period, hold)
     before = period_commands(torque, np.array([-period]), period, hold)[0]
-    ff = feedforward(p, traj, np.minimum(tk, traj.T), rigid=rigid, drive=drive)
+    ff = feedforward(p, traj, np.minimum(tk, traj.T), rigid=rigid, drive=drive, history=hist)
     c = traj.c_jet(np.minimum(tk, traj.T), 0)
     return CommandTable(cmd=cmd, cmd_before=before, qa=ff.qa[0].T.copy(), qad=ff.qa[1].T.copy(),
                         tau=ff.tau[0].T.copy(), q=ff.q[0].T.copy(), qd=ff.q[1].T.copy(),
                         W=ff.W[0].T.copy(), kappa2=ff.kappa2,
-                        C=np.column_stack([c[0][0], c[1][0]]), n=n, unbounded=ff.unbounded)
+                        C=np.column_stack([c[0][0], c[1][0]]), n=n, unbounded=ff.unbounded,
+                        z_end=tuple(hist.z_end) if hist is not None else (0.0, 0.0))
 
 
 class FeedforwardEvaluator:

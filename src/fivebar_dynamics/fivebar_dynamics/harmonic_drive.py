@@ -65,6 +65,7 @@ class DriveParams:
     kinematic_error: tuple = (0.0, 0.0)        # rad at the output, amplitude
     kinematic_error_phase: tuple = (0.0, 0.0)  # rad
     kinematic_error_known: bool = False        # its phase is measured: the feedforward has it
+    hysteresis_known: bool = False             # measured, from a homed unloaded start: ditto
 
     def __post_init__(self):
         for name in PER_JOINT:
@@ -101,8 +102,9 @@ class DriveParams:
                     _in(name, v, 0.0, math.inf, "> 0", lo_open=True)
                 else:
                     _in(name, v, 0.0, math.inf, ">= 0")
-        if not isinstance(self.kinematic_error_known, bool):
-            _fail("kinematic_error_known", self.kinematic_error_known, "must be true or false")
+        for name in ("kinematic_error_known", "hysteresis_known"):
+            if not isinstance(getattr(self, name), bool):
+                _fail(name, getattr(self, name), "must be true or false")
         for i in range(2):
             if 0 < self.stribeck[i] < self.coulomb[i]:
                 _fail("stribeck", self.stribeck, "each must be 0 (none) or >= coulomb")
@@ -142,9 +144,13 @@ class DriveParams:
     def model_part(self) -> "DriveParams":
         """What a feedforward can invert from the plan: the curve, the friction and, when its
         phase is known (kinematic_error_known: measured, as `fivebar identify` does), the
-        kinematic error. Lost motion and hysteresis are set to 0 (they depend on the drive's
-        history), and so is a kinematic error of unknown phase: what feedback is for."""
-        return self.replace(lost_motion=(0.0, 0.0), hysteresis=(0.0, 0.0),
+        kinematic error; the lost motion and the hysteresis when they are measured and the drive
+        starts homed with its spring unloaded (hysteresis_known: the feedforward follows the
+        hysteresis along each plan, drive_history). What is not known is set to 0: what
+        feedback is for."""
+        kept = self.hysteresis_known
+        return self.replace(lost_motion=self.lost_motion if kept else (0.0, 0.0),
+                            hysteresis=self.hysteresis if kept else (0.0, 0.0),
                             kinematic_error=self.kinematic_error if self.kinematic_error_known
                             else (0.0, 0.0))
 
@@ -318,6 +324,27 @@ def curve_derivatives(curve, e):
     return [sg * T, d[0], sg * d[1], d[2], sg * d[3]]
 
 
+def curve_torque_stiffness(curve, e):
+    """T and T' of a curve at deflections e (arrays): curve_derivatives' first two, the same
+    arithmetic, at the cost of those two only."""
+    k0, b, dk, w = curve
+    e = np.asarray(e, dtype=float)
+    a = np.abs(e)
+    T = k0 * a
+    K = k0 + 0.0 * a
+    for j in range(len(b)):
+        if dk[j] == 0.0:
+            continue
+        s = (a - b[j]) / w[j] + 0.5
+        inside = (s > 0) & (s < 1)
+        si = np.where(inside, s, 0.0)
+        I1 = np.where(s >= 1, s - 0.5, si ** 5 * (7 - 14 * si + 10 * si ** 2 - 2.5 * si ** 3))
+        T = T + dk[j] * w[j] * I1
+        K = K + dk[j] * np.where(s >= 1, 1.0, np.where(inside, si ** 4 * (
+            35 - 84 * si + 70 * si ** 2 - 20 * si ** 3), 0.0))
+    return np.where(e >= 0, 1.0, -1.0) * T, K
+
+
 def inverse_curve(curve, torque, tol=1e-15, max_iter=100):
     """Deflection e with T(e) = torque (arrays): Newton from e = torque / K_0, which converges
     monotonically since the stiffness only grows with |e| (T is convex for e > 0)."""
@@ -326,7 +353,7 @@ def inverse_curve(curve, torque, tol=1e-15, max_iter=100):
     target = np.abs(tq)
     e = target / k0
     for _ in range(max_iter):
-        T, K = curve_derivatives(curve, e)[:2]
+        T, K = curve_torque_stiffness(curve, e)
         step = (T - target) / K
         e = e - step
         if np.all(np.abs(step) <= tol * np.maximum(np.abs(e), 1e-300)):

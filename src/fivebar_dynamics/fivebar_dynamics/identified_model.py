@@ -30,7 +30,8 @@ def fixed_parameters(drive: DriveParams) -> list:
 
 def identified_model(fit: Fit) -> tuple:
     """(RobotParams, DriveParams) of the estimates: the link masses m_i, inertias I_i (r_i and
-    the geometry kept) that reproduce the point masses, I_a, and the drives."""
+    the geometry kept) that reproduce the point masses, I_a, and the drives; what was measured
+    is marked known (kinematic_error_known, hysteresis_known), so the feedforward uses it."""
     lay = fit.layout
     p, dr = lay.p, lay.drive
     m_new = dict(zip(MASSES, (fit.value(x) for x in MASSES)))
@@ -63,6 +64,10 @@ def identified_model(fit: Fit) -> tuple:
             k_first = k0 + (dk[0] if dr.lost_motion[i] > 0 else 0.0)
             hyst[i] = max(0.0, 2.0 * fit.value(n) / k_first)
     kw["hysteresis"] = tuple(hyst)
+    fitted = [(dr.hysteresis[i] <= 0 or f"hysteresis_torque_{i + 1}" in fit.names)
+              and (dr.lost_motion[i] <= 0 or bool(soft)) for i in range(2)]
+    kw["hysteresis_known"] = (all(fitted)
+                              and any(x > 0 for x in dr.hysteresis + dr.lost_motion))
     fc = tuple(max(0.0, fit.value(f"coulomb_{i + 1}")) for i in range(2))
     fs = tuple(fit.value(f"stribeck_{i + 1}") for i in range(2))
     kw["coulomb"] = fc

@@ -51,6 +51,9 @@ _DRIVE_DOC = {
     "kinematic_error_phase": ("per joint: phase of the transmission error", "rad"),
     "kinematic_error_known": ("the kinematic error's phase is measured (fivebar identify): "
                               "the feedforward compensates it; false: left to feedback", ""),
+    "hysteresis_known": ("the lost motion and hysteresis are measured (fivebar identify) and "
+                         "the drive starts homed, its spring unloaded: the feedforward follows "
+                         "the hysteresis along each plan; false: left to feedback", ""),
 }
 
 

@@ -117,8 +117,8 @@ def assess(p: RobotParams, drive: DriveParams, ex: Excitation, samples: int = 40
     """The excitation's margins, peaks and regressor condition number at the nominal model
     (one period sampled; the motion repeats)."""
     t = np.linspace(0.0, ex.period, samples, endpoint=False)
-    try:
-        ff = feedforward(p, ex, t, drive=drive.model_part())
+    try:          # one period of a repeated motion: the hysteresis's path is not this one's
+        ff = feedforward(p, ex, t, drive=drive.replace(hysteresis_known=False).model_part())
     except (KinematicsError, ValueError) as e:
         return {"ok": False, "why": str(e)}
     c = ex.c_jet(t, 0)

@@ -211,7 +211,8 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
     want = ident.layout(p_true, d_true, "kinematic_error_cos_1" in fit.names).nominal
     t = np.linspace(0.0, plan.T, 2001)
     true = feedforward(p_true, plan, t,
-                       drive=d_true.replace(kinematic_error_known=True).model_part())
+                       drive=d_true.replace(kinematic_error_known=True,
+                                            hysteresis_known=True).model_part())
     mine = feedforward(rp, plan, t, drive=dp.model_part())
     away = ~true.unbounded
     d = mine.tau[0][:, away] - true.tau[0][:, away]
