@@ -117,9 +117,12 @@ def test_a_study_that_identifies_each_plant_crosses_with_what_it_identified(pape
                                       plan.crossings[0].t_s)[1]) for row in rows]
     assert ident["condition_p50"] < np.median(nominal)
     assert doc["controllers"]["ff"]["crossed_as_planned"] == 1.0
-    # the identified kinematic error fed forward: measured max 0.33 mm over 20 plants; the
-    # nominal model's pd gives 0.68 mm p50 (docs/robustness.md)
-    assert doc["controllers"]["pd"]["error_max_max"] < 0.4e-3
+    # the identified kinematic error fed forward, and the hysteresis followed: the motor PD
+    # alone reaches every goal within the 0.3 mm (the nominal model's pd reaches a
+    # third of them, 0.9 mm p50: docs/robustness.md)
+    pd = doc["controllers"]["pd"]
+    assert pd["reached_goal"] == 1.0 and pd["error_max_max"] < 0.3e-3
+    assert ident["feedforward_error_invertible_within_2_percent"] == 1.0
     masses = {x["name"]: x for x in ident["parameters"] if x["name"].startswith("m_")}
     # measured over 40 plants (docs/identification.md): p95 6-8 %, m_C3 16 %
     assert len(masses) == 5 and all(x["relative_error_p95"] < 0.2 for x in masses.values())

@@ -28,6 +28,7 @@ from .plant_kernels import STATUS, run_periods
 from .simulate import GAINS, Gains, SimConfig, command_table, make_plant, stage_inputs
 
 GOAL_TOLERANCE = 1e-4      # m: the study's goal counts as reached within 0.1 mm
+FEEDFORWARD_TOLERANCE = 0.02   # an identified feedforward within 2 % (rms) of the true one
 SPREAD_KEYS = ("mass", "inertia", "motor", "stiffness", "friction")
 DEFAULT_SPREAD = {"mass": 0.1, "inertia": 0.1, "motor": 0.1, "stiffness": 0.2}
 
@@ -185,10 +186,8 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
     """One plant: identified, then every controller with the identified model's plan and
     feedforward; "identification": the estimates against the plant's truth (relative error,
     z = error / standard error), the true plant's relative t_s . W_p on that plan, and the
-    identified feedforward against the true plant's exact one (rms relative, outside the
-    window the true one is unbounded in)."""
+    identified feedforward against the true plant's exact one (feedforward_errors)."""
     from fivebar_dynamics import identify as ident
-    from fivebar_dynamics.feedforward import feedforward
     from fivebar_dynamics.trajectory import condition_residual
 
     from .identification import run_excitation
@@ -209,13 +208,6 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
                   torque_limit=job.torque_limit)
     out = {c: run_one(run, p_true, d_true, g) for c, g in run.gains.items()}
     want = ident.layout(p_true, d_true, "kinematic_error_cos_1" in fit.names).nominal
-    t = np.linspace(0.0, plan.T, 2001)
-    true = feedforward(p_true, plan, t,
-                       drive=d_true.replace(kinematic_error_known=True,
-                                            hysteresis_known=True).model_part())
-    mine = feedforward(rp, plan, t, drive=dp.model_part())
-    away = ~true.unbounded
-    d = mine.tau[0][:, away] - true.tau[0][:, away]
     cond = [abs(condition_residual(p_true, plan, c.t_s)[1]) for c in plan.crossings]
     with np.errstate(divide="ignore", invalid="ignore"):
         out["identification"] = {
@@ -223,8 +215,28 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
             "relative_error": (np.abs(fit.theta - want) / np.abs(want)).tolist(),
             "z": ((fit.theta - want) / fit.se).tolist(),
             "condition": max(cond) if cond else 0.0,
-            "feedforward_error": float(np.sqrt(np.mean(d ** 2)) /
-                                       np.sqrt(np.mean(true.tau[0][:, away] ** 2)))}
+            **feedforward_errors(job, rp, dp, plan, p_true, d_true)}
+    return out
+
+
+def feedforward_errors(job, rp, dp, plan, p_true, d_true) -> dict:
+    """The identified model's feedforward on its case D plan against the true plant's exact one
+    on its own (the same spec solved with its masses: each meets its own crossing condition, so
+    both are finite over the whole plan), rms over the plan relative to the true one's rms:
+    "feedforward_error" with everything the model feeds forward, "feedforward_error_invertible"
+    without the lost motion and hysteresis that it follows along the plan."""
+    from fivebar_dynamics.feedforward import feedforward
+    own = job.plan_for(job.spec, p_true)
+    t = np.linspace(0.0, 1.0, 2001)
+    known = d_true.replace(kinematic_error_known=True, hysteresis_known=True)
+    out = {}
+    for key, hk in (("feedforward_error", True), ("feedforward_error_invertible", False)):
+        mine = feedforward(rp, plan, t * plan.T,
+                           drive=dp.replace(hysteresis_known=dp.hysteresis_known and hk)
+                           .model_part()).tau[0]
+        true = feedforward(p_true, own, t * own.T,
+                           drive=known.replace(hysteresis_known=hk).model_part()).tau[0]
+        out[key] = float(np.sqrt(np.mean((mine - true) ** 2)) / np.sqrt(np.mean(true ** 2)))
     return out
 
 
@@ -246,8 +258,8 @@ def run_chunk(job, rows) -> list:
 def identification_summary(results) -> dict:
     """Over the samples of an IdentifyJob study: how many were identified, per parameter the
     fraction whose truth lies within 3 standard errors and the p50 / p95 relative error, and
-    p50 / p95 of the crossing's condition and of the feedforward's error; the samples refused
-    with the reason."""
+    p50 / p95 of the crossing's condition and of the feedforward's errors (with the fraction
+    within FEEDFORWARD_TOLERANCE); the samples refused with the reason."""
     ok = [r["identification"] for r in results if r["identification"]["identified"]]
     out = {"samples": len(results), "identified": len(ok),
            "refused": [{"sample": k, "error": r["identification"]["error"]}
@@ -260,10 +272,12 @@ def identification_summary(results) -> dict:
                           "relative_error_p50": float(np.percentile(rel[:, j], 50)),
                           "relative_error_p95": float(np.percentile(rel[:, j], 95))}
                          for j, n in enumerate(ok[0]["names"])]
-    for key in ("condition", "feedforward_error"):
+    for key in ("condition", "feedforward_error", "feedforward_error_invertible"):
         v = np.array([x[key] for x in ok])
         out[f"{key}_p50"] = float(np.percentile(v, 50))
         out[f"{key}_p95"] = float(np.percentile(v, 95))
+        if key != "condition":
+            out[f"{key}_within_2_percent"] = float(np.mean(v <= FEEDFORWARD_TOLERANCE))
     return out
 
 

@@ -197,10 +197,14 @@ def _print(r):
         i = r["identification"]
         print(f"identified: {i['identified']} of {i['samples']} plants; the crossing's "
               "condition (the true plant's relative t_s . W_p on the identified plan) p50 "
-              f"{i.get('condition_p50', math.nan):.3g}, p95 {i.get('condition_p95', math.nan):.3g}"
-              "; feedforward error against the true plant's (rms, outside the crossing's "
-              f"window) p50 {i.get('feedforward_error_p50', math.nan):.3g}, p95 "
-              f"{i.get('feedforward_error_p95', math.nan):.3g}")
+              f"{i.get('condition_p50', math.nan):.3g}, p95 "
+              f"{i.get('condition_p95', math.nan):.3g}")
+        for key, what in (("feedforward_error", "all it feeds forward"),
+                          ("feedforward_error_invertible", "without the hysteresis it follows")):
+            print(f"  feedforward on case D against the true plant's on its own (rms relative), "
+                  f"{what}: p50 {i.get(key + '_p50', math.nan):.3g}, p95 "
+                  f"{i.get(key + '_p95', math.nan):.3g}, within 2 % in "
+                  f"{100 * i.get(key + '_within_2_percent', math.nan):.1f}% of the plants")
         for x in i["refused"]:
             print(f"  sample {x['sample']} not identified: {x['error']}")
         for x in i.get("parameters", []):
