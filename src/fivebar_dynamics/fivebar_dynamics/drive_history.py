@@ -70,17 +70,18 @@ def _z(br, s, e_r, z_r, e):
 
 
 def solve_deflection(br, s, e_r, z_r, W):
-    """e with T(e) + Z(e) = -W on the given branches (arrays): Newton, kept inside the bracket
-    T^-1(-W -+ T_h) that |z| <= T_h gives, on the branch's side of e_r (it moves one way),
-    bisecting where a step would leave it; each entry stops once its step is below 1e-15 of
-    its size."""
+    """e with T(e) + Z(e) = -W on the given branches (arrays): Newton from e_0 = T^-1(-W - z_r),
+    kept inside the bracket e_0 -+ 2 T_h / K_0 (|z - z_r| <= 2 T_h, and the curve is nowhere
+    softer than K_0) on the branch's side of e_r (it moves one way), bisecting where a step
+    would leave it; each entry stops once its step is below 1e-15 of its size."""
     W = np.asarray(W, dtype=float)
     s, e_r, z_r = (np.broadcast_to(x, W.shape) for x in (s, e_r, z_r))
-    lo = hd.inverse_curve(br.curve, -W - br.T_h)
-    hi = hd.inverse_curve(br.curve, -W + br.T_h)
+    e = hd.inverse_curve(br.curve, -W - z_r)
+    reach = 2.0 * br.T_h / br.curve[0] * (1.0 + 1e-9)
+    lo, hi = e - reach, e + reach
     lo = np.where(s > 0, np.minimum(np.maximum(lo, e_r), hi), lo)
     hi = np.where(s < 0, np.maximum(np.minimum(hi, e_r), lo), hi)
-    e = np.clip(hd.inverse_curve(br.curve, -W - z_r), lo, hi)
+    e = np.clip(e, lo, hi)
     act = np.arange(W.size)
     for _ in range(NEWTON_STEPS):
         ea = e[act]

@@ -99,6 +99,7 @@ class Job:
     goal: tuple
     start: tuple
     planned: dict              # metrics.assembly of the plan: modes and type 2 crossings
+    tau_ff: np.ndarray | None = None   # (n + 1, 2) the model's feedforward torques at t_k
 
 
 def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
@@ -116,7 +117,8 @@ def prepare(p: RobotParams, plan, drive: DriveParams, controllers, spread: dict,
     U_all = stage_inputs(table, hold, substeps, period)
     return Job(p=p, drive=drive, cfg=cfg, names=parameter_names(spread, drive), gains=gains,
                U_all=U_all, C_plan=table.C, goal=tuple(plan.spec.goal),
-               start=tuple(plan.spec.start), planned=metrics.assembly(table.kappa2))
+               start=tuple(plan.spec.start), planned=metrics.assembly(table.kappa2),
+               tau_ff=table.tau)
 
 
 def run_one(job: Job, p_plant: RobotParams, d_plant: DriveParams, gains: Gains) -> dict:
@@ -215,26 +217,27 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
             "relative_error": (np.abs(fit.theta - want) / np.abs(want)).tolist(),
             "z": ((fit.theta - want) / fit.se).tolist(),
             "condition": max(cond) if cond else 0.0,
-            **feedforward_errors(job, rp, dp, plan, p_true, d_true)}
+            **feedforward_errors(job, run, rp, dp, plan, p_true, d_true)}
     return out
 
 
-def feedforward_errors(job, rp, dp, plan, p_true, d_true) -> dict:
-    """The identified model's feedforward on its case D plan against the true plant's exact one
-    on its own (the same spec solved with its masses: each meets its own crossing condition, so
-    both are finite over the whole plan), rms over the plan relative to the true one's rms:
-    "feedforward_error" with everything the model feeds forward, "feedforward_error_invertible"
-    without the lost motion and hysteresis that it follows along the plan."""
+def feedforward_errors(job, run, rp, dp, plan, p_true, d_true) -> dict:
+    """The identified model's feedforward on its case D plan (run: its study inputs) against
+    the true plant's exact one on its own (the same spec solved with its masses: each meets its
+    own crossing condition, so both are finite over the whole plan), at the control periods,
+    rms relative to the true one's rms: "feedforward_error" with everything the model feeds
+    forward, "feedforward_error_invertible" without the lost motion and hysteresis that it
+    follows along the plan."""
     from fivebar_dynamics.feedforward import feedforward
     own = job.plan_for(job.spec, p_true)
-    t = np.linspace(0.0, 1.0, 2001)
+    t = np.arange(len(run.tau_ff)) * run.cfg.period
     known = d_true.replace(kinematic_error_known=True, hysteresis_known=True)
     out = {}
     for key, hk in (("feedforward_error", True), ("feedforward_error_invertible", False)):
-        mine = feedforward(rp, plan, t * plan.T,
-                           drive=dp.replace(hysteresis_known=dp.hysteresis_known and hk)
-                           .model_part()).tau[0]
-        true = feedforward(p_true, own, t * own.T,
+        mine = (run.tau_ff.T if hk else feedforward(
+            rp, plan, plan.plan_time(t), drive=dp.replace(hysteresis_known=False)
+            .model_part()).tau[0])
+        true = feedforward(p_true, own, own.plan_time(t),
                            drive=known.replace(hysteresis_known=hk).model_part()).tau[0]
         out[key] = float(np.sqrt(np.mean((mine - true) ** 2)) / np.sqrt(np.mean(true ** 2)))
     return out
