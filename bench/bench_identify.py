@@ -6,10 +6,10 @@ model's feedforward on case D is within 2 % (rms over the plan) of the true plan
 cost per plant against one plan run.
 
 The true plant's exact feedforward on a plan solved for another model is unbounded at the
-crossing (t_s . W_p != 0 for its masses: 1/h^3), so its rms over the whole plan has no value;
-the feedforward's error is taken over the plan outside the window (|kappa_2| < 0.02) that the
-feedforward flags for the true plant, and the crossing is judged by the true plant's relative
-t_s . W_p on the plan solved with the nominal and with the identified model.
+crossing (t_s . W_p != 0 for its masses: 1/h^3), so the identified model's feedforward on its
+case D plan is held against the true plant's on its own case D plan (robustness.
+feedforward_errors: both finite over the whole plan), and the crossing is judged by the true
+plant's relative t_s . W_p on the plan solved with the nominal and with the identified model.
 
     python bench/bench_identify.py [PLANTS] [WORKERS] [--json]
 """
@@ -19,6 +19,7 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from types import SimpleNamespace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")     # the workers are the parallelism
 import numpy as np  # noqa: E402
@@ -39,6 +40,7 @@ P = RobotParams()
 DRIVE = DriveParams.catalog()
 PLAN = build_plan(case_spec("D"), P)
 T_PLAN = np.linspace(0.0, PLAN.T, 2001)
+CASE_D = SimpleNamespace(spec=case_spec("D"), plan_for=build_plan)
 
 
 def truth_of(p, d):
@@ -63,25 +65,25 @@ def one(args):
     want = truth_of(p_true, d_true)
     z = (fit.theta - want) / np.where(fit.se > 0, fit.se, np.inf)
     rel = np.abs(fit.theta - want) / np.where(want != 0, np.abs(want), 1.0)
-    true = feedforward(p_true, PLAN, T_PLAN,
-                       drive=d_true.replace(kinematic_error_known=True,
-                                            hysteresis_known=True).model_part())
-    away = ~true.unbounded
-    ff_true = true.tau[0][:, away]
     cond_nominal = abs(condition_residual(p_true, PLAN, PLAN.crossings[0].t_s)[1])
     cond_id = math.inf
+    ff_err = {"feedforward_error": math.inf, "feedforward_error_invertible": math.inf}
     try:
         rp, dp = ident.identified_model(fit)
-        ff_id = feedforward(rp, PLAN, T_PLAN, drive=dp.model_part()).tau[0][:, away]
-        ff_err = float(np.sqrt(np.mean((ff_id - ff_true) ** 2)) / np.sqrt(np.mean(ff_true ** 2)))
         own = build_plan(case_spec("D"), rp)
         cond_id = abs(condition_residual(p_true, own, own.crossings[0].t_s)[1])
+        run = rb.prepare(rp, own, dp, ["pd"], rb.DEFAULT_SPREAD)
+        ff_err = rb.feedforward_errors(CASE_D, run, rp, dp, own, p_true, d_true)
     except (ValueError, ArithmeticError) as e:
-        ff_err = math.inf
         refused = refused or f"no model: {e}"
-    ff_nom = feedforward(P, PLAN, T_PLAN, drive=DRIVE.model_part()).tau[0][:, away]
-    nom_err = float(np.sqrt(np.mean((ff_nom - ff_true) ** 2)) / np.sqrt(np.mean(ff_true ** 2)))
-    return {"names": fit.names, "z": z.tolist(), "rel": rel.tolist(), "ff_rel_rms": ff_err,
+    true_own = build_plan(case_spec("D"), p_true)
+    true = feedforward(p_true, true_own, T_PLAN, drive=d_true.replace(
+        kinematic_error_known=True).model_part()).tau[0]
+    ff_nom = feedforward(P, PLAN, T_PLAN, drive=DRIVE.model_part()).tau[0]
+    nom_err = float(np.sqrt(np.mean((ff_nom - true) ** 2)) / np.sqrt(np.mean(true ** 2)))
+    return {"names": fit.names, "z": z.tolist(), "rel": rel.tolist(),
+            "ff_rel_rms": ff_err["feedforward_error"],
+            "ff_invertible_rel_rms": ff_err["feedforward_error_invertible"],
             "ff_nominal_rel_rms": nom_err, "condition_nominal": cond_nominal,
             "condition_identified": cond_id, "refused": refused, "t_run": t1 - t0,
             "t_identify": t2 - t1}
@@ -115,12 +117,15 @@ def main(plants=20, workers=1):
         inside = np.mean(np.abs(z[:, j]) <= 3.0)
         print(f"  {n:28s} {100 * inside:10.0f}% {np.percentile(rel[:, j], 50):12.3g} "
               f"{np.percentile(rel[:, j], 95):12.3g}")
-    ff = np.nan_to_num(np.array([r["ff_rel_rms"] for r in res], dtype=float), nan=np.inf)
     nom = np.array([r["ff_nominal_rel_rms"] for r in res])
-    print(f"  feedforward on case D (outside the crossing's window) within 2 % rms of the true "
-          f"plant's: {100 * np.mean(ff <= 0.02):.0f} % (p50 {np.percentile(ff, 50):.3g}, p95 "
-          f"{np.percentile(ff, 95):.3g}; the nominal model's p50 {np.percentile(nom, 50):.3g}, "
-          f"p95 {np.percentile(nom, 95):.3g})")
+    for key, what in (("ff_rel_rms", "all it feeds forward"),
+                      ("ff_invertible_rel_rms", "without the hysteresis it follows")):
+        ff = np.nan_to_num(np.array([r[key] for r in res], dtype=float), nan=np.inf)
+        print(f"  feedforward on case D against the true plant's exact one on its own case D "
+              f"({what}): within 2 % rms in {100 * np.mean(ff <= 0.02):.0f} % (p50 "
+              f"{np.percentile(ff, 50):.3g}, p95 {np.percentile(ff, 95):.3g})")
+    print(f"  the nominal model's on the nominal plan against the true plant's (the kinematic "
+          f"error not known): p50 {np.percentile(nom, 50):.3g}, p95 {np.percentile(nom, 95):.3g}")
     cn = np.array([r["condition_nominal"] for r in res])
     ci = np.nan_to_num(np.array([r["condition_identified"] for r in res], dtype=float),
                        nan=np.inf)

@@ -336,8 +336,9 @@ def run_study(job: Job, rows, workers: int | None = None, client=None, chunk: in
 
 def summary(results, controllers) -> dict:
     """Per controller: fractions crossed as planned and reached (0.1 mm), tracking error
-    p50/p95/max, peak motor torque (at any integrator stage, after the limit) p50/max, the
-    fraction of runs whose torque demand met the limit, plants that stopped."""
+    p50/p95/max (a plant that stopped, or was not identified, counts as inf; the _ran maxima
+    are over the others), peak motor torque (at any integrator stage, after the limit)
+    p50/max, the fraction of runs whose torque demand met the limit, plants that stopped."""
     out = {}
     for c in controllers:
         r = [res[c] for res in results]
@@ -353,7 +354,11 @@ def summary(results, controllers) -> dict:
                   "error_max_p50": float(np.percentile(e, 50)),
                   "error_max_p95": float(np.percentile(e, 95)),
                   "error_max_max": float(e.max()),
+                  "error_max_max_ran": float(max((x["error_max"] for x in r if x["ok"]),
+                                                 default=math.nan)),
                   "goal_distance_max": float(max(x["goal_distance"] for x in r)),
+                  "goal_distance_max_ran": float(max((x["goal_distance"] for x in r
+                                                      if x["ok"]), default=math.nan)),
                   "saturated": float(np.mean([x["saturated"] for x in r])),
                   "peak_torque_p50": float(np.percentile(pk, 50)),
                   "peak_torque_max": float(pk.max())}

@@ -190,6 +190,11 @@ def _print(r):
               f" {s['peak_torque_max']:7.2f}N")
     print("tracking error: max over the plan of |C - C_plan|; reached: within "
           f"{r['goal_tolerance_m'] * 1e3:g} mm of the goal; tau: peak motor torque")
+    for c, s in r["controllers"].items():
+        if s["stopped"] and math.isfinite(s["error_max_max_ran"]):
+            print(f"  {c}: over the {s['samples'] - s['stopped']} runs that ran, error max "
+                  f"{s['error_max_max_ran'] * 1e3:.3f} mm, goal distance max "
+                  f"{s['goal_distance_max_ran'] * 1e3:.4f} mm")
     for c, v in r["sensitivity"].items():
         top = ", ".join(f"{x['parameter']} {x['spearman']:+.2f}" for x in v[:4])
         print(f"  {c}: parameters that matter most (Spearman rho with the error): {top}")
