@@ -47,9 +47,11 @@ def rewrite(src, dst, topics=("/joint_states",), offset_ns=WALL_OFFSET_NS, drop=
     return n
 
 
-def write_joint_states(dst, t, q_a, q_d, tau, offset_ns=WALL_OFFSET_NS, effort=True):
+def write_joint_states(dst, t, q_a, q_d, tau, offset_ns=WALL_OFFSET_NS, effort=True,
+                       rates=None):
     """A bag (rosbags, MCAP) of joint_states alone from arrays: motor and link positions and
-    the motor efforts (none with effort=False), stamped t + offset (wall clock)."""
+    the motor efforts (none with effort=False), stamped t + offset (wall clock); rates: (N, 4)
+    motor and link rates (default: none)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -64,6 +66,6 @@ def write_joint_states(dst, t, q_a, q_d, tau, offset_ns=WALL_OFFSET_NS, effort=T
             m = cls(header=Header(stamp=Time(sec=ns // 1_000_000_000,
                                              nanosec=ns % 1_000_000_000), frame_id=""),
                     name=names, position=np.array([*q_a[k], *q_d[k]], dtype=float),
-                    velocity=np.zeros(0),
+                    velocity=np.zeros(0) if rates is None else np.asarray(rates[k], float),
                     effort=(np.array([*tau[k], 0.0, 0.0]) if effort else np.zeros(0)))
             w.write(conn, ns, ts.serialize_cdr(m, typ))

@@ -202,6 +202,47 @@ def test_a_bag_without_motor_efforts_names_them(bench_bag, capsys):
     assert "no effort of motor_1, motor_2" in err
 
 
+def test_analyze_takes_the_drives_description_for_the_springs_and_the_motor(paper, plans,
+                                                                            tmp_path, capsys):
+    """A bench bag of joint_states alone (motor and link angles, rates, efforts) from a run on
+    the catalog curve, fed forward exactly: with the drives' description as --robot, analyze
+    finds the motor on its feedforward angle and the energy balanced with the curve's closed-form
+    energy (the plant's own balance is 1e-14; sampled, the trapezoid's error); read with the
+    paper's linear springs, the motor is off by the curve's deflection and the energy balance
+    is not closed."""
+    import json
+    import hardware_bag
+    from fivebar_bringup import cli
+    from fivebar_dynamics.plan_document import plan_document
+    from fivebar_sim.simulate import SimConfig, simulate
+    curve = DriveParams(stiffness_curve="catalog")
+    r = simulate(paper, plans["D"], SimConfig(drive=curve, model_drive=curve))
+    q_a, rate_a = r.y[:, 4:6], r.y[:, 6:8]
+    q_d = np.column_stack([r.column("q1"), r.column("q2")])
+    rate_d = np.column_stack([r.column("qd1"), r.column("qd2")])
+    tau = np.vstack([np.zeros((1, 2)), r.motor_torque])    # the period that ends at t_k
+    bag = tmp_path / "bench"
+    hardware_bag.write_joint_states(bag, r.t, q_a, q_d, tau, rates=np.hstack([rate_a, rate_d]))
+    doc = tmp_path / "plan.json"
+    doc.write_text(json.dumps(plan_document(plans["D"], 0.0, 1000.0)))
+    robot = tmp_path / "drive.yaml"
+    robot.write_text("/**:\n  ros__parameters:\n    drive.stiffness_curve: catalog\n")
+    t0 = hardware_bag.WALL_OFFSET_NS
+    base = ["analyze", str(bag), "--plan", str(doc), "--t-start",
+            f"{t0 // 10**9}.{t0 % 10**9:09d}", "--json"]
+    out = {}
+    for key, extra in (("curve", ["--robot", str(robot)]), ("linear", [])):
+        assert cli.main(base + extra) == 0
+        out[key] = json.loads(capsys.readouterr().out)
+    assert out["curve"]["sources"]["drives"] == "the drive.* of --robot"
+    assert out["curve"]["motor_error_max"] < 2e-5 < 1e-3 < out["linear"]["motor_error_max"]
+    # measured: 1.9e-9 against 1.2e-6, and the motor 9.3e-6 rad (the 2.4e-7 m of case D at
+    # the zero-order hold) against 1.5e-2 rad off
+    assert abs(out["curve"]["energy_balance_rel"]) < 2e-8
+    assert abs(out["linear"]["energy_balance_rel"]) > 100 * abs(out["curve"]["energy_balance_rel"])
+    assert out["curve"]["ee_error_max"] == out["linear"]["ee_error_max"] < 1e-6
+
+
 @pytest.mark.slow
 def test_a_study_plant_with_every_drive_effect_is_identified():
     """The first of 4 plants of the robustness study (seed 1: masses, inertias, I_a +-10 %,

@@ -131,8 +131,10 @@ def topic_table(stats, all_counts):
     return rows
 
 
-def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
-    """The run summary from decoded streams: ee/cmd {stamp_ns: ...}, js {stamp_ns: (p, v, e)}."""
+def analyze_data(plan_doc, ee, cmd, js=None, diag=None, drive=None):
+    """The run summary from decoded streams: ee/cmd {stamp_ns: ...}, js {stamp_ns: (p, v, e)};
+    drive: the harmonic drives' description (None: the paper's linear springs), for the motor
+    angle error and the springs' energy."""
     out = {}
     if plan_doc is None:
         raise AnalysisError("the recording holds no fivebar/plan: nothing to compare with")
@@ -183,7 +185,7 @@ def analyze_data(plan_doc, ee, cmd, js=None, diag=None):
     if cmd:
         out.update(_command_metrics(cmd, traj, t_start, out["series"]))
     if js:
-        out.update(_joint_metrics(p, traj, t_start, js, cmd, dict(zip(keys, C_all))))
+        out.update(_joint_metrics(p, traj, t_start, js, cmd, dict(zip(keys, C_all)), drive))
     if diag:
         out["sim"] = diag
     return out
@@ -213,11 +215,11 @@ def _command_metrics(cmd, traj, t_start, series) -> dict:
     return out
 
 
-def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
+def _joint_metrics(p, traj, t_start, js, cmd, ee, drive=None) -> dict:
     """From joint states within the plan: peak applied torque, the periods whose applied torque
     is not the commanded feedforward (the drives' feedback or a torque limit: a recording does
-    not say which), link and motor errors against the feedforward's, and the energy balance
-    (flexible joints)."""
+    not say which), link and motor errors against the feedforward's (through `drive`), and the
+    energy balance (flexible joints; the springs' energy from `drive`'s curve)."""
     keys = np.array(sorted(js), dtype=np.int64)
     jk = keys[metrics.plan_mask(keys * 1e-9, t_start, traj.T)].tolist()
     if not jk:
@@ -235,7 +237,7 @@ def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
         out["off_command_periods"] = int(np.sum(np.any(sat & np.isfinite(demand), axis=1)))
     try:
         from fivebar_dynamics.feedforward import feedforward
-        ffp = feedforward(p, traj, traj.plan_time(tj - t_start))
+        ffp = feedforward(p, traj, traj.plan_time(tj - t_start), drive=drive)
         out["link_error_max"] = float(np.max(np.abs(pos[:, 2:4] - ffp.q[0].T)))
         fin = np.isfinite(ffp.qa[0]).all(axis=0)
         if fin.any():
@@ -246,14 +248,33 @@ def _joint_metrics(p, traj, t_start, js, cmd, ee) -> dict:
     if not p.rigid and len(both) > 3:
         out["energy_balance_rel"] = _energy_balance(p, tj[both],
                                                     np.array([ee[jk[j]] for j in both]),
-                                                    pos[both], vel[both], eff[both])
+                                                    pos[both], vel[both], eff[both], drive)
         out["energy_note"] = ("from sampled states: link velocity by finite "
                               "differences, work by the trapezoid rule "
                               "(discretisation error of order the period squared)")
+        if drive is not None and any(x > 0 for x in drive.coulomb + drive.stribeck
+                                     + drive.viscous + drive.hysteresis):
+            out["energy_note"] += ("; the drives' friction and hysteresis dissipate: the "
+                                   "residual is then mostly their losses, not recorded")
     return out
 
 
-def _energy_balance(p, t, C, pos, vel, eff) -> float:
+def spring_energy(p, q_d, q_a, drive=None):
+    """Both springs' stored energy (J) at link angles q_d and motor angles q_a (N, 2): the
+    paper's k e^2 / 2, or the drives' curve V(e) with e = q_d + q_a / n - eps(q_a)."""
+    if drive is None or drive.linear:
+        return p.spring_energy(q_d[:, 0], q_a[:, 0]) + p.spring_energy(q_d[:, 1], q_a[:, 1])
+    from fivebar_dynamics.harmonic_drive import curve_torque
+    total = np.zeros(len(q_d))
+    for i in range(2):
+        A, ph = drive.kinematic_error[i], drive.kinematic_error_phase[i]
+        e = q_d[:, i] + q_a[:, i] / p.n - A * np.sin(2.0 * q_a[:, i] + ph)
+        k0, b, dk, w = drive.curve(p.k, i)
+        total += np.array([curve_torque(k0, b, dk, w, x)[1] for x in e])
+    return total
+
+
+def _energy_balance(p, t, C, pos, vel, eff, drive=None) -> float:
     """Links + motors + springs against the work of the applied motor torques."""
     from fivebar_dynamics.dynamics import link_kinetic_energy
     from fivebar_dynamics.kinematics import leg_jets
@@ -262,7 +283,7 @@ def _energy_balance(p, t, C, pos, vel, eff) -> float:
     T = link_kinetic_energy(p, (lj.P[0][1], lj.P[1][1]), (vC[:, 0], vC[:, 1]), (lj.Q[0][1],
                                                                                 lj.Q[1][1]))
     Tm = 0.5 * p.I_a * (vel[:, 0] ** 2 + vel[:, 1] ** 2)
-    Vs = p.spring_energy(pos[:, 2], pos[:, 0]) + p.spring_energy(pos[:, 3], pos[:, 1])
+    Vs = spring_energy(p, pos[:, 2:4], pos[:, 0:2], drive)
     power = (eff[1:, 0] * 0.5 * (vel[1:, 0] + vel[:-1, 0])
              + eff[1:, 1] * 0.5 * (vel[1:, 1] + vel[:-1, 1]))
     W = np.concatenate([[0.0], np.cumsum(power * np.diff(t))])
@@ -415,11 +436,13 @@ def seconds_to_ns(text) -> int:
 
 
 def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None,
-            plan_id=None) -> dict:
+            plan_id=None, drive=None) -> dict:
     """The run's summary from a recording. plan: a plan document to compare with (else the
     recording's fivebar/plan: the one of plan_id, else the one the dynamics node followed last);
     t_start_ns: the plan's start on the recording's stamps, integer ns (else the document's
-    t_start: sim time of our own runs); namespace: the robot's, where the file holds several."""
+    t_start: sim time of our own runs); namespace: the robot's, where the file holds several;
+    drive: the harmonic drives' description (a recording does not hold it; None: the paper's
+    linear springs)."""
     names, data, stats, all_counts = load(path, progress, namespace)
     base = "joint_states" if names.get("joint_states") else "fivebar/end_effector"
     robot_ns = (names.get(base) or "/" + base)[: -len(base) - 1]     # "" or "/robot1"
@@ -491,9 +514,12 @@ def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None,
         js_for_metrics = js
     sources["commands"] = ("fivebar/joint_command" if cmd else
                            "not recorded (no fivebar/joint_command)")
+    sources["drives"] = ("the paper's linear springs (give a harmonic drive's description as "
+                         "--robot)" if drive is None or drive.linear else
+                         "the drive.* of --robot")
     t_all = [t for v in stats.values() for t in v]
     try:
-        out = analyze_data(plan_doc, ee, cmd, js_for_metrics, diag)
+        out = analyze_data(plan_doc, ee, cmd, js_for_metrics, diag, drive)
     except AnalysisError as e:
         if shift == 0 and ee and min(ee) > 1e17:     # stamps of 1973 or later: wall clock
             raise AnalysisError(f"{e}; the stamps look like wall-clock time: give the plan's "

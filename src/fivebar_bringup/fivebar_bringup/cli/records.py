@@ -28,7 +28,9 @@ def register(sub):
                     "recording's stamps, s (default: the plan's t_start; needed with wall-clock "
                     "stamps)")
     ap.add_argument("--robot", metavar="YAML", help="robot.* for a --plan file (default: the "
-                    "paper's values)")
+                    "paper's values), and drive.*: the harmonic drives, which a recording does "
+                    "not hold, for the motor angle error and the springs' energy (default: the "
+                    "paper's linear springs)")
     ap.add_argument("--namespace", metavar="NS", help="the robot to analyse, for a recording "
                     "of several (e.g. robot1; '' or / for the root namespace)")
     ap.add_argument("--plan-id", metavar="ID", help="the recorded plan to analyse, for a "
@@ -82,7 +84,7 @@ def register(sub):
 
 def _analysis(args):
     from ..analysis import AnalysisError, analyze, plan_from_file, seconds_to_ns
-    from .common import robot_from_args
+    from .common import drive_from_args, robot_from_args
     started = time.monotonic()
 
     def progress(n):
@@ -96,7 +98,8 @@ def _analysis(args):
     try:
         plan = None if args.plan is None else plan_from_file(args.plan, robot_from_args(args))
         return analyze(args.file, progress, plan=plan, t_start_ns=t0,
-                       namespace=args.namespace, plan_id=args.plan_id)
+                       namespace=args.namespace, plan_id=args.plan_id,
+                       drive=drive_from_args(args))
     except AnalysisError as e:
         raise UsageError(str(e)) from None
 
