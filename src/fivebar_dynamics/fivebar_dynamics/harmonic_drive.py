@@ -288,26 +288,34 @@ def friction_torque(fc, fs, ws, weps, c, w):
 
 # --- numpy, for the feedforward ----------------------------------------------------------------
 
-def _smoothstep_derivs(s):
-    """S, S', S'', S''' of the septic smoothstep at s (arrays), 0 outside (0, 1) but S."""
+def _smoothstep_derivs(s, order=3):
+    """The septic smoothstep S at s (arrays) and its derivatives up to `order` (at most 3),
+    0 outside (0, 1) but S."""
     inside = (s > 0) & (s < 1)
     si = np.where(inside, s, 0.0)
-    S = np.where(s >= 1, 1.0, np.where(inside, si ** 4 * (35 - 84 * si + 70 * si ** 2
-                                                          - 20 * si ** 3), 0.0))
-    d1 = np.where(inside, 140 * si ** 3 - 420 * si ** 4 + 420 * si ** 5 - 140 * si ** 6, 0.0)
-    d2 = np.where(inside, 420 * si ** 2 - 1680 * si ** 3 + 2100 * si ** 4 - 840 * si ** 5, 0.0)
-    d3 = np.where(inside, 840 * si - 5040 * si ** 2 + 8400 * si ** 3 - 4200 * si ** 4, 0.0)
-    return S, d1, d2, d3
+    out = [np.where(s >= 1, 1.0, np.where(inside, si ** 4 * (35 - 84 * si + 70 * si ** 2
+                                                             - 20 * si ** 3), 0.0))]
+    if order >= 1:
+        out.append(np.where(inside, 140 * si ** 3 - 420 * si ** 4 + 420 * si ** 5
+                            - 140 * si ** 6, 0.0))
+    if order >= 2:
+        out.append(np.where(inside, 420 * si ** 2 - 1680 * si ** 3 + 2100 * si ** 4
+                            - 840 * si ** 5, 0.0))
+    if order >= 3:
+        out.append(np.where(inside, 840 * si - 5040 * si ** 2 + 8400 * si ** 3
+                            - 4200 * si ** 4, 0.0))
+    return out
 
 
-def curve_derivatives(curve, e):
-    """[T, T', T'', T''', T''''] of a curve at deflections e (arrays)."""
+def curve_derivatives(curve, e, order: int = 4):
+    """T and its derivatives in e up to `order` (at most 4) of a curve at deflections e
+    (arrays)."""
     k0, b, dk, w = curve
     e = np.asarray(e, dtype=float)
     a = np.abs(e)
     sg = np.where(e >= 0, 1.0, -1.0)
     T = k0 * a
-    d = [k0 + 0.0 * a, 0.0 * a, 0.0 * a, 0.0 * a]
+    d = [k0 + 0.0 * a, 0.0 * a, 0.0 * a, 0.0 * a][:order]
     for j in range(len(b)):
         if dk[j] == 0.0:
             continue
@@ -316,33 +324,14 @@ def curve_derivatives(curve, e):
         si = np.where(inside, s, 0.0)
         I1 = np.where(s >= 1, s - 0.5, si ** 5 * (7 - 14 * si + 10 * si ** 2 - 2.5 * si ** 3))
         T = T + dk[j] * w[j] * I1
-        S, S1, S2, S3 = _smoothstep_derivs(s)
-        d[0] = d[0] + dk[j] * S
-        d[1] = d[1] + dk[j] * S1 / w[j]
-        d[2] = d[2] + dk[j] * S2 / w[j] ** 2
-        d[3] = d[3] + dk[j] * S3 / w[j] ** 3
-    return [sg * T, d[0], sg * d[1], d[2], sg * d[3]]
+        for m, S in enumerate(_smoothstep_derivs(s, order - 1)):
+            d[m] = d[m] + dk[j] * S / w[j] ** m
+    return [sg * T] + [sg * x if m % 2 else x for m, x in enumerate(d)]
 
 
 def curve_torque_stiffness(curve, e):
-    """T and T' of a curve at deflections e (arrays): curve_derivatives' first two, the same
-    arithmetic, at the cost of those two only."""
-    k0, b, dk, w = curve
-    e = np.asarray(e, dtype=float)
-    a = np.abs(e)
-    T = k0 * a
-    K = k0 + 0.0 * a
-    for j in range(len(b)):
-        if dk[j] == 0.0:
-            continue
-        s = (a - b[j]) / w[j] + 0.5
-        inside = (s > 0) & (s < 1)
-        si = np.where(inside, s, 0.0)
-        I1 = np.where(s >= 1, s - 0.5, si ** 5 * (7 - 14 * si + 10 * si ** 2 - 2.5 * si ** 3))
-        T = T + dk[j] * w[j] * I1
-        K = K + dk[j] * np.where(s >= 1, 1.0, np.where(inside, si ** 4 * (
-            35 - 84 * si + 70 * si ** 2 - 20 * si ** 3), 0.0))
-    return np.where(e >= 0, 1.0, -1.0) * T, K
+    """T and T' of a curve at deflections e (arrays), at the cost of those two only."""
+    return curve_derivatives(curve, e, 1)
 
 
 def inverse_curve(curve, torque, tol=1e-15, max_iter=100):
