@@ -323,13 +323,18 @@ class RealtimeHost:
         """/clock up to the servo loop's newest period, not to the states published so far: ROS
         time is the drives' time also while the node catches up on its states, so that the
         planner's lead and every check against ROS time keep to the loop (states the node has yet
-        to publish are then stamped behind ROS time). Every tick of the clock_every grid is
-        published once, in order, those the node fell behind on too: the ros2_control form sends
-        one command per tick."""
+        to publish are then stamped behind ROS time). The ticks of the clock_every grid that the
+        node fell behind on are published too, in order, as far back as the drives hold a
+        command (underrun_hold periods): the ros2_control form sends one command per tick, and a
+        command for an older tick could not keep the drives from an underrun. Older ones are
+        skipped: published in a burst (49f05a1), each of them set the planner and the dynamics
+        node working on a stale tick, and two realtime launches side by side then passed 0 of 5
+        (bench_pairs, no busy loop; 5 of 5 with the newest tick alone)."""
         every = self.n.out.clock_every
         k = int(self.link.get("st_head")) - 1
         k -= k % every
-        for j in range(self.clock_k + every, k + 1, every):
+        back = max(self.clock_k + every, k - int(self.n.params.values["underrun_hold"]))
+        for j in range(back + (-back) % every, k + 1, every):
             self.n.out.clock(j * self.n.period_ns)
         self.clock_k = max(self.clock_k, k)
 
