@@ -62,11 +62,9 @@ class Branches:
 
 
 def _z(br, s, e_r, z_r, e):
-    """Z(e) on the branch and its derivatives Z', Z'', Z''', Z'''' in e."""
-    a = br.sigma * s / br.T_h
-    Z = s * br.T_h - (s * br.T_h - z_r) * np.exp(-a * (e - e_r))
-    z1 = br.sigma * (1.0 - s * Z / br.T_h)
-    return Z, [z1, -a * z1, a * a * z1, -a ** 3 * z1]
+    """Z(e) on the branch and its slope dZ/de = sigma (1 - s Z / T_h)."""
+    Z = s * br.T_h - (s * br.T_h - z_r) * np.exp(-br.sigma * s / br.T_h * (e - e_r))
+    return Z, br.sigma * (1.0 - s * Z / br.T_h)
 
 
 def solve_deflection(br, s, e_r, z_r, W):
@@ -91,7 +89,7 @@ def solve_deflection(br, s, e_r, z_r, W):
         la = np.where(f < 0, ea, lo[act])
         ha = np.where(f > 0, ea, hi[act])
         lo[act], hi[act] = la, ha
-        new = ea - f / (T1 + dz[0])
+        new = ea - f / (T1 + dz)
         new = np.where((new <= la) | (new >= ha), 0.5 * (la + ha), new)
         e[act] = new
         act = act[np.abs(new - ea) > 1e-15 * np.maximum(np.abs(ea), 1e-12)]
@@ -141,24 +139,16 @@ def branches(drive, k: float, i: int, W_of_t, T: float, z0: float = 0.0,
                     T_h, sigma, curve)
 
 
-def end_state(br: Branches | None, W_end: float) -> float:
-    """The hysteresis torque at rest after the plan (N m), to start the next plan from."""
-    if br is None:
-        return 0.0
-    s, e_r, z_r = (x[-1:] for x in (br.s, br.e_r, br.z_r))
-    e = solve_deflection(br, s, e_r, z_r, np.array([W_end]))
-    return float(_z(br, s, e_r, z_r, e)[0][0])
-
-
 class HysteresisCorrection:
     """The smoothed deflection correction d(t) of both joints along one plan (module doc):
     jets(t, order) gives, per joint, [d, d', ...] (rad, rad/s, ...) at plan times t, or None
     for a joint with nothing to correct. Built once per plan and model; z0: the hysteresis
-    torques (N m) at rest at the plan's start (0: homed, unloaded)."""
+    torques (N m) at rest at the plan's start (0: homed, unloaded); z_end: those at rest at its
+    goal, the next plan's z0."""
 
     def __init__(self, p, traj, drive, W_of_t, z0=(0.0, 0.0)):
         dm = drive.model_part()
-        base = dm.replace(lost_motion=(0.0, 0.0), hysteresis=(0.0, 0.0))
+        base = dm.invertible_part()
         pad = REACH * SMOOTHING + STEP
         m0 = int(math.ceil(pad / STEP))
         self.t0 = -m0 * STEP
@@ -166,11 +156,11 @@ class HysteresisCorrection:
         tp = np.clip(self.t, 0.0, traj.T)
         W = W_of_t(tp)
         inside = (self.t > 0) & (self.t < traj.T)
-        self.d, self.branches, self.z_end = [], [], []
+        self.smooth, self.z_end = [], []
+        sd = SMOOTHING / STEP
         for i in range(2):
             if dm.lost_motion[i] <= 0 and dm.hysteresis[i] <= 0:
-                self.d.append(None)
-                self.branches.append(None)
+                self.smooth.append(None)
                 self.z_end.append(0.0)
                 continue
             br = branches(dm, p.k, i, lambda x, i=i: tuple(w[i] for w in W_of_t(x)), traj.T,
@@ -178,16 +168,14 @@ class HysteresisCorrection:
             if br is None:
                 e = hd.inverse_curve(dm.curve(p.k, i), -W[0][i])
                 self.z_end.append(0.0)
-            else:
-                e = solve_deflection(br, *br.at(tp), W[0][i])
-                self.z_end.append(end_state(br, float(W[0][i][-1])))
-            e0 = hd.inverse_curve(base.curve(p.k, i), -W[0][i])
-            self.d.append(e0 - e)
-            self.branches.append(br)
-        sd = SMOOTHING / STEP
-        self.smooth = [None if d is None else
-                       [gaussian_filter1d(d, sd, order=m, mode="nearest", truncate=REACH)
-                        / STEP ** m for m in range(3)] for d in self.d]
+            else:                    # the grid ends at rest at the goal: its last state
+                sj, ej, zj = br.at(tp)
+                e = solve_deflection(br, sj, ej, zj, W[0][i])
+                self.z_end.append(float(_z(br, sj[-1], ej[-1], zj[-1], e[-1])[0]))
+            d = hd.inverse_curve(base.curve(p.k, i), -W[0][i]) - e
+            self.smooth.append([gaussian_filter1d(d, sd, order=m, mode="nearest",
+                                                  truncate=REACH) / STEP ** m
+                                for m in range(3)])
 
     def jets(self, t, order: int):
         t = np.atleast_1d(np.asarray(t, dtype=float))

@@ -108,7 +108,7 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | No
         tau = tuple(jet.sub(jet.scale(qadd[i], p.I_a), jet.scale(W[i],
                                                                  1.0 / p.n)) for i in range(2))
     else:
-        drive = drive.model_part().replace(lost_motion=(0.0, 0.0), hysteresis=(0.0, 0.0))
+        drive = drive.invertible_part()
         hd.check_kinematic_error(drive, p.n)
         qa, tau = [], []
         for i in range(2):

@@ -154,6 +154,11 @@ class DriveParams:
                             kinematic_error=self.kinematic_error if self.kinematic_error_known
                             else (0.0, 0.0))
 
+    def invertible_part(self) -> "DriveParams":
+        """model_part without the lost motion and the hysteresis: what the feedforward inverts
+        at each instant (drive_history adds what their history changes)."""
+        return self.model_part().replace(lost_motion=(0.0, 0.0), hysteresis=(0.0, 0.0))
+
     def curve(self, k: float, i: int):
         """(K_0, b[NB], dK[NB], w[NB]) of joint i for robot stiffness k (N m/rad); unused bands
         have dK = 0, w = 1."""
