@@ -359,6 +359,46 @@ def test_lockstep_stall_ends_the_run(injector, tmp_path):
     assert "fivebar run: the drives report an error: lockstep stalled: no command for t = " in err
 
 
+def test_an_error_of_the_drives_fails_the_run_when_a_later_report_clears_it():
+    """The run's observer takes an ERROR of the drives and, before it looks, their next report
+    (a stall that resumed: OK again): the run still fails on the ERROR. Another robot's ERROR on
+    the shared /diagnostics does not count."""
+    import io
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fivebar_bringup import monitor
+    from fivebar_bringup.cli import status
+    from fivebar_bringup.cli.supervise import observe
+    from fivebar_common.ros_interface import DRIVES_STATUS
+    os.environ.update(env(domain_id()))
+    rclpy.init()
+    try:
+        mon = monitor.Monitor(namespace="/r1")
+
+        def report(ns, level, message, t):
+            mon._diag(DiagnosticArray(status=[DiagnosticStatus(
+                level=level, name=f"{ns}/joint_sim_node: {DRIVES_STATUS}", message=message,
+                values=[KeyValue(key="sim_time", value=str(t))])]))
+        report("/r2", DiagnosticStatus.ERROR, "lockstep stalled: the other robot", 1.0)
+        assert mon.sim_error is None
+        report("/r1", DiagnosticStatus.ERROR, "lockstep stalled: no command for t = 2.06 s", 2.06)
+        report("/r1", DiagnosticStatus.OK, "lockstep, t = 3.000 s", 3.0)
+        assert mon.sim_diag["level"] == 0
+        ex = SingleThreadedExecutor()
+        ex.add_node(mon)
+        log = io.StringIO()
+        assert observe(mon, ex, 5.0, "fivebar run", log, lambda: 0) == status.FAILED
+        assert ("fivebar run: the drives report an error: lockstep stalled: no command for "
+                "t = 2.06 s") in log.getvalue()
+        ex.shutdown()
+        mon.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
 def test_restarted_nodes_recover_in_lockstep():
     """Three nodes started by hand, lockstep, a 20 s plan. The dynamics node killed (SIGKILL)
     before the crossing and started again, then the planner: the drives wait, then go on. The sim

@@ -41,6 +41,9 @@ class Monitor(Node):
         # their last report after it (the run's teardown; external drives starved of commands once
         # the run stops its nodes)
         self.sim_after = {}
+        # their first ERROR before the plan's end: a run fails on it even when a later report is
+        # OK again (a lockstep stall that resumed), and no matter how late this node spins
+        self.sim_error = None
         self.dyn_diag = {}
         self.create_subscription(String, "fivebar/plan", self._plan, QOS_LATCHED_READER)
         self.create_subscription(String, "fivebar/planner_status", self._status,
@@ -156,6 +159,8 @@ class Monitor(Node):
                     self.sim_after = d
                 else:
                     self.sim_diag = d
+                    if d["level"] == 2 and self.sim_error is None:
+                        self.sim_error = d
             elif "feedforward" in st.name:
                 self.dyn_diag = vals
                 if vals.get("plan_id", "None") != "None" and vals["plan_id"] not in self.followed:

@@ -368,8 +368,8 @@ def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=No
         verdict = check() if check is not None else None
         if verdict is not None:
             return verdict
-        if mon.sim_diag.get("level") == 2:         # a fault weighs more than a plan's end
-            print(f"{who}: the drives report an error: {mon.sim_diag.get('message')}", file=log)
+        if mon.sim_error is not None:             # a fault weighs more than a plan's end
+            print(f"{who}: the drives report an error: {mon.sim_error.get('message')}", file=log)
             return status.FAILED
         if mon.finished():
             return 0
