@@ -299,6 +299,31 @@ def test_the_fits_filtering_is_scipys_zero_phase_filter(motion):
         assert np.array_equal(prob.jacobian_rows(J), prob.rows(J))
 
 
+def test_the_phase_scans_rows_are_the_fits_at_each_kinematic_error(motion):
+    """The phase scan forms only the link-side columns of the link rows and keeps each joint's
+    block for its kinematic error: at every step of a sequence that moves joint 1's error, then
+    joint 2's, then both back, and on a subset (the jackknife's), they are exactly those of the
+    whole evaluation."""
+    p, dr, ex = motion
+    t = np.arange(0.0, ex.T, 1e-3)
+    sig = dataclasses.replace(ident.predicted_signals(p, ex, t, dr.model_part()), band=8.0)
+    lay = ident.layout(p, dr, True)
+    prob = identify_rows.problem(lay, [sig])
+    L = ident._groups(lay)[0]
+    th = lay.nominal.copy()
+    steps = [th.copy()]
+    for name, v in (("kinematic_error_cos_1", 2e-4), ("kinematic_error_sin_2", -3e-4)):
+        th[lay.index(name)] = v
+        steps.append(th.copy())
+    steps.append(lay.nominal.copy())
+    for prb in (prob, prob.subset(np.arange(len(prob.t)) % 3 > 0)):
+        for th in steps:
+            want = prb.evaluate(th, "link")[1]
+            got = prb.link_side_rows(th)
+            assert np.array_equal(got[:, :, L], want[:, :, L])
+            assert not np.any(np.delete(got, L, axis=2))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("samples, plant", [(100, 42), (1000, 453)])
 def test_the_study_plants_the_fit_once_lost_are_identified(samples, plant):

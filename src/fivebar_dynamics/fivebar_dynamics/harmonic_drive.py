@@ -295,21 +295,23 @@ def friction_torque(fc, fs, ws, weps, c, w):
 
 def _smoothstep_derivs(s, order=3):
     """The septic smoothstep S at s (arrays) and its derivatives up to `order` (at most 3),
-    0 outside (0, 1) but S."""
-    inside = (s > 0) & (s < 1)
-    si = np.where(inside, s, 0.0)
-    out = [np.where(s >= 1, 1.0, np.where(inside, si ** 4 * (35 - 84 * si + 70 * si ** 2
-                                                             - 20 * si ** 3), 0.0))]
+    0 outside (0, 1) but S (each derivative vanishes at both ends: s is clipped to [0, 1])."""
+    si = np.clip(s, 0.0, 1.0)
+    s2 = si * si
+    out = [s2 * s2 * (35 + si * (-84 + si * (70 - 20 * si)))]
     if order >= 1:
-        out.append(np.where(inside, 140 * si ** 3 - 420 * si ** 4 + 420 * si ** 5
-                            - 140 * si ** 6, 0.0))
+        out.append(140 * s2 * si * (1 + si * (-3 + si * (3 - si))))
     if order >= 2:
-        out.append(np.where(inside, 420 * si ** 2 - 1680 * si ** 3 + 2100 * si ** 4
-                            - 840 * si ** 5, 0.0))
+        out.append(420 * s2 * (1 + si * (-4 + si * (5 - 2 * si))))
     if order >= 3:
-        out.append(np.where(inside, 840 * si - 5040 * si ** 2 + 8400 * si ** 3
-                            - 4200 * si ** 4, 0.0))
+        out.append(840 * si * (1 + si * (-6 + si * (10 - 5 * si))))
     return out
+
+
+def _ramp(s, si):
+    """I1 = int_0^s S of the septic smoothstep (si: s clipped to [0, 1])."""
+    s2 = si * si
+    return np.where(s >= 1, s - 0.5, s2 * s2 * si * (7 + si * (-14 + si * (10 - 2.5 * si))))
 
 
 def curve_derivatives(curve, e, order: int = 4):
@@ -325,18 +327,29 @@ def curve_derivatives(curve, e, order: int = 4):
         if dk[j] == 0.0:
             continue
         s = (a - b[j]) / w[j] + 0.5
-        inside = (s > 0) & (s < 1)
-        si = np.where(inside, s, 0.0)
-        I1 = np.where(s >= 1, s - 0.5, si ** 5 * (7 - 14 * si + 10 * si ** 2 - 2.5 * si ** 3))
-        T = T + dk[j] * w[j] * I1
+        T = T + dk[j] * w[j] * _ramp(s, np.clip(s, 0.0, 1.0))
         for m, S in enumerate(_smoothstep_derivs(s, order - 1)):
             d[m] = d[m] + dk[j] * S / w[j] ** m
     return [sg * T] + [sg * x if m % 2 else x for m, x in enumerate(d)]
 
 
 def curve_torque_stiffness(curve, e):
-    """T and T' of a curve at deflections e (arrays), at the cost of those two only."""
-    return curve_derivatives(curve, e, 1)
+    """T and T' of a curve at deflections e (arrays), at the cost of those two only (the
+    inner loop of every curve inversion)."""
+    k0, b, dk, w = curve
+    e = np.asarray(e, dtype=float)
+    a = np.abs(e)
+    T = k0 * a
+    K = np.full_like(a, k0)
+    for j in range(len(b)):
+        if dk[j] == 0.0:
+            continue
+        s = (a - b[j]) / w[j] + 0.5
+        si = np.clip(s, 0.0, 1.0)
+        T += dk[j] * w[j] * _ramp(s, si)
+        s2 = si * si
+        K += dk[j] * (s2 * s2 * (35 + si * (-84 + si * (70 - 20 * si))))
+    return np.where(e >= 0, T, -T), K
 
 
 def inverse_curve(curve, torque, tol=1e-15, max_iter=100):

@@ -42,7 +42,8 @@ SE_MAX = 0.5                 # relative standard error above which an essential 
 KE_PROBE = math.radians(1.0 / 60.0)   # rad: the kinematic error's trial amplitude
 START_PHASES = 16
 START_REFINE = 8             # golden-section steps per joint and pass
-JACKKNIFE_ITERATIONS = 3     # each replicate starts from the whole fit's estimate
+JACKKNIFE_ITERATIONS = 2     # each replicate starts from the whole fit's estimate (a third moved
+#                              the standard errors by < 0.8 %, measured on 6 study plants)
 EXCITED_TOL = 1e-2           # a link-side column below this of the largest: not reached
 
 
@@ -175,7 +176,7 @@ def _reference(prob, theta) -> int:
     return L[int(np.argmax(cn))]
 
 
-def _stage_link(prob, theta, iterations, progress=None):
+def _stage_link(prob, theta, iterations, progress=None, start=None):
     """The link rows, W + s = 0, are homogeneous in the link-side parameters theta_L: they fix
     its direction (the ratios of masses, stiffnesses and hysteresis levels), never its scale.
     For a given kinematic error they are linear in theta_L, so theta_L is their direction of
@@ -184,7 +185,8 @@ def _stage_link(prob, theta, iterations, progress=None):
     scale), fitted in scale to the description's values D, each weighted by how strongly its
     column is seen. Gauss-Newton steps on the kinematic error go between. No entry is held:
     holding one (the former way) lets the others shrink towards 0 when its column is weak
-    (measured: m_D2 held, every other link-side value at 1.4 % of the truth)."""
+    (measured: m_D2 held, every other link-side value at 1.4 % of the truth). start: the
+    link rows at theta (evaluate_all_rows), when already evaluated."""
     lay = prob.lay
     L, _, K = _groups(lay)
     D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
@@ -193,16 +195,16 @@ def _stage_link(prob, theta, iterations, progress=None):
     it = 0
     w = None
     for it in range(1, iterations + 1):
-        f, J = prob.evaluate(theta, "link")
+        f, J = (prob.evaluate(theta, "link") if it > 1 or start is None else
+                prob.masked(start))
         if w is None or it == 4:      # weights from the start, then from a settled fit
             w = _link_weights(lay, J, theta)
             cost = math.inf
-        on = np.isin(L, _excited(lay, J, w))
-        Lx, Dx = np.asarray(L)[on], D[on]
-        A = (J[:, 0:2, Lx] * w[None, :, None]).reshape(-1, len(Lx))
+        Lx, A = _excited_rows(lay, J, w)
+        Dx = D[np.isin(L, Lx)]
         col = np.linalg.norm(A, axis=0)
-        _, sv, vt = np.linalg.svd(A / col, full_matrices=False)
-        x = vt[-1] / col
+        v, least = _least_direction(A / col)
+        x = v / col
         g = (col * Dx) ** 2             # how strongly each is seen: the scale's weights
         r = x / Dx
         c = (g @ r) / (g @ r ** 2)
@@ -214,7 +216,7 @@ def _stage_link(prob, theta, iterations, progress=None):
             sc = np.linalg.norm(AK, axis=0)
             sc = np.where(sc > 0, sc, 1.0)
             theta[K] += _solve(AK / sc, (-f[:, 0:2] * w).ravel()) / sc
-        new = float(sv[-1] ** 2)
+        new = least
         if progress is not None:
             progress(it, iterations)
         if abs(cost - new) <= 1e-10 * max(new, 1e-300):
@@ -230,7 +232,8 @@ def _link_weights(lay, J, theta):
     EXCITED_TOL and its link rows lose their spring (measured: a study plant, joint 2's
     stiffness left out and m_D2 identified at -0.94 kg for 1.47)."""
     im = [lay.index(x) for x in MASSES]
-    return 1.0 / np.maximum(np.sqrt(np.mean((J[:, 0:2, im] @ theta[im]) ** 2, axis=0)), 1e-300)
+    W = np.tensordot(J[:, 0:2, im], theta[im], axes=(2, 0))
+    return 1.0 / np.maximum(np.sqrt(np.mean(W ** 2, axis=0)), 1e-300)
 
 
 def _excited(lay, J, w) -> list:
@@ -239,10 +242,17 @@ def _excited(lay, J, w) -> list:
     deflection never enters has a zero column, an exact null direction of the homogeneous
     rows besides the truth's (measured: the top segment, above 12 N m, on plants whose motion
     stays below it): it cannot be identified and must not take part."""
+    return _excited_rows(lay, J, w)[0]
+
+
+def _excited_rows(lay, J, w):
+    """(_excited's indices, the weighted link rows of their columns (2 n, len))."""
     L, _, _ = _groups(lay)
     D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
-    c = np.linalg.norm((J[:, 0:2, L] * w[None, :, None]).reshape(-1, len(L)), axis=0) * D
-    return [k for k, v in zip(L, c) if v > 0 and v >= EXCITED_TOL * c.max()]
+    A = (J[:, 0:2, L] * w[None, :, None]).reshape(-1, len(L))
+    c = np.linalg.norm(A, axis=0) * D
+    on = (c > 0) & (c >= EXCITED_TOL * c.max())
+    return [k for k, x in zip(L, on) if x], A[:, on]
 
 
 def _kinematic_error_start(prob, theta):
@@ -291,6 +301,14 @@ def _kinematic_error_start(prob, theta):
     return best
 
 
+def _least_direction(A):
+    """(v, s^2): the right singular vector of A's least singular value s, from the Gram
+    matrix's eigenvectors (A is column-scaled, so its condition stays far from where squaring
+    it costs digits that matter; 3x cheaper than the SVD of the tall A)."""
+    lam, vec = np.linalg.eigh(A.T @ A)
+    return vec[:, 0], max(float(lam[0]), 0.0)
+
+
 def _golden(fn, a, b, n):
     """The minimiser of fn on [a, b] by n golden-section steps."""
     g = (math.sqrt(5.0) - 1.0) / 2.0
@@ -312,13 +330,12 @@ def _solved_link_cost(prob, theta) -> float:
     """The link rows' residual relative to the link torque W, with the link side solved for
     theta's kinematic error: one evaluation, as the rows are linear in the link side there."""
     lay = prob.lay
-    _, J = prob.evaluate(theta, "link")
+    J = prob.link_side_rows(theta)
     im = [lay.index(x) for x in MASSES]
     w = _link_weights(lay, J, theta)
-    Lx = _excited(lay, J, w)
-    A = (J[:, 0:2, Lx] * w[None, :, None]).reshape(-1, len(Lx))
+    Lx, A = _excited_rows(lay, J, w)
     col = np.linalg.norm(A, axis=0)
-    x = np.linalg.svd(A / col, full_matrices=False)[2][-1] / col
+    x = _least_direction(A / col)[0] / col
     masses = [j for j, k in enumerate(Lx) if k in im]
     W = np.linalg.norm(A[:, masses] @ x[masses])
     return float(np.linalg.norm(A @ x) ** 2 / W ** 2) if W > 0 else math.inf
@@ -344,8 +361,8 @@ def _stage_motor(prob, theta):
     return theta, float(x[0])
 
 
-def _estimate(prob, theta, iterations, progress=None):
-    theta, it = _stage_link(prob, theta, iterations, progress)
+def _estimate(prob, theta, iterations, progress=None, start=None):
+    theta, it = _stage_link(prob, theta, iterations, progress, start)
     ratios = theta.copy()
     theta, alpha = _stage_motor(prob, theta)
     return theta, ratios, alpha, it
@@ -358,11 +375,12 @@ def _jackknife(prob, theta, blocks):
     least-squares formula assumes away."""
     n = len(prob.t)
     edges = np.linspace(0, n, blocks + 1).astype(int)
+    start = prob.evaluate_all_rows(theta, "link")      # every replicate starts there
     th_all, ra_all, al_all = [], [], []
     for b in range(blocks):
         keep = np.ones(n, dtype=bool)
         keep[edges[b]:edges[b + 1]] = False
-        th, ra, al, _ = _estimate(prob.subset(keep), theta, JACKKNIFE_ITERATIONS)
+        th, ra, al, _ = _estimate(prob.subset(keep), theta, JACKKNIFE_ITERATIONS, start=start)
         th_all.append(th)
         ra_all.append(ra)
         al_all.append(al)

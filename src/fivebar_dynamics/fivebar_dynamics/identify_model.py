@@ -83,47 +83,46 @@ def segment_basis(bands, e):
     """phi (N, nseg) with T(e) = phi @ (segment stiffnesses) and its slope dphi/de: a curve with
     stiffness K_j above band j is K_0 e + sum_j (K_j - K_{j-1}) (band j's smoothed ramp)."""
     b, w = bands
-    nseg = len(b) + 1
-    ramps, slopes = [e], [np.ones_like(e)]
-    sg = np.where(e >= 0, 1.0, -1.0)
-    a = np.abs(e)
-    for j in range(len(b)):
-        # hd.curve_derivatives of a unit stiffness step at band j, its T and T' only
-        s = (a - b[j]) / w[j] + 0.5
-        si = np.clip(s, 0.0, 1.0)
-        ramps.append(sg * (w[j] * np.where(s >= 1, s - 0.5, si ** 5 * (
-            7 - 14 * si + 10 * si ** 2 - 2.5 * si ** 3))))
-        slopes.append(si ** 4 * (35 - 84 * si + 70 * si ** 2 - 20 * si ** 3))
-    ramps, slopes = np.column_stack(ramps), np.column_stack(slopes)
+    e = np.asarray(e, dtype=float)
+    # hd.curve_derivatives of a unit stiffness step at each band (rows), its T and T' only
+    s = (np.abs(e)[None, :] - b[:, None]) / w[:, None] + 0.5
+    si = np.clip(s, 0.0, 1.0)
+    s4 = si * si
+    s4 *= s4
+    ramps = np.empty((len(b) + 1, len(e)))
+    slopes = np.empty_like(ramps)
+    ramps[0], slopes[0] = e, 1.0
+    ramps[1:] = np.where(s >= 1, s - 0.5, s4 * si * (7 + si * (-14 + si * (10 - 2.5 * si))))
+    ramps[1:] *= w[:, None]
+    ramps[1:] *= np.where(e >= 0, 1.0, -1.0)
+    slopes[1:] = s4 * (35 + si * (-84 + si * (70 - 20 * si)))
     # columns in segment stiffnesses K_j (difference form -> cumulative form)
-    A = np.zeros((nseg, nseg))
-    for j in range(nseg):
-        A[j, j] = 1.0
-        if j + 1 < nseg:
-            A[j + 1, j] = -1.0
-    return ramps @ A, slopes @ A
+    ramps[:-1] -= ramps[1:]
+    slopes[:-1] -= slopes[1:]
+    return ramps.T, slopes.T
 
 
-def predict(lay: Layout, s: Signals, Y, theta, hyst_states):
-    """Predictions f (N, 4: link 1, link 2, motor 1, motor 2) and the Jacobian (N, 4, P)."""
+def predict(lay: Layout, s: Signals, Y, theta, hyst_states, link_only: bool = False):
+    """Predictions f (N, 4: link 1, link 2, motor 1, motor 2) and the Jacobian (N, 4, P);
+    link_only: those of the link rows alone (N, 2), (N, 2, P)."""
     p = lay.p
     n = p.n
     N = len(s)
     P = len(lay.names)
-    f = np.zeros((N, 4))
-    J = np.zeros((N, 4, P))
+    motor = not link_only
+    f = np.zeros((N, 4 if motor else 2))
+    J = np.zeros((N, 4 if motor else 2, P))
     im = [lay.index(x) for x in MASSES]
-    f[:, 0:2] = Y @ theta[im]
+    f[:, 0:2] = (Y.reshape(-1, len(im)) @ theta[im]).reshape(N, 2)   # one gemv, not N
     J[:, 0:2, im] = Y
     ia = lay.index("I_a")
-    f[:, 2:4] = theta[ia] * s.qdd_a
-    J[:, 2:4, ia] = s.qdd_a
+    if motor:
+        f[:, 2:4] = theta[ia] * s.qdd_a
+        J[:, 2:4, ia] = s.qdd_a
     for i in range(2):
         j = i + 1
         names = lay.names
-        seg = [k for k, nm in enumerate(names) if nm == f"stiffness_{j}"
-               or nm.startswith(f"stiffness_{j}_segment_")]
-        seg.sort(key=lambda k: (names[k] == f"stiffness_{j}", names[k]))
+        seg = segment_indices(lay, i)
         qa = s.q_a[:, i]
         e = s.q_d[:, i] + qa / n
         de = np.full(N, 1.0 / n)
@@ -132,7 +131,7 @@ def predict(lay: Layout, s: Signals, Y, theta, hyst_states):
         if has_ke:
             ic, is_ = names.index(kc), names.index(f"kinematic_error_sin_{j}")
             a, b = theta[ic], theta[is_]
-            s2, c2 = np.sin(2 * qa), np.cos(2 * qa)
+            s2, c2 = s.harmonics[0][:, i], s.harmonics[1][:, i]
             e = e - (a * s2 + b * c2)
             de = de - 2.0 * (a * c2 - b * s2)
         phi, dphi = segment_basis(lay.curve_bands[i], e)
@@ -146,13 +145,17 @@ def predict(lay: Layout, s: Signals, Y, theta, hyst_states):
             spring = spring + theta[ih] * zeta
             dspring[ih] = zeta
         f[:, i] += spring
-        f[:, 2 + i] += spring * de
         for k, col in dspring.items():
             J[:, i, k] = col
-            J[:, 2 + i, k] = col * de
         if has_ke:
             ds_da, ds_db = -K * s2, -K * c2
             J[:, i, ic], J[:, i, is_] = ds_da, ds_db
+        if not motor:
+            continue
+        f[:, 2 + i] += spring * de
+        for k, col in dspring.items():
+            J[:, 2 + i, k] = col * de
+        if has_ke:
             J[:, 2 + i, ic] = ds_da * de - 2.0 * spring * c2
             J[:, 2 + i, is_] = ds_db * de + 2.0 * spring * s2
         w = s.qd_a[:, i]
@@ -169,35 +172,61 @@ def predict(lay: Layout, s: Signals, Y, theta, hyst_states):
     return f, J
 
 
+def segment_indices(lay: Layout, i: int) -> list:
+    """Indices of joint i's curve segment stiffnesses, in the order of segment_basis's
+    columns."""
+    j = i + 1
+    names = lay.names
+    seg = [k for k, nm in enumerate(names) if nm == f"stiffness_{j}"
+           or nm.startswith(f"stiffness_{j}_segment_")]
+    return sorted(seg, key=lambda k: (names[k] == f"stiffness_{j}", names[k]))
+
+
+def deflection(lay: Layout, s: Signals, theta, i: int):
+    """Joint i's spring deflection e_i along s with theta's kinematic error."""
+    e = s.q_d[:, i] + s.q_a[:, i] / lay.p.n
+    kc = f"kinematic_error_cos_{i + 1}"
+    if kc in lay.names:
+        a = theta[lay.index(kc)]
+        b = theta[lay.index(f"kinematic_error_sin_{i + 1}")]
+        e = e - (a * s.harmonics[0][:, i] + b * s.harmonics[1][:, i])
+    return e
+
+
 def deflections(lay: Layout, s: Signals, theta):
-    out = []
-    for i in range(2):
-        e = s.q_d[:, i] + s.q_a[:, i] / lay.p.n
-        kc = f"kinematic_error_cos_{i + 1}"
-        if kc in lay.names:
-            a = theta[lay.index(kc)]
-            b = theta[lay.index(f"kinematic_error_sin_{i + 1}")]
-            e = e - (a * np.sin(2 * s.q_a[:, i]) + b * np.cos(2 * s.q_a[:, i]))
-        out.append(e)
-    return out
+    return [deflection(lay, s, theta, i) for i in range(2)]
+
+
+def hysteresis_state(lay: Layout, s: Signals, theta, bounds, i: int):
+    """Joint i's zeta along each recording's deflections (restarted at each recording), or
+    None when its Dahl level is not fitted."""
+    if not lay.hysteresis[i]:
+        return None
+    e = deflection(lay, s, theta, i)
+    z = np.empty(len(s))
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        z[a:b] = dahl_state(e[a:b], lay.drive.hysteresis[i], lay.drive.hysteresis_stiffness)
+    return z
 
 
 def hysteresis_states(lay: Layout, s: Signals, theta, bounds):
     """zeta per joint along each recording's deflections (restarted at each recording)."""
     if not any(lay.hysteresis):
         return (None, None)
-    es = deflections(lay, s, theta)
-    out = []
-    for i in range(2):
-        if not lay.hysteresis[i]:
-            out.append(None)
-            continue
-        z = np.empty(len(s))
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            z[a:b] = dahl_state(es[i][a:b], lay.drive.hysteresis[i],
-                                lay.drive.hysteresis_stiffness)
-        out.append(z)
-    return tuple(out)
+    return tuple(hysteresis_state(lay, s, theta, bounds, i) for i in range(2))
+
+
+def spring_columns(lay: Layout, s: Signals, theta, bounds, i: int):
+    """(indices, columns (N, m)): joint i's spring torque in its link row, linear in the
+    link-side parameters at theta's kinematic error: its curve segments' columns (phi) and its
+    hysteresis level's (zeta), as in predict's Jacobian."""
+    idx = segment_indices(lay, i)
+    cols = [segment_basis(lay.curve_bands[i], deflection(lay, s, theta, i))[0]]
+    zeta = hysteresis_state(lay, s, theta, bounds, i)
+    if zeta is not None:
+        idx = idx + [lay.index(f"hysteresis_torque_{i + 1}")]
+        cols.append(zeta[:, None])
+    return idx, np.hstack(cols)
 
 
 def regressor_condition(p: RobotParams, drive: DriveParams, s: Signals) -> float:

@@ -3,6 +3,7 @@ two derivatives, the motor torques and C, from sampled encoders and efforts (one
 filter on both sides of the equations) or from the model itself. No rclpy."""
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -50,6 +51,12 @@ class Signals:
 
     def __len__(self):
         return len(self.t)
+
+    @functools.cached_property
+    def harmonics(self):
+        """(sin 2 q_a, cos 2 q_a): the kinematic error's terms of the motor angles (a fit
+        evaluates them hundreds of times)."""
+        return np.sin(2 * self.q_a), np.cos(2 * self.q_a)
 
     def take(self, mask) -> "Signals":
         return Signals(**{k: (getattr(self, k) if k == "band" or getattr(self, k) is None
