@@ -2,7 +2,9 @@
 own signals, an excitation that starts and ends at rest within its margins, the encoders'
 quantisation, and a motion that cannot identify the links saying which parameters."""
 import dataclasses
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from fivebar_dynamics.params import RobotParams
 from fivebar_planner import excitation as exm
 
 C0 = (0.1, 0.345)
+HERE = Path(__file__).parent
 
 
 @pytest.fixture(scope="module")
@@ -322,26 +325,52 @@ def test_the_phase_scans_rows_are_the_fits_at_each_kinematic_error(motion):
             got = prb.link_side_rows(th)
             assert np.array_equal(got[:, :, L], want[:, :, L])
             assert not np.any(np.delete(got, L, axis=2))
+    # the pairs scan's costs (Gram blocks) are the direct cost of each pair
+    idx = [(lay.index(f"kinematic_error_cos_{i}"), lay.index(f"kinematic_error_sin_{i}"))
+           for i in (1, 2)]
+    phases = (0.3, 2.0, 4.1)
+    blocks = []
+    for i in range(2):
+        blocks.append([])
+        for ph in phases:
+            th = lay.nominal.copy()
+            th[list(idx[i])] = 3e-4 * math.cos(ph), 3e-4 * math.sin(ph)
+            blocks[i].append(th)
+    costs = ident._pair_costs(prob, lay.nominal, blocks)
+    for j, k in ((0, 0), (1, 2), (2, 1)):
+        th = lay.nominal.copy()
+        th[list(idx[0])] = blocks[0][j][list(idx[0])]
+        th[list(idx[1])] = blocks[1][k][list(idx[1])]
+        assert costs[j, k] == pytest.approx(ident._solved_link_cost(prob, th), rel=1e-9)
+    assert len(set(np.round(costs.ravel(), 12))) == costs.size
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("samples, plant", [(100, 42), (1000, 453)])
-def test_the_study_plants_the_fit_once_lost_are_identified(samples, plant):
-    """Two plants of the study (seed 1; the draw depends on its size: plant 42 of 100, 453 of
+@pytest.mark.parametrize("samples, plant, excitation", [
+    (100, 42, None), (1000, 453, None), (1000, 16, "excitation_c37.json"),
+    (1000, 51, "excitation_c37.json")])
+def test_the_study_plants_the_fit_once_lost_are_identified(samples, plant, excitation):
+    """Plants of the study (seed 1; the draw depends on its size: plant 42 of 100, 453 of
     1000) that the fit once lost, not the data: on 42, the
     residual of one leg's link rows was small at the start, and weighting the rows by it left
     the other leg's spring columns under the excitation threshold (every mass about -1 times
     the truth, m_D2 -0.94 kg for 1.47 kg); on 453, joint 1's phase scan, with joint 2's error
-    left out, picked 1.3 rad off and the whole link side was refused. Weighted by the link
-    torque, each joint scanned again with the other's phase in place, the masses come back
-    within 3 standard errors and the kinematic error's phase within 0.01 rad."""
+    left out, picked 1.3 rad off and the whole link side was refused; on 16 and 51, with an
+    excitation of condition 36.8 (excitation_c37.json: the design's from seed 1 on
+    2026-12-24), each joint scanned with the other's phase in place still picked one joint's
+    2.2-2.7 rad off, and 77 of the 1000 were refused. Weighted by the link torque, both phases
+    scanned together, the masses come back within 3 standard errors and the kinematic error's
+    phase within 0.01 rad. The others run on the design of today (excitation None)."""
     from fivebar_planner.plan import build_plan, case_spec
     from fivebar_sim import robustness as rb
     from fivebar_sim.identification import run_excitation
     from fivebar_sim.sensors import Sensors
     from fivebar_sim.simulate import GAINS
     p, dr = RobotParams(), DriveParams.catalog()
-    ex, _ = exm.design(p, dr, build_plan(case_spec("D"), p).spec.start, evaluations=300)
+    if excitation is None:
+        ex, _ = exm.design(p, dr, build_plan(case_spec("D"), p).spec.start, evaluations=300)
+    else:
+        ex = exm.Excitation.from_dict(json.loads((HERE / excitation).read_text()))
     names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, samples, 1)
     p_true, d_true = rb.plant_of(p, dr, names, rows[plant])
     rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors.bench(100003 + plant))

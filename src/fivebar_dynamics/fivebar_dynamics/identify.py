@@ -260,14 +260,16 @@ def _kinematic_error_start(prob, theta):
     +-pi/8 in phase (the deflection it shifts is a quarter of the whole here, and it moves
     where the deflection meets the lost motion's soft zone). From a = b = 0 Gauss-Newton
     landed in another minimum; a linear fit with one stiffness per joint gets the phase within
-    0.3 rad only. So each joint's phase is scanned (START_PHASES values at the description's
-    amplitude, KE_PROBE where it has none) with the other joint at rest, each candidate scored
-    by the link rows' residual with the link side solved for it; then each joint's phase is
-    refined within a grid step (golden section) with the other's in place, twice (measured: a
-    scan alone picked phases 0.15-0.22 rad off on 2 plants of 20, outside the basin). Each
-    joint is scanned a second time with the other's phase in place: with the other's error
-    left out, one joint's basin can vanish (measured: plants 453 and 977 of the study's 1000,
-    joint 1 picked 1.3-1.5 rad off, and the link side refused)."""
+    0.3 rad only. So both joints' phases are scanned together, every pair of START_PHASES
+    values each at the description's amplitude (KE_PROBE where it has none), each pair scored
+    by the link rows' residual with the link side solved for it (_pair_costs); then each
+    joint's phase is refined within a grid step (golden section) with the other's in place,
+    twice (measured: a scan alone picked phases 0.15-0.22 rad off on 2 plants of 20, outside
+    the basin). Scanned one joint at a time, with the other's error left out and then in
+    place (the former way), one joint's basin could vanish: on the study's plants 453 and 977
+    joint 1 picked 1.3-1.5 rad off, and on another excitation (condition 36.8) 77 of 1000
+    plants were refused, the two looked at with a phase 2.2 and 2.7 rad off; the pairs scan
+    identifies them."""
     lay = prob.lay
     if not any(n.startswith("kinematic_error") for n in lay.names):
         return theta
@@ -284,13 +286,17 @@ def _kinematic_error_start(prob, theta):
         put(th, i, ph)
         return _solved_link_cost(prob, th)
 
-    phases = []
     grid = np.arange(START_PHASES) * (2.0 * math.pi / START_PHASES)
+    blocks = []
     for i in range(2):
-        phases.append(min((cost(theta, i, ph), ph) for ph in grid)[1])
-    for i in range(2):                  # the scan again with the other joint's phase in place
-        put(best, 1 - i, phases[1 - i])
-        phases[i] = min((cost(best, i, ph), ph) for ph in grid)[1]
+        th = theta.copy()
+        blocks.append([])
+        for ph in grid:
+            put(th, i, ph)
+            blocks[i].append(th.copy())
+    costs = _pair_costs(prob, theta, blocks)
+    k1, k2 = np.unravel_index(int(np.argmin(costs)), costs.shape)
+    phases = [float(grid[k1]), float(grid[k2])]
     for _ in range(2):                  # each joint's phase refined with the other's in place
         for i in range(2):
             put(best, 1 - i, phases[1 - i])
@@ -307,6 +313,52 @@ def _least_direction(A):
     it costs digits that matter; 3x cheaper than the SVD of the tall A)."""
     lam, vec = np.linalg.eigh(A.T @ A)
     return vec[:, 0], max(float(lam[0]), 0.0)
+
+
+def _pair_costs(prob, theta, blocks):
+    """_solved_link_cost of every pair (j, k) of joint 1's kinematic error of blocks[0][j] and
+    joint 2's of blocks[1][k] (theta vectors that differ from theta there), from the Gram
+    matrix of the weighted link rows: the masses' block is shared, and each joint's spring
+    block enters only its own row, so each joint's error is evaluated once per candidate and a
+    pair costs one small eigenproblem."""
+    lay = prob.lay
+    L, _, _ = _groups(lay)
+    im = [lay.index(x) for x in MASSES]
+    J = prob.link_side_rows(theta)
+    w = _link_weights(lay, J, theta)
+    M = [J[:, r, im] * w[r] for r in range(2)]
+    MM = M[0].T @ M[0] + M[1].T @ M[1]
+    side = []
+    for i in range(2):
+        side.append([])
+        for th in blocks[i]:
+            Ji = prob.link_side_rows(th)
+            idx = [k for k in L if k not in im and np.any(Ji[:, i, k])]
+            S = Ji[:, i, idx] * w[i]
+            side[i].append((idx, M[i].T @ S, S.T @ S))
+    D = np.maximum(np.abs(lay.nominal), 1e-12)
+    out = np.full((len(blocks[0]), len(blocks[1])), math.inf)
+    for j, (i1, C1, S1) in enumerate(side[0]):
+        for k, (i2, C2, S2) in enumerate(side[1]):
+            n1, n2 = len(i1), len(i2)
+            G = np.zeros((5 + n1 + n2,) * 2)
+            G[:5, :5] = MM
+            G[:5, 5:5 + n1], G[5:5 + n1, :5] = C1, C1.T
+            G[:5, 5 + n1:], G[5 + n1:, :5] = C2, C2.T
+            G[5:5 + n1, 5:5 + n1] = S1
+            G[5 + n1:, 5 + n1:] = S2
+            cols = im + i1 + i2
+            norm = np.sqrt(np.diag(G))
+            c = norm * D[cols]
+            on = (c > 0) & (c >= EXCITED_TOL * c.max())
+            G, norm = G[np.ix_(on, on)], norm[on]
+            lam, vec = np.linalg.eigh(G / np.outer(norm, norm))
+            x = vec[:, 0] / norm
+            m = np.flatnonzero(on[:5])
+            xm = x[:len(m)]
+            W = float(xm @ G[:len(m), :len(m)] @ xm)
+            out[j, k] = max(float(lam[0]), 0.0) / W if W > 0 else math.inf
+    return out
 
 
 def _golden(fn, a, b, n):
