@@ -82,6 +82,19 @@ def test_the_excitation_starts_and_ends_at_rest_within_its_margins(motion):
     assert np.array_equal(back.c_jet(t, 2)[0][2], ex.c_jet(t, 2)[0][2])
 
 
+def test_the_design_takes_the_best_of_its_starts():
+    """design(starts=2) is the better (its objective: the condition number on 240 samples) of
+    the two single-start designs from seeds 0 and 1, within the limits."""
+    p, dr = RobotParams(), DriveParams.catalog()
+    both, rep = exm.design(p, dr, C0, evaluations=40, starts=2)
+    singles = [exm.design(p, dr, C0, evaluations=40, seed=s, starts=1)[0] for s in (0, 1)]
+    cond = [exm.assess(p, dr, x, samples=240)["condition_number"] for x in singles]
+    best = singles[int(np.argmin(cond))]
+    assert np.array_equal(both.a, best.a) and np.array_equal(both.b, best.b)
+    assert cond[0] != cond[1]
+    assert rep["ok"] and rep["kappa2_min"] >= exm.MARGIN and rep["torque_peak"] <= exm.TORQUE_MAX
+
+
 def test_encoders_quantise_and_add_noise_of_the_stated_counts():
     from fivebar_sim.sensors import Encoder, Sensors
     rng = np.random.default_rng(1)

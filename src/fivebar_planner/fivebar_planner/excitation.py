@@ -28,6 +28,7 @@ HARMONICS = 6
 MARGIN = 0.2               # |kappa_2|, |kappa_1,i| along the motion
 TORQUE_MAX = 8.0           # N m, peak motor torque of the nominal feedforward
 SPEED_MAX = 60.0           # rad/s, peak motor speed
+STARTS = 3                 # seeded starts of the design's optimisation (design: why)
 
 
 class ExcitationError(ValueError):
@@ -174,17 +175,19 @@ def seeded(p: RobotParams, drive: DriveParams, start, period: float = 4.0, perio
 def design(p: RobotParams, drive: DriveParams, start, period: float = 4.0, periods: int = 3,
            harmonics: int = HARMONICS, margin: float = MARGIN, torque_max: float = TORQUE_MAX,
            speed_max: float = SPEED_MAX, seed: int = 0, evaluations: int = 600,
-           progress=None) -> tuple:
+           progress=None, starts: int = STARTS) -> tuple:
     """(Excitation, assessment): the motion of least regressor condition number found within
-    the limits (Nelder-Mead from the seeded feasible start, the limits as penalties). Raises
-    ExcitationError when no feasible motion is found."""
+    the limits (Nelder-Mead from each of `starts` seeded feasible starts, seeds seed, seed + 1,
+    ..., `evaluations` each, the limits as penalties; the best of all). One start's optimum
+    depends on the start and even on the objective's last digits (measured, 300 evaluations:
+    45.6, 36.8 and 37.8 from seeds 0-2, and 65.1 from seed 0 before a change of the curve's
+    arithmetic in the last digits), so the design is not left to one. Raises ExcitationError
+    when no feasible motion is found."""
     from scipy.optimize import minimize
     Na, Nb = _basis(harmonics)
-    ex0, z0 = seeded(p, drive, start, period, periods, harmonics, margin, torque_max,
-                     speed_max, seed)
-    nz = len(z0)
-    best = {"f": math.inf, "z": z0.copy()}
+    best = {"f": math.inf, "z": None}
     count = [0]
+    total = evaluations * starts
 
     def build(z):
         a, b = _coefficients(z, Na, Nb, harmonics)
@@ -202,11 +205,18 @@ def design(p: RobotParams, drive: DriveParams, start, period: float = 4.0, perio
         if pen == 0.0 and f < best["f"]:
             best.update(f=f, z=z.copy())
         if progress is not None and count[0] % 20 == 0:
-            progress(min(count[0], evaluations), evaluations)
+            progress(min(count[0], total), total)
         return f
 
-    minimize(objective, z0, method="Nelder-Mead",
-             options={"maxfev": evaluations, "xatol": 1e-6, "fatol": 1e-4,
-                      "initial_simplex": z0 + np.vstack([np.zeros(nz), 0.004 * np.eye(nz)])})
+    for k in range(starts):
+        _, z0 = seeded(p, drive, start, period, periods, harmonics, margin, torque_max,
+                       speed_max, seed + k)
+        if best["z"] is None:
+            best["z"] = z0.copy()
+        nz = len(z0)
+        count[0] = k * evaluations
+        minimize(objective, z0, method="Nelder-Mead",
+                 options={"maxfev": evaluations, "xatol": 1e-6, "fatol": 1e-4,
+                          "initial_simplex": z0 + np.vstack([np.zeros(nz), 0.004 * np.eye(nz)])})
     ex = build(best["z"])
     return ex, assess(p, drive, ex)

@@ -44,7 +44,12 @@ def register(sub):
                    help="peak motor speed, rad/s (default 60)")
     x.add_argument("--evaluations", type=int, default=300,
                    help="condition-number evaluations of the optimisation (default 300)")
-    x.add_argument("--seed", type=int, default=0)
+    x.add_argument("--seed", type=int, default=0,
+                   help="the first start's seed (each further start takes the next)")
+    x.add_argument("--starts", type=int, default=None,
+                   help="seeded starts of the optimisation, --evaluations each; the best of "
+                   "them (default: excitation.STARTS, 3; one start's optimum depends on the "
+                   "start)")
     x.add_argument("--csv", metavar="FILE", help="the excitation sampled at 1 kHz: t, C, link "
                    "and motor angles, feedforward torques (what a bench controller follows)")
     ap.set_defaults(func=cmd_plan)
@@ -190,7 +195,8 @@ def cmd_excitation(args):
               ("margin", 0 < args.margin < 1, "in (0, 1)"),
               ("torque-max", args.torque_max > 0, "> 0 N m"),
               ("speed-max", args.speed_max > 0, "> 0 rad/s"),
-              ("evaluations", args.evaluations >= 0, ">= 0"))
+              ("evaluations", args.evaluations >= 0, ">= 0"),
+              ("starts", args.starts is None or args.starts >= 1, ">= 1"))
     for name, ok, valid in checks:
         if not ok:
             raise UsageError(f"--{name} {getattr(args, name.replace('-', '_'))!r} is invalid: "
@@ -207,7 +213,8 @@ def cmd_excitation(args):
     try:
         ex, rep = exm.design(p, drive, start, args.period, args.periods, margin=args.margin,
                              torque_max=args.torque_max, speed_max=args.speed_max,
-                             seed=args.seed, evaluations=args.evaluations, progress=progress)
+                             seed=args.seed, evaluations=args.evaluations, progress=progress,
+                             starts=exm.STARTS if args.starts is None else args.starts)
     except exm.ExcitationError as e:
         raise UsageError(str(e)) from None
     print(file=sys.stderr)
