@@ -293,7 +293,7 @@ def friction_torque(fc, fs, ws, weps, c, w):
 
 # --- numpy, for the feedforward ----------------------------------------------------------------
 
-def _smoothstep_derivs(s, order=3):
+def smoothstep_derivatives(s, order=3):
     """The septic smoothstep S at s (arrays) and its derivatives up to `order` (at most 3),
     0 outside (0, 1) but S (each derivative vanishes at both ends: s is clipped to [0, 1])."""
     si = np.clip(s, 0.0, 1.0)
@@ -308,7 +308,7 @@ def _smoothstep_derivs(s, order=3):
     return out
 
 
-def _ramp(s, si):
+def smoothstep_integral(s, si):
     """I1 = int_0^s S of the septic smoothstep (si: s clipped to [0, 1])."""
     s2 = si * si
     return np.where(s >= 1, s - 0.5, s2 * s2 * si * (7 + si * (-14 + si * (10 - 2.5 * si))))
@@ -327,8 +327,8 @@ def curve_derivatives(curve, e, order: int = 4):
         if dk[j] == 0.0:
             continue
         s = (a - b[j]) / w[j] + 0.5
-        T = T + dk[j] * w[j] * _ramp(s, np.clip(s, 0.0, 1.0))
-        for m, S in enumerate(_smoothstep_derivs(s, order - 1)):
+        T = T + dk[j] * w[j] * smoothstep_integral(s, np.clip(s, 0.0, 1.0))
+        for m, S in enumerate(smoothstep_derivatives(s, order - 1)):
             d[m] = d[m] + dk[j] * S / w[j] ** m
     return [sg * T] + [sg * x if m % 2 else x for m, x in enumerate(d)]
 
@@ -336,20 +336,7 @@ def curve_derivatives(curve, e, order: int = 4):
 def curve_torque_stiffness(curve, e):
     """T and T' of a curve at deflections e (arrays), at the cost of those two only (the
     inner loop of every curve inversion)."""
-    k0, b, dk, w = curve
-    e = np.asarray(e, dtype=float)
-    a = np.abs(e)
-    T = k0 * a
-    K = np.full_like(a, k0)
-    for j in range(len(b)):
-        if dk[j] == 0.0:
-            continue
-        s = (a - b[j]) / w[j] + 0.5
-        si = np.clip(s, 0.0, 1.0)
-        T += dk[j] * w[j] * _ramp(s, si)
-        s2 = si * si
-        K += dk[j] * (s2 * s2 * (35 + si * (-84 + si * (70 - 20 * si))))
-    return np.where(e >= 0, T, -T), K
+    return curve_derivatives(curve, e, 1)
 
 
 def inverse_curve(curve, torque, tol=1e-15, max_iter=100):

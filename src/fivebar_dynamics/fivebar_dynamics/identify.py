@@ -250,9 +250,14 @@ def _excited_rows(lay, J, w):
     L, _, _ = _groups(lay)
     D = np.maximum(np.abs(lay.nominal[L]), 1e-12)
     A = (J[:, 0:2, L] * w[None, :, None]).reshape(-1, len(L))
-    c = np.linalg.norm(A, axis=0) * D
-    on = (c > 0) & (c >= EXCITED_TOL * c.max())
+    on = _reached(np.linalg.norm(A, axis=0) * D)
     return [k for k, x in zip(L, on) if x], A[:, on]
+
+
+def _reached(c):
+    """Which columns of strengths c (column norm times the description's value) are at least
+    EXCITED_TOL of the strongest (and not 0)."""
+    return (c > 0) & (c >= EXCITED_TOL * c.max())
 
 
 def _kinematic_error_start(prob, theta):
@@ -337,26 +342,24 @@ def _pair_costs(prob, theta, blocks):
             S = Ji[:, i, idx] * w[i]
             side[i].append((idx, M[i].T @ S, S.T @ S))
     D = np.maximum(np.abs(lay.nominal), 1e-12)
+    nm = len(im)
     out = np.full((len(blocks[0]), len(blocks[1])), math.inf)
     for j, (i1, C1, S1) in enumerate(side[0]):
         for k, (i2, C2, S2) in enumerate(side[1]):
-            n1, n2 = len(i1), len(i2)
-            G = np.zeros((5 + n1 + n2,) * 2)
-            G[:5, :5] = MM
-            G[:5, 5:5 + n1], G[5:5 + n1, :5] = C1, C1.T
-            G[:5, 5 + n1:], G[5 + n1:, :5] = C2, C2.T
-            G[5:5 + n1, 5:5 + n1] = S1
-            G[5 + n1:, 5 + n1:] = S2
-            cols = im + i1 + i2
+            a, b = nm + len(i1), nm + len(i1) + len(i2)
+            G = np.zeros((b, b))
+            G[:nm, :nm] = MM
+            G[:nm, nm:a], G[nm:a, :nm] = C1, C1.T
+            G[:nm, a:], G[a:, :nm] = C2, C2.T
+            G[nm:a, nm:a] = S1
+            G[a:, a:] = S2
             norm = np.sqrt(np.diag(G))
-            c = norm * D[cols]
-            on = (c > 0) & (c >= EXCITED_TOL * c.max())
+            on = _reached(norm * D[im + i1 + i2])
             G, norm = G[np.ix_(on, on)], norm[on]
             lam, vec = np.linalg.eigh(G / np.outer(norm, norm))
             x = vec[:, 0] / norm
-            m = np.flatnonzero(on[:5])
-            xm = x[:len(m)]
-            W = float(xm @ G[:len(m), :len(m)] @ xm)
+            m = int(np.count_nonzero(on[:nm]))
+            W = float(x[:m] @ G[:m, :m] @ x[:m])
             out[j, k] = max(float(lam[0]), 0.0) / W if W > 0 else math.inf
     return out
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import harmonic_drive as hd
 from .harmonic_drive import DriveParams
 from .motion_signals import Signals, friction_shapes
 from .params import RobotParams
@@ -86,16 +87,13 @@ def segment_basis(bands, e):
     e = np.asarray(e, dtype=float)
     # hd.curve_derivatives of a unit stiffness step at each band (rows), its T and T' only
     s = (np.abs(e)[None, :] - b[:, None]) / w[:, None] + 0.5
-    si = np.clip(s, 0.0, 1.0)
-    s4 = si * si
-    s4 *= s4
     ramps = np.empty((len(b) + 1, len(e)))
     slopes = np.empty_like(ramps)
     ramps[0], slopes[0] = e, 1.0
-    ramps[1:] = np.where(s >= 1, s - 0.5, s4 * si * (7 + si * (-14 + si * (10 - 2.5 * si))))
+    ramps[1:] = hd.smoothstep_integral(s, np.clip(s, 0.0, 1.0))
     ramps[1:] *= w[:, None]
     ramps[1:] *= np.where(e >= 0, 1.0, -1.0)
-    slopes[1:] = s4 * (35 + si * (-84 + si * (70 - 20 * si)))
+    slopes[1:] = hd.smoothstep_derivatives(s, 0)[0]
     # columns in segment stiffnesses K_j (difference form -> cumulative form)
     ramps[:-1] -= ramps[1:]
     slopes[:-1] -= slopes[1:]
@@ -123,8 +121,7 @@ def predict(lay: Layout, s: Signals, Y, theta, hyst_states, link_only: bool = Fa
         j = i + 1
         names = lay.names
         seg = segment_indices(lay, i)
-        qa = s.q_a[:, i]
-        e = s.q_d[:, i] + qa / n
+        e = deflection(lay, s, theta, i)
         de = np.full(N, 1.0 / n)
         kc = f"kinematic_error_cos_{j}"
         has_ke = kc in names
@@ -132,7 +129,6 @@ def predict(lay: Layout, s: Signals, Y, theta, hyst_states, link_only: bool = Fa
             ic, is_ = names.index(kc), names.index(f"kinematic_error_sin_{j}")
             a, b = theta[ic], theta[is_]
             s2, c2 = s.harmonics[0][:, i], s.harmonics[1][:, i]
-            e = e - (a * s2 + b * c2)
             de = de - 2.0 * (a * c2 - b * s2)
         phi, dphi = segment_basis(lay.curve_bands[i], e)
         K = dphi @ theta[seg]

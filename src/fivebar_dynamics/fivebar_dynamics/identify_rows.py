@@ -138,8 +138,8 @@ class Problem:
 def zero_phase(sos, zi, x):
     """scipy.signal.sosfiltfilt(sos, x, axis=0) (odd extension by 3 (2 sections + 1) samples,
     forward and backward from the steady state zi of each end), with zi computed once: the fit
-    filters hundreds of times (with numba, its own loop: 3-5x scipy's on the fit's short
-    columns)."""
+    filters hundreds of times (with numba, its own loop: 2.5x faster than scipy's on the
+    fit's short columns)."""
     n = 3 * (2 * len(sos) + 1)
     x = np.asarray(x, dtype=float)
     if len(x) <= n:
