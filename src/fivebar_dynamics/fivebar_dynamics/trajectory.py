@@ -34,24 +34,24 @@ class ChebLaw:
         """Normalised Taylor coefficients [s, s', s''/2, ...] at t (float or array), Clenshaw."""
         t = np.asarray(t, dtype=float) if isinstance(t, np.ndarray) else t
         u = 2.0 * t / self.T - 1.0
-        g = 2.0 / self.T
-        out = []
-        for k in range(order + 1):
-            if k > self.degree:
-                out.append(0.0 * u)
-                continue
-            c = self._dcheb[k]
-            b1 = 0.0 * u
-            b2 = 0.0 * u
-            u2 = 2.0 * u
-            for j in range(len(c) - 1, 0, -1):
-                b1, b2 = c[j] + u2 * b1 - b2, b1
-            out.append((c[0] + u * b1 - b2) * (g ** k / math.factorial(k)))
-        return out
+        return [self._coefficient(u, k) for k in range(order + 1)]
+
+    def _coefficient(self, u, k: int):
+        """s^(k) / k! at the scaled time u (Clenshaw on the k-th derivative's series)."""
+        if k > self.degree:
+            return 0.0 * u
+        c = self._dcheb[k]
+        b1 = 0.0 * u
+        b2 = 0.0 * u
+        u2 = 2.0 * u
+        for j in range(len(c) - 1, 0, -1):
+            b1, b2 = c[j] + u2 * b1 - b2, b1
+        return (c[0] + u * b1 - b2) * ((2.0 / self.T) ** k / math.factorial(k))
 
     def derivative(self, t, k: int = 0):
         """s^(k)(t)."""
-        return self.taylor(t, k)[k] * math.factorial(k)
+        t = np.asarray(t, dtype=float) if isinstance(t, np.ndarray) else t
+        return self._coefficient(2.0 * t / self.T - 1.0, k) * math.factorial(k)
 
     def __call__(self, t):
         return self.taylor(t, 0)[0]

@@ -8,6 +8,7 @@ condition's own units (s^-k).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -32,6 +33,16 @@ class Condition:
 RELATIVE_RESIDUAL_TOL = 1e-9
 
 
+@functools.lru_cache(maxsize=None)
+def _basis_derivative(j: int, k: int) -> np.ndarray:
+    """The Chebyshev series of d^k T_j / du^k (read-only: shared by every law)."""
+    e = np.zeros(j + 1)
+    e[j] = 1.0
+    d = cheb.chebder(e, k)
+    d.flags.writeable = False
+    return d
+
+
 class PolyLaw(ChebLaw):
     """s(t) on [0, T] of minimum degree through a set of conditions."""
 
@@ -52,10 +63,8 @@ class PolyLaw(ChebLaw):
         rhs = np.zeros(n)
         for i, c in enumerate(conds):
             u = 2.0 * c.t / T - 1.0
-            for j in range(n):
-                e = np.zeros(j + 1)
-                e[j] = 1.0
-                M[i, j] = cheb.chebval(u, cheb.chebder(e, c.order)) if c.order <= j else 0.0
+            for j in range(c.order, n):
+                M[i, j] = cheb.chebval(u, _basis_derivative(j, c.order))
             rhs[i] = c.value * (T / 2.0) ** c.order
         rs = np.max(np.abs(M), axis=1)
         rs[rs == 0] = 1.0
