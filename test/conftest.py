@@ -63,12 +63,18 @@ def rng():
     return np.random.default_rng(20100301)
 
 
+@pytest.hookimpl(trylast=True)
 def pytest_collection_modifyitems(config, items):
-    """Modules with a slow or soak test first, in their order (the rest after, in theirs):
-    pytest-xdist hands out modules in this order, so the longest start at once instead of
-    making a phase's tail."""
+    """Modules with a slow or soak test first, then the others by their number of tests, most
+    first (each group in its order otherwise): pytest-xdist hands out modules in this order
+    (scripts/test.sh turns its own reordering, by test count alone, off), so the longest start
+    at once instead of making a phase's tail. Last among the hooks: after -m deselects."""
     def long(item):
         return any(item.get_closest_marker(m) for m in ("slow", "soak"))
     first = {item.module for item in items if long(item)}
-    items[:] = ([i for i in items if i.module in first]
-                + [i for i in items if i.module not in first])
+    count = {}
+    for item in items:
+        count[item.module] = count.get(item.module, 0) + 1
+    order = {m: k for k, m in enumerate(dict.fromkeys(item.module for item in items))}
+    items.sort(key=lambda i: (i.module not in first, -count[i.module] if i.module not in first
+                              else 0, order[i.module]))
