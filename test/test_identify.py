@@ -17,6 +17,7 @@ from fivebar_dynamics.params import RobotParams
 from fivebar_planner import excitation as exm
 
 C0 = (0.1, 0.345)
+READS = 64
 HERE = Path(__file__).parent
 
 
@@ -109,6 +110,70 @@ def test_encoders_quantise_and_add_noise_of_the_stated_counts():
     assert np.array_equal(Sensors().motor.read(q, rng), q)
     with pytest.raises(ValueError, match="counts"):
         Encoder(2.5)
+
+
+def test_the_readings_noise_is_estimated_from_them():
+    """reading_noise: on a 1 Hz motion read at 1 kHz through the bench's link encoder (2^20
+    counts/rev, one count of noise: sqrt(1 + 1/12) counts in all, the quantisation dithered by
+    the noise), the readings' noise within 3 %; exact readings give none above NOISE_FLOOR."""
+    from fivebar_dynamics.motion_signals import NOISE_FLOOR, reading_noise
+    from fivebar_sim.sensors import Encoder
+    rng = np.random.default_rng(2)
+    t = np.arange(0.0, 10.0, 1e-3)
+    q = np.column_stack([0.5 * np.sin(2 * np.pi * t), 0.3 * np.cos(2 * np.pi * 0.7 * t)])
+    step = 2 * math.pi / (1 << 20)
+    sigma = reading_noise(Encoder(1 << 20, 1.0).read(q, rng))
+    assert sigma == pytest.approx(np.full(2, step * math.sqrt(1 + 1 / 12)), rel=0.03)
+    assert np.all(reading_noise(q) < NOISE_FLOOR)
+
+
+def test_the_hysteresis_state_of_noisy_readings_is_extrapolated_to_the_exact_one():
+    """A Dahl element is driven by every reversal of its deflection, and the encoder's noise
+    adds reversals. A study plant's excitation (exact encoders) is read again READS times
+    through the bench's encoders. The state identify computes from those readings, averaged
+    over them, stands off the state of the exact readings (the independent fact) by more than
+    twice the average's own spread (one reading's distance / sqrt(READS)): the noise's bias.
+    With each reading's draws of that noise (Signals.link_noise, seeded anew per reading, so
+    that the average shows the extrapolation's bias, not one set of draws' error) the average
+    comes at least 40 % closer (measured: 49 % and 51 % of the distance remain, about the
+    average's own spread)."""
+    from fivebar_sim import robustness as rb
+    from fivebar_sim.identification import run_excitation
+    from fivebar_sim.sensors import Sensors
+    from fivebar_sim.simulate import GAINS
+    p, dr = RobotParams(), DriveParams.catalog()
+    ex = exm.Excitation.from_dict(json.loads((HERE / "excitation_c37.json").read_text()))
+    names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, 1, 1)
+    p_true, d_true = rb.plant_of(p, dr, names, rows[0])
+    rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors())
+    lay = ident.layout(p_true, d_true)
+    bench = Sensors.bench()
+    rng = np.random.default_rng(5)
+
+    def states(q_a, q_d, seed=0):
+        s = ident.signals_from_samples(p, rec.t, q_a, q_d, rec.tau, rec.c, drive=dr,
+                                       noise_seed=seed)
+        return s, np.array([identify_model.hysteresis_state(lay, s, lay.nominal, [0, len(s)], i)
+                            for i in range(2)])
+
+    s, exact = states(rec.q_a, rec.q_d)
+    assert s.link_noise is None
+    raw, fixed = [], []
+    for k in range(READS):
+        s, z = states(bench.motor.read(rec.q_a, rng), bench.link.read(rec.q_d, rng), seed=k)
+        fixed.append(z)
+        raw.append(_states_without_draws(lay, s))
+    for i in range(2):
+        before = np.sqrt(np.mean((np.mean(raw, axis=0)[i] - exact[i]) ** 2))
+        after = np.sqrt(np.mean((np.mean(fixed, axis=0)[i] - exact[i]) ** 2))
+        floor = np.sqrt(np.mean((np.array(raw)[:, i] - exact[i]) ** 2)) / math.sqrt(READS)
+        assert before > 2.0 * floor and after < 0.6 * before, (i, before, after, floor)
+
+
+def _states_without_draws(lay, s):
+    s = dataclasses.replace(s, link_noise=None)
+    return np.array([identify_model.hysteresis_state(lay, s, lay.nominal, [0, len(s)], i)
+                     for i in range(2)])
 
 
 def test_a_slow_straight_line_names_what_it_cannot_identify():

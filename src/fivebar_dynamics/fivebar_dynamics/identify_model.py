@@ -27,7 +27,7 @@ from . import harmonic_drive as hd
 from .harmonic_drive import DriveParams
 from .motion_signals import Signals, friction_shapes
 from .params import RobotParams
-from .regressor import chain, dahl_state, link_regressor
+from .regressor import chain, dahl_state, dahl_state_mean, link_regressor
 
 MASSES = ("m_B1", "m_C1", "m_C2", "m_C3", "m_D2")
 
@@ -195,13 +195,23 @@ def deflections(lay: Layout, s: Signals, theta):
 
 def hysteresis_state(lay: Layout, s: Signals, theta, bounds, i: int):
     """Joint i's zeta along each recording's deflections (restarted at each recording), or
-    None when its Dahl level is not fitted."""
+    None when its Dahl level is not fitted. Where the signals carry draws of the link
+    encoders' noise (Signals.link_noise) the state is extrapolated to no noise from the
+    readings' and the readings' with as much noise again (their mean over the draws):
+    2 zeta(e) - mean zeta(e + u), the simulation-extrapolation of errors-in-variables (Cook and
+    Stefanski 1994), linear in the noise's variance."""
     if not lay.hysteresis[i]:
         return None
     e = deflection(lay, s, theta, i)
+    width, ratio = lay.drive.hysteresis[i], lay.drive.hysteresis_stiffness
     z = np.empty(len(s))
     for a, b in zip(bounds[:-1], bounds[1:]):
-        z[a:b] = dahl_state(e[a:b], lay.drive.hysteresis[i], lay.drive.hysteresis_stiffness)
+        z[a:b] = dahl_state(e[a:b], width, ratio)
+    if s.link_noise is None:
+        return z
+    u = s.link_noise[:, i, :]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        z[a:b] = 2.0 * z[a:b] - dahl_state_mean(e[a:b], u[a:b], width, ratio)
     return z
 
 

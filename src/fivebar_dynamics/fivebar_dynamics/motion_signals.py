@@ -3,6 +3,7 @@ two derivatives, the motor torques and C, from sampled encoders and efforts (one
 filter on both sides of the equations) or from the model itself. No rclpy."""
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -16,6 +17,9 @@ from .regressor import cross
 
 BAND = 8.0                  # Hz: the equations' own low-pass (see Signals.band)
 RATE_OVER_CUTOFF = 8.0      # the signals are kept at no less than this times the cutoff
+NOISE_DRAWS = 8             # synthetic draws of the link encoders' noise (Signals.link_noise)
+NOISE_FLOOR = 1e-8          # rad: a link reading's noise below this is taken as exact
+NOISE_SEED = 20100301       # the draws are seeded: a fit is reproducible
 
 
 class IdentificationError(ValueError):
@@ -44,6 +48,7 @@ class Signals:
     c: np.ndarray
     friction: np.ndarray | None = None   # (N, 2, 2): the filtered friction shapes (see below)
     band: float | None = None            # Hz: low-pass applied to every term of the equations
+    link_noise: np.ndarray | None = None  # (N, 2, K): draws of q_d's noise (link_noise_draws)
 
     @property
     def period(self) -> float:
@@ -68,6 +73,11 @@ class Signals:
             raise ValueError("cannot join filtered and exact signals")
         if len({x.band for x in parts}) > 1:
             raise ValueError("cannot join signals of different bands")
+        noisy = [x.link_noise for x in parts if x.link_noise is not None]
+        if noisy:           # a part read exactly has no noise to draw: zeros
+            k = noisy[0].shape[2]
+            parts = [x if x.link_noise is not None else dataclasses.replace(
+                x, link_noise=np.zeros(x.q_d.shape + (k,))) for x in parts]
         return cls(**{k: (parts[0].band if k == "band" else None if getattr(parts[0], k) is None
                           else np.concatenate([getattr(x, k) for x in parts]))
                       for k in cls.__dataclass_fields__})
@@ -91,6 +101,29 @@ def predicted_signals(p: RobotParams, traj, t, drive: DriveParams | None = None)
                    c=np.column_stack([c[0][0], c[1][0]]))
 
 
+def reading_noise(q) -> np.ndarray:
+    """Per column of raw readings q (N, m), the std of their noise (rad): the 4th difference of
+    white noise has 70 times its variance, that of a motion sampled fast enough next to none
+    (quantised readings with a count of noise: within 1 % of the truth, measured)."""
+    q = np.asarray(q, dtype=float)
+    if len(q) < 6:
+        return np.zeros(q.shape[1:])
+    return np.std(np.diff(q, 4, axis=0), axis=0) / math.sqrt(70.0)
+
+
+def link_noise_draws(sigma, n: int, low, pick, draws: int = NOISE_DRAWS, seed: int = NOISE_SEED):
+    """(len(pick(...)), 2, draws): white noise of the link readings' std sigma (per joint, rad)
+    through the signals' own filter `low` and sampling `pick`, seeded. A Dahl element is driven
+    by every reversal of its deflection, measured or not: the encoder's noise moves the state
+    that identify computes from the readings (measured, bench encoders: the soft zone's
+    stiffness 3-8 % low on average, the truth outside 3 standard errors in up to 7 % of the
+    plants), and these draws let it undo that on average (identify_model.hysteresis_state)."""
+    rng = np.random.default_rng(seed)
+    sigma = np.asarray(sigma, dtype=float)
+    return np.stack([pick(low(rng.normal(0.0, 1.0, (n, 2)) * sigma)) for _ in range(draws)],
+                    axis=-1)
+
+
 def _derivative(x, h):
     """d/dt of uniformly sampled x (axis 0) by the 5-point central difference (4th order), the
     two samples at each end by 2nd-order one-sided differences (they are dropped later)."""
@@ -103,7 +136,7 @@ def _derivative(x, h):
 
 def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25.0,
                          period_mean: bool = True, drive: DriveParams | None = None,
-                         band: float | None = BAND) -> Signals:
+                         band: float | None = BAND, noise_seed: int = NOISE_SEED) -> Signals:
     """Signals from sampled positions and torques (uniform rate). One zero-phase low-pass filter
     (Butterworth, 4th order, forward and backward, `cutoff` Hz) is applied to the angles and to
     the torques alike, and the derivatives are taken of the filtered angles: differentiation
@@ -132,7 +165,9 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     encoders: m_C3 at 0.22-0.66 of the truth at 25 Hz alone, 0.88-0.98 with band 8 Hz).
     The motion must lie within the band (an excitation of 4 s periods, 6 harmonics: 1.5 Hz).
     The signals are kept every m-th sample, at no less than RATE_OVER_CUTOFF x cutoff (1 kHz
-    samples, 25 Hz: every 5th), which holds all the filtered content and costs the fit a fifth."""
+    samples, 25 Hz: every 5th), which holds all the filtered content and costs the fit a fifth.
+    Where the link readings are noisy (reading_noise above NOISE_FLOOR) the signals carry
+    draws of that noise through the same filter (link_noise_draws, seeded by noise_seed)."""
     from scipy.signal import butter, sosfiltfilt
 
     from .kinematics import dk
@@ -174,10 +209,14 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     shapes = np.stack([np.stack(friction_shapes(qa_1[:, i], drive or DriveParams()), -1)
                        for i in range(2)], axis=1)
     fr = low(shapes)
+    sigma = reading_noise(q_raw)
+    noisy = bool(np.any(sigma > NOISE_FLOOR))
     if not period_mean:
         return Signals(t=t[cut], q_d=qd_f[cut], qd_d=qd_1[cut], qdd_d=_derivative(qd_1, h)[cut],
                        q_a=qa_f[cut], qd_a=qa_1[cut], qdd_a=_derivative(qa_1, h)[cut],
-                       tau=low(tau)[cut], c=cf[cut], friction=fr[cut], band=band)
+                       tau=low(tau)[cut], c=cf[cut], friction=fr[cut], band=band,
+                       link_noise=link_noise_draws(sigma, len(t), low, lambda x: x[cut],
+                                                   seed=noise_seed) if noisy else None)
     k = np.arange(edge, len(t) - edge, m)        # the period (t[k-1], t[k]]
 
     def mid(x):
@@ -189,4 +228,6 @@ def signals_from_samples(p: RobotParams, t, q_a, q_d, tau, c, cutoff: float = 25
     return Signals(t=mid(t), q_d=q_mid, qd_d=(qd_f[k] - qd_f[k - 1]) / h,
                    qdd_d=(qd_1[k] - qd_1[k - 1]) / h, q_a=mid(qa_f),
                    qd_a=(qa_f[k] - qa_f[k - 1]) / h, qdd_a=(qa_1[k] - qa_1[k - 1]) / h,
-                   tau=low(tau)[k], c=c_mid, friction=mid(fr), band=band)
+                   tau=low(tau)[k], c=c_mid, friction=mid(fr), band=band,
+                   link_noise=link_noise_draws(sigma, len(t), low, mid, seed=noise_seed)
+                   if noisy else None)

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import math
+
 import numpy as np
 
 from .kinematics import base_points
@@ -103,9 +105,29 @@ def _dahl_steps(decay, sign, z):
     return z
 
 
+def _dahl_mean(e, u, lam, z):
+    """z += the mean over the columns j of u of the Dahl state along e + u[:, j] (as
+    _dahl_steps, the steps' decay and sign formed in the loop)."""
+    n, m = u.shape
+    for j in range(m):
+        cur = 0.0
+        prev = e[0] + u[0, j]
+        for k in range(1, n):
+            x = e[k] + u[k, j]
+            d = x - prev
+            prev = x
+            if d > 0.0:
+                cur = 1.0 + (cur - 1.0) * math.exp(-lam * d)
+            elif d < 0.0:
+                cur = -1.0 + (cur + 1.0) * math.exp(lam * d)
+            z[k] += cur / m
+    return z
+
+
 try:
     from numba import njit
     _dahl_steps = njit(cache=True)(_dahl_steps)
+    _dahl_mean = njit(cache=True)(_dahl_mean)
 except ImportError:  # pragma: no cover - numba is in the requirements
     pass
 
@@ -118,3 +140,9 @@ def dahl_state(e, width: float, slope_ratio: float) -> np.ndarray:
     de = np.diff(np.asarray(e, dtype=float))
     z = np.zeros(len(e))
     return _dahl_steps(np.exp(-lam * np.abs(de)), np.sign(de), z)
+
+
+def dahl_state_mean(e, u, width: float, slope_ratio: float) -> np.ndarray:
+    """The mean of dahl_state(e + u[:, j]) over the columns of u (N, m): one compiled pass."""
+    return _dahl_mean(np.ascontiguousarray(e, dtype=float), np.ascontiguousarray(u, dtype=float),
+                      2.0 * slope_ratio / width, np.zeros(len(e)))
