@@ -101,6 +101,9 @@ CASES = [
       "--crossing-speeds", "0.0001", "--minimize", "peak-torque"],
      "a duration of 20000 s gives a search grid of 40000001 instants at 2000 Hz: at most"),
     (["robustness", "--workers", "100000"], "--workers 100000 is invalid"),
+    (["robustness", "--identify", "--optimize-law", "-1"],
+     "--optimize-law -1 is invalid: must be in [0, 100000] evaluations"),
+    (["robustness", "--optimize-law", "50"], "--optimize-law needs --identify"),
     (["identify", "{exists}", "--band", "30"], "--band 30.0 is invalid: must be a number in "
      "(0, --cutoff = 25] Hz"),
     (["feedforward", "--plot", "/nonexistent/x.png"], "--plot /nonexistent/x.png"),

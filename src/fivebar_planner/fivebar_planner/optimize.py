@@ -24,7 +24,7 @@ import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 
 from fivebar_common.limits import MAX_PERIODS
-from fivebar_dynamics.feedforward import torque_along
+from fivebar_dynamics.feedforward import has_history, plan_history, torque_along
 from fivebar_dynamics.params import RobotParams
 
 from .plan import PlanError, PlanSpec, build_plan, find_crossings, path_of
@@ -62,7 +62,9 @@ def checked_peak(plan, p: RobotParams, rate: float = CHECK_RATE, drive=None) -> 
     refined by a bounded scalar search within one grid step."""
     n = max(3, _grid_size(plan.T, rate))
     t = np.linspace(0.0, plan.T, n)
-    a = np.abs(torque_along(p, plan, t, drive=drive))
+    # the lost motion and hysteresis the drive follows along the plan: once for every instant
+    history = plan_history(p, plan, drive) if has_history(drive) else None
+    a = np.abs(torque_along(p, plan, t, drive=drive, history=history))
     best, t_best = float(a.max()), float(t[np.argmax(a.max(axis=1))])
     h = t[1] - t[0]
     for m in (0, 1):
@@ -70,7 +72,8 @@ def checked_peak(plan, p: RobotParams, rate: float = CHECK_RATE, drive=None) -> 
         peaks = np.flatnonzero((v[1:-1] >= v[:-2]) & (v[1:-1] >= v[2:])) + 1
         for i in peaks[np.argsort(v[peaks])[::-1][:8]]:
             r = minimize_scalar(
-                lambda tt: -abs(float(torque_along(p, plan, np.array([tt]), drive=drive)[0, m])),
+                lambda tt: -abs(float(torque_along(p, plan, np.array([tt]), drive=drive,
+                                                   history=history)[0, m])),
                 bounds=(max(0.0, t[i] - h), min(plan.T, t[i] + h)), method="bounded",
                 options={"xatol": 1e-9})
             if -r.fun > best:
@@ -115,7 +118,7 @@ def grid_specs(base: PlanSpec, p: RobotParams, T: float | None = None):
             yield _spec(base, roots, T, np.array([v for r in roots for v in (r + d, b)]), 0)
 
 
-def _x_of(plan, extra: int):
+def law_parameters(plan, extra: int):
     """Free parameters that reproduce a plan's law exactly (its own derivatives at t_s)."""
     T = plan.T
     x = []
@@ -156,7 +159,7 @@ def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | Non
                 best = (f, plan)
         if best is None:
             raise PlanError(f"no law on the coarse grid is valid at T = {T:g} s")
-        x0 = _x_of(best[1], extra)
+        x0 = law_parameters(best[1], extra)
     x = np.asarray(x0, dtype=float)
     for _ in range(1 + restarts):
         scale = np.maximum(np.abs(x), 0.05)
@@ -230,7 +233,7 @@ def minimize_time(base: PlanSpec, p: RobotParams, tau_max: float, extra: int = 2
             progress(T, opt.checked_peak)
         if opt.checked_peak <= tau_max:
             found[T] = opt
-            warm[0] = _x_of(opt.plan, extra)
+            warm[0] = law_parameters(opt.plan, extra)
             return True
         return False
 

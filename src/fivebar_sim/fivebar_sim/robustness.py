@@ -152,7 +152,10 @@ class IdentifyJob:
     """A study in which each plant is first identified (fivebar_dynamics.identify) from the
     excitation read through the bench's encoders (Sensors.bench, seeded per sample), then the
     plan is solved and fed forward with the identified model: what a user with that machine
-    would run. plan_for(spec, p) solves the plan (the planner's build_plan)."""
+    would run. plan_for(spec, p) solves the plan (the planner's build_plan). law_evaluations > 0:
+    the law is then optimised for the identified model, drive included (the planner's
+    minimize_peak from the spec's own law on the nominal model, at most that many evaluations),
+    as that user would plan the crossing for the machine."""
 
     p: RobotParams
     drive: DriveParams
@@ -164,6 +167,7 @@ class IdentifyJob:
     gains: dict
     torque_limit: float | None = None
     seed: int = 1
+    law_evaluations: int = 0
     _inputs: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
@@ -202,6 +206,8 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
         fit = ident.identify(job.p, job.drive, rec.signals(job.p, job.drive))
         rp, dp = ident.identified_model(fit)
         plan = job.plan_for(job.spec, rp)
+        if job.law_evaluations:
+            plan = _law_for(job, rp, dp)
     except (ValueError, ArithmeticError, RuntimeError) as e:
         out = {c: _failed(f"not identified: {e}") for c in job.controllers}
         out["identification"] = {"identified": False, "error": str(e)}
@@ -221,6 +227,16 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
     return out
 
 
+def _law_for(job: IdentifyJob, rp: RobotParams, dp: DriveParams):
+    """The plan of the spec's motion with the law of least peak torque for the identified model
+    (its feedforward with everything it knows), from the spec's own law on the nominal model."""
+    from fivebar_planner import optimize as op
+    extra = len(job.spec.crossing_derivatives[0]) if job.spec.crossing_derivatives else 2
+    x0 = op.law_parameters(job.plan_for(job.spec, job.p), extra)
+    return op.minimize_peak(job.spec, rp, extra, job.spec.duration, x0=x0, restarts=0,
+                            max_evaluations=job.law_evaluations, drive=dp).plan
+
+
 def feedforward_errors(job, run, rp, dp, plan, p_true, d_true) -> dict:
     """The identified model's feedforward on its case D plan (run: its study inputs) against
     the true plant's exact one on its own (the same spec solved with its masses: each meets its
@@ -229,7 +245,7 @@ def feedforward_errors(job, run, rp, dp, plan, p_true, d_true) -> dict:
     forward, "feedforward_error_invertible" without the lost motion and hysteresis that it
     follows along the plan."""
     from fivebar_dynamics.feedforward import feedforward
-    own = job.plan_for(job.spec, p_true)
+    own = job.plan_for(plan.spec, p_true)
     t = np.arange(len(run.tau_ff)) * run.cfg.period
     known = d_true.replace(kinematic_error_known=True, hysteresis_known=True)
     out = {}

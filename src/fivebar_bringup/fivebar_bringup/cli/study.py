@@ -26,6 +26,7 @@ def _pairs(values, what):
 
 MAX_SAMPLES = 1_000_000      # plants of one study (each keeps its results in memory)
 MAX_WORKERS = 256
+MAX_LAW_EVALUATIONS = 100_000
 
 
 def register(sub):
@@ -60,6 +61,11 @@ def register(sub):
                     "bench encoders, 2^17 / 2^20 counts/rev with one count of noise), then plan "
                     "and feed forward with the identified model; adds the identification's "
                     "errors to the report")
+    ap.add_argument("--optimize-law", type=int, default=0, metavar="N",
+                    help="with --identify: optimise each plant's law for its identified model "
+                    "(fivebar plan --minimize peak-torque with the identified drive, from the "
+                    "plan's own law, at most N evaluations of about 0.2 s each), as a user plans "
+                    "the crossing for the machine (default 0: the plan's law, solved again)")
     ap.set_defaults(func=cmd_robustness, drive_effects="on")
 
 
@@ -98,6 +104,11 @@ def cmd_robustness(args):
         raise UsageError(f"--chunk {args.chunk} is invalid: must be in [1, {MAX_SAMPLES}]")
     if args.torque_limit is not None and not args.torque_limit > 0:
         raise UsageError(f"--torque-limit {args.torque_limit} is invalid: must be > 0 N m")
+    if not 0 <= args.optimize_law <= MAX_LAW_EVALUATIONS:
+        raise UsageError(f"--optimize-law {args.optimize_law} is invalid: must be in [0, "
+                         f"{MAX_LAW_EVALUATIONS}] evaluations")
+    if args.optimize_law and not args.identify:
+        raise UsageError("--optimize-law needs --identify: it plans for each identified model")
     if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
         raise UsageError(f"--workers {args.workers} is invalid: must be in [1, {MAX_WORKERS}]")
     writable(args.plot, "--plot", directory=True)
@@ -130,7 +141,8 @@ def cmd_robustness(args):
         job = rb.IdentifyJob(p=p, drive=drive, controllers=list(args.controller), spread=spread,
                              excitation=ex, spec=plan.spec, plan_for=build_plan,
                              gains={c: rb.GAINS[c] for c in args.controller},
-                             torque_limit=args.torque_limit, seed=args.seed)
+                             torque_limit=args.torque_limit, seed=args.seed,
+                             law_evaluations=args.optimize_law)
     else:
         job = rb.prepare(p, plan, drive, args.controller, spread,
                          torque_limit=args.torque_limit)
