@@ -148,34 +148,28 @@ def test_suite_run_of_an_extreme_sample_equals_the_offline_plant(tmp_path, paper
 
 
 def test_a_law_planned_for_the_identified_model_lowers_its_peak_and_keeps_the_crossing(paper):
-    """IdentifyJob.law_evaluations: the law of a study plant is optimised for its identified
-    model, drive and all (20 evaluations from the case D law). Its feedforward's peak with what
-    the model knows (the kinematic error and the hysteresis followed) comes down by more than
-    5 % (measured: 10.17 -> 8.24 N m), every condition and the crossing's are kept, and the true
-    plant's own plan, for the feedforward comparison, is that law's spec solved with its
-    masses (the same t_s)."""
-    from fivebar_dynamics import identify as ident
-    from fivebar_dynamics.feedforward import torque_along
+    """`--optimize-law`: IdentifyJob.law_for = optimize.planned_law, the law of each plant
+    optimised for its identified model, drive and all (here 20 evaluations, from the case D law
+    solved with the nominal model). On a study plant, against the same study with the case D
+    law solved again: the motor PD's peak torque comes down by more than 5 % (measured: 10.17 ->
+    8.23 N m), it still crosses as planned and reaches the goal within 0.3 mm, and the
+    identified feedforward stays within 2 % of the true plant's on that same law."""
+    import functools
+
     from fivebar_planner import excitation as exm
+    from fivebar_planner.optimize import planned_law
     from fivebar_planner.plan import build_plan, case_spec
-    from fivebar_sim.identification import run_excitation
-    from fivebar_sim.sensors import Sensors
     here = os.path.dirname(os.path.abspath(__file__))
     ex = exm.Excitation.from_dict(json.load(open(os.path.join(here, "excitation_c37.json"))))
-    job = rb.IdentifyJob(p=paper, drive=CAT, controllers=["pd"], spread=rb.DEFAULT_SPREAD,
-                         excitation=ex, spec=case_spec("D"), plan_for=build_plan,
-                         gains={"pd": GAINS["pd"]}, law_evaluations=20)
     names, rows = rb.draw(rb.DEFAULT_SPREAD, CAT, 2, 1)
-    p_true, d_true = rb.plant_of(paper, CAT, names, rows[1])
-    rec = run_excitation(paper, CAT, ex, p_true, d_true, GAINS["pd"], Sensors.bench(3))
-    rp, dp = ident.identified_model(ident.identify(paper, CAT, rec.signals(paper, CAT)))
-    law = rb._law_for(job, rp, dp)
-    resolved = build_plan(case_spec("D"), rp)
-    t = np.linspace(0.0, 2.0, 4001)
-    before = np.abs(torque_along(rp, resolved, t, drive=dp)).max()
-    after = np.abs(torque_along(rp, law, t, drive=dp)).max()
-    assert after < 0.95 * before, (before, after)
-    assert law.T == 2.0 and law.crossings[0].condition_met
-    assert np.max(np.abs(law.law.relative_residuals)) <= 1e-9
-    own = build_plan(law.spec, p_true)
-    assert own.crossings[0].t_s == pytest.approx(law.crossings[0].t_s, abs=1e-12)
+    out = {}
+    for key, law_for in (("resolved", None),
+                         ("planned", functools.partial(planned_law, evaluations=20, start=paper))):
+        job = rb.IdentifyJob(p=paper, drive=CAT, controllers=["pd"], spread=rb.DEFAULT_SPREAD,
+                             excitation=ex, spec=case_spec("D"), plan_for=build_plan,
+                             gains={"pd": GAINS["pd"]}, law_for=law_for)
+        out[key] = rb.run_identified(job, 1, rows[1])
+    before, after = out["resolved"]["pd"], out["planned"]["pd"]
+    assert after["peak_torque"] < 0.95 * before["peak_torque"]
+    assert after["crossed"] and after["reached"] and after["error_max"] < 0.3e-3
+    assert out["planned"]["identification"]["feedforward_error"] < 0.02

@@ -6,6 +6,9 @@ first (_kinematic_error_start). The fitted rows are identify_rows': every term l
 signals' band after it is formed. The link rows are weighted by their link torque, the row
 groups of the final residuals and standard errors by the inverse of their residual rms.
 
+The Dahl states come from the measured deflections, extrapolated to no noise where the link
+readings are noisy (identify_model.hysteresis_state: the encoder's noise adds reversals).
+
 The link rows fix the direction of the link-side parameters (_stage_link), the motor rows
 their scale (_stage_motor). Standard errors: the delete-one-block jackknife (filtered
 derivatives make neighbouring residuals correlated; the estimator has two stages). A

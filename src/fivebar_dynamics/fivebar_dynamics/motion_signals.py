@@ -115,9 +115,9 @@ def link_noise_draws(sigma, n: int, low, pick, draws: int = NOISE_DRAWS, seed: i
     """(len(pick(...)), 2, draws): white noise of the link readings' std sigma (per joint, rad)
     through the signals' own filter `low` and sampling `pick`, seeded. A Dahl element is driven
     by every reversal of its deflection, measured or not: the encoder's noise moves the state
-    that identify computes from the readings (measured, bench encoders: the soft zone's
-    stiffness 3-8 % low on average, the truth outside 3 standard errors in up to 7 % of the
-    plants), and these draws let it undo that on average (identify_model.hysteresis_state)."""
+    that identify computes from the readings (measured on 30 study plants, bench encoders: the
+    soft zone's stiffness 3-8 % low on average, the truth outside 3 standard errors in up to 7 %
+    of them), and these draws let it undo that on average (identify_model.hysteresis_state)."""
     rng = np.random.default_rng(seed)
     sigma = np.asarray(sigma, dtype=float)
     return np.stack([pick(low(rng.normal(0.0, 1.0, (n, 2)) * sigma)) for _ in range(draws)],

@@ -174,6 +174,17 @@ def minimize_peak(base: PlanSpec, p: RobotParams, extra: int = 2, T: float | Non
     return Optimum(spec, plan, float(r.fun), peak, t_peak, count[0])
 
 
+def planned_law(spec: PlanSpec, p: RobotParams, drive=None, evaluations: int = 100,
+                start: RobotParams | None = None):
+    """The plan of spec's motion with the law of least peak torque for model p and its drive
+    (minimize_peak, at most `evaluations`), from spec's own law solved with `start` (default p):
+    the crossing planned for an identified machine."""
+    extra = len(spec.crossing_derivatives[0]) if spec.crossing_derivatives else 2
+    x0 = law_parameters(build_plan(spec, p if start is None else start), extra)
+    return minimize_peak(spec, p, extra, spec.duration, x0=x0, restarts=0,
+                         max_evaluations=evaluations, drive=drive).plan
+
+
 def _bisect(feasible, lo: float, hi: float, rel: float):
     """Shortest T in [lo, hi] with feasible(T), feasible(hi) known true (monotone in T)."""
     while hi - lo > rel * hi:

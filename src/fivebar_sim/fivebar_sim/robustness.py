@@ -152,10 +152,9 @@ class IdentifyJob:
     """A study in which each plant is first identified (fivebar_dynamics.identify) from the
     excitation read through the bench's encoders (Sensors.bench, seeded per sample), then the
     plan is solved and fed forward with the identified model: what a user with that machine
-    would run. plan_for(spec, p) solves the plan (the planner's build_plan). law_evaluations > 0:
-    the law is then optimised for the identified model, drive included (the planner's
-    minimize_peak from the spec's own law on the nominal model, at most that many evaluations),
-    as that user would plan the crossing for the machine."""
+    would run. plan_for(spec, p) solves the plan (the planner's build_plan); law_for(spec, p,
+    drive), where given, plans the law for the identified model and drive instead (the
+    planner's planned_law), as that user would plan the crossing for the machine."""
 
     p: RobotParams
     drive: DriveParams
@@ -167,7 +166,7 @@ class IdentifyJob:
     gains: dict
     torque_limit: float | None = None
     seed: int = 1
-    law_evaluations: int = 0
+    law_for: object = None
     _inputs: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
@@ -205,9 +204,8 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
                              inputs=job.excitation_inputs())
         fit = ident.identify(job.p, job.drive, rec.signals(job.p, job.drive))
         rp, dp = ident.identified_model(fit)
-        plan = job.plan_for(job.spec, rp)
-        if job.law_evaluations:
-            plan = _law_for(job, rp, dp)
+        plan = (job.plan_for(job.spec, rp) if job.law_for is None
+                else job.law_for(job.spec, rp, dp))
     except (ValueError, ArithmeticError, RuntimeError) as e:
         out = {c: _failed(f"not identified: {e}") for c in job.controllers}
         out["identification"] = {"identified": False, "error": str(e)}
@@ -225,16 +223,6 @@ def run_identified(job: IdentifyJob, i: int, row) -> dict:
             "condition": max(cond) if cond else 0.0,
             **feedforward_errors(job, run, rp, dp, plan, p_true, d_true)}
     return out
-
-
-def _law_for(job: IdentifyJob, rp: RobotParams, dp: DriveParams):
-    """The plan of the spec's motion with the law of least peak torque for the identified model
-    (its feedforward with everything it knows), from the spec's own law on the nominal model."""
-    from fivebar_planner import optimize as op
-    extra = len(job.spec.crossing_derivatives[0]) if job.spec.crossing_derivatives else 2
-    x0 = op.law_parameters(job.plan_for(job.spec, job.p), extra)
-    return op.minimize_peak(job.spec, rp, extra, job.spec.duration, x0=x0, restarts=0,
-                            max_evaluations=job.law_evaluations, drive=dp).plan
 
 
 def feedforward_errors(job, run, rp, dp, plan, p_true, d_true) -> dict:

@@ -1,6 +1,7 @@
 """`fivebar robustness`: the Monte Carlo study of the controllers over plant parameters."""
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import time
@@ -133,6 +134,7 @@ def cmd_robustness(args):
     started = time.monotonic()
     if args.identify:
         from fivebar_planner import excitation as exm
+        from fivebar_planner.optimize import planned_law
         from fivebar_planner.plan import build_plan
         try:
             ex, _ = exm.design(p, drive, plan.spec.start, evaluations=300)
@@ -142,7 +144,8 @@ def cmd_robustness(args):
                              excitation=ex, spec=plan.spec, plan_for=build_plan,
                              gains={c: rb.GAINS[c] for c in args.controller},
                              torque_limit=args.torque_limit, seed=args.seed,
-                             law_evaluations=args.optimize_law)
+                             law_for=functools.partial(planned_law, evaluations=args.optimize_law,
+                                                       start=p) if args.optimize_law else None)
     else:
         job = rb.prepare(p, plan, drive, args.controller, spread,
                          torque_limit=args.torque_limit)
