@@ -399,51 +399,6 @@ def test_an_error_of_the_drives_fails_the_run_when_a_later_report_clears_it():
         rclpy.try_shutdown()
 
 
-def test_an_error_of_the_drives_after_the_plans_end_is_reported_apart_not_the_runs():
-    """The plan ends at t = 2 s; the drives' last report before it is OK (t = 1.98 s), and their
-    first one after it an ERROR (a realtime run that lingered past its setpoints' horizon: an
-    underrun of the hold at t = 3.11 s, which once failed a CI run of two realtime launches):
-    the run is done (0), its summary's drives' report is the OK one and the ERROR is
-    sim_after_plan, as interface.md says. An ERROR stamped before the end still fails it."""
-    import io
-    import json
-
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import String
-
-    from fivebar_bringup import monitor
-    from fivebar_bringup.cli import status
-    from fivebar_bringup.cli.supervise import observe
-    from fivebar_common.ros_interface import DRIVES_STATUS
-    os.environ.update(env(domain_id()))
-    rclpy.init()
-    try:
-        for t_error, want in ((3.11, 0), (1.99, status.FAILED)):
-            mon = monitor.Monitor(namespace="/r1")
-            mon._status(String(data=json.dumps({"status": "finished", "plan_id": "p",
-                                                "t_end": 2.0})))
-
-            def report(level, message, t):
-                mon._diag(DiagnosticArray(status=[DiagnosticStatus(
-                    level=level, name=f"/r1/joint_sim_node: {DRIVES_STATUS}", message=message,
-                    values=[KeyValue(key="sim_time", value=str(t))])]))
-            report(DiagnosticStatus.OK, "running", 1.98)
-            report(DiagnosticStatus.ERROR, f"command underrun at t = {t_error} s", t_error)
-            ex = SingleThreadedExecutor()
-            ex.add_node(mon)
-            log = io.StringIO()
-            assert observe(mon, ex, 5.0, "fivebar watch", log, lambda: 0) == want, log.getvalue()
-            if want == 0:
-                assert mon.sim_diag["level"] == 0 and mon.sim_after["level"] == 2
-                assert mon.sim_error is None and log.getvalue() == ""
-            ex.shutdown()
-            mon.destroy_node()
-    finally:
-        rclpy.try_shutdown()
-
-
 def test_restarted_nodes_recover_in_lockstep():
     """Three nodes started by hand, lockstep, a 20 s plan. The dynamics node killed (SIGKILL)
     before the crossing and started again, then the planner: the drives wait, then go on. The sim

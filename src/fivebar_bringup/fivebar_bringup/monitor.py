@@ -155,7 +155,7 @@ class Monitor(Node):
             if DRIVES_STATUS in st.name:
                 d = dict(vals, message=st.message, level=int.from_bytes(st.level, "little")
                          if isinstance(st.level, bytes) else int(st.level))
-                if self.finished() or self._at_or_past_end(d):
+                if self.finished():
                     self.sim_after = d
                 else:
                     self.sim_diag = d
@@ -173,14 +173,8 @@ class Monitor(Node):
 
     def sim_time(self):
         """Sim time of the latest sim diagnostics (a cheap progress signal during the run)."""
-        return _report_time(self.sim_diag)
-
-    def _at_or_past_end(self, report) -> bool:
-        """A drives' report stamped at or after the plan's end: what it says is after the plan
-        (interface.md: sim_after_plan), judged by its own time, not by the report before it (a
-        realtime run whose first report past the end was an underrun of the hold once failed)."""
-        end, t = self.t_end_ns(), _report_time(report)
-        return end is not None and t is not None and t * 1e9 >= end
+        v = self.sim_diag.get("sim_time")
+        return float(v) if v is not None else None
 
     def streams_complete(self):
         """Every per-period stream taken raw has reached the end of the plan (a fast lockstep run
@@ -193,17 +187,9 @@ class Monitor(Node):
         return bool(self._raw["ee"]) or (self.sim_time() or 0.0) > 0.0
 
     def finished(self):
-        """The drives have reported the plan's end: a report before it, or the first after."""
-        return self._at_or_past_end(self.sim_diag) or self._at_or_past_end(self.sim_after)
-
-
-def _report_time(report):
-    """The sim_time (s) of a drives' diagnostics report, None without one."""
-    v = report.get("sim_time") if report else None
-    try:
-        return float(v) if v is not None else None
-    except ValueError:
-        return None
+        end = self.t_end_ns()
+        t = self.sim_time()
+        return end is not None and t is not None and t * 1e9 >= end
 
 
 def summarize_run(mon: Monitor, recording=None) -> dict:
