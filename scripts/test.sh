@@ -29,7 +29,7 @@ trap 'rm -f "$offline_log"' EXIT
 set +e
 "${py[@]}" -n "$workers" --dist loadfile --no-loadscope-reorder -m "ros and not realtime and not soak" test "$@"
 rc1=$?
-"${idle[@]}" "${py[@]}" -n 2 --dist loadfile --no-loadscope-reorder -m "(not ros or soak) and not realtime" test "$@" \
+"${idle[@]}" "${py[@]}" -n 2 --dist loadfile -m "(not ros or soak) and not realtime" test "$@" \
   >"$offline_log" 2>&1 &
 offline=$!
 "${py[@]}" -m "realtime and not alone" test "$@"

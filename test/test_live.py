@@ -338,7 +338,7 @@ def test_in_lockstep_the_view_takes_the_drives_sample_and_changes_nothing(tmp_pa
     which the recording leaves out): in order, every 20 ms of sim time once it is followed (here
     from 0.5 s, the view discovering it takes up to 0.25 s of wall time), each byte for byte the
     recorded one of its stamp; log times are the drives' sim time, never behind a joint state's
-    stamp; /fivebar/live goes through the crossing within 10 um."""
+    stamp; /fivebar/live within 10 um, in the plan's assembly mode on each side of the crossing."""
     from fivebar_common import cdr
     from mcap.reader import make_reader
     r = _watched_run(tmp_path, "lockstep", False)
@@ -364,7 +364,12 @@ def test_in_lockstep_the_view_takes_the_drives_sample_and_changes_nothing(tmp_pa
     live = [json.loads(b) for _, b in c.got["/fivebar/live"]]
     during = [x for x in live if x["plan_time"] is not None and 0 <= x["plan_time"] <= 2.0]
     assert during and max(x["error"] for x in during) <= 10e-6
-    assert during[0]["kappa2"] > 0 > during[-1]["kappa2"]
+    # the assembly mode on each side of the crossing (lockstep outruns the client's discovery
+    # by a varying part of the plan: a loaded CI once saw its first sample after t_s)
+    t_s = s["crossings"][0]["t_s"] - s["t_start"]
+    assert during[-1]["plan_time"] > t_s + 0.5
+    assert all(x["kappa2"] > 0 if x["plan_time"] < t_s - 0.05 else x["kappa2"] < 0
+               for x in during if abs(x["plan_time"] - t_s) > 0.05)
 
 
 @pytest.mark.ros
