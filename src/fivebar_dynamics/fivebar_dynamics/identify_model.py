@@ -207,11 +207,8 @@ def hysteresis_state(lay: Layout, s: Signals, theta, bounds, i: int):
     z = np.empty(len(s))
     for a, b in zip(bounds[:-1], bounds[1:]):
         z[a:b] = dahl_state(e[a:b], width, ratio)
-    if s.link_noise is None:
-        return z
-    u = s.link_noise[:, i, :]
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        z[a:b] = 2.0 * z[a:b] - dahl_state_mean(e[a:b], u[a:b], width, ratio)
+        if s.link_noise is not None:
+            z[a:b] = 2.0 * z[a:b] - dahl_state_mean(e[a:b], s.link_noise[a:b, i, :], width, ratio)
     return z
 
 
