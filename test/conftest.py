@@ -67,8 +67,9 @@ def rng():
 def pytest_collection_modifyitems(config, items):
     """Modules with a slow or soak test first, then the others by their number of tests, most
     first (each group in its order otherwise): pytest-xdist hands out modules in this order
-    (scripts/test.sh turns its own reordering, by test count alone, off), so the longest start
-    at once instead of making a phase's tail. Last among the hooks: after -m deselects."""
+    where scripts/test.sh turns its own reordering, by test count alone, off (the node-suite
+    phase; the offline lane keeps xdist's, beside the realtime tests), so the longest start at
+    once instead of making the phase's tail. Last among the hooks: after -m deselects."""
     def long(item):
         return any(item.get_closest_marker(m) for m in ("slow", "soak"))
     first = {item.module for item in items if long(item)}
