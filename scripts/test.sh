@@ -29,10 +29,11 @@ trap 'rm -f "$offline_log"' EXIT
 set +e
 "${py[@]}" -n "$workers" --dist loadfile --no-loadscope-reorder -m "ros and not realtime and not soak" test "$@"
 rc1=$?
-"${idle[@]}" "${py[@]}" -n 2 --dist loadfile -m "(not ros or soak) and not realtime" test "$@" \
-  >"$offline_log" 2>&1 &
+# the two lanes that run side by side take disjoint test domains (test/rosutil.py)
+FIVEBAR_TEST_DOMAINS=50-99 "${idle[@]}" "${py[@]}" -n 2 --dist loadfile \
+  -m "(not ros or soak) and not realtime" test "$@" >"$offline_log" 2>&1 &
 offline=$!
-"${py[@]}" -m "realtime and not alone" test "$@"
+FIVEBAR_TEST_DOMAINS=1-49 "${py[@]}" -m "realtime and not alone" test "$@"
 rc2=$?
 wait $offline
 rc3=$?

@@ -10,8 +10,15 @@ _counter = itertools.count()
 BIN = os.path.dirname(sys.executable)
 
 
-# test domains, apart from 100..232 where `fivebar run` without --domain-id picks a free one
-TEST_DOMAINS = range(1, 100)
+def _test_domains():
+    """The domains this pytest session may take: FIVEBAR_TEST_DOMAINS 'lo-hi' (scripts/test.sh
+    gives the lanes that run at the same time disjoint ranges), else 1-99 (the CLI's own runs
+    pick from 100-232)."""
+    lo, hi = (int(x) for x in os.environ.get("FIVEBAR_TEST_DOMAINS", "1-99").split("-"))
+    return range(lo, hi + 1)
+
+
+TEST_DOMAINS = _test_domains()
 
 
 def domain_id():

@@ -150,6 +150,7 @@ def test_underrun_holds_then_stops_safely(paper):
         assert pl.applied == pytest.approx((2.0, -1.0))
     dr.step(20 + hold)
     assert dr.state == "fault" and "underrun" in dr.fault and dr.faults == 1
+    assert dr.fault_time == pytest.approx((20 + hold) * pl.period, abs=1e-12)
     assert dr.underruns == hold + 1
     assert pl.braked and tuple(pl.y[6:8]) == (0.0, 0.0)
     for k in range(21 + hold, 400):

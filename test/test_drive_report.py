@@ -6,9 +6,9 @@ import time
 from fivebar_sim import drive_report as report
 from fivebar_sim.drive import LatenessStats
 
-RUNNING = {"state": "running", "fault": None, "stalled": None, "conflicts": 0, "underruns": 0,
-           "saturated": 0, "late": 0, "duplicates": 0, "faults": 0, "buffered": 10,
-           "lateness": None}
+RUNNING = {"state": "running", "fault": None, "fault_time": None, "stalled": None,
+           "conflicts": 0, "underruns": 0, "saturated": 0, "late": 0, "duplicates": 0,
+           "faults": 0, "buffered": 10, "lateness": None}
 
 
 def test_the_level_is_the_most_serious_condition():
@@ -35,7 +35,10 @@ def test_the_values_carry_the_counts_and_the_lateness():
                       None, [0.1, 0.2], o, 4, "active", 1, 0)
     assert v["underruns"] == "2" and v["rejected"] == "4" and v["resets"] == "1"
     assert v["assembly_mode"] == "right" and v["kappa1_min"] == "0.1"
-    assert float(v["period_lateness_max_us"]) == 30.0
+    assert float(v["period_lateness_max_us"]) == 30.0 and "fault_time" not in v
+    v = report.values(dict(RUNNING, state="fault", fault="command underrun", fault_time=2.345),
+                      "lockstep", 1000.0, 2.5, 1.0, None, [0.1, 0.2], o, 0, "active", 0, 0)
+    assert v["fault_time"] == "2.345000" and v["state"] == "fault"
 
 
 def test_a_reset_is_refused_with_the_reason():

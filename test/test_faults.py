@@ -332,6 +332,7 @@ def test_frozen_dynamics_node_trips_the_drives(injector, tmp_path):
     t_stop = float(err.split("period(s) at t = ")[1].split(" s")[0])
     # the 1 s horizon, then the hold
     assert frozen["t"] * 1e-9 < t_stop < frozen["t"] * 1e-9 + 1.5
+    assert float(s["sim"]["fault_time"]) == t_stop      # within the plan (0 .. 10 s): it fails
     assert not s["reached_goal"]
 
 
@@ -395,6 +396,61 @@ def test_an_error_of_the_drives_fails_the_run_when_a_later_report_clears_it():
                 "t = 2.06 s") in log.getvalue()
         ex.shutdown()
         mon.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+def test_a_fault_after_the_plan_is_reported_apart_and_fails_neither_run_nor_recording():
+    """The drives' first report past the plan's end (t_end 2 s) is an ERROR whose fault came at
+    t = 2.3 s (the drives lingered; what fed them had stopped): the observer ends 0, the run's
+    status is 0, a recording's analysis takes the report at the end and keeps the fault as
+    sim_after_plan. The same ERROR latched at t = 1.9 s fails both, as does a plant stop (no
+    fault_time)."""
+    import io
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    from fivebar_bringup import analysis, monitor
+    from fivebar_bringup.cli import status
+    from fivebar_bringup.cli.supervise import observe
+    from fivebar_common.ros_interface import DRIVES_STATUS
+
+    def report(level, message, t, **more):
+        vals = {"sim_time": f"{t:.6f}", "underruns": "11" if level == 2 else "0", **more}
+        return DiagnosticStatus(level=level, name=f"/r1/joint_sim_node: {DRIVES_STATUS}",
+                                message=message, values=[KeyValue(key=k, value=v)
+                                                         for k, v in vals.items()])
+    fault = "fault: command underrun: no command for 11 period(s)"
+    os.environ.update(env(domain_id()))
+    rclpy.init()
+    try:
+        for t_fault, want in ((2.3, 0), (1.9, status.FAILED), (None, status.FAILED)):
+            mon = monitor.Monitor(namespace="/r1")
+            mon._status(String(data=json.dumps({"status": "running", "plan_id": "p",
+                                                "t_end": 2.0})))
+            mon._diag(DiagnosticArray(status=[report(0, "realtime, t = 1.500 s", 1.5)]))
+            more = {} if t_fault is None else {"fault_time": f"{t_fault:.6f}"}
+            last = report(2, fault if t_fault is not None else "plant stopped: out of reach",
+                          2.4, **more)
+            mon._diag(DiagnosticArray(status=[last]))
+            ex = SingleThreadedExecutor()
+            ex.add_node(mon)
+            log = io.StringIO()
+            assert observe(mon, ex, 5.0, "fivebar run", log, lambda: 0) == want, t_fault
+            summary = {"sim": mon.sim_diag, "t_start": 0.0, "duration": 2.0,
+                       "reached_goal": True}
+            assert status.run_status(0, summary, "fivebar run", io.StringIO()) == want, t_fault
+            ex.shutdown()
+            mon.destroy_node()
+        reports = [{"sim_time": t, "underruns": u} for t, u in
+                   (("1.000000", "0"), ("2.000000", "0"), ("2.500000", "0"), ("3.710000", "11"))]
+        at, after = analysis.drives_at_end(reports, 2.0)
+        assert at is reports[1] and after is reports[3]
+        assert analysis.drives_at_end(reports, 5.0) == (reports[3], None)   # ended early
+        assert analysis.drives_at_end(reports, 3.71) == (reports[3], None)
     finally:
         rclpy.try_shutdown()
 

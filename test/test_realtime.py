@@ -77,6 +77,7 @@ def test_underrun_goes_safe_within_the_hold_and_says_so(paper):
         assert "underrun" in msg and "brakes on" in msg and vals["state"] == "fault"
         assert f"no command for {hold + 1} period(s) at t = {(100 + hold) * 1e-3:.6f} s" in msg
         assert int(vals["faults"]) == 1 and int(vals["underruns"]) == hold + 1
+        assert vals["fault_time"] == f"{(100 + hold) * 1e-3:.6f}"
         assert wait_for(lambda: max(c.js) > 300_000_000, spin=c.spin, timeout=30)   # time goes on
         for t, (pos, vel, eff) in c.js.items():
             if t <= 100_000_000:

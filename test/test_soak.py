@@ -13,7 +13,9 @@ pytestmark = [pytest.mark.ros]
 def test_ten_minutes_of_sim_time_keep_memory_flat():
     """10 minutes of sim time in lockstep (600,000 periods: the plan, then its goal held): no
     node's resident memory grows by more than 2 MB between minute 1 and minute 10 (60 B per period,
-    as once measured, would be 32 MB)."""
+    as once measured, would be 32 MB), and no node saw a second source in the test's domain (the
+    endpoints of another test's nodes cost each node megabytes: scripts/test.sh gives the lanes
+    that run side by side disjoint domains)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
@@ -25,10 +27,14 @@ def test_ten_minutes_of_sim_time_keep_memory_flat():
     rclpy.init()
     n = rclpy.create_node("memory_test")
     t = [0.0]
+    foreign = set()
 
     def on_diag(m):
         for st in m.status:
-            if "harmonic drives" in st.name:
+            if "second source" in st.message or not st.name.startswith(
+                    ("/joint_sim_node:", "/dynamics_node:", "/planner_node:")):
+                foreign.add(f"{st.name}: {st.message}")
+            elif "harmonic drives" in st.name:
                 t[0] = max(t[0], float(next(kv.value for kv in st.values if kv.key == "sim_time")))
     n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS_STREAM)
 
@@ -36,8 +42,8 @@ def test_ten_minutes_of_sim_time_keep_memory_flat():
         out = {}
         for k, p in procs.items():
             with open(f"/proc/{p.p.pid}/status") as f:
-                out[k] = next(int(line.split()[1]) for line in f
-                              if line.startswith("VmRSS")) * 1024
+                out[k] = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in f
+                          if line.startswith(("VmRSS", "RssAnon", "RssFile", "RssShmem"))}
         return out
 
     def spin():
@@ -52,6 +58,7 @@ def test_ten_minutes_of_sim_time_keep_memory_flat():
         rclpy.try_shutdown()
         for p in procs.values():
             p.stop()
-    growth = {k: last[k] - first[k] for k in first}
+    growth = {k: {f: last[k][f] - first[k][f] for f in first[k]} for k in first}
     print("resident memory growth from minute 1 to minute 10 (bytes):", growth)
-    assert all(g < 2 * 1024 * 1024 for g in growth.values()), growth
+    assert not foreign, sorted(foreign)[:5]
+    assert all(g["VmRSS"] < 2 * 1024 * 1024 for g in growth.values()), growth

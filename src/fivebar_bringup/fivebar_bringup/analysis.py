@@ -14,7 +14,8 @@ from collections import defaultdict
 import numpy as np
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import stamp_to_ns, status_namespace, window_stamps
+from fivebar_common.ros_interface import (AFTER_PLAN_KEYS, DRIVES_STATUS, stamp_to_ns,
+                                          status_namespace, window_stamps)
 from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
 from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
 from fivebar_sim import metrics
@@ -419,6 +420,21 @@ def plan_from_file(path, robot=None) -> dict:
     return plan_document(plan, 0.0, 1000.0)
 
 
+def drives_at_end(reports, t_end):
+    """The drives' report at the plan's end (the first whose sim_time is at or past t_end, s on
+    the drives' clock; else their last) and their last one after it (None: there is none), as the
+    run's observer keeps them, so that how long a run lingers after its plan changes neither."""
+    def sim_time(r):
+        try:
+            return float(r.get("sim_time", "nan"))
+        except ValueError:
+            return math.nan             # a report that is not ours: not a clock
+    at = next((r for r in reports if sim_time(r) >= t_end - 1e-9), None)
+    if at is None:
+        return (reports[-1] if reports else {}), None
+    return at, (reports[-1] if reports[-1] is not at else None)
+
+
 def _shift(table, by_ns):
     return {k - by_ns: v for k, v in table.items()} if by_ns else table
 
@@ -457,13 +473,15 @@ def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None,
                                         m.point.y) for m in data.get("fivebar/end_effector", [])}
     cmd = commands_of(data.get("fivebar/joint_command", []))
     js, passive, seen = joint_table(data.get("joint_states", []))
-    diag, followed = {}, None
+    reports, followed = [], None
     for m in data.get("diagnostics", []):
         for st in m.status:
             if status_namespace(st.name) != robot_ns:
                 continue            # another robot's node on the global /diagnostics
-            if "harmonic drives" in st.name:
-                diag = {kv.key: kv.value for kv in st.values}
+            if DRIVES_STATUS in st.name:
+                reports.append({kv.key: kv.value for kv in st.values} | {
+                    "message": st.message, "level": int.from_bytes(st.level, "little")
+                    if isinstance(st.level, bytes) else int(st.level)})
             elif "feedforward" in st.name:
                 followed = {kv.key: kv.value for kv in st.values}.get("plan_id", followed)
     sources = {}
@@ -519,12 +537,17 @@ def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None,
                          "the drive.* of --robot")
     t_all = [t for v in stats.values() for t in v]
     try:
-        out = analyze_data(plan_doc, ee, cmd, js_for_metrics, diag, drive)
+        out = analyze_data(plan_doc, ee, cmd, js_for_metrics, None, drive)
     except AnalysisError as e:
         if shift == 0 and ee and min(ee) > 1e17:     # stamps of 1973 or later: wall clock
             raise AnalysisError(f"{e}; the stamps look like wall-clock time: give the plan's "
                                 f"start on them as --t-start") from None
         raise
+    diag, after = drives_at_end(reports, out["t_start"] + out["duration"] + shift * 1e-9)
+    if diag:
+        out["sim"] = diag
+    if after:
+        out["sim_after_plan"] = {k: after.get(k) for k in AFTER_PLAN_KEYS}
     out["sources"] = sources
     out["plans"] = [{"plan_id": k, "t_start": doc.get("t_start"), "duration":
                      doc.get("spec", {}).get("duration"), "start": doc.get("spec", {}).get(

@@ -11,8 +11,8 @@ from trajectory_msgs.msg import JointTrajectory
 from std_msgs.msg import Header, String
 
 from fivebar_common import cdr
-from fivebar_common.ros_interface import (DRIVES_STATUS, PROGRESS_TOPIC, stamp_to_ns,
-                                          status_namespace)
+from fivebar_common.ros_interface import (AFTER_PLAN_KEYS, DRIVES_STATUS, PROGRESS_TOPIC,
+                                          fault_after, stamp_to_ns, status_namespace)
 
 from .analysis import commands_of, joint_states_digest
 from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM, sweep_of
@@ -159,7 +159,9 @@ class Monitor(Node):
                     self.sim_after = d
                 else:
                     self.sim_diag = d
-                    if d["level"] == 2 and self.sim_error is None:
+                    end = self.t_end_ns()
+                    if d["level"] == 2 and self.sim_error is None and not fault_after(
+                            d, None if end is None else end * 1e-9):
                         self.sim_error = d
             elif "feedforward" in st.name:
                 self.dyn_diag = vals
@@ -209,9 +211,7 @@ def summarize_run(mon: Monitor, recording=None) -> dict:
         return {"plan_id": None, "error": str(e), "sim": mon.sim_diag}
     out.pop("series", None)
     if mon.sim_after:
-        out["sim_after_plan"] = {k: mon.sim_after.get(k) for k in
-                                 ("sim_time", "state", "level", "message", "underruns", "faults",
-                                  "late_commands")}
+        out["sim_after_plan"] = {k: mon.sim_after.get(k) for k in AFTER_PLAN_KEYS}
     out["dynamics"] = mon.dyn_diag
     if "peak_command" not in out and "peak_command_1" in mon.dyn_diag:
         out["peak_command"] = [float(mon.dyn_diag["peak_command_1"]),

@@ -64,6 +64,16 @@ SAMPLED_STATES_TOPIC = "fivebar/joint_states_sampled"
 PASSIVE_OBSERVERS = ("fivebar_live_view", "fivebar_live_view_poll")
 # the drives' status on /diagnostics is named '<node's full name>: DRIVES_STATUS'
 DRIVES_STATUS = "harmonic drives"
+# the drives' report after the plan, as the summaries keep it (`sim_after_plan`)
+AFTER_PLAN_KEYS = ("sim_time", "state", "level", "message", "underruns", "faults",
+                   "late_commands", "fault_time")
+
+
+def fault_after(report: dict, t_end: float | None) -> bool:
+    """True when the drives' report (its key-value pairs) holds a fault latched at or after sim
+    time t_end (s): the plan was done by then; the hold after it, not the motion, failed."""
+    ft = report.get("fault_time")
+    return t_end is not None and ft is not None and float(ft) >= t_end - 1e-9
 
 
 def status_namespace(status_name: str) -> str:

@@ -123,17 +123,18 @@ class Drive:
         self.underrun_hold = int(underrun_hold)
         self.state = "running"
         self.fault = None
+        self.fault_time = None      # sim time (s) of the period the latched fault came in
         self.last = None
         self.missing = 0            # consecutive periods without a command
         self.underruns = 0          # periods without a command, in all
         self.faults = 0
 
-    def trip(self, reason: str):
-        """Safe stop: torque off, brakes on, fault latched with its reason."""
+    def trip(self, reason: str, t: float):
+        """Safe stop: torque off, brakes on, fault latched with its reason and sim time t (s)."""
         if self.state == "fault":
             return
         self.state = "fault"
-        self.fault = reason
+        self.fault, self.fault_time = reason, t
         self.faults += 1
         self.plant.brake()
         self.buffer.clear()
@@ -152,7 +153,7 @@ class Drive:
         if self.state == "running":
             return False
         self.state = "running"
-        self.fault = None
+        self.fault = self.fault_time = None
         self.last = None
         self.missing = 0
         self.plant.release()
@@ -171,7 +172,8 @@ class Drive:
             self.missing += 1
             if self.last is None or self.missing > self.underrun_hold:
                 self.trip(f"command underrun: no command for {self.missing} period(s) at "
-                          f"t = {k * plant.period:.6f} s (hold limit {self.underrun_hold})")
+                          f"t = {k * plant.period:.6f} s (hold limit {self.underrun_hold})",
+                          k * plant.period)
                 plant.step((0.0, 0.0))
                 return None
             held = self.last

@@ -210,7 +210,8 @@ class LockstepHost:
 
     def status(self) -> dict:
         dr = self.drive
-        return dict(state=dr.state, fault=dr.fault, underruns=dr.underruns, faults=dr.faults,
+        return dict(state=dr.state, fault=dr.fault, fault_time=dr.fault_time,
+                    underruns=dr.underruns, faults=dr.faults,
                     saturated=self.plant.saturated_periods, late=self.late,
                     duplicates=self.duplicates, conflicts=self.conflicts,
                     buffered=dr.buffer.ahead(self.n.k), lateness=None, stalled=self.stalled)
@@ -413,7 +414,10 @@ class RealtimeHost:
         state = servo.STATE_NAMES[int(g("state"))]
         if g("enabled") < 0.5 and state != "stopped":
             state = "inactive"
-        return dict(state=state, fault=self.link.text_message() if state == "fault" else None,
+        fault = state == "fault"
+        t_fault = g("fault_time") if fault else math.nan
+        return dict(state=state, fault=self.link.text_message() if fault else None,
+                    fault_time=None if math.isnan(t_fault) else t_fault,
                     underruns=int(g("underruns")), faults=int(g("faults")),
                     saturated=int(g("saturated")), late=int(g("late")),
                     duplicates=int(g("duplicate")), conflicts=int(g("conflict")),

@@ -88,6 +88,8 @@ def values(dr, mode, rate, t_s, real_time_factor, stopped, y, o, rejected, lifec
         "faults": str(dr["faults"]), "buffered_periods": str(dr["buffered"]),
         "rejected": str(rejected), "conflicting_commands": str(dr["conflicts"]),
         "lifecycle": lifecycle, "resets": str(resets), "swept_messages": str(swept)}
+    if dr["fault_time"] is not None:
+        out["fault_time"] = f"{dr['fault_time']:.6f}"
     if dr["lateness"] is not None and dr["lateness"].count:
         out.update({f"period_lateness_{k}": f"{v:.6g}"
                     for k, v in dr["lateness"].summary().items()})

@@ -15,6 +15,7 @@ float64 (exact to 2**53).
 from __future__ import annotations
 
 import gc
+import math
 import mmap
 import os
 import pickle
@@ -39,7 +40,8 @@ CTL = ("go", "stop", "gen", "kp1", "kp2", "kd1", "kd2", "kpl1", "kpl2", "kdl1", 
 # status block (the loop writes)
 ST = ("state", "k", "wall_first", "wall_last", "underruns", "faults", "saturated", "late",
       "duplicate", "conflict", "too_far", "last_reject_k", "ahead", "in_tail", "st_head",
-      "lat_count", "lat_max", "lat_overruns", "text_seq", "text_len", "unstamped", "enabled")
+      "lat_count", "lat_max", "lat_overruns", "text_seq", "text_len", "unstamped", "enabled",
+      "fault_time")
 WAITING, RUNNING, FAULT, STOPPED, ENDED = 0, 1, 2, 3, 4
 STATE_NAMES = {WAITING: "running", RUNNING: "running", FAULT: "fault", STOPPED: "stopped",
                ENDED: "running"}
@@ -377,6 +379,7 @@ class ServoLoop:
         st[s["k"]] = self.k
         st[s["underruns"]] = d.underruns
         st[s["faults"]] = d.faults
+        st[s["fault_time"]] = math.nan if d.fault_time is None else d.fault_time
         st[s["saturated"]] = p.saturated_periods
         st[s["lat_count"]] = lat.count
         st[s["lat_max"]] = lat.max_ns
@@ -434,6 +437,7 @@ class ServoLoop:
                 break
             if self.drive.state == "fault" and before != "fault":
                 self.say(self.drive.fault)
+                self._set("fault_time", self.drive.fault_time)     # before the state: read with it
                 self._set("state", FAULT)
             self.apply_ctl()
             self.take_inbox(ROWS_PER_PERIOD)

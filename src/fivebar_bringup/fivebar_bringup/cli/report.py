@@ -27,5 +27,9 @@ def print_run(s):
     if "peak_command" in s:
         print(f"  peak command |tau| = {s['peak_command'][0]:.5g}, {s['peak_command'][1]:.5g} N m "
               f"(over the plan; {s['commands']} commands received)")
+    after = s.get("sim_after_plan") or {}
+    if str(after.get("level")) == "2":
+        print(f"  after the plan, at t = {after.get('sim_time')} s: {after.get('message')} (the "
+              f"plan was done; its figures above stand)")
     rtf = f"{s['real_time_factor']:.2f}x" if s.get("real_time_factor") else "?"
     print(f"  {s['sim_time']:.3f} s of sim time, {rtf} real time while stepping")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 import signal
 
+from fivebar_common.ros_interface import fault_after
+
 OK = 0
 FAILED = 1            # the run failed, the plant stopped, a write error
 USAGE = 2             # bad input: a message names it
@@ -50,8 +52,10 @@ def run_status(code, summary, who, log):
     if bad:
         print(f"{who}: node(s) ended with a status: {bad}", file=log)
         code = code or FAILED
-    if str((summary.get("sim") or {}).get("level")) == "2" and not code:
-        print(f"{who}: the drives report an error: {summary['sim'].get('message')}", file=log)
+    sim = summary.get("sim") or {}
+    end = summary["t_start"] + summary["duration"] if "duration" in summary else None
+    if str(sim.get("level")) == "2" and not code and not fault_after(sim, end):
+        print(f"{who}: the drives report an error: {sim.get('message')}", file=log)
         code = FAILED                # a latched fault, reported after the plan's end
     if summary.get("cross_talk"):
         print(f"{who}: messages from another source: {'; '.join(summary['cross_talk'])}", file=log)
