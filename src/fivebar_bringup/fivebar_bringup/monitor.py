@@ -180,10 +180,15 @@ class Monitor(Node):
 
     def streams_complete(self):
         """Every per-period stream taken raw has reached the end of the plan (a fast lockstep run
-        may still be delivering when the planner says it is finished)."""
+        may still be delivering when the planner says it is finished), and the dynamics node, if
+        there is one, has reported on the plan (its peak commands; a lockstep case D can end
+        before this node's /diagnostics has matched the dynamics node's writer)."""
         end = self.t_end_ns()
         raw = self._raw["js"]
-        return not (raw and end is not None and cdr.Reader(raw[-1]).time() < end)
+        if raw and end is not None and cdr.Reader(raw[-1]).time() < end:
+            return False
+        plan = None if self.status is None else str(self.status.get("plan_id"))
+        return plan in self.followed or not self.count_publishers("fivebar/joint_command")
 
     def started(self):
         return bool(self._raw["ee"]) or (self.sim_time() or 0.0) > 0.0
