@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 from . import status
+from .report import drives_lines
 from .common import UsageError, dump_json, writable
 
 
@@ -161,6 +162,8 @@ def cmd_analyze(args):
               f"{res['off_command_periods']} period(s) (the drives' feedback or a torque limit)")
     if "energy_balance_rel" in res:
         print(f"  energy balance (sampled): {res['energy_balance_rel']:.2e} of the work")
+    for line in drives_lines(res):
+        print(line)
     for f in files:
         print(f"  plot: {f}")
     return code

@@ -27,9 +27,22 @@ def print_run(s):
     if "peak_command" in s:
         print(f"  peak command |tau| = {s['peak_command'][0]:.5g}, {s['peak_command'][1]:.5g} N m "
               f"(over the plan; {s['commands']} commands received)")
-    after = s.get("sim_after_plan") or {}
-    if str(after.get("level")) == "2":
-        print(f"  after the plan, at t = {after.get('sim_time')} s: {after.get('message')} (the "
-              f"plan was done; its figures above stand)")
+    for line in drives_lines(s, at_end=False):
+        print(line)
     rtf = f"{s['real_time_factor']:.2f}x" if s.get("real_time_factor") else "?"
     print(f"  {s['sim_time']:.3f} s of sim time, {rtf} real time while stepping")
+
+
+def drives_lines(s, at_end=True):
+    """The drives' own report in a summary: at the plan's end (their counts), and a fault latched
+    after it, which the plan's figures do not include."""
+    out = []
+    sim, after = s.get("sim") or {}, s.get("sim_after_plan") or {}
+    if at_end and "underruns" in sim:
+        out.append(f"  drives at t = {sim.get('sim_time')} s: {sim.get('state')}, "
+                   f"{sim['underruns']} underrun(s), {sim.get('late_commands', '?')} late "
+                   f"command(s)")
+    if str(after.get("level")) == "2":
+        out.append(f"  after the plan, at t = {after.get('sim_time')} s: {after.get('message')} "
+                   f"(the plan was done; the figures above stand)")
+    return out
