@@ -72,6 +72,48 @@ def test_joint_state_point_clock_layout_is_rclpys():
     assert cdr.decode_clock(serialize_message(c)) == 1_000_000_500
 
 
+def test_the_per_period_encoders_pack_what_the_writer_writes():
+    """encode_joint_state, encode_point_stamped and encode_clock pack into a cached layout: their
+    bytes are those written field by field with Writer (the digests of joint_states rest on
+    them), and rclpy reads them back, for names and frames of every length mod 4 (each padding),
+    arrays of unequal and zero length, signed stamps, NaN and denormals."""
+    from geometry_msgs.msg import PointStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    rng = np.random.default_rng(7)
+    for names in (["motor_1", "motor_2", "joint_a", "joint_e", "joint_b", "joint_d"], ["a"],
+                  ["ab", "abc", "abcd", "é"], []):
+        for counts in ((len(names),) * 3, (len(names), 0, len(names)), (0, 0, 0), (3, 1, 2)):
+            for stamp in (0, 3_000_000_007, -1_500_000_000, 2**31 * 10**9 - 1):
+                p, v, e = (rng.normal(size=c) for c in counts)
+                if counts[0]:
+                    p[0] = np.nan
+                w = cdr.Writer()
+                w.header(stamp, "")
+                w.strings(names)
+                for a in (p, v, e):
+                    w.doubles(a)
+                ours = cdr.encode_joint_state(stamp, names, p.tolist(), v, tuple(e))
+                assert ours == w.bytes(), (names, counts, stamp)
+                back = deserialize_message(ours, JointState)
+                assert list(back.name) == names and np.array_equal(back.velocity, v)
+                assert (back.header.stamp.sec, back.header.stamp.nanosec) == divmod(stamp, 10**9)
+    for frame in ("", "b", "ba", "bas", "base", "world_frame"):
+        w = cdr.Writer()
+        w.header(9_000_000_017, frame)
+        w.raw_doubles((0.1, -0.2, 5e-324))
+        ours = cdr.encode_point_stamped(9_000_000_017, frame, np.float64(0.1), -0.2, 5e-324)
+        assert ours == w.bytes(), frame
+        back = deserialize_message(ours, PointStamped)
+        assert (back.header.frame_id, back.point.z) == (frame, 5e-324)
+    for t in (0, 1_000_000_500, -7):
+        w = cdr.Writer()
+        w.time(t)
+        assert cdr.encode_clock(t) == w.bytes()
+        c = deserialize_message(cdr.encode_clock(t), Clock)
+        assert (c.clock.sec, c.clock.nanosec) == divmod(t, 10**9)
+
+
 def test_diagnostics_layout_is_rclpys():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     statuses = [(2, "/ns/joint_sim_node: harmonic "

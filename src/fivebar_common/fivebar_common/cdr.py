@@ -10,6 +10,7 @@ sequences are a uint32 count then the elements.
 """
 from __future__ import annotations
 
+import functools
 import struct
 
 import numpy as np
@@ -207,14 +208,39 @@ def _regular_points(r, n):
     return (sec * 1_000_000_000 + t[:, 1]).tolist(), fields
 
 
-def encode_joint_state(stamp_ns: int, names, position, velocity, effort) -> bytes:
+_TIME = struct.Struct("<iI")
+
+
+def _put_time(b: bytearray, offset: int, ns: int):
+    _TIME.pack_into(b, offset, *divmod(int(ns), 1_000_000_000))
+
+
+@functools.lru_cache(maxsize=64)
+def _joint_state_layout(names: tuple, counts: tuple):
+    """A JointState with these names and array lengths, its stamp and values zero, as Writer
+    lays it out; and where each array's values go (the drives publish one every period: packing
+    into this costs a fifth of writing it afresh)."""
     w = Writer()
-    w.header(stamp_ns, "")
+    w.header(0, "")
     w.strings(names)
-    w.doubles(position)
-    w.doubles(velocity)
-    w.doubles(effort)
-    return w.bytes()
+    places = []
+    for c in counts:
+        w.u32(c)
+        if c:
+            w._align(8)
+        places.append((len(w.b), struct.Struct(f"<{c}d")))
+        w.b += bytes(8 * c)
+    return bytes(w.b), tuple(places)
+
+
+def encode_joint_state(stamp_ns: int, names, position, velocity, effort) -> bytes:
+    arrays = (position, velocity, effort)
+    template, places = _joint_state_layout(tuple(names), tuple(len(a) for a in arrays))
+    b = bytearray(template)
+    _put_time(b, 4, stamp_ns)
+    for (offset, values), a in zip(places, arrays):
+        values.pack_into(b, offset, *a)
+    return bytes(b)
 
 
 def decode_joint_state(data):
@@ -226,18 +252,29 @@ def decode_joint_state(data):
     return stamp, names, r.doubles(), r.doubles(), r.doubles()
 
 
+_XYZ = struct.Struct("<3d")
+
+
+@functools.lru_cache(maxsize=64)
+def _point_stamped_layout(frame_id: str):
+    """A PointStamped in frame_id, stamp and point zero, and where its point goes."""
+    w = Writer()
+    w.header(0, frame_id)
+    w._align(8)
+    return bytes(w.b) + bytes(24), len(w.b)
+
+
 def encode_point_stamped(stamp_ns: int, frame_id: str, x: float, y: float,
                          z: float = 0.0) -> bytes:
-    w = Writer()
-    w.header(stamp_ns, frame_id)
-    w.raw_doubles((x, y, z))
-    return w.bytes()
+    template, offset = _point_stamped_layout(frame_id)
+    b = bytearray(template)
+    _put_time(b, 4, stamp_ns)
+    _XYZ.pack_into(b, offset, x, y, z)
+    return bytes(b)
 
 
 def encode_clock(t_ns: int) -> bytes:
-    w = Writer()
-    w.time(t_ns)
-    return w.bytes()
+    return HEADER + _TIME.pack(*divmod(int(t_ns), 1_000_000_000))
 
 
 def decode_clock(data) -> int:

@@ -127,6 +127,7 @@ class Plant:
         kdl = self.kd_link if kd_link is None else np.array(_check_gains("kd_link", kd_link,
                                                                          "N m s/rad"))
         self.kp, self.kd, self.kp_link, self.kd_link = kp, kd, kpl, kdl
+        self._servo_on = bool(kp.any() or kd.any() or kpl.any() or kdl.any())
         stage = self.servo_update == "stage"
         self.prm[KP1_:KP2_ + 1] = self.kp if stage else 0.0
         self.prm[KD1_:KD2_ + 1] = self.kd if stage else 0.0
@@ -144,8 +145,9 @@ class Plant:
 
     @property
     def servo_on(self) -> bool:
-        """Any drive gain is non-zero (the references are used)."""
-        return bool(self.kp.any() or self.kd.any() or self.kp_link.any() or self.kd_link.any())
+        """Any drive gain is non-zero (the references are used); kept by set_gains, since the
+        lockstep loop asks every period."""
+        return self._servo_on
 
     @property
     def braked(self) -> bool:
