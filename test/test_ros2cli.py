@@ -309,9 +309,14 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
         # each ros2 call is a new participant: discovery on a loaded host may take several
         assert wait_for(listed, timeout=120), (seen[-3:], run.output()[-3000:])
         assert run.p.poll() is None, run.output()[-3000:]
-        topics = ros2(d, "topic", "list").stdout.split()
-        assert {"/clock", "/joint_states", "/fivebar/joint_command", "/fivebar/setpoint",
-                "/fivebar/plan", "/diagnostics"} <= set(topics), topics
+        suite = {"/clock", "/joint_states", "/fivebar/joint_command", "/fivebar/setpoint",
+                 "/fivebar/plan", "/diagnostics"}
+        topics = []
+
+        def topics_listed():        # a new participant again: its discovery may be partial
+            topics.append(ros2(d, "topic", "list", spin=min(3 + 2 * len(topics), 15)).stdout)
+            return suite <= set(topics[-1].split())
+        assert wait_for(topics_listed, timeout=120), topics[-3:]
         got = []
 
         def param_get():
@@ -451,13 +456,14 @@ def test_a_goal_from_ros2_topic_pub_moves_the_robot():
         assert wait_for(lambda: status().get("status") == "finished", 90)
         r = ros2(d, "param", "set", "/planner_node", "goal_duration", "3.0")
         assert "Set parameter successful" in r.stdout, r.stdout + r.stderr
-        r = subprocess.run([ROS2, "topic", "pub", "--once", "-w", "1", "/fivebar/goal",
+        r = subprocess.run([ROS2, "topic", "pub", "--once", "-w", "1", "--keep-alive", "2",
+                            "/fivebar/goal",
                             "geometry_msgs/msg/PointStamped",
                             "{header: {frame_id: base}, point: {x: 0.1, y: 0.345}}"],
                            capture_output=True, text=True, timeout=60, env=env(d))
         assert r.returncode == 0, r.stdout + r.stderr
         assert wait_for(lambda: (lambda s: s.get("goals", {}).get("taken") == 1
-                                 and s["status"] == "finished")(status()), 90)
+                                 and s["status"] == "finished")(status()), 90), last[0]
         s = last[0]
         assert s["goal"] == [0.1, 0.345] and s["start"] == [-0.1, 0.145]
         assert s["t_end"] - s["t_start"] == pytest.approx(3.0)
