@@ -15,7 +15,7 @@ import numpy as np
 
 from fivebar_common import cdr
 from fivebar_common.ros_interface import (AFTER_PLAN_KEYS, DRIVES_STATUS, stamp_to_ns,
-                                          status_namespace, window_stamps)
+                                          status_namespace, status_report, window_stamps)
 from fivebar_dynamics.kinematics import KinematicsError, type1_measures, type2_measure
 from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
 from fivebar_sim import metrics
@@ -479,9 +479,7 @@ def analyze(path, progress=None, plan=None, t_start_ns=None, namespace=None,
             if status_namespace(st.name) != robot_ns:
                 continue            # another robot's node on the global /diagnostics
             if DRIVES_STATUS in st.name:
-                reports.append({kv.key: kv.value for kv in st.values} | {
-                    "message": st.message, "level": int.from_bytes(st.level, "little")
-                    if isinstance(st.level, bytes) else int(st.level)})
+                reports.append(status_report(st))
             elif "feedforward" in st.name:
                 followed = {kv.key: kv.value for kv in st.values}.get("plan_id", followed)
     sources = {}

@@ -12,7 +12,8 @@ from std_msgs.msg import Header, String
 
 from fivebar_common import cdr
 from fivebar_common.ros_interface import (AFTER_PLAN_KEYS, DRIVES_STATUS, PROGRESS_TOPIC,
-                                          fault_after, stamp_to_ns, status_namespace)
+                                          fault_after, stamp_to_ns, status_namespace,
+                                          status_report)
 
 from .analysis import commands_of, joint_states_digest
 from fivebar_common.ros_node import QOS_LATCHED_READER, QOS_OBSERVE, QOS_STREAM, sweep_of
@@ -151,10 +152,8 @@ class Monitor(Node):
         for st in m.status:
             if status_namespace(st.name) != self._own_namespace():
                 continue            # another robot's node on the global /diagnostics
-            vals = {kv.key: kv.value for kv in st.values}
             if DRIVES_STATUS in st.name:
-                d = dict(vals, message=st.message, level=int.from_bytes(st.level, "little")
-                         if isinstance(st.level, bytes) else int(st.level))
+                d = status_report(st)
                 if self.finished():
                     self.sim_after = d
                 else:
@@ -164,7 +163,7 @@ class Monitor(Node):
                             d, None if end is None else end * 1e-9):
                         self.sim_error = d
             elif "feedforward" in st.name:
-                self.dyn_diag = vals
+                self.dyn_diag = vals = {kv.key: kv.value for kv in st.values}
                 if vals.get("plan_id", "None") != "None" and vals["plan_id"] not in self.followed:
                     self.followed.append(vals["plan_id"])
 

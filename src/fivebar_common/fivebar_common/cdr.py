@@ -16,6 +16,7 @@ import struct
 import numpy as np
 
 HEADER = b"\x00\x01\x00\x00"
+_TIME = struct.Struct("<iI")         # builtin_interfaces/Time: sec (signed), nanosec
 
 
 class CdrError(ValueError):
@@ -50,9 +51,8 @@ class Writer:
             self.string(n)
 
     def time(self, ns: int):
-        sec, nsec = divmod(int(ns), 1_000_000_000)
         self._align(4)
-        self.b += struct.pack("<iI", sec, nsec)
+        self.b += _TIME.pack(*divmod(int(ns), 1_000_000_000))
 
     def doubles(self, a):
         a = np.ascontiguousarray(a, dtype="<f8")
@@ -208,9 +208,6 @@ def _regular_points(r, n):
     return (sec * 1_000_000_000 + t[:, 1]).tolist(), fields
 
 
-_TIME = struct.Struct("<iI")
-
-
 def _put_time(b: bytearray, offset: int, ns: int):
     _TIME.pack_into(b, offset, *divmod(int(ns), 1_000_000_000))
 
@@ -274,7 +271,9 @@ def encode_point_stamped(stamp_ns: int, frame_id: str, x: float, y: float,
 
 
 def encode_clock(t_ns: int) -> bytes:
-    return HEADER + _TIME.pack(*divmod(int(t_ns), 1_000_000_000))
+    w = Writer()
+    w.time(t_ns)
+    return w.bytes()
 
 
 def decode_clock(data) -> int:

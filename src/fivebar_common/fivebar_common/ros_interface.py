@@ -69,6 +69,13 @@ AFTER_PLAN_KEYS = ("sim_time", "state", "level", "message", "underruns", "faults
                    "late_commands", "fault_time")
 
 
+def status_report(st) -> dict:
+    """A diagnostic_msgs/DiagnosticStatus as the summaries keep it: its key-value pairs, its
+    message and its level (an int; rclpy gives the byte field as bytes)."""
+    level = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
+    return {**{kv.key: kv.value for kv in st.values}, "message": st.message, "level": level}
+
+
 def fault_after(report: dict, t_end: float | None) -> bool:
     """True when the drives' report (its key-value pairs) holds a fault latched at or after sim
     time t_end (s): the plan was done by then; the hold after it, not the motion, failed."""

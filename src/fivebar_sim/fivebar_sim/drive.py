@@ -171,9 +171,9 @@ class Drive:
             self.underruns += 1
             self.missing += 1
             if self.last is None or self.missing > self.underrun_hold:
+                t = k * plant.period
                 self.trip(f"command underrun: no command for {self.missing} period(s) at "
-                          f"t = {k * plant.period:.6f} s (hold limit {self.underrun_hold})",
-                          k * plant.period)
+                          f"t = {t:.6f} s (hold limit {self.underrun_hold})", t)
                 plant.step((0.0, 0.0))
                 return None
             held = self.last

@@ -415,9 +415,8 @@ class RealtimeHost:
         if g("enabled") < 0.5 and state != "stopped":
             state = "inactive"
         fault = state == "fault"
-        t_fault = g("fault_time") if fault else math.nan
         return dict(state=state, fault=self.link.text_message() if fault else None,
-                    fault_time=None if math.isnan(t_fault) else t_fault,
+                    fault_time=g("fault_time") if fault else None,
                     underruns=int(g("underruns")), faults=int(g("faults")),
                     saturated=int(g("saturated")), late=int(g("late")),
                     duplicates=int(g("duplicate")), conflicts=int(g("conflict")),

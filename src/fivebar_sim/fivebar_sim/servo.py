@@ -15,7 +15,6 @@ float64 (exact to 2**53).
 from __future__ import annotations
 
 import gc
-import math
 import mmap
 import os
 import pickle
@@ -379,7 +378,6 @@ class ServoLoop:
         st[s["k"]] = self.k
         st[s["underruns"]] = d.underruns
         st[s["faults"]] = d.faults
-        st[s["fault_time"]] = math.nan if d.fault_time is None else d.fault_time
         st[s["saturated"]] = p.saturated_periods
         st[s["lat_count"]] = lat.count
         st[s["lat_max"]] = lat.max_ns
