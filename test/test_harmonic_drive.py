@@ -145,6 +145,9 @@ def test_drive_parameters_are_checked():
         DriveParams(curve_stiffness=(3.0, 2.0, 1.0))
     with pytest.raises(ParameterError, match="drive.lost_motion"):
         DriveParams(lost_motion=(-1e-4, 0.0))
+    for bad in (0.0, 0.2, math.nan):
+        with pytest.raises(ParameterError, match=r"drive.hysteresis_smoothing.*in \(0, 0.1\] s"):
+            DriveParams(hysteresis_smoothing=bad)
 
 
 def test_rigid_joints_refuse_drive_effects(paper):
@@ -289,6 +292,42 @@ def test_the_hysteresis_branches_are_the_dahl_elements_path():
     z = dh._z(br, s, e_r, z_r, e)[0]
     assert np.max(np.abs(z - ref.y[0])) < 1e-6 * T_h
     assert np.max(np.abs(hd.curve_derivatives(curve, e)[0] + z + W_of_t(t)[0])) < 1e-12
+
+
+def test_the_hysteresis_smoothing_spreads_the_lost_motion_step_as_a_gaussian():
+    """Where the link torque crosses zero within a fraction of a millisecond, the exact
+    correction steps by the lost motion's width; smoothed by a Gaussian of sigma, its rate and
+    acceleration peak at step / (sigma sqrt(2 pi)) and step e^-1/2 / (sigma^2 sqrt(2 pi)), so the
+    motor's torque there falls as 1 / sigma^2, while the correction at rest is kept."""
+    from types import SimpleNamespace
+    from fivebar_dynamics import drive_history as dh
+    p = RobotParams()
+    dp = CAT.replace(hysteresis=(0.0, 0.0), hysteresis_known=True)
+    lm = dp.lost_motion[0]
+    rate = 200.0                                      # N m/s through zero at t = 1 s
+
+    def W_of_t(t):
+        t = np.asarray(t, dtype=float)
+        W = 2.0 * np.tanh(rate * (t - 1.0) / 2.0)
+        return (np.stack([W, W]), np.stack([rate / np.cosh(rate * (t - 1.0) / 2.0) ** 2] * 2))
+
+    W_end = np.array([W_of_t(0.5)[0][0], W_of_t(1.5)[0][0]])
+    d_end = (hd.inverse_curve(dp.invertible_part().curve(p.k, 0), -W_end)
+             - hd.inverse_curve(dp.model_part().curve(p.k, 0), -W_end))
+    exact = d_end[1] - d_end[0]
+    assert 0.8 * lm < exact < lm          # most of the width (the soft zone carries the rest)
+    t = np.linspace(0.5, 1.5, 20001)
+    for sigma in (5e-3, 20e-3):
+        hc = dh.HysteresisCorrection(p, SimpleNamespace(T=2.0),
+                                     dp.replace(hysteresis_smoothing=sigma), W_of_t)
+        d, d1, d2 = hc.jets(t, 2)[0]
+        step = d[-1] - d[0]
+        assert step == pytest.approx(exact, rel=1e-9)
+        g = step / (sigma * math.sqrt(2 * math.pi))
+        assert np.abs(d1).max() == pytest.approx(g, rel=0.02)
+        assert np.abs(d2).max() == pytest.approx(g * math.exp(-0.5) / sigma, rel=0.03)
+        assert d[np.argmin(np.abs(t - 1.0))] == pytest.approx(d[0] + 0.5 * step, abs=0.02 * lm)
+    assert DriveParams(hysteresis_smoothing=0.02).linear      # no hysteresis to smooth
 
 
 def test_a_known_hysteresis_is_followed_and_the_motor_pd_reaches_the_goal(paper, plans):

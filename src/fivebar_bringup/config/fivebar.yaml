@@ -49,3 +49,4 @@
       kinematic_error_phase: [0.0, 0.0]    # rad
       kinematic_error_known: false         # true: its phase is measured (fivebar identify), the feedforward compensates it
       hysteresis_known: false              # true: lost motion and hysteresis measured (fivebar identify), drive homed unloaded: the feedforward follows them
+      hysteresis_smoothing: 0.005          # s, the Gaussian that smooths what the feedforward follows of them (longer: less torque where the lost motion is crossed, more tracking error)

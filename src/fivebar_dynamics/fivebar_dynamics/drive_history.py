@@ -15,12 +15,13 @@ The correction. What the feedforward adds to the deflection of its curve without
 lost motion and the hysteresis branches, E_0 without. Taken exactly, d has the lost motion's
 and the reversals' fast steps (within a few 0.1 ms): the motor would have to jump n d there,
 measured up to 2.7x the plan's peak torque on the study's identified plants. So d is smoothed
-by a Gaussian of SMOOTHING s (a zero-phase low pass: the static deflection, and so the goal,
-are kept), with its rates and accelerations from the kernel's derivatives, so that the motor
+by a Gaussian of drive.hysteresis_smoothing s (a zero-phase low pass: the rest's deflection is
+kept), with its rates and accelerations from the kernel's derivatives, so that the motor
 reference, its rate and its torque stay one function. Measured on 8 identified plants of the
-study (pd): the peak torque 9.7-20.8 -> 9.7-11.3 N m at 5 ms, the tracking error and the goal
-distance within 0.005 mm of the exact correction's; beyond 5 ms the peak is the kinematic
-error's ripple, and the error grows. No rclpy.
+study (pd, the paper's law): the peak torque 9.7-20.8 -> 9.7-11.3 N m at 5 ms, the tracking
+error and the goal distance within 0.005 mm of the exact correction's. A longer smoothing lowers
+the motor's torque where the lost motion is crossed (as 1 / sigma^2) for a larger tracking
+error: docs/robustness.md. No rclpy.
 """
 from __future__ import annotations
 
@@ -35,8 +36,7 @@ from . import harmonic_drive as hd
 
 GRID = 4000                  # samples of dW/dt over the plan to find its sign changes
 NEWTON_STEPS = 60
-SMOOTHING = 5e-3             # s, the Gaussian's standard deviation
-STEP = 2e-4                  # s, the samples of d that the Gaussian averages (SMOOTHING / 25)
+STEPS = 25                   # samples of d per standard deviation of the Gaussian
 REACH = 8.0                  # kernel half-width in standard deviations (tail below 1e-14)
 
 
@@ -149,15 +149,14 @@ class HysteresisCorrection:
     def __init__(self, p, traj, drive, W_of_t, z0=(0.0, 0.0)):
         dm = drive.model_part()
         base = dm.invertible_part()
-        pad = REACH * SMOOTHING + STEP
-        m0 = int(math.ceil(pad / STEP))
-        self.t0 = -m0 * STEP
-        self.t = self.t0 + STEP * np.arange(int(math.ceil(traj.T / STEP)) + 2 * m0 + 1)
+        self.step = step = dm.hysteresis_smoothing / STEPS
+        m0 = int(math.ceil(REACH * STEPS)) + 1
+        self.t0 = -m0 * step
+        self.t = self.t0 + step * np.arange(int(math.ceil(traj.T / step)) + 2 * m0 + 1)
         tp = np.clip(self.t, 0.0, traj.T)
         W = W_of_t(tp)
         inside = (self.t > 0) & (self.t < traj.T)
         self.smooth, self.z_end = [], []
-        sd = SMOOTHING / STEP
         for i in range(2):
             if dm.lost_motion[i] <= 0 and dm.hysteresis[i] <= 0:
                 self.smooth.append(None)
@@ -173,23 +172,23 @@ class HysteresisCorrection:
                 e = solve_deflection(br, sj, ej, zj, W[0][i])
                 self.z_end.append(float(_z(br, sj[-1], ej[-1], zj[-1], e[-1])[0]))
             d = hd.inverse_curve(base.curve(p.k, i), -W[0][i]) - e
-            self.smooth.append([gaussian_filter1d(d, sd, order=m, mode="nearest",
-                                                  truncate=REACH) / STEP ** m
+            self.smooth.append([gaussian_filter1d(d, STEPS, order=m, mode="nearest",
+                                                  truncate=REACH) / step ** m
                                 for m in range(3)])
 
     def jets(self, t, order: int):
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        x = np.clip((t - self.t0) / STEP, 0.0, len(self.t) - 1.0)
+        x = np.clip((t - self.t0) / self.step, 0.0, len(self.t) - 1.0)
         j = np.minimum(x.astype(np.int64), len(self.t) - 2)
         u = x - j
-        return [None if g is None else _quintic_hermite(g, j, u, order) for g in self.smooth]
+        return [None if g is None else _quintic_hermite(g, j, u, order, self.step)
+                for g in self.smooth]
 
 
-def _quintic_hermite(g, j, u, order):
-    """[f, f', ...] (up to `order`, at most 2) at t_j + u STEP of the quintic Hermite
+def _quintic_hermite(g, j, u, order, h):
+    """[f, f', ...] (up to `order`, at most 2) at t_j + u h of the quintic Hermite
     interpolant of the grid's values and first two derivatives g = (f, f', f''): C^2, so the
     reference, its rate and the torque's acceleration are one function."""
-    h = STEP
     y0, y1 = g[0][j], g[0][j + 1]
     v0, v1 = g[1][j] * h, g[1][j + 1] * h
     a0, a1 = g[2][j] * h * h, g[2][j + 1] * h * h

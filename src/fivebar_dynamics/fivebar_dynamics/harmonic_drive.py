@@ -37,6 +37,7 @@ ARCMIN = math.pi / (180.0 * 60.0)
 CURVES = ("linear", "catalog")
 NB = 3                       # smoothing bands per curve (lost motion, T1, T2)
 
+SMOOTHING_MAX = 0.1          # s, the longest hysteresis smoothing (its reach: 8 of them)
 PER_JOINT = ("stiffness_scale", "lost_motion", "hysteresis", "coulomb", "stribeck", "viscous",
              "kinematic_error", "kinematic_error_phase")
 
@@ -66,6 +67,7 @@ class DriveParams:
     kinematic_error_phase: tuple = (0.0, 0.0)  # rad
     kinematic_error_known: bool = False        # its phase is measured: the feedforward has it
     hysteresis_known: bool = False             # measured, from a homed unloaded start: ditto
+    hysteresis_smoothing: float = 5e-3         # s, of the hysteresis followed (drive_history)
 
     def __post_init__(self):
         for name in PER_JOINT:
@@ -94,6 +96,8 @@ class DriveParams:
             lo_open=True)
         _in("friction_smoothing", self.friction_smoothing, 0.0, math.inf, "> 0 rad/s",
             lo_open=True)
+        _in("hysteresis_smoothing", self.hysteresis_smoothing, 0.0, SMOOTHING_MAX,
+            f"in (0, {SMOOTHING_MAX:g}] s", lo_open=True)
         for name in PER_JOINT:
             for v in getattr(self, name):
                 if name == "kinematic_error_phase":
@@ -111,8 +115,9 @@ class DriveParams:
 
     @property
     def linear(self) -> bool:
-        """The paper's drive: linear spring, nothing else."""
-        return self == PAPER
+        """The paper's drive: linear spring, nothing else (how it would smooth a hysteresis it
+        has none of is no effect)."""
+        return self.replace(hysteresis_smoothing=PAPER.hysteresis_smoothing) == PAPER
 
     def replace(self, **changes) -> "DriveParams":
         return dataclasses.replace(self, **changes)

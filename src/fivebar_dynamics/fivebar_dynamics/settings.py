@@ -6,7 +6,7 @@ from __future__ import annotations
 from fivebar_common.limits import HOLDS, RATE_MAX
 from fivebar_common.settings import Setting
 
-from .harmonic_drive import CURVES, DriveParams
+from .harmonic_drive import CURVES, SMOOTHING_MAX, DriveParams
 from .params import RobotParams
 
 _ROBOT_UNITS = {"L": "m", "a": "m", "r": "fraction of the link length", "m": "kg",
@@ -54,6 +54,9 @@ _DRIVE_DOC = {
     "hysteresis_known": ("the lost motion and hysteresis are measured (fivebar identify) and "
                          "the drive starts homed, its spring unloaded: the feedforward follows "
                          "the hysteresis along each plan; false: left to feedback", ""),
+    "hysteresis_smoothing": ("standard deviation of the Gaussian that smooths the followed lost "
+                             "motion and hysteresis (longer: lower torque where the lost motion "
+                             "is crossed, larger tracking error; docs/robustness.md)", "s"),
 }
 
 
@@ -71,7 +74,9 @@ def _drive():
             out.append(Setting(name, "floats", [float(x) for x in v], doc, unit=unit,
                                length=len(v), **kw))
         else:
-            out.append(Setting(name, "float", float(v), doc, unit=unit, lo=0.0, lo_open=True))
+            hi = SMOOTHING_MAX if k == "hysteresis_smoothing" else None
+            out.append(Setting(name, "float", float(v), doc, unit=unit, lo=0.0, lo_open=True,
+                               hi=hi))
     return tuple(out)
 
 
