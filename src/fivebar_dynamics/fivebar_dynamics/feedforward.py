@@ -132,29 +132,36 @@ def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | No
     return qa, tau
 
 
-KE_ITERATIONS = 40           # at most, unless the contraction 2 n A needs more (about 11 at 0.03)
+KE_NEWTON_STEPS = 50         # at most (4 at 2 n A = 0.03, 1 arcmin and n = 50)
 
 
 def _with_kinematic_error(base, A, phase, n):
     """(q_a, de/dq_a) jets with a kinematic error eps = A sin(2 q_a + phase): the deflection
     e = q_d + q_a/n - eps must stay the curve's, so q_a = base + n eps(q_a) with base the
-    motor angle without it, solved by fixed-point iteration until no jet entry moves by more
-    than 1e-15 of its size (it contracts by 2 n A, 0.03 for 1 arcmin and n = 50); the motor
-    then meets the spring through de = 1/n - 2 A cos(...)."""
-    qa = base
-    for _ in range(hd.kinematic_error_steps(n, A, KE_ITERATIONS)):
-        x = jet.scale(qa, 2.0)
-        x[0] = x[0] + phase
-        new = jet.add(base, jet.scale(jet.compose(_sin_derivatives(x[0], len(x)), x), n * A))
-        moved = max(float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(a))))
-                    for a, b in zip(new, qa))
-        qa = new
-        if moved <= 1e-15:
+    motor angle without it. Its value by Newton's method (2 n A < 1: check_kinematic_error),
+    until no entry moves by more than 1e-15 of its size; then each derivative in turn, exactly:
+    the k-th derivative of sin(2 q_a + phase) is 2 cos(...) q_a^(k) plus terms of the lower
+    ones (Faa di Bruno), so q_a^(k) = (base^(k) + n A R_k) / (1 - 2 n A cos(...)), R_k that
+    derivative with q_a^(k) set to 0. The motor then meets the spring through
+    de = 1/n - 2 A cos(...)."""
+    b0 = np.asarray(base[0], dtype=float)
+    q = b0
+    for _ in range(KE_NEWTON_STEPS):
+        arg = 2.0 * q + phase
+        step = (q - b0 - n * A * np.sin(arg)) / (1.0 - 2.0 * n * A * np.cos(arg))
+        q = q - step
+        if np.all(np.abs(step) <= 1e-15 * np.maximum(1.0, np.abs(q))):
             break
-    x = jet.scale(qa, 2.0)
-    x[0] = x[0] + phase
-    cos = jet.compose(_sin_derivatives(x[0] + 0.5 * np.pi, len(x)), x)
-    de = jet.sub(jet.const(1.0 / n + 0.0 * x[0], len(x) - 1), jet.scale(cos, 2.0 * A))
+    arg = 2.0 * q + phase
+    denom = 1.0 - 2.0 * n * A * np.cos(arg)
+    qa = [q] + [0.0 * q for _ in base[1:]]
+    for k in range(1, len(base)):
+        x = jet.scale(qa[:k + 1], 2.0)
+        x[0] = arg
+        r = jet.compose(_sin_derivatives(arg, k + 1), x)[k]
+        qa[k] = (base[k] + n * A * r) / denom
+    cos = jet.compose(_sin_derivatives(arg + 0.5 * np.pi, len(qa)), jet.scale(qa, 2.0))
+    de = jet.sub(jet.const(1.0 / n + 0.0 * arg, len(qa) - 1), jet.scale(cos, 2.0 * A))
     return qa, de
 
 
