@@ -360,8 +360,9 @@ def test_a_full_disk_stops_the_recording_not_the_run(tmp_path):
                     p.kill()
         text = log.read_text()
         assert p.returncode == 1, text[-3000:]
-        assert ("fivebar run: the recorder failed (status 1): the run goes on unrecorded"
-                in text), text[-3000:]
+        # "... the run goes on unrecorded" when the run sees it mid-plan, "as the run ended"
+        # when the disk fills at the plan's last flush
+        assert "fivebar run: the recorder failed (status 1)" in text, text[-3000:]
         assert "No space left" in text
         assert out.strip(), text[-3000:]
         s = json.loads(out)

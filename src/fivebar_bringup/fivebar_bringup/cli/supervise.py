@@ -280,7 +280,8 @@ class RunSupervisor:
             return code
         rec_status = self._status_of("recorder") or 0
         if self.recorder_failed is None and rec_status not in STOPPED:
-            self.recorder_failed = rec_status          # it failed on closing the file
+            self.recorder_failed = rec_status          # on closing the file, or at the end
+            self._say(f"the recorder failed (status {rec_status}) as the run ended")
         complete = args.record and self.recorder_failed is None and os.path.exists(args.record)
         salvage = None if complete or not args.record else self._salvage()
         summary = mon_mod.summarize_run(self.mon, args.record if complete else salvage)
