@@ -153,14 +153,13 @@ def _with_kinematic_error(base, A, phase, n):
         if np.all(np.abs(step) <= 1e-15 * np.maximum(1.0, np.abs(q))):
             break
     arg = 2.0 * q + phase
-    denom = 1.0 - 2.0 * n * A * np.cos(arg)
+    sd = _sin_derivatives(arg, len(base) + 1)      # of sin at arg; sd[1:] are cos's
+    denom = 1.0 - 2.0 * n * A * sd[1]
     qa = [q] + [0.0 * q for _ in base[1:]]
     for k in range(1, len(base)):
-        x = jet.scale(qa[:k + 1], 2.0)
-        x[0] = arg
-        r = jet.compose(_sin_derivatives(arg, k + 1), x)[k]
+        r = jet.compose(sd[:k + 1], jet.scale(qa[:k + 1], 2.0))[k]
         qa[k] = (base[k] + n * A * r) / denom
-    cos = jet.compose(_sin_derivatives(arg + 0.5 * np.pi, len(qa)), jet.scale(qa, 2.0))
+    cos = jet.compose(sd[1:], jet.scale(qa, 2.0))
     de = jet.sub(jet.const(1.0 / n + 0.0 * arg, len(qa) - 1), jet.scale(cos, 2.0 * A))
     return qa, de
 
