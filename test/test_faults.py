@@ -455,6 +455,39 @@ def test_a_fault_after_the_plan_is_reported_apart_and_fails_neither_run_nor_reco
         rclpy.try_shutdown()
 
 
+def test_a_node_whose_shutdown_hangs_is_killed_and_named_without_failing_a_good_run():
+    """A child still alive when the stop's wait runs out is killed and named (its shutdown hung,
+    as rcl's destroy_node now and then does under load); the run's verdict stays the data's. A
+    child that died on its own with -9 still fails the run."""
+    import io
+    import sys
+
+    from fivebar_bringup.cli import status
+    from fivebar_bringup.cli.supervise import stop_all
+
+    ends = [sys.executable, "-c", "import time; time.sleep(30)"]
+    hangs = [sys.executable, "-c", "import signal, sys, time; "
+             "signal.signal(signal.SIGTERM, signal.SIG_IGN); print(flush=True); time.sleep(30)"]
+    procs = [(n, subprocess.Popen(c, stdout=subprocess.PIPE))
+             for n, c in (("planner_node", ends), ("dynamics_node", hangs))]
+    procs[1][1].stdout.readline()                       # its handler is in place
+    t0 = time.monotonic()
+    assert stop_all(procs, timeout=1.0) == ["dynamics_node"]
+    assert 1.0 <= time.monotonic() - t0 < 5.0
+    codes = {n: p.returncode for n, p in procs}
+    assert codes == {"planner_node": -signal.SIGTERM, "dynamics_node": -signal.SIGKILL}
+    good = {"reached_goal": True, "exit_codes": codes}
+    log = io.StringIO()
+    assert status.run_status(0, {**good, "killed_at_stop": ["dynamics_node"]}, "fivebar run",
+                             log) == 0
+    assert "dynamics_node had not ended when the run's stop timed out and was killed" \
+        in log.getvalue()
+    log = io.StringIO()
+    assert status.run_status(0, {**good, "killed_at_stop": []}, "fivebar run", log) \
+        == status.FAILED
+    assert "node(s) ended with a status: {'dynamics_node': -9}" in log.getvalue()
+
+
 def test_restarted_nodes_recover_in_lockstep():
     """Three nodes started by hand, lockstep, a 20 s plan. The dynamics node killed (SIGKILL)
     before the crossing and started again, then the planner: the drives wait, then go on. The sim

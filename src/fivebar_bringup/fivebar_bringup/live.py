@@ -36,6 +36,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
 from fivebar_common import cdr
+from fivebar_common.ros_node import release
 from fivebar_common.ros_interface import (PASSIVE_OBSERVERS, PROGRESS_TOPIC, SAMPLED_STATES_TOPIC,
                                           stamp_to_ns)
 from fivebar_dynamics.plan_document import parse_document
@@ -348,7 +349,7 @@ class ViewThread:
             while not self.stop.is_set() and rclpy.ok():
                 ex.spin_until_future_complete(Future(), timeout_sec=0.1)
         finally:
-            ex.remove_node(self.view)
+            release(ex)
 
     def close(self):
         """Stop the thread, then the server and the page, then the node."""

@@ -10,6 +10,8 @@ import time
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from fivebar_common.ros_node import release
+
 
 def message_class(type_name: str):
     """'pkg/msg/Type' -> the Python message class."""
@@ -147,7 +149,7 @@ def run(args) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
-        ex.remove_node(node)
+        release(ex)
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -321,6 +321,20 @@ def _on_signal(signum, frame):
             f.set_result(signum)
 
 
+# how long release() waits for a spin in another thread to return
+RELEASE_WAIT_S = 1.0
+
+
+def release(ex) -> None:
+    """Shut the EventsExecutor down: its nodes' entities leave it now, before the nodes go.
+
+    remove_node() alone defers that to the executor's next spin, and until then it holds every
+    subscription, timer and service of the node as in use: destroy_node() cannot destroy them,
+    and their rcl objects go only when the executor's destructor runs, whenever that is.
+    """
+    ex.shutdown(timeout_sec=RELEASE_WAIT_S)
+
+
 def spin(nodes, should_stop=None):
     """Spin an EventsExecutor with a finite timeout until SIGINT/SIGTERM, shutdown or
     should_stop().
@@ -365,8 +379,7 @@ def spin(nodes, should_stop=None):
                 except (KeyboardInterrupt, ExternalShutdownException):
                     pass
         _WAKE.remove(stop)
-        for n in nodes:
-            ex.remove_node(n)
+        release(ex)
 
 
 def main_for(factories, args=None, should_stop=None) -> int:

@@ -47,8 +47,13 @@ STOPPED = (0, -signal.SIGINT, -signal.SIGTERM)
 
 def run_status(code, summary, who, log):
     """The exit status of a run from its summary (README: exit status), printed when not 0."""
+    hung = [n for n in summary.get("killed_at_stop", ()) if n != "recorder"]
+    for n in hung:
+        print(f"{who}: {n} had not ended when the run's stop timed out and was killed: its "
+              f"shutdown hung (the traceback above says where); the run's figures stand",
+              file=log)
     bad = {n: rc for n, rc in summary.get("exit_codes", {}).items()
-           if rc not in STOPPED and n != "recorder"}
+           if rc not in STOPPED and n != "recorder" and n not in hung}
     if bad:
         print(f"{who}: node(s) ended with a status: {bad}", file=log)
         code = code or FAILED

@@ -20,6 +20,8 @@ from .status import STOPPED, cross_talk, run_status
 PREFLIGHT_S = 3.0           # first discovery takes 1-3 s
 # beyond --timeout: a run or watch still alive then is hung (traceback, status 1)
 TEARDOWN_S = 300.0
+# how long the children have to end after the run's SIGTERM before they are killed
+STOP_WAIT_S = 10.0
 
 
 class Interrupts:
@@ -114,6 +116,7 @@ class RunSupervisor:
         # the run's observer, its executor and its live view (run())
         self.mon = self.ex = self.view = None
         self.activation = None          # the drives' transitions, when the run starts them
+        self.killed = []                # children still alive STOP_WAIT_S after the stop
 
     def _say(self, text):
         print(f"{self.WHO}: {text}", file=self.log)
@@ -212,7 +215,7 @@ class RunSupervisor:
             if self.view is not None:       # the observer goes first: no reader of the nodes'
                 self.view.close()           # topics is left in the view while they stop
                 self.view = None
-            stop_all(self.procs, spin=lambda: self.ex.spin_once(timeout_sec=0.02))
+            self.killed = stop_all(self.procs, spin=lambda: self.ex.spin_once(timeout_sec=0.02))
             segments.finish()
         return code
 
@@ -300,7 +303,8 @@ class RunSupervisor:
         summary.update(wall_time=self.wall, sim_time=summary.get("t_last", 0.0),
                        real_time_factor=float(rtf) if rtf not in (None, "nan") else None,
                        mode=sim.get("mode", args.mode), composed=args.composed,
-                       domain_id=self.domain, exit_codes={n: p.returncode for n, p in self.procs})
+                       domain_id=self.domain, exit_codes={n: p.returncode for n, p in self.procs},
+                       killed_at_stop=self.killed)
         summary["cross_talk"] = cross_talk(self.mon, summary)
         if self.recorder_behind and self.recorder_failed is None:
             cov = summary.get("coverage") or {}
@@ -416,23 +420,27 @@ def live_view(args, ns):
 def close_observer(ex, mon, view=None):
     """Take the run's observer (and its live view) down with its rclpy context."""
     import rclpy
+
+    from fivebar_common.ros_node import release
     if view is not None:
         view.close()
-    ex.remove_node(mon)
+    release(ex)
     mon.destroy_node()
     rclpy.try_shutdown()
 
 
-def stop_all(procs, timeout=10.0, spin=None):
+def stop_all(procs, timeout=STOP_WAIT_S, spin=None) -> list:
     """SIGTERM every child: once rclpy is up, a node takes it as SIGINT (a clean shutdown: the
     nodes publish their last diagnostics, which spin() takes in the meantime); a child still
-    importing ends at once, without a KeyboardInterrupt traceback. Then SIGKILL if they hang."""
+    importing ends at once, without a KeyboardInterrupt traceback. Then SIGKILL if they hang:
+    the names of those killed."""
     for _, p in procs[::-1]:
         if p.poll() is None:
             p.send_signal(signal.SIGTERM)
     deadline = time.monotonic() + timeout
     while any(p.poll() is None for _, p in procs) and time.monotonic() < deadline:
         spin() if spin is not None else time.sleep(0.02)
+    killed = [n for n, p in procs if p.poll() is None]
     for _, p in procs:
         if p.poll() is None:
             p.kill()
@@ -442,3 +450,4 @@ def stop_all(procs, timeout=10.0, spin=None):
         end = time.monotonic() + 0.2
         while time.monotonic() < end:
             spin()
+    return killed
