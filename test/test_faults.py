@@ -292,6 +292,26 @@ def test_a_run_picks_a_free_domain():
         p.stop()
 
 
+def test_the_preflight_is_skipped_only_when_nobody_can_be_discovered():
+    """A domain whose RTPS ports no socket of this host holds, with discovery kept on this host,
+    has nobody to look for (no 3 s preflight); a bound port of its range, a wider discovery
+    range or static peers each mean someone may be there."""
+    import socket
+
+    from fivebar_bringup.cli.domains import DOMAINS, domain_in_use, nobody_to_discover
+    d = next(d for d in DOMAINS[::-1] if not domain_in_use(d))
+    local = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    assert nobody_to_discover(local, d)
+    assert nobody_to_discover({"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}, d)
+    for wider in ({}, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"},
+                  {**local, "ROS_STATIC_PEERS": "192.168.7.2"}):
+        assert not nobody_to_discover(wider, d), wider
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 7400 + 250 * d + 11))       # a participant's unicast port there
+        assert not nobody_to_discover(local, d)
+    assert nobody_to_discover(local, d)
+
+
 def _child(parent, name):
     out = subprocess.run(["pgrep", "-P", str(parent.pid), "-f", name], capture_output=True,
                          text=True).stdout.split()

@@ -42,6 +42,14 @@ def domain_in_use(domain: int) -> bool:
     return False
 
 
+def nobody_to_discover(env, domain: int) -> bool:
+    """No participant the run could discover is in the domain: discovery stays on this host
+    (ROS_AUTOMATIC_DISCOVERY_RANGE LOCALHOST or OFF, no ROS_STATIC_PEERS) and no participant of
+    this host is in it. Checked before the run's own participant exists."""
+    local = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() in ("LOCALHOST", "OFF")
+    return local and not env.get("ROS_STATIC_PEERS", "").strip() and not domain_in_use(domain)
+
+
 def default_domain():
     """A domain in 100..232 that no participant on this host uses (first free one from a
     pid-dependent start); UsageError when all are taken."""

@@ -12,6 +12,7 @@ from fivebar_common.process import die_with_parent
 
 from . import status
 from .common import UsageError
+from .domains import nobody_to_discover
 from .report import report
 from .status import STOPPED, cross_talk, run_status
 
@@ -174,6 +175,7 @@ class RunSupervisor:
             self._say(f"removed {len(stale)} shared-memory file(s) left by an earlier run")
         segments = shm.RunSegments()
         ns = self.ns
+        look = self.args.domain_id is not None and not nobody_to_discover(self.env, self.domain)
         remap = ["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []
         rclpy.init(args=["fivebar_run"] + remap, signal_handler_options=SignalHandlerOptions.NO)
         self.mon = mon_mod.Monitor(namespace=f"/{ns}" if ns else "", digest=self.args.digest,
@@ -186,7 +188,7 @@ class RunSupervisor:
         code = 0
         try:
             self.view = live_view(self.args, ns)
-            if self.args.domain_id is not None:
+            if look:
                 found = self._suite_already_there()
                 if found:
                     self.preflight = found
@@ -231,7 +233,8 @@ class RunSupervisor:
         --domain-id may hold one: lingering `ros2 run` nodes whose latched 'finished' status
         would end this run at once): a planner's status, a feedforward's windows, a sim's states
         (those unless --external-drives). A foreign publisher of plans, setpoints, commands or
-        ticks alone is met during the run (cross-talk, 4), as the suite must ride through it."""
+        ticks alone is met during the run (cross-talk, 4), as the suite must ride through it.
+        Not looked for when nobody_to_discover(): then nothing is there to be seen."""
         topics = ["fivebar/planner_status", "fivebar/feedforward"]
         if not self.args.external_drives:
             topics += ["joint_states", "fivebar/end_effector"]
