@@ -38,7 +38,8 @@ def env(domain):
     e.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
              RMW_FASTRTPS_PUBLICATION_MODE="SYNCHRONOUS", RCUTILS_COLORIZED_OUTPUT="0")
     e["AMENT_PREFIX_PATH"] = sys.prefix
-    return e
+    from fivebar_bringup.cli.domains import with_discovery_profile
+    return with_discovery_profile(e)
 
 
 def fivebar_cmd(*args):

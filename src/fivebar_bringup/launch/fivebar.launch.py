@@ -8,6 +8,9 @@ files in order, the recorder when record is given, and `fivebar watch`, which en
 when the plan is done (or the drives fail), with the run's summary and its exit status; with
 foxglove:=PORT, watch serves the robot live to Foxglove on that port and its page on the next.
 
+Every process gets config/fastdds_discovery.xml as its Fast DDS profile (quicker discovery),
+unless FASTRTPS_DEFAULT_PROFILES_FILE or FASTDDS_DEFAULT_PROFILES_FILE names one.
+
 The drives are a managed (lifecycle) node: the launch starts them with autostart false and
 drives their transitions itself, configure once the node is up, activate once it is inactive.
 
@@ -22,7 +25,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import (DeclareLaunchArgument, EmitEvent, ExecuteProcess, LogInfo,
-                            OpaqueFunction, RegisterEventHandler)
+                            OpaqueFunction, RegisterEventHandler, SetEnvironmentVariable)
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown, matches_action
 from launch.substitutions import LaunchConfiguration
@@ -128,7 +131,10 @@ def _actions(context):
         rate = _checked("rate", rate, sim["rate"])
         for n in overrides:
             overrides[n]["rate"] = rate
+    from fivebar_bringup.cli.domains import DISCOVERY_PROFILE, PROFILE_VARS
     out = []
+    if not any(os.environ.get(v) for v in PROFILE_VARS):        # a profile of the user's wins
+        out.append(SetEnvironmentVariable(PROFILE_VARS[0], os.path.join(cfg, DISCOVERY_PROFILE)))
     for package, executable, _ in bringup.NODES:
         if executable == "joint_sim_node":
             overrides[executable]["autostart"] = False

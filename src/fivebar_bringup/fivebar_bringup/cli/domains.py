@@ -8,8 +8,21 @@ import sys
 from .common import UsageError
 
 
+# the variables that name a Fast DDS XML profile file (Fast DDS 2, 3)
+PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+DISCOVERY_PROFILE = "fastdds_discovery.xml"
+
+
+def with_discovery_profile(env: dict) -> dict:
+    """env with config/fastdds_discovery.xml as its Fast DDS profile, unless it names one."""
+    if not any(env.get(v) for v in PROFILE_VARS):
+        from .run_options import config_dir
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.path.join(config_dir(), DISCOVERY_PROFILE)
+    return env
+
+
 def ros_env(domain_id):
-    env = dict(os.environ)
+    env = with_discovery_profile(dict(os.environ))
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     prefix = sys.prefix

@@ -8,7 +8,7 @@ import sys
 
 from ..bringup import NODES, recorder_command
 from .common import UsageError, add_plan_args, keep_stdout_for_json, spec_from_args
-from .domains import default_domain, ros_env
+from .domains import PROFILE_VARS, default_domain, ros_env, with_discovery_profile
 from .report import report
 from .run_options import (LIVE, NAME, RUN_SETTINGS, add_live_options, add_setting_option,
                           add_supervision_options, check_run_args, check_supervision, config_dir,
@@ -112,7 +112,8 @@ def _run(args, interrupted):
         raise UsageError(f"--domain-id {domain} is invalid: must be 0..232")
     env = ros_env(domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                           "AMENT_PREFIX_PATH", "RMW_FASTRTPS_PUBLICATION_MODE")})
+                                           "AMENT_PREFIX_PATH", "RMW_FASTRTPS_PUBLICATION_MODE",
+                                           *PROFILE_VARS) if k in env})
     tmp = tempfile.TemporaryDirectory(prefix="fivebar_run_")
     overrides_file = os.path.join(tmp.name, "command_line.yaml")
     write_overrides(overrides_file, overrides(args, spec, given_plan))
@@ -151,6 +152,7 @@ def _watch(args, interrupted):
         raise UsageError(f"--namespace {args.namespace!r} is invalid")
     watchdog(args.timeout)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    with_discovery_profile(os.environ)
     if args.json:
         keep_stdout_for_json()
     remap = ["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []
