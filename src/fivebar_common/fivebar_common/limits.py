@@ -11,6 +11,9 @@ PERIOD_MAX = 1.0               # s: the longest control period
 SUBSTEPS_MAX = 1000            # RK4 substeps per period
 MAX_PERIODS = 10_000_000       # periods one plan, simulation or command table may allocate
 HOLDS = ("zoh", "foh")         # zoh: the period's mean torque held; foh: a ramp to its end torque
+# when the drives' PD acts: at every integrator stage (a servo much faster than the period), or
+# once per period on the sampled state
+SERVO_UPDATES = ("stage", "period")
 
 
 def check_period_grid(period, duration, what="period"):

@@ -29,8 +29,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
-from scipy.optimize import brentq
 
 from . import harmonic_drive as hd
 
@@ -122,6 +120,7 @@ def branches(drive, k: float, i: int, W_of_t, T: float, z0: float = 0.0,
     if nz.size == 0:
         return Branches(np.array(t0), np.ones(1), np.array(e_r), np.array(z_r), T_h, sigma,
                         curve)
+    from scipy.optimize import brentq     # here: a linear drive's nodes never import it
     s.append(-sg[nz[0]])
     for a, b in zip(nz[:-1], nz[1:]):
         if sg[a] == sg[b]:
@@ -139,6 +138,14 @@ def branches(drive, k: float, i: int, W_of_t, T: float, z0: float = 0.0,
                     T_h, sigma, curve)
 
 
+def import_solvers() -> None:
+    """Import what a correction is built with (scipy's root finder and Gaussian filter, imported
+    where used so that a linear drive's commands and nodes never pay their 0.7 s): a node whose
+    drive has a history calls it at start-up, and its first plan does not pay it."""
+    import scipy.ndimage  # noqa: F401
+    import scipy.optimize  # noqa: F401
+
+
 class HysteresisCorrection:
     """The smoothed deflection correction d(t) of both joints along one plan (module doc):
     jets(t, order) gives, per joint, [d, d', ...] (rad, rad/s, ...) at plan times t, or None
@@ -147,6 +154,7 @@ class HysteresisCorrection:
     goal, the next plan's z0."""
 
     def __init__(self, p, traj, drive, W_of_t, z0=(0.0, 0.0)):
+        from scipy.ndimage import gaussian_filter1d     # as brentq in branches()
         dm = drive.model_part()
         base = dm.invertible_part()
         self.step = step = dm.hysteresis_smoothing / STEPS

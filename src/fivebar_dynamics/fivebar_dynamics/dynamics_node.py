@@ -30,7 +30,8 @@ from fivebar_common.ros_interface import (COMMAND_JOINTS, FORWARD_TOPICS, FRAME,
 from fivebar_common.ros_node import (QOS_CLOCK, QOS_LATCHED_READER, QOS_STREAM, Params, Rejects,
                                      Sources, guarded, main_for, sweep_of)
 
-from .feedforward import KAPPA_WINDOW, command_table, feedforward_jets
+from .drive_history import import_solvers
+from .feedforward import KAPPA_WINDOW, command_table, feedforward_jets, has_history
 from .kinematics import KinematicsError
 from .params import ParameterError
 from .plan_document import parse_document, trajectory_from_document
@@ -55,6 +56,8 @@ class DynamicsNode(Node):
         self.rate, self.hold, self.model = c["rate"], c["hold"], c["model"]
         if self.model == "flexible" and self.p.rigid:
             raise ParameterError("parameter 'model' = 'flexible' needs a finite robot.k")
+        if self.model == "flexible" and has_history(self.drive_params):
+            import_solvers()
         self.require_plan = c["require_plan"]
         self.diag_period_ns = sec_to_ns(c["diagnostics_period"])
         self.publish_ff = c["publish_feedforward"]

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from .kinematics import base_points
+from .lazy_jit import jit_on_first_call
 from .params import RobotParams
 
 if TYPE_CHECKING:
@@ -124,12 +125,8 @@ def _dahl_mean(e, u, lam, z):
     return z
 
 
-try:
-    from numba import njit
-    _dahl_steps = njit(cache=True)(_dahl_steps)
-    _dahl_mean = njit(cache=True)(_dahl_mean)
-except ImportError:  # pragma: no cover - numba is in the requirements
-    pass
+_dahl_steps = jit_on_first_call(_dahl_steps)
+_dahl_mean = jit_on_first_call(_dahl_mean)
 
 
 def dahl_state(e, width: float, slope_ratio: float) -> np.ndarray:

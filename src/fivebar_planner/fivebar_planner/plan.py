@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from fivebar_dynamics.dynamics import wrench_jets
 from fivebar_dynamics.kinematics import KinematicsError, leg_jets, type2_measure
@@ -161,7 +160,8 @@ def find_crossings(p: RobotParams, path, s_lo: float = 0.0, s_hi: float = 1.0):
     def f(si):
         return type2_measure(p, *path.point(si))
 
-    roots = []
+    from scipy.optimize import brentq     # here: scipy.optimize's import is 0.3-0.6 s of CPU
+    roots = []                            # that every `fivebar` command would pay
     for i in np.flatnonzero(np.sign(k2[:-1]) * np.sign(k2[1:]) <= 0):
         if k2[i] == 0.0 and i > 0 and roots and abs(roots[-1] - s[i]) < 1e-15:
             continue
@@ -285,6 +285,7 @@ def _per_crossing(name, given, roots, default):
 
 
 def _first_time(law: PolyLaw, s_star):
+    from scipy.optimize import brentq
     t = np.linspace(0.0, law.T, SAMPLES)
     v = law(t) - s_star
     i = int(np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) <= 0)[0])

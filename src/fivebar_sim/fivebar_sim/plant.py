@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from fivebar_common.limits import HOLDS
+from fivebar_common.limits import HOLDS, SERVO_UPDATES
 from fivebar_dynamics.harmonic_drive import (DriveParams, check_kinematic_error,
                                              kinematic_error_steps)
 from fivebar_dynamics.kinematics import assembly_mode, dk, ik
@@ -29,9 +29,6 @@ def _unloaded(n: float, q: float, A: float, phase: float) -> float:
 
 class PlantError(RuntimeError):
     """The integration cannot go on (type 1 singularity, out of reach): time and state given."""
-
-
-SERVO_UPDATES = ("stage", "period")
 
 
 def _check_positive(name, v, unit):

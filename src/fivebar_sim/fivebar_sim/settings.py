@@ -2,10 +2,9 @@
 descriptors, the validation, `fivebar run`'s options and docs/parameters.md come from it."""
 from __future__ import annotations
 
-from fivebar_common.limits import HOLDS, RATE_MAX
+from fivebar_common.limits import HOLDS, RATE_MAX, SERVO_UPDATES
 from fivebar_common.settings import Setting
 
-from .plant import SERVO_UPDATES
 from .sensors import COUNTS_MAX, NOISE_MAX
 
 
