@@ -160,8 +160,9 @@ def find_crossings(p: RobotParams, path, s_lo: float = 0.0, s_hi: float = 1.0):
     def f(si):
         return type2_measure(p, *path.point(si))
 
-    from scipy.optimize import brentq     # here: scipy.optimize's import is 0.3-0.6 s of CPU
-    roots = []                            # that every `fivebar` command would pay
+    # imported here: scipy.optimize costs 0.3-0.6 s of CPU that every `fivebar` command would pay
+    from scipy.optimize import brentq
+    roots = []
     for i in np.flatnonzero(np.sign(k2[:-1]) * np.sign(k2[1:]) <= 0):
         if k2[i] == 0.0 and i > 0 and roots and abs(roots[-1] - s[i]) < 1e-15:
             continue
