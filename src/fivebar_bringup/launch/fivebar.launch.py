@@ -131,10 +131,9 @@ def _actions(context):
         rate = _checked("rate", rate, sim["rate"])
         for n in overrides:
             overrides[n]["rate"] = rate
-    from fivebar_bringup.cli.domains import DISCOVERY_PROFILE, PROFILE_VARS
-    out = []
-    if not any(os.environ.get(v) for v in PROFILE_VARS):        # a profile of the user's wins
-        out.append(SetEnvironmentVariable(PROFILE_VARS[0], os.path.join(cfg, DISCOVERY_PROFILE)))
+    from fivebar_bringup.cli.domains import missing_profile
+    profile = missing_profile(os.environ)
+    out = [SetEnvironmentVariable(*profile)] if profile else []
     for package, executable, _ in bringup.NODES:
         if executable == "joint_sim_node":
             overrides[executable]["autostart"] = False

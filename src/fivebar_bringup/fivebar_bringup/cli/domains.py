@@ -13,11 +13,20 @@ PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE
 DISCOVERY_PROFILE = "fastdds_discovery.xml"
 
 
-def with_discovery_profile(env: dict) -> dict:
+def missing_profile(env) -> tuple | None:
+    """(variable, path of config/fastdds_discovery.xml) to set when env names no Fast DDS
+    profile of its own, else None (a profile of the user's wins)."""
+    if any(env.get(v) for v in PROFILE_VARS):
+        return None
+    from .run_options import config_dir
+    return PROFILE_VARS[0], os.path.join(config_dir(), DISCOVERY_PROFILE)
+
+
+def with_discovery_profile(env):
     """env with config/fastdds_discovery.xml as its Fast DDS profile, unless it names one."""
-    if not any(env.get(v) for v in PROFILE_VARS):
-        from .run_options import config_dir
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.path.join(config_dir(), DISCOVERY_PROFILE)
+    missing = missing_profile(env)
+    if missing:
+        env[missing[0]] = missing[1]
     return env
 
 
