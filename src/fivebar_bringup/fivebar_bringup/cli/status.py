@@ -50,8 +50,8 @@ def run_status(code, summary, who, log):
     hung = [n for n in summary.get("killed_at_stop", ()) if n != "recorder"]
     for n in hung:
         print(f"{who}: {n} had not ended when the run's stop timed out and was killed: its "
-              f"shutdown hung (the traceback above says where); the run's figures stand",
-              file=log)
+              f"shutdown hung (its traceback above, if it printed one at 6 s, says where); "
+              f"the run's figures stand", file=log)
     bad = {n: rc for n, rc in summary.get("exit_codes", {}).items()
            if rc not in STOPPED and n != "recorder" and n not in hung}
     if bad:
