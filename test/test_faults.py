@@ -808,10 +808,12 @@ def test_an_early_stop_leaves_no_traceback():
     exit 130, no KeyboardInterrupt traceback from any child; SIGINT right after its first line
     when it was started with SIGINT ignored (a background job): 130, nothing started (before:
     lost until rclpy was up, and the run went on to exit 0); and SIGINT while the command itself
-    is still loading: 130, quietly."""
+    is still loading its modules or building its parser (0.15 and 0.3 s: both fell in the
+    parser's lazy imports once, and gave a traceback and -2): 130, quietly."""
     d = domain_id()
     for after, wait, disposition in (("ROS_DOMAIN_ID=", 1.0, _sigint_as_in_a_terminal),
                                      ("ROS_DOMAIN_ID=", 0.0, _sigint_ignored),
+                                     (None, 0.15, _sigint_as_in_a_terminal),
                                      (None, 0.3, _sigint_as_in_a_terminal)):
         log = open(os.devnull, "w")
         p = subprocess.Popen([os.path.join(BIN, "fivebar"), "run", "--case", "D"], stdout=log,

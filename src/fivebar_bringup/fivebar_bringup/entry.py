@@ -1,5 +1,5 @@
 """The `fivebar` console script: a Ctrl-C (or SIGTERM) while the command is still loading its
-modules ends it quietly with 130 (143), as it would once running.
+modules and parsing its options ends it quietly with 130 (143), as it would once running.
 
 While the modules load, both signals are only noted: raised as an exception inside an import,
 KeyboardInterrupt can be turned into another error by the module being imported (measured:
@@ -13,9 +13,12 @@ def main():
     got = []
     old = {s: signal.signal(s, lambda signum, frame: got.append(signum))
            for s in (signal.SIGINT, signal.SIGTERM)}
-    from .cli import main as cli_main
-    for s, h in old.items():
-        signal.signal(s, h)
+    try:
+        from .cli import prepare
+        job = prepare()     # the parser's options import what they need (lazily)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
     if got:                 # noted before the old handlers were back
         sys.exit(128 + got[0])
-    sys.exit(cli_main())
+    sys.exit(job())

@@ -42,11 +42,10 @@ from fivebar_common.ros_interface import (PASSIVE_OBSERVERS, PROGRESS_TOPIC, SAM
 from fivebar_dynamics.plan_document import parse_document
 
 from . import mcap_io
-from .live_series import LIVE_TOPIC, SCHEMA, LiveSeries, drives_of
+from .live_series import DEFAULT_PORT, LIVE_TOPIC, SCHEMA, LiveSeries, drives_of
 from .recorder import offered, reader_qos, robot_topic
 from .topic_tools import message_class
 
-DEFAULT_PORT = 8765
 # the suite's own topics (type, latched), advertised from the start: a client sees them at once,
 # and the SDK's server answers a subscription to a channel advertised while the client is
 # connected with "Unknown channel ID" at times (2 of 5 runs here); others are discovered

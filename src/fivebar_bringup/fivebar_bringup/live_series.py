@@ -20,6 +20,7 @@ from fivebar_dynamics.kinematics import (KinematicsError, chain_c, continuing_mo
 from fivebar_dynamics.plan_document import robot_from_document, trajectory_from_document
 
 LIVE_TOPIC = "fivebar/live"        # a channel of the live view only, not a ROS topic
+DEFAULT_PORT = 8765                # the live view's WebSocket port (Foxglove's own default)
 # the JSON schema of one sample: Foxglove's panels offer its fields by name
 SCHEMA = {
     "type": "object",

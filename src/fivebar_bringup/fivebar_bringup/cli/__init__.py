@@ -52,12 +52,19 @@ def build_parser():
     return ap
 
 
-def main(argv=None):
+def prepare(argv=None):
+    """The command that argv names, parsed and ready to run (a callable giving the exit status).
+    Everything that loads before the command starts happens here, so that entry.main can hold
+    Ctrl-C over it (argparse's own exits, --help and usage errors, are SystemExit)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["record"]:          # every option belongs to the recorder node
-        return records.record(argv[1:])
-    ap = build_parser()
-    args = ap.parse_args(argv)
+        return lambda: records.record(argv[1:])
+    args = build_parser().parse_args(argv)
+    return lambda: run(args)
+
+
+def run(args):
+    """Run a parsed command; the error kinds that a user causes become a line and a status."""
     try:
         code = args.func(args) or status.OK
         sys.stdout.flush()
@@ -76,6 +83,10 @@ def main(argv=None):
                 else status.USAGE)
     except KeyboardInterrupt:
         return status.INTERRUPTED
+
+
+def main(argv=None):
+    return prepare(argv)()
 
 
 if __name__ == "__main__":

@@ -127,7 +127,7 @@ NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 def add_live_options(ap):
     """The LIVE options of `fivebar watch`, with the table's defaults."""
-    from ..live import DEFAULT_PORT
+    from ..live_series import DEFAULT_PORT
     for s in LIVE:
         add_setting_option(ap, s, **({"nargs": "?", "const": DEFAULT_PORT, "metavar": "PORT"}
                                      if s.name == "foxglove" else {}))
