@@ -2,6 +2,7 @@
 own signals, an excitation that starts and ends at rest within its margins, the encoders'
 quantisation, and a motion that cannot identify the links saying which parameters."""
 import dataclasses
+import functools
 import json
 import math
 from pathlib import Path
@@ -19,6 +20,16 @@ from fivebar_planner import excitation as exm
 C0 = (0.1, 0.345)
 READS = 64
 HERE = Path(__file__).parent
+
+
+@functools.lru_cache(maxsize=1)
+def designed_excitation():
+    """The design of today for case D's start (300 evaluations, seeded: the same every time),
+    made once for the tests that identify a study plant from it (30-50 s each time)."""
+    from fivebar_planner.plan import build_plan, case_spec
+    p = RobotParams()
+    return exm.design(p, DriveParams.catalog(), build_plan(case_spec("D"), p).spec.start,
+                      evaluations=300)[0]
 
 
 @pytest.fixture(scope="module")
@@ -334,14 +345,12 @@ def test_a_study_plant_with_every_drive_effect_is_identified():
     Now the kinematic error is found, the masses come back within 8 % (measured 1.7-6.3 %,
     with the plant at rest with its springs unloaded; 1.3-4.3 % when it started preloaded by
     the kinematic error) and within 3 standard errors, I_a within 1e-4."""
-    from fivebar_planner.plan import build_plan, case_spec
     from fivebar_sim import robustness as rb
     from fivebar_sim.identification import run_excitation
     from fivebar_sim.sensors import Sensors
     from fivebar_sim.simulate import GAINS
     p, dr = RobotParams(), DriveParams.catalog()
-    start = build_plan(case_spec("D"), p).spec.start
-    ex, _ = exm.design(p, dr, start, evaluations=300)
+    ex = designed_excitation()
     names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, 4, 1)
     p_true, d_true = rb.plant_of(p, dr, names, rows[0])
     rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors.bench(0))
@@ -439,14 +448,13 @@ def test_the_study_plants_the_fit_once_lost_are_identified(samples, plant, excit
     2.2-2.7 rad off, and 77 of the 1000 were refused. Weighted by the link torque, both phases
     scanned together, the masses come back within 3 standard errors and the kinematic error's
     phase within 0.01 rad. The others run on the design of today (excitation None)."""
-    from fivebar_planner.plan import build_plan, case_spec
     from fivebar_sim import robustness as rb
     from fivebar_sim.identification import run_excitation
     from fivebar_sim.sensors import Sensors
     from fivebar_sim.simulate import GAINS
     p, dr = RobotParams(), DriveParams.catalog()
     if excitation is None:
-        ex, _ = exm.design(p, dr, build_plan(case_spec("D"), p).spec.start, evaluations=300)
+        ex = designed_excitation()
     else:
         ex = exm.Excitation.from_dict(json.loads((HERE / excitation).read_text()))
     names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, samples, 1)
