@@ -104,6 +104,7 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
     ob = Observer(d)
     try:
         assert ob.until(lambda: ob.t is not None and ob.t > 2.0, 90)
+        asked_off = ob.t
         out = lifecycle(d, "set", "deactivate")
         assert "Transitioning successful" in out, out
         assert ob.until(lambda: ob.diag.get("state") == "inactive")
@@ -112,6 +113,7 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
         t_off = float(ob.diag["sim_time"])
         assert t_off < 15.0, "deactivated before the motion's end"
         assert ob.until(lambda: ob.t is not None and ob.t > 17.0, 60)
+        asked_on = ob.t
         out = lifecycle(d, "set", "activate")
         assert "Transitioning successful" in out, out
         assert ob.until(lambda: ob.diag.get("state") == "running")
@@ -130,12 +132,15 @@ def test_deactivate_mid_motion_brakes_and_activate_resumes_holding(tmp_path):
     # second or so: a realtime run does not wait for it) until after the activation
     assert s[0, 0] < t_off - 0.1 and s[-1, 0] > t_on + 0.9, (s[0, 0], s[-1, 0])
     assert np.all(np.abs(np.diff(s[:, 0]) - 1e-3) < 1e-9), "every state"
-    # the transitions as the states show them: the servo loop applies each within a period or
-    # two, the node's diagnostics report them at the last state it has published
+    # the transitions as the states show them: the servo loop applies each at its next period,
+    # after the last clock the observer had seen when it asked. The diagnostics that first say
+    # so carry the last state the node had published: up to a diagnostics period (0.1 s) after
+    # the transition, or before it by the states the node had still to drain from the loop
     locked = np.all(s[:, 1:5] == 0.0, axis=1)
-    i0 = int(np.flatnonzero(locked & (s[:, 0] >= t_off - 0.05))[0])
+    i0 = int(np.flatnonzero(locked & (s[:, 0] > 1.0))[0])   # 15 s of motion from t = 0
     i1 = i0 + int(np.flatnonzero(~locked[i0:])[0])
-    assert abs(s[i0, 0] - t_off) < 0.05 and abs(s[i1, 0] - t_on) < 0.05, (s[i0, 0], s[i1, 0])
+    assert asked_off < s[i0, 0] <= t_off + 0.25, (asked_off, s[i0, 0], t_off)
+    assert asked_on < s[i1, 0] <= t_on + 0.25, (asked_on, s[i1, 0], t_on)
     assert s[i1, 0] - s[i0, 0] > 17.0 - t_off          # motors locked, no torque, throughout
     moving_before = s[(s[:, 0] > s[i0, 0] - 0.2) & (s[:, 0] < s[i0, 0])]
     assert np.abs(moving_before[:, 1:3]).max() > 1.0   # it was moving
