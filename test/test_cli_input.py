@@ -104,6 +104,11 @@ CASES = [
     (["robustness", "--identify", "--optimize-law", "-1"],
      "--optimize-law -1 is invalid: must be in [0, 100000] evaluations"),
     (["robustness", "--optimize-law", "50"], "--optimize-law needs --identify"),
+    (["robustness", "--excitation", "{garbage}"], "--excitation needs --identify"),
+    (["robustness", "--identify", "--excitation", "{no_robot}"],
+     "not an excitation file of fivebar plan --excitation --write-plan"),
+    (["robustness", "--identify", "--excitation", "/nonexistent/ex.json"],
+     "--excitation /nonexistent/ex.json: No such file or directory"),
     (["identify", "{exists}", "--band", "30"], "--band 30.0 is invalid: must be a number in "
      "(0, --cutoff = 25] Hz"),
     (["feedforward", "--plot", "/nonexistent/x.png"], "--plot /nonexistent/x.png"),

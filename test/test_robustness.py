@@ -99,16 +99,21 @@ def test_cli_study_json_plots_and_worst_sample(tmp_path):
 
 
 def test_a_study_that_identifies_each_plant_crosses_with_what_it_identified(paper, plans):
-    """`fivebar robustness --identify` on 4 plants: each identified from its excitation read
-    through the bench's encoders; the plan solved with the identified masses meets the true
-    plant's crossing condition better than the nominal plan does (the true plant's relative
-    t_s . W_p, computed here independently, on the nominal plan), and the feedforward alone
-    then crosses as planned on every plant. The identification's figures come with it."""
+    """`fivebar robustness --identify` on 4 plants: each identified from its excitation (a
+    design of condition 36.8, in a file: --excitation) read through the bench's encoders; the plan
+    solved with the identified masses meets the true plant's crossing condition better than the
+    nominal plan does (the true plant's relative t_s . W_p, computed here independently, on the
+    nominal plan), and the feedforward alone then crosses as planned on every plant. The
+    identification's figures come with it, and the excitation's assessment."""
     from fivebar_dynamics.trajectory import condition_residual
-    r = fivebar("robustness", "--identify", "--samples", "4", "--workers", "2", "--chunk", "2",
-                "--json")
+    from fivebar_planner import excitation as exm
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "excitation_c37.json")
+    r = fivebar("robustness", "--identify", "--excitation", path, "--samples", "4",
+                "--workers", "2", "--chunk", "2", "--json")
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads(r.stdout)
+    ex = exm.Excitation.from_dict(json.load(open(path)))
+    assert doc["excitation"] == {"source": path, **exm.assess(paper, CAT, ex)}
     ident = doc["identification"]
     assert ident["samples"] == 4 and ident["identified"] == 4
     names, rows = rb.draw(rb.DEFAULT_SPREAD, CAT, 4, 1)

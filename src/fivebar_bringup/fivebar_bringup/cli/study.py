@@ -62,12 +62,31 @@ def register(sub):
                     "bench encoders, 2^17 / 2^20 counts/rev with one count of noise), then plan "
                     "and feed forward with the identified model; adds the identification's "
                     "errors to the report")
+    ap.add_argument("--excitation", metavar="FILE",
+                    help="with --identify: run this excitation on each plant (a file of fivebar "
+                    "plan --excitation --write-plan: the motion run on the bench) instead of "
+                    "designing one for the plan's start (300 evaluations, 30-50 s)")
     ap.add_argument("--optimize-law", type=int, default=0, metavar="N",
                     help="with --identify: optimise each plant's law for its identified model "
                     "(fivebar plan --minimize peak-torque with the identified drive, from the "
                     "plan's own law, at most N evaluations of about 0.2 s each), as a user plans "
                     "the crossing for the machine (default 0: the plan's law, solved again)")
     ap.set_defaults(func=cmd_robustness, drive_effects="on")
+
+
+def _excitation(path):
+    """The excitation of a file that `fivebar plan --excitation --write-plan` wrote."""
+    import json
+
+    from fivebar_planner import excitation as exm
+    try:
+        with open(path) as f:
+            return exm.Excitation.from_dict(json.load(f))
+    except OSError as e:
+        raise UsageError(f"--excitation {path}: {e.strerror}") from None
+    except ValueError as e:
+        raise UsageError(f"--excitation {path}: not an excitation file of fivebar plan "
+                         f"--excitation --write-plan ({e})") from None
 
 
 def _progress(started):
@@ -110,6 +129,8 @@ def cmd_robustness(args):
                          f"{MAX_LAW_EVALUATIONS}] evaluations")
     if args.optimize_law and not args.identify:
         raise UsageError("--optimize-law needs --identify: it plans for each identified model")
+    if args.excitation and not args.identify:
+        raise UsageError("--excitation needs --identify: it is the motion identified from")
     if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
         raise UsageError(f"--workers {args.workers} is invalid: must be in [1, {MAX_WORKERS}]")
     writable(args.plot, "--plot", directory=True)
@@ -137,9 +158,17 @@ def cmd_robustness(args):
         from fivebar_planner.optimize import planned_law
         from fivebar_planner.plan import build_plan
         try:
-            ex, _ = exm.design(p, drive, plan.spec.start, evaluations=300)
+            if args.excitation:
+                ex = _excitation(args.excitation)
+                assessed = exm.assess(p, drive, ex)
+                if not assessed["ok"]:
+                    raise UsageError(f"--excitation {args.excitation}: the model cannot follow "
+                                     f"it: {assessed['why']}")
+            else:
+                ex, assessed = exm.design(p, drive, plan.spec.start, evaluations=300)
         except exm.ExcitationError as e:
-            raise UsageError(f"--identify: {e}") from None
+            raise UsageError(f"--{'excitation' if args.excitation else 'identify'}: {e}") \
+                from None
         job = rb.IdentifyJob(p=p, drive=drive, controllers=list(args.controller), spread=spread,
                              excitation=ex, spec=plan.spec, plan_for=build_plan,
                              gains={c: rb.GAINS[c] for c in args.controller},
@@ -172,6 +201,7 @@ def cmd_robustness(args):
               "elapsed_s": elapsed, "engine": "dask" if args.dask else "processes"}
     if args.identify:
         report["identification"] = rb.identification_summary(results)
+        report["excitation"] = {"source": args.excitation or "designed", **assessed}
     if args.export_worst:
         c = args.controller[-1]
         worst = int(np.argmax([r[c]["error_max"] for r in results]))
@@ -214,7 +244,10 @@ def _print(r):
         top = ", ".join(f"{x['parameter']} {x['spearman']:+.2f}" for x in v[:4])
         print(f"  {c}: parameters that matter most (Spearman rho with the error): {top}")
     if "identification" in r:
-        i = r["identification"]
+        i, e = r["identification"], r["excitation"]
+        print(f"excitation: {e['source']}, regressor condition number "
+              f"{e['condition_number']:.4g}, least |kappa_2| {e['kappa2_min']:.3f}, peak torque "
+              f"{e['torque_peak']:.3f} N m, peak motor speed {e['speed_peak']:.2f} rad/s")
         print(f"identified: {i['identified']} of {i['samples']} plants; the crossing's "
               "condition (the true plant's relative t_s . W_p on the identified plan) p50 "
               f"{i.get('condition_p50', math.nan):.3g}, p95 "
