@@ -3,8 +3,9 @@
 #   bash scripts/test.sh          every test (CI, README): offline, ros, slow and soak tiers, in
 #                                 two phases: the node-suite tests but `realtime` and `soak` on
 #                                 parallel workers; then the `realtime` tests one at a time, and
-#                                 beside them the offline tests and the soak (no wall clock in
-#                                 their verdicts) in the SCHED_IDLE class, which runs only on what
+#                                 beside them the offline tests, the soak and the `compute` ones
+#                                 (no wall clock in their verdicts) in the SCHED_IDLE class, which
+#                                 runs only on what
 #                                 the realtime ones leave idle; the realtime tests marked `alone`
 #                                 last, once that lane has ended (the two CPUs of a VM may share a
 #                                 core: even an idle-class neighbour slows a 1 kHz Python loop)
@@ -27,17 +28,17 @@ if chrt --idle 0 true 2>/dev/null; then idle=(chrt --idle 0); else idle=(nice -n
 offline_log=$(mktemp)
 trap 'rm -f "$offline_log"' EXIT
 set +e
-"${py[@]}" -n "$workers" --dist loadfile --no-loadscope-reorder -m "ros and not realtime and not soak" test "$@"
+"${py[@]}" -n "$workers" --dist loadfile --no-loadscope-reorder -m "ros and not realtime and not soak and not compute" test "$@"
 rc1=$?
 # the two lanes that run side by side take disjoint test domains (test/rosutil.py)
 FIVEBAR_TEST_DOMAINS=50-99 "${idle[@]}" "${py[@]}" -n 2 --dist loadfile \
-  -m "(not ros or soak) and not realtime" test "$@" >"$offline_log" 2>&1 &
+  -m "(not ros or soak or compute) and not realtime" test "$@" >"$offline_log" 2>&1 &
 offline=$!
 FIVEBAR_TEST_DOMAINS=1-49 "${py[@]}" -m "realtime and not alone" test "$@"
 rc2=$?
 wait $offline
 rc3=$?
-echo "--- the offline tests and the soak (beside the realtime ones, in ${idle[*]}):"
+echo "--- the offline tests, the soak and the compute ones (beside the realtime ones, in ${idle[*]}):"
 cat "$offline_log"
 echo "--- the realtime tests that run alone:"
 "${py[@]}" -m "realtime and alone" test "$@"

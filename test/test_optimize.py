@@ -115,6 +115,7 @@ def test_time_scaled_baseline_is_the_papers_law_scaled():
 
 
 @pytest.mark.ros
+@pytest.mark.compute
 def test_optimised_plan_file_runs_through_the_suite(optimum_file):
     """`fivebar plan --minimize peak-torque --write-plan` then `fivebar run --plan-file`: the
     suite follows the optimised law (lockstep), crosses as planned, tracks within 10 um and its
