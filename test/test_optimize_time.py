@@ -1,6 +1,7 @@
 """The shortest law under a torque limit (fivebar_planner.optimize.minimize_time): the limit
 held on a fine grid, every condition kept, and the plan through the node suite. Apart from
-test_optimize so that the idle lane's two workers can run the two optimisations at once."""
+test_optimize so that two workers can run the two optimisations at once (this one in the first
+phase of scripts/test.sh, test_optimize's in the idle lane: the idle lane is the longer)."""
 import json
 
 import numpy as np
@@ -13,7 +14,6 @@ from test_optimize import P, _fine_peak
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.compute
 def test_minimize_time_under_a_torque_limit(tmp_path):
     """The shortest T under 5 N m: 10 % shorter than the time-scaled paper's law, the limit
     held on a 20 kHz grid, every condition kept; through the suite (lockstep) it crosses as

@@ -115,7 +115,7 @@ def cmd_identify(args):
         _plot(fit, args.plot)
     if failed is None and args.write:
         rp, dp = ident.identified_model(fit)
-        _write(args.write, rp, dp, args.files)
+        write_model(args.write, rp, dp, args.files)
         report["written"] = args.write
     if args.json:
         dump_json(report)
@@ -160,7 +160,9 @@ def _print(rep):
         print(f"written: {rep['written']}")
 
 
-def _write(path, rp, dp, sources):
+def write_model(path, rp, dp, sources):
+    """An identified robot and drive as a ROS 2 parameter file for every node (`/**`): what
+    --robot and --params-file take; sources: what it was identified from (its first line)."""
     import yaml
 
     def plain(v):
