@@ -20,6 +20,7 @@ the identification's coverage and feedforward error.
 
     python bench/bench_identified_crossing.py [--samples N] [--smoothing S] [--out DIR]
                                               [--plan PLAN]   (a plan of step 2 again)
+                                              [--excitation FILE]
 """
 import argparse
 import json
@@ -54,6 +55,8 @@ def main():
     ap.add_argument("--smoothing", type=float, default=SMOOTHING)
     ap.add_argument("--out", default="out/identified_crossing")
     ap.add_argument("--plan", help="a plan file of step 2 for the same model (skips step 2)")
+    ap.add_argument("--excitation", help="the study's excitation (a file of fivebar plan "
+                    "--excitation --write-plan); default: designed for case D's start")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     model, drives = os.path.join(a.out, "model.yaml"), os.path.join(a.out, "drives.yaml")
@@ -74,7 +77,8 @@ def main():
     t_plan = time.perf_counter() - t0
     t1 = time.perf_counter()
     study = fivebar("robustness", "--identify", "--robot", drives, "--plan-file", plan_file,
-                    "--samples", str(a.samples))
+                    "--samples", str(a.samples),
+                    *(("--excitation", a.excitation) if a.excitation else ()))
     t_study = time.perf_counter() - t1
     with open(os.path.join(a.out, "study.json"), "w") as f:
         json.dump(study, f, indent=1)
@@ -87,8 +91,10 @@ def main():
               f"{t_plan:.0f} s: its feedforward peaks at {planned['peak_torque']:.3f} N m (the "
               f"paper's law {planned['baseline']['peak_torque']:.3f}); t_s = "
               f"{planned['crossings'][0]['t_s']:.4f} s ({plan_file})")
+    e = study["excitation"]
     print(f"study: {study['samples']} plants, {study['elapsed_s']:.1f} s ({t_study:.1f} s with "
-          f"the command's start)")
+          f"the command's start); excitation {e['source']}, condition number "
+          f"{e['condition_number']:.4g}")
     head = f"  {'controller':<6} {'crossed+reached':>15} {'err p50':>8} {'p95':>7} {'max mm':>7}"
     print(head + f" {'tau p50':>8} {'max N m':>8}")
     for c, s in study["controllers"].items():

@@ -63,7 +63,7 @@ def main():
         with open(a.excitation) as f:
             ex = exm.Excitation.from_dict(json.load(f))
     else:
-        ex, _ = exm.design(p, dr, build_plan(spec, p).spec.start, evaluations=300)
+        ex, _ = exm.design(p, dr, build_plan(spec, p).spec.start)
     names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, a.sample + 1, a.seed)
     row = rows[a.sample]
     p_true, d_true = rb.plant_of(p, dr, names, row)

@@ -91,7 +91,7 @@ def one(args):
 
 def main(plants=20, workers=1):
     t0 = time.perf_counter()
-    ex, rep = exm.design(P, DRIVE, PLAN.spec.start, evaluations=300)
+    ex, rep = exm.design(P, DRIVE, PLAN.spec.start)
     t_design = time.perf_counter() - t0
     names, rows = rb.draw(rb.DEFAULT_SPREAD, DRIVE, plants, 1)
     jobs = [(k, rows[k], ex.to_dict()) for k in range(plants)]

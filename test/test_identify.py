@@ -24,12 +24,11 @@ HERE = Path(__file__).parent
 
 @functools.lru_cache(maxsize=1)
 def designed_excitation():
-    """The design of today for case D's start (300 evaluations, seeded: the same every time),
-    made once for the tests that identify a study plant from it (30-50 s each time)."""
+    """The design of today for case D's start (its defaults, seeded: the same every time), made
+    once for the tests that identify a study plant from it."""
     from fivebar_planner.plan import build_plan, case_spec
     p = RobotParams()
-    return exm.design(p, DriveParams.catalog(), build_plan(case_spec("D"), p).spec.start,
-                      evaluations=300)[0]
+    return exm.design(p, DriveParams.catalog(), build_plan(case_spec("D"), p).spec.start)[0]
 
 
 @pytest.fixture(scope="module")

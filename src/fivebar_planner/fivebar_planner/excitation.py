@@ -24,11 +24,8 @@ from fivebar_dynamics.harmonic_drive import DriveParams
 from fivebar_dynamics.kinematics import KinematicsError
 from fivebar_dynamics.params import RobotParams
 
-HARMONICS = 6
-MARGIN = 0.2               # |kappa_2|, |kappa_1,i| along the motion
-TORQUE_MAX = 8.0           # N m, peak motor torque of the nominal feedforward
-SPEED_MAX = 60.0           # rad/s, peak motor speed
-STARTS = 3                 # seeded starts of the design's optimisation (design: why)
+from .excitation_limits import (EVALUATIONS, HARMONICS, MARGIN, PERIOD, PERIODS, SPEED_MAX,
+                                STARTS, TORQUE_MAX)
 
 
 class ExcitationError(ValueError):
@@ -151,7 +148,8 @@ def _feasible(r, margin, torque_max, speed_max) -> bool:
             r["speed_peak"] <= speed_max)
 
 
-def seeded(p: RobotParams, drive: DriveParams, start, period: float = 4.0, periods: int = 3,
+def seeded(p: RobotParams, drive: DriveParams, start, period: float = PERIOD,
+           periods: int = PERIODS,
            harmonics: int = HARMONICS, margin: float = MARGIN, torque_max: float = TORQUE_MAX,
            speed_max: float = SPEED_MAX, seed: int = 0, amplitude: float = 0.01) -> tuple:
     """(Excitation, coefficients z): the first seeded random motion within the limits, its
@@ -172,17 +170,17 @@ def seeded(p: RobotParams, drive: DriveParams, start, period: float = 4.0, perio
                           f"speed <= {speed_max:g} rad/s: choose another start or limits")
 
 
-def design(p: RobotParams, drive: DriveParams, start, period: float = 4.0, periods: int = 3,
-           harmonics: int = HARMONICS, margin: float = MARGIN, torque_max: float = TORQUE_MAX,
-           speed_max: float = SPEED_MAX, seed: int = 0, evaluations: int = 600,
-           progress=None, starts: int = STARTS) -> tuple:
+def design(p: RobotParams, drive: DriveParams, start, period: float = PERIOD,
+           periods: int = PERIODS, harmonics: int = HARMONICS, margin: float = MARGIN,
+           torque_max: float = TORQUE_MAX, speed_max: float = SPEED_MAX, seed: int = 0,
+           evaluations: int = EVALUATIONS, progress=None, starts: int = STARTS) -> tuple:
     """(Excitation, assessment): the motion of least regressor condition number found within
     the limits (Nelder-Mead from each of `starts` seeded feasible starts, seeds seed, seed + 1,
     ..., `evaluations` each, the limits as penalties; the best of all). One start's optimum
-    depends on the start and even on the objective's last digits (measured, 300 evaluations:
-    45.6, 36.8 and 37.8 from seeds 0-2, and 65.1 from seed 0 before a change of the curve's
-    arithmetic in the last digits), so the design is not left to one. Raises ExcitationError
-    when no feasible motion is found."""
+    depends on the start and even on the objective's last digits (measured at case D's start,
+    300 evaluations, 2026-12-25: 62.2, 37.7, 37.8, 48.2, 32.0 and 36.0 from seeds 0-5; seed 1
+    gave 36.8 before a change of the feedforward's arithmetic in the last digits), so the
+    design is not left to one. Raises ExcitationError when no feasible motion is found."""
     from scipy.optimize import minimize
     Na, Nb = _basis(harmonics)
     best = {"f": math.inf, "z": None}

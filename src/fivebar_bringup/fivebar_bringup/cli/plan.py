@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from fivebar_dynamics.feedforward import feedforward
+from fivebar_planner import excitation_limits as xl
 from fivebar_planner.plan import PAPER_COEFFICIENTS
 
 from .common import (UsageError, add_plan_args, add_robot_args, drive_from_args, dump_json,
@@ -34,22 +35,24 @@ def register(sub):
                               "(--start), rest to rest, optimised for the regressor's condition "
                               "number within the margins and limits")
     x.add_argument("--excitation", action="store_true")
-    x.add_argument("--period", type=float, default=4.0, metavar="S", help="default 4 s")
-    x.add_argument("--periods", type=int, default=3, help="default 3")
-    x.add_argument("--margin", type=float, default=0.2, metavar="KAPPA",
-                   help="least |kappa_2| and |kappa_1,i| along the motion (default 0.2)")
-    x.add_argument("--torque-max", type=float, default=8.0, metavar="TAU",
-                   help="peak motor torque of the feedforward, N m (default 8)")
-    x.add_argument("--speed-max", type=float, default=60.0, metavar="W",
-                   help="peak motor speed, rad/s (default 60)")
-    x.add_argument("--evaluations", type=int, default=300,
-                   help="condition-number evaluations of the optimisation (default 300)")
+    x.add_argument("--period", type=float, default=xl.PERIOD, metavar="S",
+                   help=f"default {xl.PERIOD:g} s")
+    x.add_argument("--periods", type=int, default=xl.PERIODS, help=f"default {xl.PERIODS}")
+    x.add_argument("--margin", type=float, default=xl.MARGIN, metavar="KAPPA",
+                   help=f"least |kappa_2| and |kappa_1,i| along the motion (default "
+                   f"{xl.MARGIN:g})")
+    x.add_argument("--torque-max", type=float, default=xl.TORQUE_MAX, metavar="TAU",
+                   help=f"peak motor torque of the feedforward, N m (default {xl.TORQUE_MAX:g})")
+    x.add_argument("--speed-max", type=float, default=xl.SPEED_MAX, metavar="W",
+                   help=f"peak motor speed, rad/s (default {xl.SPEED_MAX:g})")
+    x.add_argument("--evaluations", type=int, default=xl.EVALUATIONS,
+                   help="condition-number evaluations of each start's optimisation (default "
+                   f"{xl.EVALUATIONS})")
     x.add_argument("--seed", type=int, default=0,
                    help="the first start's seed (each further start takes the next)")
-    x.add_argument("--starts", type=int, default=None,
+    x.add_argument("--starts", type=int, default=xl.STARTS,
                    help="seeded starts of the optimisation, --evaluations each; the best of "
-                   "them (default: excitation.STARTS, 3; one start's optimum depends on the "
-                   "start)")
+                   f"them (default {xl.STARTS}; one start's optimum depends on the start)")
     x.add_argument("--csv", metavar="FILE", help="the excitation sampled at 1 kHz: t, C, link "
                    "and motor angles, feedforward torques (what a bench controller follows)")
     ap.set_defaults(func=cmd_plan)
@@ -196,7 +199,7 @@ def cmd_excitation(args):
               ("torque-max", args.torque_max > 0, "> 0 N m"),
               ("speed-max", args.speed_max > 0, "> 0 rad/s"),
               ("evaluations", args.evaluations >= 0, ">= 0"),
-              ("starts", args.starts is None or args.starts >= 1, ">= 1"))
+              ("starts", args.starts >= 1, ">= 1"))
     for name, ok, valid in checks:
         if not ok:
             raise UsageError(f"--{name} {getattr(args, name.replace('-', '_'))!r} is invalid: "
@@ -214,7 +217,7 @@ def cmd_excitation(args):
         ex, rep = exm.design(p, drive, start, args.period, args.periods, margin=args.margin,
                              torque_max=args.torque_max, speed_max=args.speed_max,
                              seed=args.seed, evaluations=args.evaluations, progress=progress,
-                             starts=exm.STARTS if args.starts is None else args.starts)
+                             starts=args.starts)
     except exm.ExcitationError as e:
         raise UsageError(str(e)) from None
     print(file=sys.stderr)

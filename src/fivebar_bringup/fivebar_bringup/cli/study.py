@@ -65,7 +65,7 @@ def register(sub):
     ap.add_argument("--excitation", metavar="FILE",
                     help="with --identify: run this excitation on each plant (a file of fivebar "
                     "plan --excitation --write-plan: the motion run on the bench) instead of "
-                    "designing one for the plan's start (300 evaluations, 30-50 s)")
+                    "designing one for the plan's start (fivebar plan --excitation's defaults)")
     ap.add_argument("--optimize-law", type=int, default=0, metavar="N",
                     help="with --identify: optimise each plant's law for its identified model "
                     "(fivebar plan --minimize peak-torque with the identified drive, from the "
@@ -165,7 +165,7 @@ def cmd_robustness(args):
                     raise UsageError(f"--excitation {args.excitation}: the model cannot follow "
                                      f"it: {assessed['why']}")
             else:
-                ex, assessed = exm.design(p, drive, plan.spec.start, evaluations=300)
+                ex, assessed = exm.design(p, drive, plan.spec.start)
         except exm.ExcitationError as e:
             raise UsageError(f"--{'excitation' if args.excitation else 'identify'}: {e}") \
                 from None
