@@ -25,12 +25,19 @@ def domain_id():
     """A ROS_DOMAIN_ID for one test. Each pytest-xdist worker takes its own residue class of
     TEST_DOMAINS, so parallel workers never share a domain, and a worker reuses one only after
     len(TEST_DOMAINS) / workers calls (a node that outlives its test cannot cross-talk with the
-    next one)."""
+    next one). Of that class, the next one that no participant on this host is in (an earlier
+    lane's node still shutting down, seen once in a CI: the next lane's run in its domain found
+    it and refused to start)."""
+    from fivebar_bringup.cli.domains import domain_in_use
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
     per = len(TEST_DOMAINS) // workers
     k = (os.getpid() + next(_counter)) % per
-    return TEST_DOMAINS[worker + workers * k]
+    for i in range(per):
+        d = TEST_DOMAINS[worker + workers * ((k + i) % per)]
+        if not domain_in_use(d):
+            return d
+    raise RuntimeError(f"every test domain of this worker is in use: {list(TEST_DOMAINS)}")
 
 
 def env(domain):

@@ -69,14 +69,20 @@ def test_three_goals_at_run_time_each_as_its_plan_alone(tmp_path):
         pub = n.create_publisher(PointStamped, "fivebar/goal", 10)
         n.create_subscription(String, "fivebar/planner_status",
                               lambda m: status.append(json.loads(m.data)), QOS_LATCHED_READER)
-        n.create_subscription(PointStamped, "fivebar/end_effector", lambda m: None,
-                              QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         n.create_subscription(Clock, "/clock",
                               lambda m: clock.__setitem__(0, stamp_to_ns(m.clock) * 1e-9),
                               QOS_STREAM)
 
         def spin():
             rclpy.spin_once(n, timeout_sec=0.02)
+
+        # the planner's latched "waiting" says that the status reader is matched; only then the
+        # drives' second observer, so that the first plan cannot run (a lockstep plan lasts
+        # about a second) before this test can see it running
+        assert wait_for(lambda: status, 60, spin=spin)
+        assert status[0]["status"] == "waiting", status
+        n.create_subscription(PointStamped, "fivebar/end_effector", lambda m: None,
+                              QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
 
         def send(x, y):
             m = PointStamped()
@@ -89,8 +95,8 @@ def test_three_goals_at_run_time_each_as_its_plan_alone(tmp_path):
             return (s.get("status") == "finished" and clock[0] is not None
                     and clock[0] >= s["t_end"] + REST_S)
 
-        assert wait_for(lambda: pub.get_subscription_count() > 0 and status
-                        and status[-1]["status"] == "running", 60, spin=spin)
+        assert wait_for(lambda: pub.get_subscription_count() > 0
+                        and status[-1]["status"] == "running", 60, spin=spin), status[-3:]
         send(0.0, 0.3)                          # while moving: refused, not queued
         assert wait_for(lambda: status[-1].get("last_goal") is not None, 20, spin=spin)
         refused = status[-1]["last_goal"]
