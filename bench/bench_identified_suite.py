@@ -60,10 +60,9 @@ def main():
     p, dr = RobotParams(), DriveParams.catalog()
     spec = case_spec("D")
     if a.excitation:
-        with open(a.excitation) as f:
-            ex = exm.Excitation.from_dict(json.load(f))
+        ex = exm.Excitation.read(a.excitation)
     else:
-        ex, _ = exm.design(p, dr, build_plan(spec, p).spec.start)
+        ex, _ = exm.design(p, dr, spec.start)
     names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, a.sample + 1, a.seed)
     row = rows[a.sample]
     p_true, d_true = rb.plant_of(p, dr, names, row)

@@ -3,7 +3,6 @@ own signals, an excitation that starts and ends at rest within its margins, the 
 quantisation, and a motion that cannot identify the links saying which parameters."""
 import dataclasses
 import functools
-import json
 import math
 from pathlib import Path
 
@@ -26,9 +25,8 @@ HERE = Path(__file__).parent
 def designed_excitation():
     """The design of today for case D's start (its defaults, seeded: the same every time), made
     once for the tests that identify a study plant from it."""
-    from fivebar_planner.plan import build_plan, case_spec
-    p = RobotParams()
-    return exm.design(p, DriveParams.catalog(), build_plan(case_spec("D"), p).spec.start)[0]
+    from fivebar_planner.plan import case_spec
+    return exm.design(RobotParams(), DriveParams.catalog(), case_spec("D").start)[0]
 
 
 @pytest.fixture(scope="module")
@@ -152,7 +150,7 @@ def test_the_hysteresis_state_of_noisy_readings_is_extrapolated_to_the_exact_one
     from fivebar_sim.sensors import Sensors
     from fivebar_sim.simulate import GAINS
     p, dr = RobotParams(), DriveParams.catalog()
-    ex = exm.Excitation.from_dict(json.loads((HERE / "excitation_c37.json").read_text()))
+    ex = exm.Excitation.read(HERE / "excitation_c37.json")
     names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, 1, 1)
     p_true, d_true = rb.plant_of(p, dr, names, rows[0])
     rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors())
@@ -455,7 +453,7 @@ def test_the_study_plants_the_fit_once_lost_are_identified(samples, plant, excit
     if excitation is None:
         ex = designed_excitation()
     else:
-        ex = exm.Excitation.from_dict(json.loads((HERE / excitation).read_text()))
+        ex = exm.Excitation.read(HERE / excitation)
     names, rows = rb.draw(rb.DEFAULT_SPREAD, dr, samples, 1)
     p_true, d_true = rb.plant_of(p, dr, names, rows[plant])
     rec = run_excitation(p, dr, ex, p_true, d_true, GAINS["pd"], Sensors.bench(100003 + plant))

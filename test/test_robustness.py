@@ -112,7 +112,7 @@ def test_a_study_that_identifies_each_plant_crosses_with_what_it_identified(pape
                 "--workers", "2", "--chunk", "2", "--json")
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads(r.stdout)
-    ex = exm.Excitation.from_dict(json.load(open(path)))
+    ex = exm.Excitation.read(path)
     assert doc["excitation"] == {"source": path, **exm.assess(paper, CAT, ex)}
     ident = doc["identification"]
     assert ident["samples"] == 4 and ident["identified"] == 4
@@ -165,7 +165,7 @@ def test_a_law_planned_for_the_identified_model_lowers_its_peak_and_keeps_the_cr
     from fivebar_planner.optimize import planned_law
     from fivebar_planner.plan import build_plan, case_spec
     here = os.path.dirname(os.path.abspath(__file__))
-    ex = exm.Excitation.from_dict(json.load(open(os.path.join(here, "excitation_c37.json"))))
+    ex = exm.Excitation.read(os.path.join(here, "excitation_c37.json"))
     names, rows = rb.draw(rb.DEFAULT_SPREAD, CAT, 2, 1)
     out = {}
     for key, law_for in (("resolved", None),

@@ -13,6 +13,7 @@ torque and a peak motor speed. Seeded: the same inputs give the same motion.
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
@@ -102,6 +103,23 @@ class Excitation:
         if not (ex.period > 0 and ex.periods >= 1):
             raise ExcitationError("excitation period must be > 0 s and periods >= 1")
         return ex
+
+    def write(self, path):
+        """The excitation file (JSON of to_dict): what `fivebar plan --excitation --write-plan`
+        writes and read takes back."""
+        with open(path, "w") as f:
+            json.dump(self.to_dict(), f, indent=1)
+
+    @classmethod
+    def read(cls, path) -> "Excitation":
+        """An excitation file; OSError if it cannot be read, ExcitationError (a ValueError) if
+        it is not an excitation."""
+        with open(path) as f:
+            try:
+                d = json.load(f)
+            except ValueError as e:
+                raise ExcitationError(f"not JSON: {e}") from None
+        return cls.from_dict(d)
 
 
 def _coefficients(z, Na, Nb, K):

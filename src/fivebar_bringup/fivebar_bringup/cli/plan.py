@@ -189,8 +189,6 @@ def cmd_optimize(args):
 
 def cmd_excitation(args):
     """`fivebar plan --excitation`: design, report and write an excitation motion."""
-    import json
-
     from fivebar_planner import excitation as exm
     if args.minimize:
         raise UsageError("--excitation and --minimize exclude each other")
@@ -224,8 +222,7 @@ def cmd_excitation(args):
     out = {"excitation": ex.to_dict(), "assessment": rep}
     if args.write_plan:
         writable(args.write_plan, "--write-plan")
-        with open(args.write_plan, "w") as f:
-            json.dump(ex.to_dict(), f, indent=1)
+        ex.write(args.write_plan)
     if args.csv:
         writable(args.csv, "--csv")
         _excitation_csv(p, drive, ex, args.csv)

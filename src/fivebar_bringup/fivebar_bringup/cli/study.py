@@ -76,12 +76,9 @@ def register(sub):
 
 def _excitation(path):
     """The excitation of a file that `fivebar plan --excitation --write-plan` wrote."""
-    import json
-
     from fivebar_planner import excitation as exm
     try:
-        with open(path) as f:
-            return exm.Excitation.from_dict(json.load(f))
+        return exm.Excitation.read(path)
     except OSError as e:
         raise UsageError(f"--excitation {path}: {e.strerror}") from None
     except ValueError as e:
@@ -157,18 +154,17 @@ def cmd_robustness(args):
         from fivebar_planner import excitation as exm
         from fivebar_planner.optimize import planned_law
         from fivebar_planner.plan import build_plan
-        try:
-            if args.excitation:
-                ex = _excitation(args.excitation)
-                assessed = exm.assess(p, drive, ex)
-                if not assessed["ok"]:
-                    raise UsageError(f"--excitation {args.excitation}: the model cannot follow "
-                                     f"it: {assessed['why']}")
-            else:
+        if args.excitation:
+            ex = _excitation(args.excitation)
+            assessed = exm.assess(p, drive, ex)
+            if not assessed["ok"]:
+                raise UsageError(f"--excitation {args.excitation}: the model cannot follow it: "
+                                 f"{assessed['why']}")
+        else:
+            try:
                 ex, assessed = exm.design(p, drive, plan.spec.start)
-        except exm.ExcitationError as e:
-            raise UsageError(f"--{'excitation' if args.excitation else 'identify'}: {e}") \
-                from None
+            except exm.ExcitationError as e:
+                raise UsageError(f"--identify: {e}") from None
         job = rb.IdentifyJob(p=p, drive=drive, controllers=list(args.controller), spread=spread,
                              excitation=ex, spec=plan.spec, plan_for=build_plan,
                              gains={c: rb.GAINS[c] for c in args.controller},
