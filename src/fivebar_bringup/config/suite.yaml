@@ -9,7 +9,7 @@
     rate: 1000.0     # Hz, setpoint grid = control rate
     t_start: 0.0     # s of sim time at which the plan starts (a multiple of 1/rate)
     horizon: 1.0     # s: setpoints (hence commands) are streamed this far ahead of sim time
-    window: 20       # control periods per setpoint (and command) message
+    window: 100      # control periods per setpoint (and command) message
     clock_jump_max: 1.0        # s: a /clock jump beyond this is taken only when the next tick confirms it
     diagnostics_period: 1.0    # s of sim time
 /**/dynamics_node:

@@ -38,7 +38,7 @@ STREAM = (
     Setting("clock_jump_max", "float", 1.0, "a /clock tick further than this from the last one "
             "(ahead, or back: a restart) is taken only when the next tick confirms it", unit="s",
             lo=0.0, lo_open=True, hi=3600.0),
-    Setting("window", "int", 20, "control periods per setpoint message", lo=1, hi=10000),
+    Setting("window", "int", 100, "control periods per setpoint message", lo=1, hi=10000),
     Setting("diagnostics_period", "float", 1.0, "diagnostics period, of sim time", unit="s",
             lo=0.0, lo_open=True, dynamic=True),
 )

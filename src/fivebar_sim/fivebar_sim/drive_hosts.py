@@ -30,6 +30,10 @@ GAINS = ("kp", "kd", "kp_link", "kd_link")
 # QOS_STATES: a reader lagging that far loses nothing), checked every READER_CHECK periods
 READER_LAG_MAX = 10000
 READER_CHECK = 100
+# lockstep: the executor is spun (commands, parameters, services) every SPIN_EVERY periods, and
+# every period while fewer than SPIN_AHEAD are buffered (a turn costs about two periods' stepping)
+SPIN_EVERY = 32
+SPIN_AHEAD = 8
 POLL_S = 0.001              # realtime: the node takes the servo loop's new states this often
 # realtime: states published per turn of the node's loop, between which every command already
 # received is taken: a node that fell behind (a busy host) catches up on its states without
@@ -127,7 +131,7 @@ class LockstepHost:
                 self.step_period()
                 if n.k % READER_CHECK == 0:
                     self.await_readers(ex, alive)
-                if n.k % 8 == 0 or self.drive.buffer.peek(n.k + 8) is None:
+                if n.k % SPIN_EVERY == 0 or self.drive.buffer.peek(n.k + SPIN_AHEAD) is None:
                     ex.spin_once(timeout_sec=0.0)      # take what arrived (commands, parameters)
                 continue
             if waiting_since is None:
