@@ -10,7 +10,8 @@ layout run --repeat times through `fivebar run --record`:
     deadlines the servo loop's, the multiples of the period on the monotonic clock, its lateness
     taken over the same wall-clock interval as the servo loop's plan), max
     abs(C - C_plan) against lockstep's;
-  lockstep, three processes + recorder: real-time factor and the joint-state digest, beside
+  lockstep, three processes + recorder at 1 and 2 kHz, composed + recorder at 1 kHz: real-time
+    factor and the joint-state digest (composed: the same as three processes), beside
     the host's floor for a lockstep period, measured in the same run: the drive's own cost per
     period (the plant and the drive stepping case D's commands, in this process) plus a bare
     publisher of the drives' per-period messages (a pre-serialised sensor_msgs/JointState of six
@@ -213,9 +214,11 @@ def publish_cost_us(rate, domain, periods=20000):
     return float(pub.stdout.split()[-1]), taken
 
 
-def lockstep_run(plan, rate, domain, tmp):
+def lockstep_run(plan, rate, composed, domain, tmp):
     args = PLANS[plan] + ["--mode", "lockstep", "--rate", str(rate), "--record",
                           os.path.join(tmp, "ls.mcap"), "--overwrite", "--digest"]
+    if composed:
+        args.append("--composed")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     s = fivebar(args, domain)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -248,16 +251,19 @@ def main():
               f"{pub_us:.1f} us (its subscriber took {taken} of {2 * 20000}) = "
               f"{drive_us + pub_us:.1f} us: {floor[rate]:.2f}x real time", flush=True)
     for plan in a.plans.split(","):
-        ref = {}
-        for rate in (1000, 2000):
-            ls = [lockstep_run(plan, rate, domain, tmp) for _ in range(a.repeat)]
-            ref[rate] = ls[0]["err"]
-            same = len({r["digest"] for r in ls}) == 1
+        ref, digest = {}, {}
+        for rate, composed in ((1000, False), (2000, False), (1000, True)):
+            ls = [lockstep_run(plan, rate, composed, domain, tmp) for _ in range(a.repeat)]
+            ref.setdefault(rate, ls[0]["err"])
+            digest.setdefault(rate, ls[0]["digest"])
+            # composed: the same states as three processes
+            same = {r["digest"] for r in ls} == {digest[rate]}
             rtf = [r["rtf"] for r in ls]
             ratios = [floor[rate] / v for v in rtf]
             good = max(ratios) <= 2.0 and same and all(r["goal"] for r in ls)
             ok &= good or rate != 1000
-            print(f"{plan:4s} lockstep {rate} Hz, three processes + recorder: real time x "
+            layout = "composed" if composed else "three processes"
+            print(f"{plan:4s} lockstep {rate} Hz, {layout} + recorder: real time x "
                   f"{', '.join(f'{v:.2f}' for v in rtf)}; floor / lockstep "
                   f"{', '.join(f'{v:.2f}' for v in ratios)} (target <= 2 at 1 kHz); CPU "
                   f"{', '.join('%.2f' % r['cpu_per_s'] for r in ls)} s per simulated s; digest "
