@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # Set up .venv and run the tests.
 #   bash scripts/test.sh          every test (CI, README): offline, ros, slow and soak tiers, in
-#                                 two phases: the node-suite tests but `realtime` and `soak` on
-#                                 parallel workers; then the `realtime` tests one at a time, and
-#                                 beside them the offline tests, the soak and the `compute` ones
-#                                 (no wall clock in their verdicts) in the SCHED_IDLE class, which
-#                                 runs only on what
-#                                 the realtime ones leave idle; the realtime tests marked `alone`
-#                                 last, once that lane has ended (the two CPUs of a VM may share a
-#                                 core: even an idle-class neighbour slows a 1 kHz Python loop)
+#                                 two phases: the node-suite tests but `realtime`, `soak` and
+#                                 `compute` on parallel workers; then the `realtime` tests one at
+#                                 a time, and beside them the offline tests, the soak and the
+#                                 `compute` ones (no wall clock in their verdicts) in the
+#                                 SCHED_IDLE class, which runs only on what the realtime ones
+#                                 leave idle; the realtime tests marked `alone` last, once that
+#                                 lane has ended (the two CPUs of a VM may share a core: even an
+#                                 idle-class neighbour slows a 1 kHz Python loop)
 #   bash scripts/test.sh --fast   the developer's loop: no node suite, nothing slow (< 2 min)
 # Further arguments go to pytest (e.g. -k name) in each lane; a -m of yours replaces each
 # lane's own (pytest keeps the last -m): for a marker selection call pytest directly.

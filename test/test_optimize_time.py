@@ -1,7 +1,8 @@
 """The shortest law under a torque limit (fivebar_planner.optimize.minimize_time): the limit
 held on a fine grid, every condition kept, and the plan through the node suite. Apart from
 test_optimize so that two workers can run the two optimisations at once (this one in the first
-phase of scripts/test.sh, test_optimize's in the idle lane: the idle lane is the longer)."""
+phase of scripts/test.sh, test_optimize's in the idle lane, which already ends within seconds of
+the realtime lane beside it)."""
 import json
 
 import numpy as np

@@ -167,9 +167,9 @@ def _feasible(r, margin, torque_max, speed_max) -> bool:
 
 
 def seeded(p: RobotParams, drive: DriveParams, start, period: float = PERIOD,
-           periods: int = PERIODS,
-           harmonics: int = HARMONICS, margin: float = MARGIN, torque_max: float = TORQUE_MAX,
-           speed_max: float = SPEED_MAX, seed: int = 0, amplitude: float = 0.01) -> tuple:
+           periods: int = PERIODS, harmonics: int = HARMONICS, margin: float = MARGIN,
+           torque_max: float = TORQUE_MAX, speed_max: float = SPEED_MAX, seed: int = 0,
+           amplitude: float = 0.01) -> tuple:
     """(Excitation, coefficients z): the first seeded random motion within the limits, its
     coefficients drawn N(0, amplitude^2) (m) and shrunk by 10 % per try until it fits."""
     Na, Nb = _basis(harmonics)
