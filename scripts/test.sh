@@ -26,7 +26,12 @@ fi
 workers=${FIVEBAR_TEST_WORKERS:-3}
 if chrt --idle 0 true 2>/dev/null; then idle=(chrt --idle 0); else idle=(nice -n 19); fi
 offline_log=$(mktemp)
-trap 'rm -f "$offline_log"' EXIT
+browser_log=$(mktemp)
+trap 'rm -f "$offline_log" "$browser_log"' EXIT
+# the live page test's browser (apt, npm) installed beside the first phase, not on the realtime
+# lane's path (test/browser.py; the test waits for it)
+"${idle[@]}" .venv/bin/python test/browser.py >"$browser_log" 2>&1 &
+browser=$!
 set +e
 "${py[@]}" -n "$workers" --dist loadfile --no-loadscope-reorder -m "ros and not realtime and not soak and not compute" test "$@"
 rc1=$?
@@ -40,6 +45,8 @@ wait $offline
 rc3=$?
 echo "--- the offline tests, the soak and the compute ones (beside the realtime ones, in ${idle[*]}):"
 cat "$offline_log"
+wait $browser
+echo "--- $(cat "$browser_log")"
 echo "--- the realtime tests that run alone:"
 "${py[@]}" -m "realtime and alone" test "$@"
 rc4=$?

@@ -5,7 +5,6 @@ import json
 import math
 import os
 import re
-import shutil
 import struct
 import subprocess
 import sys
@@ -19,8 +18,9 @@ from fivebar_bringup.live_series import LiveSeries
 from fivebar_dynamics.plan_document import plan_document
 from fivebar_planner.plan import build_plan, case_spec
 
+from browser import ensure as ensure_browser
+
 HERE = os.path.dirname(os.path.abspath(__file__))
-PLAYWRIGHT = "playwright-core@1.66.1"
 
 
 @pytest.fixture(scope="module")
@@ -132,31 +132,6 @@ class Client(threading.Thread):
             self.error = e
 
 
-def _browser():
-    """(chromium, playwright-core dir), each installed where missing (apt, npm); or (None, why)
-    where they cannot be."""
-    chromium = shutil.which("chromium")
-    if chromium is None and shutil.which("apt-get") and os.geteuid() == 0:
-        for cmd in (["apt-get", "install", "-y", "--no-install-recommends", "chromium"],
-                    ["apt-get", "update"],
-                    ["apt-get", "install", "-y", "--no-install-recommends", "chromium"]):
-            r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-            if cmd[1] == "install" and r.returncode == 0:
-                break
-        chromium = shutil.which("chromium")
-    if chromium is None:
-        return None, "no chromium, and apt-get could not install it here"
-    npm = shutil.which("npm")
-    prefix = os.path.join(sys.prefix, "npm")
-    mod = os.path.join(prefix, "node_modules", "playwright-core")
-    if not os.path.isdir(mod) and npm:
-        subprocess.run([npm, "install", "--prefix", prefix, "--no-audit", "--no-fund",
-                        PLAYWRIGHT], capture_output=True, text=True, timeout=600)
-    if not (os.path.isdir(mod) and shutil.which("node")):
-        return None, f"no node, or npm could not install {PLAYWRIGHT} here"
-    return chromium, mod
-
-
 def _recorded(path, topic):
     """The payloads of a topic in an MCAP recording, in log order."""
     from mcap.reader import make_reader
@@ -199,7 +174,7 @@ def _watched_run(tmp, mode, page):
     """A case D run in mode, recorded, with its live view (`fivebar run --foxglove 0`), the
     protocol client and (page, where the browser can be had) our page connected to it."""
     from rosutil import Proc, domain_id, fivebar_cmd
-    browser = _browser() if page else (None, "no page asked for")
+    browser = ensure_browser() if page else (None, "no page asked for")
     d = domain_id()
     rec = tmp / "run.mcap"
     port, view = 0, None
