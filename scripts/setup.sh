@@ -16,6 +16,7 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
 UV_VERSION=0.13.15
+uv=(.venv/bin/uv pip install -q --compile-bytecode --python .venv/bin/python)
 stamp=.venv/.requirements.sha
 want=$( (cat requirements.txt; echo "uv $UV_VERSION") | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
@@ -23,8 +24,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   # uv installs them (a pinned wheel, through pip) and compiles them (PYTHONDONTWRITEBYTECODE may
   # be set): 25 s in all here, where pip took 60 s
   .venv/bin/python -m pip install -q --disable-pip-version-check "uv==$UV_VERSION"
-  .venv/bin/uv pip install -q --compile-bytecode --python .venv/bin/python "pip==26.3" \
-    "setuptools==79.0.1" "wheel==0.48.0" -r requirements.txt
+  "${uv[@]}" "pip==26.3" "setuptools==79.0.1" "wheel==0.48.0" -r requirements.txt
   echo "$want" > "$stamp"
 fi
 tools=../shared/ros2-tools
@@ -40,9 +40,8 @@ else
   echo "setup: $tools is absent: the tests that use ros2cli and ros2 launch will be skipped"
 fi
 echo "setup: installing the five fivebar packages into .venv"
-.venv/bin/uv pip install -q --compile-bytecode --python .venv/bin/python --no-deps --no-build-isolation \
-  --reinstall ./src/fivebar_common ./src/fivebar_dynamics ./src/fivebar_planner \
-  ./src/fivebar_sim ./src/fivebar_bringup
+"${uv[@]}" --no-deps --no-build-isolation --reinstall ./src/fivebar_common ./src/fivebar_dynamics \
+  ./src/fivebar_planner ./src/fivebar_sim ./src/fivebar_bringup
 rm -rf src/*/build src/*/*.egg-info
 # ros2 run finds executables in <prefix>/lib/<package>/ (what colcon installs): give each console
 # script of the packages a copy there (same venv interpreter)

@@ -9,12 +9,13 @@ import subprocess
 import sys
 
 PLAYWRIGHT = "playwright-core@1.66.1"
+PREFIX = os.path.join(sys.prefix, "npm")        # npm's prefix: node_modules and the lock
 
 
 def ensure():
     """(chromium, playwright-core dir), or (None, why) where they cannot be had."""
-    os.makedirs(os.path.join(sys.prefix, "npm"), exist_ok=True)
-    with open(os.path.join(sys.prefix, "npm", ".install.lock"), "w") as lock:
+    os.makedirs(PREFIX, exist_ok=True)
+    with open(os.path.join(PREFIX, ".install.lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         return _install()
 
@@ -32,10 +33,9 @@ def _install():
     if chromium is None:
         return None, "no chromium, and apt-get could not install it here"
     npm = shutil.which("npm")
-    prefix = os.path.join(sys.prefix, "npm")
-    mod = os.path.join(prefix, "node_modules", "playwright-core")
+    mod = os.path.join(PREFIX, "node_modules", "playwright-core")
     if not os.path.isdir(mod) and npm:
-        subprocess.run([npm, "install", "--prefix", prefix, "--no-audit", "--no-fund",
+        subprocess.run([npm, "install", "--prefix", PREFIX, "--no-audit", "--no-fund",
                         PLAYWRIGHT], capture_output=True, text=True, timeout=600)
     if not (os.path.isdir(mod) and shutil.which("node")):
         return None, f"no node, or npm could not install {PLAYWRIGHT} here"
