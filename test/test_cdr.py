@@ -29,15 +29,23 @@ def _traj(rng, names, n, fields):
     (("motor_1", "motor_2"), 200, ("positions", "velocities", "effort")),
     (tuple(f"c{i}" for i in range(25)), 10, ("positions",)),
     (("a", "bb", "ccc", "dddd"), 3, ("positions", "velocities", "accelerations", "effort")),
+    (("motor_1", "motor_2", "joint_a", "joint_e"), 100, ("positions", "velocities", "effort")),
+    (tuple(f"c{i}" for i in range(17)), 100, ("positions",)),
+    (("a",), 7, ("positions", "effort")),
+    (("a", "b", "c"), 5, ("velocities", "accelerations")),
 ])
 def test_window_layout_is_rclpys(rng, names, n, fields):
+    """Tables (points after the second copied from it) and the same values as per-point rows
+    (written point by point) both as rclpy writes the message."""
     m, arrays = _traj(rng, names, n, fields)
     from trajectory_msgs.msg import JointTrajectory
-    ours = cdr.encode_window(12_345_000_000, "base", names, 1_000_000, arrays.get("positions"),
-                             arrays.get("velocities"), arrays.get("effort"),
-                             arrays.get("accelerations"))
-    back = deserialize_message(ours, JointTrajectory)
-    assert back == m
+    for given in (arrays, {f: list(a) for f, a in arrays.items()}):
+        positions = given.get("positions", np.empty((n, 0)))
+        ours = cdr.encode_window(12_345_000_000, "base", names, 1_000_000, positions,
+                                 given.get("velocities"), given.get("effort"),
+                                 given.get("accelerations"))
+        back = deserialize_message(ours, JointTrajectory)
+        assert back == m
     stamp, frame, nm, off, f = cdr.decode_window(serialize_message(m))
     assert stamp == 12_345_000_000 and frame == "base" and nm == list(names)
     assert off == [i * 1_000_000 for i in range(n)]

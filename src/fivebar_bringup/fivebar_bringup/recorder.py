@@ -167,9 +167,12 @@ class Recorder(Node):
         try:
             fn()
         except OSError as e:
-            self.failed = f"writing {self.path} failed: {e.strerror or e}"
-            self.get_logger().error(self.failed)
-            raise SystemExit(1)
+            self._fail(e)
+
+    def _fail(self, e: OSError):
+        self.failed = f"writing {self.path} failed: {e.strerror or e}"
+        self.get_logger().error(self.failed)
+        raise SystemExit(1)
 
     def selected(self, topic):
         if self.wanted is not None and topic not in self.wanted:
@@ -223,7 +226,9 @@ class Recorder(Node):
             self.create_subscription(cls, topic, cb, qos, raw=True)
 
     def _writer_for(self, topic, cid):
-        clock = self.get_clock()
+        # the clock's time point read directly: Clock.now() builds a Time object per message,
+        # 2 of the 3.3 us it takes here
+        clock = self.get_clock().handle
         counts = self.counts
         counts[topic] = 0
         add = self.w.add_message
@@ -234,12 +239,16 @@ class Recorder(Node):
                 return
             if stream:
                 self._last[topic] = data
-            t = clock.now().nanoseconds
+            with clock:
+                t = clock.get_now().nanoseconds
             if self.first_ns is None:
                 self.first_ns = t
             self.last_ns = t
             counts[topic] += 1
-            self._guard(lambda: add(cid, t, data, t, counts[topic]))
+            try:
+                add(cid, t, data, t, counts[topic])
+            except OSError as e:
+                self._fail(e)
         return cb
 
     def flush(self):

@@ -136,12 +136,55 @@ def encode_window(stamp_ns: int, frame_id: str, names, period_ns: int, positions
     w.strings(names)
     n = len(positions)
     w.u32(n)
-    empty = np.empty(0)
-    for i in range(n):
-        for a in (positions, velocities, accelerations, effort):
-            w.doubles(empty if a is None else a[i])
-        w.time(i * period_ns)
+    fields = (positions, velocities, accelerations, effort)
+    for i in range(min(n, 2)):
+        layout = _point(w, fields, i, period_ns)
+    if n > 2 and _tables(fields, n, layout[1]):
+        _copies(w, fields, n, period_ns, layout)
+    else:
+        for i in range(2, n):
+            _point(w, fields, i, period_ns)
     return w.bytes()
+
+
+_EMPTY = np.empty(0)
+
+
+def _point(w, fields, i, period_ns):
+    """Point i written field by field: (its start, [(offset, count) of each field's doubles
+    from that start], offset of time_from_start)."""
+    start, blocks = len(w.b), []
+    for a in fields:
+        v = _EMPTY if a is None else a[i]
+        w.doubles(v)
+        m = len(v)
+        blocks.append((len(w.b) - start - 8 * m, m))
+    w.time(i * period_ns)
+    return start, blocks, len(w.b) - start - 8
+
+
+def _tables(fields, n, blocks) -> bool:
+    """Every field None or an (n, count) table of the written point's counts."""
+    return all(a is None or (isinstance(a, np.ndarray) and a.shape == (n, m))
+               for a, (_, m) in zip(fields, blocks))
+
+
+def _copies(w, fields, n, period_ns, layout):
+    """Points 2 to n - 1 as copies of point 1 (the last written, its layout) with their values
+    and times put in. A point ends 8-aligned after its last non-empty sequence, then come only
+    empty ones (4 bytes each) and the time: with the same counts, every point ends at the same
+    offset modulo 8, so from point 1 on each starts there and has point 1's padding."""
+    start, blocks, t_off = layout
+    buf = np.tile(np.frombuffer(bytes(w.b[start:]), np.uint8), (n - 2, 1))
+    for a, (off, m) in zip(fields, blocks):
+        if m:
+            buf[:, off:off + 8 * m] = np.ascontiguousarray(a[2:], "<f8").view(np.uint8)
+    sec, nsec = np.divmod(np.arange(2, n, dtype=np.int64) * period_ns, 1_000_000_000)
+    t = np.empty((n - 2, 2), "<u4")
+    t[:, 0] = sec.astype("<i4").view("<u4")
+    t[:, 1] = nsec
+    buf[:, t_off:t_off + 8] = t.view(np.uint8)
+    w.b += buf.tobytes()
 
 
 def decode_window(data, limit_points=1_000_000):

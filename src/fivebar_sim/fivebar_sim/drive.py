@@ -34,6 +34,28 @@ class Command:
         r8[:len(r)] = r
         object.__setattr__(self, "r8", r8)
 
+    @classmethod
+    def window(cls, q, qd, tau) -> list:
+        """The commands of a window: arrays with a row per period, 2 motor columns, optionally 2
+        link columns more (the link reference). The same as one Command per row, with the
+        plant's arrays built for all rows at once (rows of one array each)."""
+        n, cols = q.shape
+        link = cols == 4
+        r8 = np.zeros((n, 8))
+        r8[:, :2], r8[:, 2:4] = q[:, :2], qd[:, :2]
+        if link:
+            r8[:, 4:6], r8[:, 6:] = q[:, 2:4], qd[:, 2:4]
+        taus = np.array(tau[:, :2], dtype=float)
+        out = []
+        for i, (qi, qdi, ti) in enumerate(zip(q.tolist(), qd.tolist(), tau.tolist())):
+            c = object.__new__(cls)         # its fields set at once (frozen: no __setattr__)
+            c.__dict__.update(q_ref=(qi[0], qi[1]), qd_ref=(qdi[0], qdi[1]),
+                              tau_ff=(ti[0], ti[1]),
+                              q_link=(qi[2], qi[3]) if link else None,
+                              qd_link=(qdi[2], qdi[3]) if link else None, tau=taus[i], r8=r8[i])
+            out.append(c)
+        return out
+
     @property
     def link(self) -> bool:
         return self.q_link is not None

@@ -66,12 +66,7 @@ class LockstepHost:
         """Commands of periods k (arrays, a row per period: 2 motor columns, optionally 2 link
         columns more)."""
         n = self.n
-        q, qd, tau = q.tolist(), qd.tolist(), tau.tolist()
-        link = len(q[0]) == 4 if q else False
-        for i, ki in enumerate(k.tolist()):
-            cmd = (Command(tuple(q[i][:2]), tuple(qd[i][:2]), tuple(tau[i][:2]), tuple(q[i][2:]),
-                           tuple(qd[i][2:])) if link else
-                   Command(tuple(q[i]), tuple(qd[i]), tuple(tau[i])))
+        for ki, cmd in zip(k.tolist(), Command.window(q, qd, tau)):
             why = self.drive.buffer.insert(ki, cmd, n.k)
             if why == "duplicate":
                 self.duplicates += 1
