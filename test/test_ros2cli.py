@@ -337,12 +337,12 @@ def test_ros2cli_sees_the_nodes_of_fivebar_run(tmp_path):
     assert "Traceback" not in out, out[-3000:]
 
 
-@pytest.mark.realtime
 def test_a_later_p_wins_over_a_node_section_also_under_a_namespace(tmp_path):
     """`ros2 run ... --params-file fivebar.yaml --params-file suite.yaml -p mode:=realtime -p
     kp:=[...]` under a namespace: the later -p wins over suite.yaml's /**/joint_sim_node
     section (rclpy alone keeps the section's lockstep), as `ros2 param get` shows; a typo in a
-    node's section stops it with 2 and the nearest name."""
+    node's section stops it with 2 and the nearest name. No commands come, so no period runs:
+    nothing here depends on the wall clock (not in the realtime lane)."""
     d = domain_id()
     cfg = os.path.join(os.path.dirname(__file__), "..", "config")
     base = [ROS2, "run", "fivebar_sim", "joint_sim_node", "--ros-args", "--params-file",
