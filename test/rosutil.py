@@ -41,11 +41,12 @@ def domain_id():
 
 
 def env(domain):
+    """The environment of a test's processes: fivebar run's (NODE_ENV, the discovery profile)
+    in the test's domain."""
+    from fivebar_bringup.cli.domains import NODE_ENV, with_discovery_profile
     e = dict(os.environ)
-    e.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-             RMW_FASTRTPS_PUBLICATION_MODE="SYNCHRONOUS", RCUTILS_COLORIZED_OUTPUT="0")
+    e.update(NODE_ENV, ROS_DOMAIN_ID=str(domain))
     e["AMENT_PREFIX_PATH"] = sys.prefix
-    from fivebar_bringup.cli.domains import with_discovery_profile
     return with_discovery_profile(e)
 
 

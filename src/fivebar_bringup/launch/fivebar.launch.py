@@ -9,7 +9,8 @@ when the plan is done (or the drives fail), with the run's summary and its exit 
 foxglove:=PORT, watch serves the robot live to Foxglove on that port and its page on the next.
 
 Every process gets config/fastdds_discovery.xml as its Fast DDS profile (quicker discovery),
-unless FASTRTPS_DEFAULT_PROFILES_FILE or FASTDDS_DEFAULT_PROFILES_FILE names one.
+unless FASTRTPS_DEFAULT_PROFILES_FILE or FASTDDS_DEFAULT_PROFILES_FILE names one, and
+OPENBLAS_NUM_THREADS=1 unless set (no BLAS thread pool: fivebar_bringup.cli.domains).
 
 The drives are a managed (lifecycle) node: the launch starts them with autostart false and
 drives their transitions itself, configure once the node is up, activate once it is inactive.
@@ -131,9 +132,11 @@ def _actions(context):
         rate = _checked("rate", rate, sim["rate"])
         for n in overrides:
             overrides[n]["rate"] = rate
-    from fivebar_bringup.cli.domains import missing_profile
+    from fivebar_bringup.cli.domains import SERIAL_BLAS, missing_profile
     profile = missing_profile(os.environ)
     out = [SetEnvironmentVariable(*profile)] if profile else []
+    if SERIAL_BLAS[0] not in os.environ:
+        out.append(SetEnvironmentVariable(*SERIAL_BLAS))
     for package, executable, _ in bringup.NODES:
         if executable == "joint_sim_node":
             overrides[executable]["autostart"] = False

@@ -30,17 +30,29 @@ def with_discovery_profile(env):
     return env
 
 
+# OpenBLAS starts a thread pool when numpy loads, and its threads spin before they sleep: about
+# 0.1 s of CPU per process (numpy's import 0.24 -> 0.13 core-s), for BLAS calls that no node makes
+# large enough to share; a recorded case D run takes 5.80 -> 5.23 core-s in all, the same states
+SERIAL_BLAS = ("OPENBLAS_NUM_THREADS", "1")
+# what the suite's processes get unless the environment sets it (fivebar run; the tests)
+NODE_ENV = {
+    "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+    "RCUTILS_COLORIZED_OUTPUT": "0",
+    # publish in the caller's thread: lower and steadier loop latency than the asynchronous default
+    "RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS",
+    SERIAL_BLAS[0]: SERIAL_BLAS[1],
+}
+
+
 def ros_env(domain_id):
     env = with_discovery_profile(dict(os.environ))
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     prefix = sys.prefix
     paths = env.get("AMENT_PREFIX_PATH", "")
     if prefix not in paths.split(os.pathsep):
         env["AMENT_PREFIX_PATH"] = prefix + (os.pathsep + paths if paths else "")
-    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
-    # publish in the caller's thread: lower and steadier loop latency than the asynchronous default
-    env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
+    for k, v in NODE_ENV.items():
+        env.setdefault(k, v)
     return env
 
 
