@@ -18,6 +18,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 source scripts/env.sh
+# one BLAS thread per process: the lanes run several workers on 2 cores, and OpenBLAS's threads
+# spin while they wait (the identification study's test: 36.9 -> 16.2 core-s, 20.2 -> 16.2 s
+# alone; the node processes get the same from fivebar run: cli/domains.py SERIAL_BLAS)
+export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
 py=(.venv/bin/python -m pytest -q --durations=25)
 if [ "${1:-}" = "--fast" ]; then
   shift
