@@ -85,7 +85,7 @@ class CrossingSeries:
         self.nu = bar_ratios_limit(w)
 
     def at(self, h, order):
-        return tuple(jet.shift(nu, h)[: order + 1] for nu in self.nu)
+        return tuple(jet.shift(nu, h, order + 1) for nu in self.nu)
 
 
 def torques_from_link(p: RobotParams, q, W, rigid: bool, drive: DriveParams | None = None,

@@ -107,11 +107,21 @@ def sqrt(a):
     return out
 
 
-def shift(a, h):
-    """Re-expand the Taylor polynomial sum a_j t^j about t = h (exact for a polynomial)."""
+def shift(a, h, count=None):
+    """Re-expand the Taylor polynomial sum a_j t^j about t = h (exact for a polynomial): its
+    first `count` coefficients (default all). With scalar a_j and an array h the rows are
+    evaluated together, each with the same operations in the same order as alone."""
     n = len(a)
+    count = n if count is None else min(count, n)
+    if isinstance(h, np.ndarray) and not any(isinstance(v, np.ndarray) for v in a):
+        acc = np.full((count,) + h.shape, 0.0 * a[0])
+        for j in range(n - 1, -1, -1):
+            m = min(j + 1, count)
+            acc[:m] = acc[:m] * h + np.array([math.comb(j, i) for i in range(m)],
+                                             dtype=float).reshape((m,) + (1,) * h.ndim) * a[j]
+        return list(acc)
     out = []
-    for i in range(n):
+    for i in range(count):
         acc = 0.0 * a[0]
         for j in range(n - 1, i - 1, -1):
             acc = acc * h + math.comb(j, i) * a[j]

@@ -29,12 +29,36 @@ class ChebLaw:
         for _ in range(self.degree):
             d.append(cheb.chebder(d[-1]))
         self._dcheb = [[float(v) for v in c] for c in d]
+        self._table = np.zeros((self.degree + 1, self.degree + 1))   # [k, j]: the k-th's c_j
+        for k, c in enumerate(self._dcheb):
+            self._table[k, :len(c)] = c
 
     def taylor(self, t, order: int):
         """Normalised Taylor coefficients [s, s', s''/2, ...] at t (float or array), Clenshaw."""
         t = np.asarray(t, dtype=float) if isinstance(t, np.ndarray) else t
         u = 2.0 * t / self.T - 1.0
+        if isinstance(u, np.ndarray) and order > 0:
+            return self._coefficients(u, order)
         return [self._coefficient(u, k) for k in range(order + 1)]
+
+    def _coefficients(self, u, order: int):
+        """[_coefficient(u, k) for k <= order] for an array u, the orders' recurrences run
+        together: at each j every order whose series has a j-th term takes the step it takes
+        alone, so each value is the same to the bit."""
+        K = min(order, self.degree)
+        b1 = np.broadcast_to(0.0 * u, (K + 1,) + u.shape).copy()
+        b2 = b1.copy()
+        u2 = 2.0 * u
+        for j in range(self.degree, 0, -1):
+            m = min(K, self.degree - j) + 1         # orders k <= degree - j have a j-th term
+            c = self._table[:m, j].reshape((m,) + (1,) * u.ndim)
+            step = c + u2 * b1[:m] - b2[:m]
+            b2[:m] = b1[:m]
+            b1[:m] = step
+        c0 = self._table[:K + 1, 0].reshape((K + 1,) + (1,) * u.ndim)
+        scale = np.array([(2.0 / self.T) ** k / math.factorial(k) for k in range(K + 1)])
+        out = list((c0 + u * b1 - b2) * scale.reshape((K + 1,) + (1,) * u.ndim))
+        return out + [0.0 * u for _ in range(order - K)]
 
     def _coefficient(self, u, k: int):
         """s^(k) / k! at the scaled time u (Clenshaw on the k-th derivative's series)."""

@@ -153,8 +153,29 @@ def check_segment(p: RobotParams, path, s_lo: float = 0.0, s_hi: float = 1.0,
     return s, type2_measure(p, x, y)
 
 
+_CROSSINGS: dict = {}
+CROSSINGS_KEPT = 64         # paths whose crossings are remembered (the oldest is forgotten first)
+
+
 def find_crossings(p: RobotParams, path, s_lo: float = 0.0, s_hi: float = 1.0):
-    """s* of every sign change of kappa_2 along the path, each to 1e-12 or better."""
+    """s* of every sign change of kappa_2 along the path, each to 1e-12 or better; remembered
+    per model, path and interval (an optimisation solves hundreds of laws on one path)."""
+    if isinstance(path, LinePath):
+        key = (p, "line", path.start, path.goal, float(s_lo), float(s_hi))
+    elif isinstance(path, WaypointPath):
+        key = (p, "waypoints", tuple(path.points), float(s_lo), float(s_hi))
+    else:
+        return _find_crossings(p, path, s_lo, s_hi)
+    roots = _CROSSINGS.get(key)
+    if roots is None:
+        roots = tuple(_find_crossings(p, path, s_lo, s_hi))
+        if len(_CROSSINGS) >= CROSSINGS_KEPT:
+            del _CROSSINGS[next(iter(_CROSSINGS))]
+        _CROSSINGS[key] = roots
+    return list(roots)
+
+
+def _find_crossings(p: RobotParams, path, s_lo: float, s_hi: float):
     s, k2 = check_segment(p, path, s_lo, s_hi)
 
     def f(si):

@@ -78,11 +78,11 @@ class PolyLaw(ChebLaw):
         coef = np.linalg.solve(M, rhs)
         coef = coef + np.linalg.solve(M, rhs - M @ coef)
         super().__init__(T, coef)
-        self._u_mono = cheb.cheb2poly(coef)
         self.residuals = np.array([self.derivative(c.t, c.order) - c.value for c in conds])
         # each residual relative to the size of its derivative over [0, T] (at least 1)
-        grid = np.linspace(0.0, T, 201)
-        scale = [max(1.0, abs(c.value), float(np.max(np.abs(self.derivative(grid, c.order)))))
+        grid = self.taylor(np.linspace(0.0, T, 201), max(c.order for c in conds))
+        scale = [max(1.0, abs(c.value),
+                     float(np.max(np.abs(grid[c.order] * math.factorial(c.order)))))
                  for c in conds]
         self.relative_residuals = self.residuals / np.array(scale)
         worst = float(np.max(np.abs(self.relative_residuals)))
@@ -96,6 +96,6 @@ class PolyLaw(ChebLaw):
         g = 2.0 / self.T
         # u = g t - 1: compose the u-power series with the affine map.
         out = np.zeros(1)
-        for j, aj in enumerate(self._u_mono):
+        for j, aj in enumerate(cheb.cheb2poly(self.cheb)):
             out = poly.polyadd(out, aj * poly.polypow([-1.0, g], j))
         return np.pad(out, (0, self.degree + 1 - len(out)))[: self.degree + 1]
