@@ -46,6 +46,24 @@ def test_law_derivatives_against_the_monomial_form(plans):
         assert np.allclose(law.derivative(t, k), c.deriv(k)(t), rtol=1e-9, atol=1e-9 * 10 ** k)
 
 
+def test_a_batch_of_instants_gets_each_instants_own_bits(plans):
+    """taylor and jet.shift on an array of instants run their recurrences for all orders at once;
+    every value equals the one the scalar path computes for that instant alone."""
+    from fivebar_dynamics import jet
+    law = plans["D"].law
+    t = np.concatenate([[0.0, law.T], np.random.default_rng(5).uniform(-0.2, law.T + 0.2, 60)])
+    rows = law.taylor(t, law.degree + 2)
+    for i, ti in enumerate(t):
+        alone = law.taylor(float(ti), law.degree + 2)
+        assert [float(r[i]) for r in rows] == [float(v) for v in alone]
+    a = [float(v) for v in np.random.default_rng(6).normal(size=25)]
+    h = np.random.default_rng(7).uniform(-0.05, 0.05, 40)
+    batch = jet.shift(a, h, 6)
+    assert len(batch) == 6
+    for m, hm in enumerate(h):
+        assert [float(r[m]) for r in batch] == jet.shift(a, float(hm))[:6]
+
+
 def test_crossing_found_on_the_locus_not_at_the_rounded_point(paper, plans):
     cr = plans["D"].crossings[0]
     x, y = cr.point
