@@ -13,7 +13,8 @@ fi
 [ -n "$PY" ] || { echo "setup: need CPython 3.11-3.13 (the ROS 2 Jazzy wheels)" >&2; exit 1; }
 if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv with $($PY --version)"
-  "$PY" -m venv .venv
+  # without ensurepip's pip (7 s here): uv installs the pinned pip with the requirements
+  "$PY" -m venv --without-pip .venv
 fi
 UV_VERSION=0.13.15
 uv=(.venv/bin/uv pip install -q --compile-bytecode --python .venv/bin/python)
@@ -21,10 +22,20 @@ stamp=.venv/.requirements.sha
 want=$( (cat requirements.txt; echo "uv $UV_VERSION") | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "setup: installing pinned requirements"
-  # uv installs them (a pinned wheel, through pip) and compiles them (PYTHONDONTWRITEBYTECODE may
-  # be set): 25 s in all here, where pip took 60 s
-  .venv/bin/python -m pip install -q --disable-pip-version-check "uv==$UV_VERSION"
-  "${uv[@]}" "pip==26.3" "setuptools==79.0.1" "wheel==0.48.0" -r requirements.txt
+  # uv installs them (a pinned wheel, through the interpreter's pip, or the venv's own where
+  # that pip is too old for --python) and then the bytecode is compiled (PYTHONDONTWRITEBYTECODE
+  # may be set) but not the packages' own test suites, 26 % of the sources that nothing
+  # imports: 35 -> 24 s in all here; pip instead of uv took 60 s
+  if "$PY" -m pip --python .venv/bin/python --version >/dev/null 2>&1; then
+    pip=("$PY" -m pip --python .venv/bin/python)
+  else
+    .venv/bin/python -m ensurepip -q
+    pip=(.venv/bin/python -m pip)
+  fi
+  "${pip[@]}" install -q --disable-pip-version-check "uv==$UV_VERSION"
+  .venv/bin/uv pip install -q --python .venv/bin/python "pip==26.3" "setuptools==79.0.1" \
+    "wheel==0.48.0" -r requirements.txt
+  .venv/bin/python -m compileall -q -j0 -x '/tests/' .venv/lib/python3.*/site-packages >/dev/null
   echo "$want" > "$stamp"
 fi
 tools=../shared/ros2-tools
