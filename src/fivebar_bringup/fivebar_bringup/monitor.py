@@ -183,9 +183,9 @@ class Monitor(Node):
         there is one, has reported on the plan (its peak commands; a lockstep case D can end
         before this node's /diagnostics has matched the dynamics node's writer)."""
         end = self.t_end_ns()
-        raw = self._raw["js"]
-        if raw and end is not None and cdr.Reader(raw[-1]).time() < end:
-            return False
+        for raw in (self._raw["js"], self._raw["ee"]):      # each begins with its stamp
+            if raw and end is not None and cdr.Reader(raw[-1]).time() < end:
+                return False
         plan = None if self.status is None else str(self.status.get("plan_id"))
         return plan in self.followed or not self.count_publishers("fivebar/joint_command")
 

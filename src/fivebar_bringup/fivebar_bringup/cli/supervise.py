@@ -23,6 +23,9 @@ PREFLIGHT_S = 3.0           # first discovery takes 1-3 s
 TEARDOWN_S = 300.0
 # how long the children have to end after the run's SIGTERM before they are killed
 STOP_WAIT_S = 10.0
+# after the plan's end, before the stop: what other topics published with the last states
+# (0.5 s before: a lockstep case D ran 2700-4100 periods past its 2000; now 600-1300)
+DRAIN_S = 0.1
 
 
 class Interrupts:
@@ -392,8 +395,9 @@ def observe(mon, ex, timeout, who, log, interrupted, check=None, every_second=No
 
 
 def drain(mon, ex, code):
-    """Take what is in flight: 0.5 s, and up to 10 s more until the streams reach the end."""
-    end = time.monotonic() + 0.5
+    """Take what is in flight: DRAIN_S, and up to 10 s more until the streams reach the end (the
+    verdict's report of the drives came before: observe())."""
+    end = time.monotonic() + DRAIN_S
     while time.monotonic() < end or (code == 0 and not mon.streams_complete() and time.monotonic()
                                      < end + 10):
         spin_for(ex, 0.05)
