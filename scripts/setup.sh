@@ -25,7 +25,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   # uv installs them (a pinned wheel, through the interpreter's pip, or the venv's own where
   # that pip is too old for --python) and then the bytecode is compiled (PYTHONDONTWRITEBYTECODE
   # may be set) but not the packages' own test suites, 26 % of the sources that nothing
-  # imports: 35 -> 24 s in all here; pip instead of uv took 60 s
+  # imports: a clean clone's setup 34.8-37.8 -> 28.2 s here; pip instead of uv took 60 s
   if "$PY" -m pip --python .venv/bin/python --version >/dev/null 2>&1; then
     pip=("$PY" -m pip --python .venv/bin/python)
   else
