@@ -246,3 +246,77 @@ def test_command_periods_keep_the_points_on_the_grid(rng):
     k, v, off = command_periods(serialize_message(m), 1_000_000, 10)
     assert k.tolist() == [12345, 12346, 12347] and off == []
     assert np.array_equal(v["effort"], arrays["effort"])
+
+
+def test_a_recording_is_read_as_the_generic_decoder_reads_it_in_log_time_order(tmp_path):
+    """analysis.load decodes the per-period types with cdr's value decoders and reads the file in
+    its own order: each stream comes out as mcap_ros2's generic decoder reads it in log-time order
+    (ties in the file's order), from a file written out of that order over many chunks; a
+    trajectory window with ragged points takes the slow path and decodes the same."""
+    from geometry_msgs.msg import PointStamped
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+    from mcap_ros2.decoder import DecoderFactory
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from fivebar_bringup import analysis, mcap_io
+    rng = np.random.default_rng(3)
+    topics = {"/joint_states": "sensor_msgs/msg/JointState",
+              "/fivebar/end_effector": "geometry_msgs/msg/PointStamped",
+              "/clock": "rosgraph_msgs/msg/Clock",
+              "/fivebar/joint_command": "trajectory_msgs/msg/JointTrajectory"}
+    log_times = rng.permutation(np.repeat(np.arange(60), 2)).tolist()      # ties in pairs
+    path = tmp_path / "shuffled.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=2048)
+        w.start("ros2", "test")
+        ch = {t: w.register_channel(t, "cdr", w.register_schema(
+            typ, "ros2msg", mcap_io.message_definition(typ).encode()))
+            for t, typ in topics.items()}
+        for i, lt in enumerate(log_times):
+            js = JointState(name=["motor_1", "motor_2", "joint_a", "joint_e"][: 2 + i % 3],
+                            position=rng.normal(size=2 + i % 3).tolist(),
+                            velocity=rng.normal(size=i % 2 * (2 + i % 3)).tolist())
+            js.header.stamp.sec, js.header.stamp.nanosec = i, 7 * i
+            js.header.frame_id = "b" * (i % 4)
+            ee = PointStamped()
+            ee.header.stamp.sec, ee.header.frame_id = -i, "base"
+            ee.point.x, ee.point.y, ee.point.z = rng.normal(size=3).tolist()
+            ck = Clock()
+            ck.clock.sec, ck.clock.nanosec = i, 999_999_999 - i
+            win = _traj(rng, ["motor_1", "motor_2"], i % 5, ("positions", "effort"))[0]
+            if i % 7 == 0 and win.points:
+                win.points[0].velocities = [1.0]
+            for t, m in zip(topics, (js, ee, ck, win)):
+                w.add_message(ch[t], log_time=lt, data=serialize_message(m), publish_time=lt)
+        w.finish()
+    names, data, stats, _ = analysis.load(str(path))
+    generic, dec = DecoderFactory(), {}
+    want = {t: [] for t in topics}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            d = dec.setdefault(channel.id, generic.decoder_for("cdr", schema))
+            want[channel.topic].append(d(message.data))
+
+    def fields(m):
+        if hasattr(m, "sec"):
+            return (int(m.sec), int(m.nanosec))
+        if hasattr(m, "x") and hasattr(m, "z"):
+            return (m.x, m.y, m.z)
+        if isinstance(m, (str, int, float)):
+            return m
+        if isinstance(m, (list, tuple)) and not hasattr(m, "_fields"):
+            return [fields(v) for v in m]
+        keys = m._fields if hasattr(m, "_fields") else m.__slots__
+        return {k: fields(getattr(m, k)) for k in keys if k != "_type"}
+
+    key = {"/joint_states": "joint_states", "/fivebar/end_effector": "fivebar/end_effector",
+           "/clock": "clock", "/fivebar/joint_command": "fivebar/joint_command"}
+    for t in topics:
+        got = data[key[t]]
+        assert [fields(m) for m in got] == [fields(m) for m in want[t]], t
+        assert stats[t] == sorted(log_times)
+    assert [m.header.stamp.sec for m in data["joint_states"]] == np.argsort(
+        log_times, kind="stable").tolist()
+    assert type(data["joint_states"][0]).__name__ == "JointStateValue"

@@ -98,25 +98,63 @@ def load(path, progress=None, namespace=None):
         factory = DecoderFactory()
         decoders = {}
         n = 0
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
+        times = defaultdict(list)
+        # in the file's order, then each stream put in log-time order (ties in the file's order,
+        # as the reader's own merge would put them: its heap took a third of the time)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
             stats[channel.topic].append(message.log_time)
             key = want.get(channel.topic)
             if key is not None:
                 dec = decoders.get(channel.id)
                 if dec is None:
-                    dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding,
-                                                                     schema)
+                    dec = decoders[channel.id] = _decoder(factory, channel, schema)
                 data[key].append(dec(message.data))
+                times[key].append(message.log_time)
                 if key == "joint_states":
                     data["joint_states_raw"].append(message.data)
             n += 1
             if progress and n % 200_000 == 0:
                 progress(n)
+        for key, t in times.items():
+            order = _log_time_order(t)
+            if order is not None:
+                data[key] = [data[key][i] for i in order]
+                if key == "joint_states":
+                    data["joint_states_raw"] = [data["joint_states_raw"][i] for i in order]
+        for topic, t in stats.items():
+            if _log_time_order(t) is not None:
+                t.sort()
         counts = (summary.statistics.channel_message_counts if summary and summary.statistics
                   else {})
         all_counts = {c.topic: counts.get(cid, 0) for cid,
                       c in summary.channels.items()} if summary else {}
     return names, data, stats, all_counts
+
+
+def _log_time_order(t):
+    """Indices that put log times t in order, ties kept in place; None when t is in order."""
+    a = np.asarray(t, dtype=np.int64)
+    if len(a) < 2 or bool(np.all(a[1:] >= a[:-1])):
+        return None
+    return np.argsort(a, kind="stable").tolist()
+
+
+def _decoder(factory, channel, schema):
+    """The channel's decoder: for the per-period types in CDR, fivebar_common.cdr's (the same
+    values, a tenth of the time), falling back per message to mcap_ros2's generic one, whose
+    verdict on bytes that are not the type's stands."""
+    generic = factory.decoder_for(channel.message_encoding, schema)
+    fast = (cdr.VALUE_DECODERS.get(schema.name) if schema is not None
+            and channel.message_encoding == "cdr" else None)
+    if fast is None:
+        return generic
+
+    def decode(data):
+        try:
+            return fast(data)
+        except cdr.CdrError:
+            return generic(data)
+    return decode
 
 
 def topic_table(stats, all_counts):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import struct
+from typing import NamedTuple
 
 import numpy as np
 
@@ -100,9 +101,13 @@ class Reader:
         return struct.unpack("<I", self._take(4))[0]
 
     def time(self):
-        self._align(4)
-        sec, nsec = struct.unpack("<iI", self._take(8))
+        sec, nsec = self.stamp()
         return sec * 1_000_000_000 + nsec
+
+    def stamp(self):
+        """builtin_interfaces/Time as (sec, nanosec)."""
+        self._align(4)
+        return _TIME.unpack(self._take(8))
 
     def string(self):
         n = self.u32()
@@ -381,3 +386,91 @@ def encode_marker_array(markers) -> bytes:
     for m in markers:
         _marker(w, m)
     return w.bytes()
+
+
+# Decoded values of the per-period messages, with the fields of the ROS types that the analysis
+# reads (a recording's generic decoder takes about 100 us per message in Python; these, a tenth)
+
+class Stamp(NamedTuple):
+    sec: int
+    nanosec: int
+
+
+class Header(NamedTuple):
+    stamp: Stamp
+    frame_id: str
+
+
+class Point(NamedTuple):
+    x: float
+    y: float
+    z: float
+
+
+class PointStampedValue(NamedTuple):
+    header: Header
+    point: Point
+
+
+class JointStateValue(NamedTuple):
+    header: Header
+    name: list
+    position: list
+    velocity: list
+    effort: list
+
+
+class ClockValue(NamedTuple):
+    clock: Stamp
+
+
+class TrajectoryPointValue(NamedTuple):
+    positions: list
+    velocities: list
+    accelerations: list
+    effort: list
+    time_from_start: Stamp
+
+
+class JointTrajectoryValue(NamedTuple):
+    header: Header
+    joint_names: list
+    points: list
+
+
+def _header(r: Reader) -> Header:
+    return Header(Stamp(*r.stamp()), r.string())
+
+
+def _point_stamped_value(data) -> PointStampedValue:
+    r = Reader(data)
+    h = _header(r)
+    r._align(8)
+    return PointStampedValue(h, Point(*_XYZ.unpack(r._take(24))))
+
+
+def _joint_state_value(data) -> JointStateValue:
+    r = Reader(data)
+    return JointStateValue(_header(r), r.strings(), r.doubles().tolist(), r.doubles().tolist(),
+                           r.doubles().tolist())
+
+
+def _clock_value(data) -> ClockValue:
+    return ClockValue(Stamp(*Reader(data).stamp()))
+
+
+def _joint_trajectory_value(data) -> JointTrajectoryValue:
+    stamp, frame, names, offsets, fields = decode_window(data)
+    rows = [f.tolist() if isinstance(f, np.ndarray) else [a.tolist() for a in f] for f in fields]
+    points = [TrajectoryPointValue(p, v, a, e, Stamp(*divmod(off, 1_000_000_000)))
+              for p, v, a, e, off in zip(*rows, offsets)]
+    return JointTrajectoryValue(Header(Stamp(*divmod(stamp, 1_000_000_000)), frame), names,
+                                points)
+
+
+# by the schema name of a recording's channel; CdrError where the bytes are not the type's
+# little-endian CDR (the caller then takes its generic decoder)
+VALUE_DECODERS = {"sensor_msgs/msg/JointState": _joint_state_value,
+                  "geometry_msgs/msg/PointStamped": _point_stamped_value,
+                  "rosgraph_msgs/msg/Clock": _clock_value,
+                  "trajectory_msgs/msg/JointTrajectory": _joint_trajectory_value}
