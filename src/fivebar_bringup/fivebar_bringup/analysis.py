@@ -121,9 +121,8 @@ def load(path, progress=None, namespace=None):
                 data[key] = [data[key][i] for i in order]
                 if key == "joint_states":
                     data["joint_states_raw"] = [data["joint_states_raw"][i] for i in order]
-        for topic, t in stats.items():
-            if _log_time_order(t) is not None:
-                t.sort()
+        for t in stats.values():
+            t.sort()                # linear where already in order (a run)
         counts = (summary.statistics.channel_message_counts if summary and summary.statistics
                   else {})
         all_counts = {c.topic: counts.get(cid, 0) for cid,

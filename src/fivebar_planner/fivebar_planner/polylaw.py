@@ -80,9 +80,9 @@ class PolyLaw(ChebLaw):
         super().__init__(T, coef)
         self.residuals = np.array([self.derivative(c.t, c.order) - c.value for c in conds])
         # each residual relative to the size of its derivative over [0, T] (at least 1)
-        grid = self.taylor(np.linspace(0.0, T, 201), max(c.order for c in conds))
+        on_grid = self.taylor(np.linspace(0.0, T, 201), max(c.order for c in conds))
         scale = [max(1.0, abs(c.value),
-                     float(np.max(np.abs(grid[c.order] * math.factorial(c.order)))))
+                     float(np.max(np.abs(on_grid[c.order] * math.factorial(c.order)))))
                  for c in conds]
         self.relative_residuals = self.residuals / np.array(scale)
         worst = float(np.max(np.abs(self.relative_residuals)))
